@@ -25,6 +25,7 @@ Frames follow the package conventions: ``sensor2robot`` is a sensor's mounting p
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -33,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from respgrid.errors import RigFormatError
+from respgrid.errors import RespgridError, RigFormatError
 from respgrid.sonar import SonarModel
 
 __all__ = [
@@ -41,6 +42,8 @@ __all__ = [
     "Rig",
     "SensorMount",
     "load_rig",
+    "parse_toml",
+    "rig_from_dict",
     "rig_from_toml",
     "rig_to_toml",
     "sensor_poses",
@@ -170,20 +173,41 @@ def _number(where: str, table: dict[str, Any], key: str, default: float) -> floa
     return float(value)
 
 
-def rig_from_toml(text: str, *, source: str = "<rig>") -> Rig:
-    """Parse a rig from TOML text; errors name ``source`` and the sensor."""
+_TOML_AT = re.compile(r"^(.*) \(at line (\d+), column (\d+)\)$")
+
+
+def parse_toml(text: str, *, source: str, error: type[RespgridError]) -> dict[str, Any]:
+    """Parse TOML text; a syntax error becomes ``error("source:line: not valid TOML: ...")``.
+
+    Shared by the TOML readers of :mod:`respgrid.io` (rigs, log specs).
+    """
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise RigFormatError(f"{source}: not valid TOML: {exc}") from None
+        match = _TOML_AT.match(str(exc))
+        if match is None:
+            raise error(f"{source}: not valid TOML: {exc}") from None
+        what, line, column = match.groups()
+        raise error(f"{source}:{line}: not valid TOML: {what} (column {column})") from None
+
+
+def rig_from_dict(data: dict[str, Any], *, source: str = "<rig>") -> Rig:
+    """Build a rig from parsed TOML (``name`` and a ``sensor`` list of tables).
+
+    Used by :func:`rig_from_toml` and by log specs that hold their rig inline.
+    """
     unknown_top = sorted(set(data) - {"name", "sensor"})
     if unknown_top:
-        raise RigFormatError(f"{source}: unknown keys {unknown_top}; expected 'name' and [[sensor]]")
+        raise RigFormatError(
+            f"{source}: unknown keys {unknown_top}; expected 'name' and [[sensor]]"
+        )
     tables = data.get("sensor")
     if not isinstance(tables, list) or not tables:
         raise RigFormatError(f"{source}: expected at least one [[sensor]] table")
     sensors = []
     for i, table in enumerate(tables):
+        if not isinstance(table, dict):
+            raise RigFormatError(f"{source}: sensor {i} must be a table (got {table!r})")
         where = f"{source}: sensor {i} ({table.get('name', f's{i}')!r})"
         unknown = sorted(set(table) - _FIELDS)
         if unknown:
@@ -218,6 +242,19 @@ def rig_from_toml(text: str, *, source: str = "<rig>") -> Rig:
         return Rig(name=str(name), sensors=tuple(sensors))
     except RigFormatError as exc:
         raise RigFormatError(f"{source}: {exc}") from None
+
+
+def rig_from_toml(text: str, *, source: str = "<rig>") -> Rig:
+    """Parse a rig from TOML text; errors name ``source`` (with the line for syntax errors)
+    and the sensor.
+
+    Examples
+    --------
+    >>> rig = rig_from_toml('[[sensor]]\\nx = 0.1\\nyaw_deg = 90', source="r.toml")
+    >>> rig.name, rig.sensors[0].name, round(rig.sensors[0].yaw, 4)
+    ('r', 's0', 1.5708)
+    """
+    return rig_from_dict(parse_toml(text, source=source, error=RigFormatError), source=source)
 
 
 def rig_to_toml(rig: Rig) -> str:
