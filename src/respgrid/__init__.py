@@ -12,6 +12,8 @@ from respgrid.errors import (
     WorldFormatError,
 )
 from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
+from respgrid.fusion import Method
+from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.sonar import SonarModel
 
 __version__ = "0.1.0"
@@ -21,12 +23,15 @@ __all__ = [
     "GridSpec",
     "LogFormatError",
     "MapFormatError",
+    "Method",
     "OutputExistsError",
     "ReadingError",
     "RespgridError",
+    "ResponseGrid",
     "RigFormatError",
     "SonarModel",
     "StateFormatError",
+    "UpdateSummary",
     "WorldFormatError",
     "__version__",
     "bin_centres",

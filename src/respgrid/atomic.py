@@ -1,0 +1,84 @@
+"""Atomic, non-clobbering file output shared by every writer (state files, images, logs)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO
+
+from respgrid.errors import OutputExistsError
+
+__all__ = [
+    "atomic_output",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "atomic_write_with",
+    "check_writable",
+]
+
+
+def check_writable(path: str | Path, *, overwrite: bool) -> Path:
+    """Refuse an existing ``path`` unless ``overwrite``; return it as a ``Path``."""
+    target = Path(path)
+    if target.exists() and not overwrite:
+        raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
+    if target.exists() and target.is_dir():
+        raise OutputExistsError(f"{target} is a directory, not a file")
+    return target
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, *, overwrite: bool = False) -> Iterator[IO[bytes]]:
+    """Open a temporary file beside ``path``; on success rename it over ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left as it was, so a
+    reader never sees a half-written file.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_output(d / "a.bin") as fh:
+    ...     _ = fh.write(b"ok")
+    >>> (d / "a.bin").read_bytes()
+    b'ok'
+    """
+    target = check_writable(path, overwrite=overwrite)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        if target.exists() and not overwrite:
+            raise OutputExistsError(f"{target} appeared while writing; not replaced")
+        os.replace(tmp_name, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp_name)
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes, *, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically; return the path."""
+    with atomic_output(path, overwrite=overwrite) as handle:
+        handle.write(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | Path, text: str, *, overwrite: bool = False) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically; return the path."""
+    return atomic_write_bytes(path, text.encode("utf-8"), overwrite=overwrite)
+
+
+def atomic_write_with(
+    path: str | Path, write: Callable[[IO[bytes]], None], *, overwrite: bool = False
+) -> Path:
+    """Call ``write(handle)`` on a temporary file and rename it to ``path`` on success."""
+    with atomic_output(path, overwrite=overwrite) as handle:
+        write(handle)
+    return Path(path)

@@ -1,0 +1,144 @@
+"""The slow reference implementation: the test oracle, and nothing else.
+
+Written straight from section 4 of the paper with plain Python loops, one reading and one
+cell at a time, with its own cone test (``atan2`` and ``hypot`` rather than the fast
+kernel's half-planes and spans). Bayes keeps probabilities and applies eq. 27 as printed;
+Dempster-Shafer keeps masses and applies Dempster's rule (eq. 18-19, normalised by
+``1 - kappa``) one reading at a time in exact fractions; winner-take-all applies eq. 31.
+
+Only :mod:`respgrid.grid`'s :func:`direction_bin` is shared with the fast path, because
+the issue demands a single definition of the bins. Never use this module for mapping: it
+is thousands of times slower than :class:`respgrid.ResponseGrid`.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.grid import GridSpec, direction_bin
+from respgrid.sonar import NoEchoPolicy, SonarModel
+
+__all__ = ["ReferenceGrid"]
+
+FRONT = "front"
+ARC = "arc"
+
+
+class ReferenceGrid:
+    """A response grid updated by the paper's equations, cell by cell."""
+
+    def __init__(self, spec: GridSpec, sonar: SonarModel, method: str, directions: int) -> None:
+        self.spec = spec
+        self.sonar = sonar
+        self.method = method
+        self.n = directions
+        rows, cols = spec.shape
+        self.cells: dict[tuple[int, int, int], object] = {}
+        self.rows = rows
+        self.cols = cols
+        self.prior = 1.0 - 0.5 ** (1.0 / directions)  # eq. 9
+
+    def classify(self, x: float, y: float, theta: float, r: float, row: int, col: int) -> str | None:
+        """The cone class of one cell for one reading: ``"front"``, ``"arc"`` or ``None``."""
+        sonar = self.sonar
+        res = self.spec.resolution
+        cx, cy = self.spec.to_world(row, col)
+        s = math.hypot(cx - x, cy - y)
+        if s < sonar.min_range:
+            return None
+        bearing = math.atan2(cy - y, cx - x)
+        diff = math.remainder(bearing - theta, 2.0 * math.pi)
+        if abs(diff) > sonar.beam_width / 2.0:
+            return None
+        if r >= sonar.max_range:
+            return FRONT if s <= sonar.max_range else None
+        tol = sonar.tol_for(res)
+        if s < r - tol:
+            return FRONT
+        if abs(s - r) <= tol:
+            return ARC
+        return None
+
+    def update(self, x: float, y: float, theta: float, r: float) -> None:
+        """Apply one reading to every cell of the grid that its cone covers."""
+        sonar = self.sonar
+        if math.isnan(r) or r < 0.0 or r < sonar.min_range:
+            return
+        if r >= sonar.max_range and sonar.no_echo == NoEchoPolicy.IGNORE.value:
+            return
+        b = direction_bin(theta, self.n)
+        p_echo = 0.0 if r >= sonar.max_range else min(sonar.alpha_for(self.spec.resolution) / r, sonar.echo_cap)
+        for row in range(self.rows):
+            for col in range(self.cols):
+                kind = self.classify(x, y, theta, r, row, col)
+                if kind is None:
+                    continue
+                cx, cy = self.spec.to_world(row, col)
+                s = math.hypot(cx - x, cy - y)
+                self._update_cell((b, row, col), kind, p_echo, s)
+
+    def _update_cell(self, key: tuple[int, int, int], kind: str, p_echo: float, s: float) -> None:
+        sonar = self.sonar
+        if self.method == "bayes":
+            prior = float(self.cells.get(key, self.prior))  # type: ignore[arg-type]
+            v = sonar.p_front if kind == FRONT else p_echo  # eq. 10
+            self.cells[key] = v * prior / (v * prior + (1.0 - v) * (1.0 - prior))  # eq. 27
+        elif self.method == "dempster-shafer":
+            old = self.cells.get(key, (Fraction(0), Fraction(0), Fraction(1)))
+            m_r, m_n, m_t = old  # type: ignore[misc]
+            if kind == FRONT:  # eq. 20
+                e_r, e_n, e_t = Fraction(0), Fraction(sonar.m_front), 1 - Fraction(sonar.m_front)
+            else:
+                e_r, e_n, e_t = Fraction(p_echo), Fraction(0), 1 - Fraction(p_echo)
+            kappa = e_r * m_n + e_n * m_r  # eq. 19
+            norm = 1 - kappa  # eq. 18 (the printed eq. 29 divides by kappa)
+            self.cells[key] = (
+                (e_r * m_r + e_t * m_r + e_r * m_t) / norm,
+                (e_n * m_n + e_t * m_n + e_n * m_t) / norm,
+                (e_t * m_t) / norm,
+            )
+        else:
+            ev_r, ev_n = self.cells.get(key, (0.0, 0.0))  # type: ignore[misc]
+            if kind == ARC:  # eq. 24, 31
+                ev_r = max(ev_r, 1.0 / s)
+            else:  # eq. 25 ("otherwise" read as "in front"), 31
+                ev_n = max(ev_n, 1.0 / s)
+            self.cells[key] = (ev_r, ev_n)
+
+    def responses(self) -> NDArray[np.float64]:
+        """``p(R)``, ``m(R)`` or ``Bel(R)`` (eq. 22), shape ``(n, rows, cols)``."""
+        if self.method == "bayes":
+            out = np.full((self.n, self.rows, self.cols), self.prior)
+        else:
+            out = np.zeros((self.n, self.rows, self.cols))
+        for (b, row, col), value in self.cells.items():
+            if self.method == "bayes":
+                out[b, row, col] = float(value)  # type: ignore[arg-type]
+            elif self.method == "dempster-shafer":
+                out[b, row, col] = float(value[0])  # type: ignore[index]
+            else:
+                ev_r, ev_n = value  # type: ignore[misc]
+                out[b, row, col] = ev_r if ev_r > ev_n else 0.0  # eq. 22
+        return out
+
+    def masses(self) -> dict[tuple[int, int, int], tuple[Fraction, Fraction, Fraction]]:
+        """Dempster-Shafer masses per touched ``(bin, row, col)`` (exact fractions)."""
+        return dict(self.cells)  # type: ignore[arg-type]
+
+    def occupancy(self) -> NDArray[np.float64]:
+        """Eq. 7 (Bayes), 13 (Dempster-Shafer) or 21 (winner-take-all), ``(rows, cols)``."""
+        resp = self.responses()
+        if self.method == "winner-take-all":
+            return resp.max(axis=0)
+        out = np.empty((self.rows, self.cols))
+        for row in range(self.rows):
+            for col in range(self.cols):
+                prod = 1.0
+                for b in range(self.n):
+                    prod *= 1.0 - resp[b, row, col]
+                out[row, col] = 1.0 - prod
+        return out

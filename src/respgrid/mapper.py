@@ -1,0 +1,536 @@
+"""The response grid: a grid, a sonar model and a fusion method, updated reading by reading.
+
+A reading is the sensor's position ``(x, y)``, its beam axis ``theta`` and a range ``r``,
+all in the map frame (section 4). For every cell of the cone only the response of the
+direction bin of ``theta`` is updated; occupancy is derived from the responses when asked
+for (eq. 7, 13 or 21) and cached until the next update.
+
+Cone classes, with ``s`` the distance from the sensor to a cell's centre and ``tol`` the
+arc half-width (half a cell by default):
+
+- ``s < min_range``: not seen, no update;
+- ``s < r - tol``: in front (evidence of no response);
+- ``|s - r| <= tol``: on the arc (``s = r`` in the paper's notation, evidence of a response);
+- ``s > r + tol``: beyond, no update.
+
+A no-echo reading (``r = inf`` or ``r >= max_range``) is in front over the whole cone up to
+``max_range`` and has no arc, unless the sonar model's ``no_echo`` is ``"ignore"``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from respgrid import state as state_file
+from respgrid.cone import clipped_flags
+from respgrid.errors import ConfigError, ReadingError, StateFormatError
+from respgrid.fusion import FusionRule, Method, bayes, dempster_shafer, get_rule, kernels
+from respgrid.fusion import winner_take_all as wta
+from respgrid.grid import GridSpec, direction_bin
+from respgrid.sonar import NoEchoPolicy, SonarModel
+
+__all__ = ["ResponseGrid", "UpdateSummary"]
+
+_PARALLEL_MIN_READINGS = 256
+_STRIPE_ROWS = 4
+_MAX_DIRECTIONS = 1024
+
+
+class UpdateSummary(NamedTuple):
+    """What :meth:`ResponseGrid.update_many` did with a batch of readings."""
+
+    used: int  # readings applied to the grid
+    skipped: int  # invalid readings (NaN, negative or below min_range; non-finite pose) and ignored no-echo readings
+    clipped: int  # applied readings whose cone reaches beyond the grid (partly or wholly off it)
+
+
+class _Resolved(NamedTuple):
+    half: float
+    rmin: float
+    rmax: float
+    tol: float
+    alpha: float
+    cap: float
+    d_front: float
+    ignore_no_echo: bool
+
+
+def _available_memory() -> int | None:
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+class ResponseGrid:
+    """A response grid (section 2.2) with one of the paper's three fusion methods.
+
+    Parameters
+    ----------
+    spec : GridSpec
+        Cells and their place in the map frame.
+    sonar : SonarModel, optional
+        The default sensor model (a reading may bring its own). Default ``SonarModel()``.
+    method : str
+        ``"bayes"``, ``"dempster-shafer"`` or ``"winner-take-all"``.
+    directions : int
+        Number ``n`` of direction bins per cell, >= 1.
+    coverage : bool
+        Keep a bit per cell and bin recording that some reading measured it (front or arc);
+        needed by :meth:`coverage`. ``ceil(n / 8)`` bytes per cell. Default on.
+    hits : bool
+        Count the readings that touched each cell (uint32, 4 bytes per cell). Default off.
+
+    Examples
+    --------
+    >>> spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.04)
+    >>> grid = ResponseGrid(spec, SonarModel(), method="bayes", directions=8)
+    >>> grid.update(0.5, 2.0, 0.0, 2.0)
+    >>> row, col = spec.to_cell(2.5, 2.0)
+    >>> bool(grid.occupancy()[row, col] > 0.5)
+    True
+    """
+
+    def __init__(
+        self,
+        spec: GridSpec,
+        sonar: SonarModel | None = None,
+        method: str | Method = "bayes",
+        directions: int = 8,
+        *,
+        coverage: bool = True,
+        hits: bool = False,
+    ) -> None:
+        if not isinstance(spec, GridSpec):
+            raise ConfigError(f"spec must be a GridSpec (got {type(spec).__name__})")
+        sonar = SonarModel() if sonar is None else sonar
+        if not isinstance(sonar, SonarModel):
+            raise ConfigError(f"sonar must be a SonarModel (got {type(sonar).__name__})")
+        if isinstance(directions, bool) or not isinstance(directions, int | np.integer):
+            raise ConfigError(f"directions must be an integer >= 1 (got {directions!r})")
+        if not 1 <= directions <= _MAX_DIRECTIONS:
+            raise ConfigError(f"directions must be in 1..{_MAX_DIRECTIONS} (got {directions})")
+        self._rule: FusionRule = get_rule(method)
+        self._spec = spec
+        self._sonar = sonar
+        self._n = int(directions)
+        rows, cols = spec.shape
+        needed = self._bytes_needed(spec, self._rule, self._n, coverage, hits)
+        available = _available_memory()
+        if available is not None and needed > available:
+            raise ConfigError(
+                f"a {rows} x {cols} grid ({spec.resolution} m cells) with {self._rule.method.value}, "
+                f"n = {self._n} needs {needed / 1e9:.2f} GB, more than the "
+                f"{available / 1e9:.2f} GB of memory available; use coarser cells or smaller bounds"
+            )
+        layers = self._rule.stored
+        initial = np.float32(bayes.prior_log_odds(self._n)) if self._rule.method == Method.BAYES else 0
+        self._a = np.full((self._n, rows, cols), initial, dtype=np.float32)
+        self._b = (
+            np.zeros((self._n, rows, cols), dtype=np.float32)
+            if len(layers) == 2
+            else np.zeros((1, 1, 1), dtype=np.float32)
+        )
+        self._occupancy = np.empty((rows, cols), dtype=np.float32)
+        self._dirty = True
+        self._coverage = np.zeros(((self._n + 7) // 8, rows, cols) if coverage else (1, 1, 1), np.uint8)
+        self._has_coverage = bool(coverage)
+        self._hits = np.zeros((rows, cols) if hits else (1, 1), dtype=np.uint32)
+        self._has_hits = bool(hits)
+        self._grid_params = np.array([spec.origin[0], spec.origin[1], spec.resolution])
+        self._resolved_cache: dict[SonarModel, _Resolved] = {}
+        self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
+        self._bounds = np.array(spec.bounds, dtype=np.float64)
+        self.used = 0
+        self.skipped = 0
+        self.clipped = 0
+        self.time: float | None = None
+
+    # -- description ---------------------------------------------------------------------
+
+    @staticmethod
+    def _bytes_needed(spec: GridSpec, rule: FusionRule, n: int, coverage: bool, hits: bool) -> int:
+        per_cell = 4 * rule.values_per_cell(n) + (((n + 7) // 8) if coverage else 0) + (4 if hits else 0)
+        return spec.size * per_cell
+
+    @property
+    def spec(self) -> GridSpec:
+        """The grid's cells and their place in the map frame."""
+        return self._spec
+
+    @property
+    def sonar(self) -> SonarModel:
+        """The default sensor model."""
+        return self._sonar
+
+    @property
+    def method(self) -> Method:
+        """The fusion method."""
+        return self._rule.method
+
+    @property
+    def directions(self) -> int:
+        """Number of direction bins ``n``."""
+        return self._n
+
+    @property
+    def has_coverage(self) -> bool:
+        """Whether the coverage layer is kept."""
+        return self._has_coverage
+
+    @property
+    def has_hits(self) -> bool:
+        """Whether per-cell reading counts are kept."""
+        return self._has_hits
+
+    @property
+    def state_bytes_per_cell(self) -> int:
+        """Bytes per cell of the fusion state: ``4 (n + 1)`` for Bayes, ``4 (2n + 1)`` otherwise."""
+        return 4 * self._rule.values_per_cell(self._n)
+
+    @property
+    def extra_bytes_per_cell(self) -> int:
+        """Bytes per cell of the optional layers (coverage bits, hit counts)."""
+        return (((self._n + 7) // 8) if self._has_coverage else 0) + (4 if self._has_hits else 0)
+
+    def __repr__(self) -> str:
+        rows, cols = self._spec.shape
+        return (
+            f"ResponseGrid({rows} x {cols} cells of {self._spec.resolution} m, "
+            f"method={self._rule.method.value!r}, directions={self._n}, used={self.used})"
+        )
+
+    def direction_bin(self, theta: float) -> int:
+        """The direction bin of a beam direction (rad, map frame); see :func:`respgrid.direction_bin`."""
+        return direction_bin(float(theta), self._n)
+
+    # -- updates -------------------------------------------------------------------------
+
+    def _resolve(self, sonar: SonarModel) -> _Resolved:
+        cached = self._resolved_cache.get(sonar)
+        if cached is not None:
+            return cached
+        res = self._spec.resolution
+        if self._rule.method == Method.BAYES:
+            d_front = float(bayes.logit(sonar.p_front))
+        elif self._rule.method == Method.DEMPSTER_SHAFER:
+            d_front = float(dempster_shafer.weight(sonar.m_front))
+        else:
+            d_front = 0.0
+        resolved = _Resolved(
+            half=0.5 * sonar.beam_width, rmin=sonar.min_range, rmax=sonar.max_range,
+            tol=sonar.tol_for(res), alpha=sonar.alpha_for(res), cap=sonar.echo_cap,
+            d_front=d_front, ignore_no_echo=sonar.no_echo == NoEchoPolicy.IGNORE.value,
+        )  # fmt: skip
+        self._resolved_cache[sonar] = resolved
+        return resolved
+
+    def _arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self._rule.method == Method.BAYES:
+            return bayes.logit(p_echo)  # eq. 27 in log-odds form
+        if self._rule.method == Method.DEMPSTER_SHAFER:
+            return dempster_shafer.weight(p_echo)  # eq. 20 as a weight of evidence
+        return np.zeros_like(p_echo)
+
+    def update(
+        self, x: float, y: float, theta: float, r: float, t: float | None = None,
+        sonar: SonarModel | None = None,
+    ) -> None:  # fmt: skip
+        """Apply one reading: sensor at ``(x, y)`` looking along ``theta``, range ``r``.
+
+        All in the map frame (metres, radians). ``r = inf`` (or ``r >= max_range``) means no
+        echo. ``t`` is the log time in seconds; ``sonar`` this reading's own model.
+
+        Raises
+        ------
+        ReadingError
+            Non-finite pose or time, or a range that is NaN, negative or below min_range.
+        """
+        model = self._sonar if sonar is None else sonar
+        p = self._resolve(model)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            raise ReadingError(f"reading pose must be finite (got x={x}, y={y}, theta={theta})")
+        if math.isnan(r) or r < 0.0 or r < p.rmin:
+            raise ReadingError(
+                f"invalid range {r} m: must be >= min_range ({p.rmin} m), or inf for no echo"
+            )
+        if t is not None:
+            if not math.isfinite(t):
+                raise ReadingError(f"reading time must be finite (got t={t})")
+            self.time = t if self.time is None else max(self.time, t)
+        no_echo = r >= p.rmax
+        if no_echo and p.ignore_no_echo:
+            self.skipped += 1
+            return
+        row = self._one[0]
+        row[0], row[1], row[2], row[3], row[4] = x, y, theta, p.half, p.rmin
+        if no_echo:
+            row[5], row[6], row[7], row[10] = p.rmax, p.rmax, 1.0, 0.0
+        else:
+            row[5], row[6], row[7] = r - p.tol, r + p.tol, 0.0
+            row[10] = float(self._arc_delta(np.array(min(p.alpha / r, p.cap)))) if r > 0 else 0.0
+        row[8] = direction_bin(theta, self._n)
+        row[9] = p.d_front
+        kernels.apply_serial(
+            self._rule.code, self._one, self._grid_params, self._a, self._b,
+            self._coverage, self._hits, self._has_coverage, self._has_hits,
+        )  # fmt: skip
+        self._dirty = True
+        self.used += 1
+        if clipped_flags(self._one[:, 0], self._one[:, 1], self._one[:, 2], self._one[:, 3],
+                         self._one[:, 6], self._bounds)[0]:  # fmt: skip
+            self.clipped += 1
+
+    def update_many(
+        self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
+        t: ArrayLike | None = None, sonar: SonarModel | Sequence[SonarModel] | None = None,
+    ) -> UpdateSummary:  # fmt: skip
+        """Apply a batch of readings, in order; equal-length arrays.
+
+        Invalid readings (range NaN, negative or below min_range; non-finite pose) are
+        skipped and counted, as are no-echo readings under ``no_echo="ignore"``.
+        ``sonar`` is one model for all readings or one per reading.
+
+        Returns
+        -------
+        UpdateSummary
+            ``(used, skipped, clipped)`` for this batch.
+        """
+        xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+        ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+        ths = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+        rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+        count = xs.shape[0]
+        for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
+            if arr.shape != (count,):
+                raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
+        if t is not None:
+            ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            if ts.shape != (count,):
+                raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
+            finite_t = ts[np.isfinite(ts)]
+            if finite_t.size:
+                latest = float(finite_t.max())
+                self.time = latest if self.time is None else max(self.time, latest)
+        used_params = self._batch_params(xs, ys, ths, rs, sonar)
+        if used_params.shape[0]:
+            self._apply(used_params)
+            clipped = int(
+                clipped_flags(used_params[:, 0], used_params[:, 1], used_params[:, 2],
+                              used_params[:, 3], used_params[:, 6], self._bounds).sum()
+            )  # fmt: skip
+        else:
+            clipped = 0
+        used = int(used_params.shape[0])
+        summary = UpdateSummary(used=used, skipped=count - used, clipped=clipped)
+        self.used += summary.used
+        self.skipped += summary.skipped
+        self.clipped += summary.clipped
+        return summary
+
+    def _batch_params(
+        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
+        rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
+    ) -> NDArray[np.float64]:  # fmt: skip
+        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply."""
+        count = xs.shape[0]
+        params = np.empty((count, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
+        keep = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
+        models = self._models_for(sonar, count)
+        for model, idx in models:
+            p = self._resolve(model)
+            rr = rs[idx]
+            valid = ~np.isnan(rr) & (rr >= 0.0) & (rr >= p.rmin)
+            no_echo = valid & (rr >= p.rmax)
+            if p.ignore_no_echo:
+                valid &= ~no_echo
+            keep[idx] &= valid
+            echo = ~no_echo
+            safe_r = np.where(echo & valid & (rr > 0), rr, 1.0)
+            params[idx, 3] = p.half
+            params[idx, 4] = p.rmin
+            params[idx, 5] = np.where(no_echo, p.rmax, rr - p.tol)
+            params[idx, 6] = np.where(no_echo, p.rmax, rr + p.tol)
+            params[idx, 7] = no_echo.astype(np.float64)
+            params[idx, 9] = p.d_front
+            with np.errstate(invalid="ignore"):
+                params[idx, 10] = np.where(
+                    no_echo, 0.0, self._arc_delta(np.minimum(p.alpha / safe_r, p.cap))
+                )
+        params[:, 0] = xs
+        params[:, 1] = ys
+        params[:, 2] = ths
+        used = np.ascontiguousarray(params[keep])
+        used[:, 8] = direction_bin(used[:, 2], self._n)
+        return used
+
+    def _models_for(
+        self, sonar: SonarModel | Sequence[SonarModel] | None, count: int
+    ) -> list[tuple[SonarModel, NDArray[np.intp] | slice]]:
+        if sonar is None:
+            return [(self._sonar, slice(None))]
+        if isinstance(sonar, SonarModel):
+            return [(sonar, slice(None))]
+        models = list(sonar)
+        if len(models) != count:
+            raise ConfigError(f"update_many: got {len(models)} sonar models for {count} readings")
+        groups: dict[SonarModel, list[int]] = {}
+        for i, model in enumerate(models):
+            if not isinstance(model, SonarModel):
+                raise ConfigError(f"update_many: sonar[{i}] is not a SonarModel ({type(model).__name__})")
+            groups.setdefault(model, []).append(i)
+        return [(m, np.asarray(ix, dtype=np.intp)) for m, ix in groups.items()]
+
+    def _apply(self, params: NDArray[np.float64]) -> None:
+        workers = numba.get_num_threads()
+        if workers > 1 and params.shape[0] >= _PARALLEL_MIN_READINGS and self._spec.rows > _STRIPE_ROWS:
+            kernels.apply_parallel(
+                self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
+                self._hits, self._has_coverage, self._has_hits, workers, _STRIPE_ROWS,
+            )  # fmt: skip
+        else:
+            kernels.apply_serial(
+                self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
+                self._hits, self._has_coverage, self._has_hits,
+            )  # fmt: skip
+        self._dirty = True
+
+    # -- results -------------------------------------------------------------------------
+
+    def _compute_occupancy(self) -> NDArray[np.float64]:
+        if self._rule.method == Method.BAYES:
+            return bayes.occupancy(self._a)
+        if self._rule.method == Method.DEMPSTER_SHAFER:
+            return dempster_shafer.occupancy(self._a, self._b)
+        return wta.occupancy(self._a, self._b)
+
+    def occupancy(self) -> NDArray[np.float64]:
+        """Cell occupancy, ``(rows, cols)`` float64: ``p(O)`` (eq. 7), ``Sup(O)`` (eq. 13) or
+        ``Bel(O)`` in 1/m (eq. 21), by method. Cached in float32 between updates."""
+        if self._dirty:
+            self._occupancy[...] = self._compute_occupancy()
+            self._dirty = False
+        return self._occupancy.astype(np.float64)
+
+    def responses(self) -> NDArray[np.float64]:
+        """Per-direction responses ``(directions, rows, cols)``: ``p(R)``, ``m(R)`` or ``Bel(R)``."""
+        if self._rule.method == Method.BAYES:
+            return bayes.responses(self._a)
+        if self._rule.method == Method.DEMPSTER_SHAFER:
+            return dempster_shafer.masses(self._a, self._b)[0]
+        return wta.belief(self._a, self._b)
+
+    def layers(self) -> dict[str, NDArray[Any]]:
+        """Named per-direction arrays ``(directions, rows, cols)`` (read-only views or new arrays).
+
+        Bayes: ``log_odds``; Dempster-Shafer: ``w_response``, ``w_no_response``,
+        ``m_response``, ``m_no_response``; winner-take-all: ``ev_response``, ``ev_no_response``.
+        """
+        out: dict[str, NDArray[Any]] = {}
+        for name, arr in zip(self._rule.stored, (self._a, self._b), strict=False):
+            view = arr.view()
+            view.flags.writeable = False
+            out[name] = view
+        if self._rule.method == Method.DEMPSTER_SHAFER:
+            m_r, m_n, _ = dempster_shafer.masses(self._a, self._b)
+            out["m_response"] = m_r
+            out["m_no_response"] = m_n
+        return out
+
+    def coverage(self) -> NDArray[np.float64]:
+        """Share of each cell's ``n`` direction bins measured by any reading, ``(rows, cols)``
+        in [0, 1] (the paper's "well measured" value, section 6)."""
+        if not self._has_coverage:
+            raise ConfigError("this grid was built with coverage=False; coverage() needs the layer")
+        bits = np.unpackbits(self._coverage[..., None], axis=-1).sum(axis=(0, 3), dtype=np.int64)
+        return bits.astype(np.float64) / self._n
+
+    def coverage_bits(self) -> NDArray[np.bool_]:
+        """Which bins of each cell were measured, ``(directions, rows, cols)`` bool."""
+        if not self._has_coverage:
+            raise ConfigError("this grid was built with coverage=False; coverage_bits() needs the layer")
+        bins = np.arange(self._n)
+        return ((self._coverage[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1).astype(bool)
+
+    def hits(self) -> NDArray[np.uint32]:
+        """Number of readings whose cone touched each cell (front or arc), ``(rows, cols)``."""
+        if not self._has_hits:
+            raise ConfigError("this grid was built with hits=False; hits() needs the layer")
+        return self._hits.copy()
+
+    # -- persistence ---------------------------------------------------------------------
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write the full state and its metadata to a versioned, checksummed ``.npz``."""
+        from respgrid import __version__
+
+        meta = {
+            "respgrid_version": __version__,
+            "method": self._rule.method.value,
+            "directions": self._n,
+            "grid": self._spec.to_dict(),
+            "sonar": self._sonar.to_dict(),
+            "counts": {"used": self.used, "skipped": self.skipped, "clipped": self.clipped},
+            "time": self.time,
+            "coverage": self._has_coverage,
+            "hits": self._has_hits,
+        }
+        arrays: dict[str, NDArray[Any]] = {self._rule.stored[0]: self._a}
+        if len(self._rule.stored) == 2:
+            arrays[self._rule.stored[1]] = self._b
+        arrays["occupancy"] = self.occupancy().astype(np.float32)
+        if self._has_coverage:
+            arrays["coverage_bits"] = self._coverage
+        if self._has_hits:
+            arrays["hits"] = self._hits
+        return state_file.write_state(path, meta, arrays, overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | Path) -> ResponseGrid:
+        """Read a state written by :meth:`save`."""
+        meta, arrays = state_file.read_state(path)
+        source = str(path)
+        try:
+            spec = GridSpec.from_dict(meta["grid"])
+            sonar = SonarModel.from_dict(meta["sonar"])
+            grid = cls(
+                spec, sonar, method=meta["method"], directions=int(meta["directions"]),
+                coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
+            )  # fmt: skip
+            counts = meta["counts"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StateFormatError(f"{source}: incomplete or invalid metadata: {exc}") from None
+        except ConfigError as exc:
+            raise StateFormatError(f"{source}: invalid metadata: {exc}") from None
+        expected = {name: grid._a.shape for name in grid._rule.stored}
+        expected["occupancy"] = spec.shape
+        if grid._has_coverage:
+            expected["coverage_bits"] = grid._coverage.shape
+        if grid._has_hits:
+            expected["hits"] = spec.shape
+        for name, shape in expected.items():
+            if name not in arrays or arrays[name].shape != shape:
+                got = arrays[name].shape if name in arrays else "missing"
+                raise StateFormatError(f"{source}: array {name!r} should have shape {shape}, got {got}")
+        grid._a[...] = arrays[grid._rule.stored[0]]
+        if len(grid._rule.stored) == 2:
+            grid._b[...] = arrays[grid._rule.stored[1]]
+        if grid._has_coverage:
+            grid._coverage[...] = arrays["coverage_bits"]
+        if grid._has_hits:
+            grid._hits[...] = arrays["hits"]
+        grid._dirty = True
+        grid.used, grid.skipped, grid.clipped = (int(counts[k]) for k in ("used", "skipped", "clipped"))
+        grid.time = None if meta.get("time") is None else float(meta["time"])
+        return grid
