@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import RespgridError, RigFormatError
+from respgrid.io.readings import Readings
 from respgrid.sonar import SonarModel
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "SensorMount",
     "load_rig",
     "parse_toml",
+    "readings_from_robot_poses",
     "rig_from_dict",
     "rig_from_toml",
     "rig_to_toml",
@@ -352,3 +354,54 @@ def sensor_poses(
     y = poses[:, 1] + s * mx + c * my
     theta = poses[:, 2] + myaw
     return x, y, theta
+
+
+def readings_from_robot_poses(
+    robot2map: ArrayLike,
+    sensor: ArrayLike,
+    r: ArrayLike,
+    rig: Rig,
+    *,
+    t: ArrayLike | None = None,
+    head_angle: ArrayLike | None = None,
+) -> Readings:
+    """Robot poses, sensor indices and ranges to map-frame :class:`Readings`.
+
+    The one place where a robot pose (``robot2map``) and a mount (``sensor2robot``) become a
+    reading's ``sensor2map`` pose (by :func:`sensor_poses`); every log reader goes through it.
+
+    Parameters
+    ----------
+    robot2map : array, shape (N, 3)
+        Robot ``(x, y, yaw)`` per reading, metres and radians, map frame.
+    sensor : array of int, shape (N,)
+        Index into ``rig.sensors``.
+    r : array, shape (N,)
+        Ranges in metres (``inf`` no echo, ``-inf`` too close, NaN invalid).
+    rig : Rig
+        The mounts.
+    t : array, shape (N,), optional
+        Reading times, seconds.
+    head_angle : array, shape (N,), optional
+        Head angles of rotating sensors, radians.
+
+    Returns
+    -------
+    Readings
+        With ``sensor`` holding the sensor names.
+
+    Examples
+    --------
+    >>> rig = BUILTIN_RIGS["p3dx"]
+    >>> rd = readings_from_robot_poses([[0.0, 0.0, 0.0]], [0], [1.5], rig)
+    >>> float(rd.x[0]), float(rd.y[0]), round(float(rd.theta[0]), 4), str(rd.sensor[0])
+    (0.069, 0.136, 1.5708, 's0')
+    """
+    index = np.asarray(sensor, dtype=np.int64).reshape(-1)
+    x, y, theta = sensor_poses(robot2map, index, rig, head_angle)
+    ranges = np.asarray(r, dtype=np.float64).reshape(-1)
+    if ranges.shape != x.shape:
+        raise RigFormatError(f"got {x.shape[0]} robot poses but {ranges.shape[0]} ranges")
+    names = np.array([s.name for s in rig.sensors], dtype=np.str_)[index]
+    times = None if t is None else np.asarray(t, dtype=np.float64).reshape(-1)
+    return Readings(x=x, y=y, theta=theta, r=ranges, t=times, sensor=names)
