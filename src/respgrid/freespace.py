@@ -1,0 +1,140 @@
+"""Free space from a response grid, as the paper's conclusion proposes (section 6).
+
+The response grid asserts occupancy, never emptiness: a cell that no reading answered from may
+still hold a surface that faces away. The paper suggests a per-cell value of how *well measured*
+a cell is, one when measured from every direction and zero when never measured; that value is
+:meth:`respgrid.ResponseGrid.coverage` (the share of the cell's ``n`` direction bins that some
+reading measured, in front of its range or on its arc). From it and the occupancy:
+
+- **occupied**: ``occupancy > occupied``;
+- **free**: not occupied, ``occupancy < free`` and ``coverage >= coverage`` (well measured);
+- **unknown**: every other cell.
+
+Occupancy means ``p(O)`` (Bayes, eq. 7), ``Sup(O)`` (Dempster-Shafer, eq. 13) or ``Bel(O)`` in
+1/m (winner-take-all, eq. 21), so the occupancy thresholds depend on the method; the defaults
+are given by :meth:`FreeSpaceThresholds.for_method` and in ``docs/real-logs.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from respgrid.errors import ConfigError
+
+__all__ = ["CellClasses", "FreeSpaceThresholds", "classify"]
+
+# method -> (occupied, free). Bayes: 0.5 is the no-information p(O) of eq. 26, so a cell below
+# it has evidence against every response measured; 0.65 matches map_server's occupied_thresh.
+# Dempster-Shafer: Sup(O) is 0 without response mass. Winner-take-all: Bel(O) is 1/s of the
+# winning echo, 0.2 /m is an echo from within 5 m.
+_DEFAULTS = {
+    "bayes": (0.65, 0.5),
+    "dempster-shafer": (0.65, 0.2),
+    "winner-take-all": (0.2, 0.05),
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FreeSpaceThresholds:
+    """Thresholds of the free / occupied / unknown classification.
+
+    Parameters
+    ----------
+    occupied : float
+        A cell with ``occupancy > occupied`` is occupied. Default 0.65.
+    free : float
+        A well-measured cell with ``occupancy < free`` is free. Default 0.5 (Bayes prior).
+    coverage : float
+        A cell is well measured when ``coverage >= coverage``, in ``(0, 1]``. Default 0.25:
+        two of eight direction bins, i.e. measured from two directions at least.
+
+    Examples
+    --------
+    >>> FreeSpaceThresholds.for_method("winner-take-all")
+    FreeSpaceThresholds(occupied=0.2, free=0.05, coverage=0.25)
+    """
+
+    occupied: float = 0.65
+    free: float = 0.5
+    coverage: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("occupied", "free", "coverage"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
+                raise ConfigError(
+                    f"free-space threshold {name} must be a finite number (got {value!r})"
+                )
+        if self.free > self.occupied:
+            raise ConfigError(
+                f"free-space thresholds: free ({self.free}) must not exceed "
+                f"occupied ({self.occupied})"
+            )
+        if not 0.0 < self.coverage <= 1.0:
+            raise ConfigError(
+                f"free-space coverage threshold must be in (0, 1] (got {self.coverage})"
+            )
+
+    @classmethod
+    def for_method(cls, method: str, *, coverage: float = 0.25) -> FreeSpaceThresholds:
+        """The default occupancy thresholds for a fusion method (its value or name)."""
+        key = str(getattr(method, "value", method))
+        if key not in _DEFAULTS:
+            valid = ", ".join(repr(k) for k in _DEFAULTS)
+            raise ConfigError(f"method must be one of {valid} (got {method!r})")
+        occupied, free = _DEFAULTS[key]
+        return cls(occupied=occupied, free=free, coverage=coverage)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class CellClasses:
+    """Boolean masks ``(rows, cols)``, row 0 = lowest y; exactly one holds in each cell."""
+
+    occupied: NDArray[np.bool_]
+    free: NDArray[np.bool_]
+    unknown: NDArray[np.bool_]
+
+
+def classify(
+    occupancy: ArrayLike, coverage: ArrayLike, thresholds: FreeSpaceThresholds | None = None
+) -> CellClasses:
+    """Split cells into occupied, free and unknown.
+
+    Parameters
+    ----------
+    occupancy : array, shape (rows, cols)
+        :meth:`ResponseGrid.occupancy`.
+    coverage : array, shape (rows, cols)
+        :meth:`ResponseGrid.coverage`, in [0, 1].
+    thresholds : FreeSpaceThresholds, optional
+        Default ``FreeSpaceThresholds()`` (the Bayes defaults).
+
+    Returns
+    -------
+    CellClasses
+
+    Examples
+    --------
+    >>> c = classify([[0.9, 0.3, 0.3, 0.55]], [[0.0, 0.5, 0.125, 0.5]])
+    >>> c.occupied.tolist(), c.free.tolist(), c.unknown.tolist()
+    ([[True, False, False, False]], [[False, True, False, False]], [[False, False, True, True]])
+    """
+    th = FreeSpaceThresholds() if thresholds is None else thresholds
+    occ = np.asarray(occupancy, dtype=np.float64)
+    cov = np.asarray(coverage, dtype=np.float64)
+    if occ.ndim != 2 or occ.shape != cov.shape:
+        raise ConfigError(
+            "occupancy and coverage must be 2-D arrays of one shape "
+            f"(got {occ.shape} and {cov.shape})"
+        )
+    occupied = occ > th.occupied
+    free = ~occupied & (occ < th.free) & (cov >= th.coverage)
+    return CellClasses(occupied=occupied, free=free, unknown=~(occupied | free))
