@@ -10,6 +10,7 @@ Any other exception is a bug and shows its traceback.
      +-- ConfigError          a parameter or option is out of range or unknown
      |    +-- ReadingError    a single reading passed to ``update`` is invalid
      +-- LogFormatError       a log or readings file cannot be read (names file, line, field)
+     |    +-- BagFormatError  a ROS bag is corrupt, lacks a topic or holds a type we do not read
      +-- MapFormatError       a map, image or map_server YAML cannot be read or written
      |    +-- StateFormatError  a saved state (.npz) is corrupt, foreign or of another version
      +-- WorldFormatError     a simulator world file is invalid (names file, line, shape)
@@ -20,6 +21,7 @@ Any other exception is a bug and shows its traceback.
 from __future__ import annotations
 
 __all__ = [
+    "BagFormatError",
     "ConfigError",
     "LogFormatError",
     "MapFormatError",
@@ -46,6 +48,10 @@ class ReadingError(ConfigError):
 
 class LogFormatError(RespgridError):
     """A log or readings file is malformed; the message names file, line and field."""
+
+
+class BagFormatError(LogFormatError):
+    """A ROS bag is truncated or corrupt, lacks a topic, or holds a message type not read."""
 
 
 class MapFormatError(RespgridError):
