@@ -58,10 +58,16 @@ def test_spec_dict_round_trip() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"resolution": 0.0, "shape": (2, 2)}, r"resolution must be a finite length > 0 m \(got 0.0\)"),
+        (
+            {"resolution": 0.0, "shape": (2, 2)},
+            r"resolution must be a finite length > 0 m \(got 0.0\)",
+        ),
         ({"resolution": math.nan, "shape": (2, 2)}, "resolution must be"),
         ({"resolution": 0.1, "shape": (0, 2)}, r"shape must be \(rows, cols\) with each >= 1"),
-        ({"resolution": 0.1, "shape": (2, 2), "origin": (math.inf, 0.0)}, "origin must be a finite"),
+        (
+            {"resolution": 0.1, "shape": (2, 2), "origin": (math.inf, 0.0)},
+            "origin must be a finite",
+        ),
     ],
 )
 def test_spec_validation(kwargs: dict[str, object], match: str) -> None:
@@ -107,7 +113,9 @@ def test_direction_bin_contains_angle(theta: float, n: int) -> None:
     assert 0 <= b < n
     width = 2 * math.pi / n
     wrapped = float(wrap_angle(theta))
-    assert b * width - 1e-6 <= wrapped < (b + 1) * width + 1e-6 or (b == 0 and wrapped > 2 * math.pi - 1e-6)
+    assert b * width - 1e-6 <= wrapped < (b + 1) * width + 1e-6 or (
+        b == 0 and wrapped > 2 * math.pi - 1e-6
+    )
 
 
 def test_bin_centres_land_in_their_bins() -> None:

@@ -3,7 +3,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -57,7 +56,12 @@ def test_contract_snippet() -> None:
 def test_layer_names_per_method() -> None:
     names = {m: set(ResponseGrid(SPEC, None, m, 4).layers()) for m in METHODS}
     assert names["bayes"] == {"log_odds"}
-    assert names["dempster-shafer"] == {"w_response", "w_no_response", "m_response", "m_no_response"}
+    assert names["dempster-shafer"] == {
+        "w_response",
+        "w_no_response",
+        "m_response",
+        "m_no_response",
+    }
     assert names["winner-take-all"] == {"ev_response", "ev_no_response"}
     layer = ResponseGrid(SPEC, None, "bayes", 4).layers()["log_odds"]
     assert layer.shape == (4, *SPEC.shape)
@@ -67,7 +71,9 @@ def test_layer_names_per_method() -> None:
 
 def test_memory_per_cell_as_the_paper_states() -> None:
     for n in (1, 8, 16):
-        assert ResponseGrid(SPEC, None, "bayes", n, coverage=False).state_bytes_per_cell == 4 * (n + 1)
+        assert ResponseGrid(SPEC, None, "bayes", n, coverage=False).state_bytes_per_cell == 4 * (
+            n + 1
+        )
         for m in ("dempster-shafer", "winner-take-all"):
             assert ResponseGrid(SPEC, None, m, n).state_bytes_per_cell == 4 * (2 * n + 1)
     grid = ResponseGrid(SPEC, None, "bayes", 16, coverage=True, hits=True)
@@ -120,7 +126,11 @@ def test_update_many_validates_shapes_and_models() -> None:
 
 
 def test_constructor_validation() -> None:
-    with pytest.raises(ConfigError, match="unknown method 'elfes'; valid methods: 'bayes', 'dempster-shafer', 'winner-take-all'"):
+    with pytest.raises(
+        ConfigError,
+        match="unknown method 'elfes'; valid methods: 'bayes', 'dempster-shafer', "
+        "'winner-take-all'",
+    ):
         ResponseGrid(SPEC, None, "elfes", 8)
     with pytest.raises(ConfigError, match=r"directions must be in 1..1024 \(got 0\)"):
         ResponseGrid(SPEC, None, "bayes", 0)
@@ -134,7 +144,9 @@ def test_constructor_validation() -> None:
 
 def test_grid_too_large_for_memory(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(mapper_module, "_available_memory", lambda: 100_000)
-    with pytest.raises(ConfigError, match=r"a 100 x 100 grid \(0.04 m cells\) with bayes, n = 8 needs 0.00 GB"):
+    with pytest.raises(
+        ConfigError, match=r"a 100 x 100 grid \(0.04 m cells\) with bayes, n = 8 needs 0.00 GB"
+    ):
         ResponseGrid(SPEC, None, "bayes", 8)
     huge = GridSpec(resolution=0.001, shape=(200_000, 200_000))
     monkeypatch.setattr(mapper_module, "_available_memory", lambda: 24 * 10**9)
@@ -178,7 +190,12 @@ def test_parallel_kernel_equals_serial_bit_for_bit(method: str) -> None:
     grid.update_many(x, y, theta, r)  # parallel path (>= 256 readings) where threads > 1
     serial = ResponseGrid(SPEC, None, method, 8, hits=True)
     for start in range(0, 3000, 200):  # batches below the parallel threshold: serial
-        serial.update_many(x[start:start + 200], y[start:start + 200], theta[start:start + 200], r[start:start + 200])
+        serial.update_many(
+            x[start : start + 200],
+            y[start : start + 200],
+            theta[start : start + 200],
+            r[start : start + 200],
+        )
     for name, layer in grid.layers().items():
         np.testing.assert_array_equal(layer, serial.layers()[name])
     np.testing.assert_array_equal(grid.hits(), serial.hits())
@@ -196,7 +213,17 @@ def test_parallel_kernel_independent_of_worker_count() -> None:
         cov = np.zeros((1, *SPEC.shape), dtype=np.uint8)
         hits = np.zeros(SPEC.shape, dtype=np.uint32)
         kernels.apply_parallel(
-            kernels.WINNER_TAKE_ALL, params, grid._grid_params, a, b, cov, hits, True, True, workers, 4
+            kernels.WINNER_TAKE_ALL,
+            params,
+            grid._grid_params,
+            a,
+            b,
+            cov,
+            hits,
+            True,
+            True,
+            workers,
+            4,
         )
         results.append((a, b, cov, hits))
     for other in results[1:]:
@@ -215,7 +242,12 @@ def test_save_load_round_trip(tmp_path: Path, method: str) -> None:
     assert (loaded.method, loaded.directions, loaded.spec, loaded.sonar) == (
         grid.method, grid.directions, grid.spec, grid.sonar,
     )  # fmt: skip
-    assert (loaded.used, loaded.skipped, loaded.clipped, loaded.time) == (200, 0, grid.clipped, 199.0)
+    assert (loaded.used, loaded.skipped, loaded.clipped, loaded.time) == (
+        200,
+        0,
+        grid.clipped,
+        199.0,
+    )
     for name, layer in grid.layers().items():
         np.testing.assert_array_equal(layer, loaded.layers()[name])
     np.testing.assert_array_equal(loaded.occupancy(), grid.occupancy())

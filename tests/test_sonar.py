@@ -38,7 +38,10 @@ def test_dict_round_trip() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"beam_width": 0.0}, r"beam_width must be in \(0, pi\) rad, i.e. \(0, 180\) degrees \(got 0.0\)"),
+        (
+            {"beam_width": 0.0},
+            r"beam_width must be in \(0, pi\) rad, i.e. \(0, 180\) degrees \(got 0.0\)",
+        ),
         ({"beam_width": 7.0}, r"\(got 7.0\)"),
         ({"beam_width": math.pi}, "beam_width must be in"),
         ({"max_range": math.inf}, "max_range must be a finite length"),

@@ -1,5 +1,6 @@
 """respgrid: response-grid sonar mapping for mobile robots in specular environments."""
 
+from respgrid._version import __version__
 from respgrid.errors import (
     ConfigError,
     LogFormatError,
@@ -11,12 +12,10 @@ from respgrid.errors import (
     StateFormatError,
     WorldFormatError,
 )
-from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.fusion import Method
+from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.sonar import SonarModel
-
-__version__ = "0.1.0"
 
 __all__ = [
     "ConfigError",

@@ -56,8 +56,8 @@ def _disc_cols(
     if dy2 > rho2 or (dy2 == rho2 and not inclusive):
         return 1, 0
     hx = math.sqrt(rho2 - dy2)
-    a = int(math.ceil((sx - hx - ox) / res - 0.5))
-    b = int(math.floor((sx + hx - ox) / res - 0.5))
+    a = math.ceil((sx - hx - ox) / res - 0.5)
+    b = math.floor((sx + hx - ox) / res - 0.5)
     # Fix the ends against the exact predicate (the square root may round either way).
     for _ in range(4):
         dx = ox + (a + 0.5) * res - sx
@@ -117,8 +117,8 @@ def cone_row_range(
     sy: float, ymin: float, ymax: float, oy: float, res: float, rows: int
 ) -> tuple[int, int]:
     """Grid rows (clipped, inclusive) whose centres lie within ``[ymin, ymax]``."""
-    r0 = max(int(math.ceil((ymin - oy) / res - 0.5)) - 1, 0)
-    r1 = min(int(math.floor((ymax - oy) / res - 0.5)) + 1, rows - 1)
+    r0 = max(math.ceil((ymin - oy) / res - 0.5) - 1, 0)
+    r1 = min(math.floor((ymax - oy) / res - 0.5) + 1, rows - 1)
     return r0, r1
 
 
@@ -182,9 +182,9 @@ def row_spans(
     elif ca * dy > 0.0:
         return k
     if dx_lo > -math.inf:
-        lo = max(lo, int(math.ceil((sx + dx_lo - ox) / res - 0.5)) - 1)
+        lo = max(lo, math.ceil((sx + dx_lo - ox) / res - 0.5) - 1)
     if dx_hi < math.inf:
-        hi = min(hi, int(math.floor((sx + dx_hi - ox) / res - 0.5)) + 1)
+        hi = min(hi, math.floor((sx + dx_hi - ox) / res - 0.5) + 1)
     lo = max(lo, 0)
     hi = min(hi, cols - 1)
     while lo <= hi and not _in_wedge(ox + (lo + 0.5) * res - sx, dy, ca, sa, cb, sb):

@@ -235,7 +235,11 @@ class GridSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready description (inverse of :meth:`from_dict`)."""
-        return {"resolution": self.resolution, "shape": list(self.shape), "origin": list(self.origin)}
+        return {
+            "resolution": self.resolution,
+            "shape": list(self.shape),
+            "origin": list(self.origin),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GridSpec:

@@ -28,15 +28,16 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from respgrid import state as state_file
+from respgrid._version import __version__
 from respgrid.cone import clipped_flags
 from respgrid.errors import ConfigError, ReadingError, StateFormatError
 from respgrid.fusion import FusionRule, Method, bayes, dempster_shafer, get_rule, kernels
 from respgrid.fusion import winner_take_all as wta
 from respgrid.grid import GridSpec, direction_bin
 from respgrid.sonar import NoEchoPolicy, SonarModel
+from respgrid.state import read_state, write_state
 
-__all__ = ["ResponseGrid", "UpdateSummary"]
+__all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
 _STRIPE_ROWS = 4
@@ -47,7 +48,8 @@ class UpdateSummary(NamedTuple):
     """What :meth:`ResponseGrid.update_many` did with a batch of readings."""
 
     used: int  # readings applied to the grid
-    skipped: int  # invalid readings (NaN, negative or below min_range; non-finite pose) and ignored no-echo readings
+    # invalid readings (NaN, negative or below min_range; non-finite pose), ignored no-echo ones
+    skipped: int
     clipped: int  # applied readings whose cone reaches beyond the grid (partly or wholly off it)
 
 
@@ -130,12 +132,15 @@ class ResponseGrid:
         available = _available_memory()
         if available is not None and needed > available:
             raise ConfigError(
-                f"a {rows} x {cols} grid ({spec.resolution} m cells) with {self._rule.method.value}, "
+                f"a {rows} x {cols} grid ({spec.resolution} m cells) with "
+                f"{self._rule.method.value}, "
                 f"n = {self._n} needs {needed / 1e9:.2f} GB, more than the "
                 f"{available / 1e9:.2f} GB of memory available; use coarser cells or smaller bounds"
             )
         layers = self._rule.stored
-        initial = np.float32(bayes.prior_log_odds(self._n)) if self._rule.method == Method.BAYES else 0
+        initial = (
+            np.float32(bayes.prior_log_odds(self._n)) if self._rule.method == Method.BAYES else 0
+        )
         self._a = np.full((self._n, rows, cols), initial, dtype=np.float32)
         self._b = (
             np.zeros((self._n, rows, cols), dtype=np.float32)
@@ -144,7 +149,9 @@ class ResponseGrid:
         )
         self._occupancy = np.empty((rows, cols), dtype=np.float32)
         self._dirty = True
-        self._coverage = np.zeros(((self._n + 7) // 8, rows, cols) if coverage else (1, 1, 1), np.uint8)
+        self._coverage = np.zeros(
+            ((self._n + 7) // 8, rows, cols) if coverage else (1, 1, 1), np.uint8
+        )
         self._has_coverage = bool(coverage)
         self._hits = np.zeros((rows, cols) if hits else (1, 1), dtype=np.uint32)
         self._has_hits = bool(hits)
@@ -161,7 +168,9 @@ class ResponseGrid:
 
     @staticmethod
     def _bytes_needed(spec: GridSpec, rule: FusionRule, n: int, coverage: bool, hits: bool) -> int:
-        per_cell = 4 * rule.values_per_cell(n) + (((n + 7) // 8) if coverage else 0) + (4 if hits else 0)
+        per_cell = (
+            4 * rule.values_per_cell(n) + (((n + 7) // 8) if coverage else 0) + (4 if hits else 0)
+        )
         return spec.size * per_cell
 
     @property
@@ -212,7 +221,7 @@ class ResponseGrid:
         )
 
     def direction_bin(self, theta: float) -> int:
-        """The direction bin of a beam direction (rad, map frame); see :func:`respgrid.direction_bin`."""
+        """The direction bin of a beam direction; see :func:`~respgrid.grid.direction_bin`."""
         return direction_bin(float(theta), self._n)
 
     # -- updates -------------------------------------------------------------------------
@@ -388,13 +397,19 @@ class ResponseGrid:
         groups: dict[SonarModel, list[int]] = {}
         for i, model in enumerate(models):
             if not isinstance(model, SonarModel):
-                raise ConfigError(f"update_many: sonar[{i}] is not a SonarModel ({type(model).__name__})")
+                raise ConfigError(
+                    f"update_many: sonar[{i}] is not a SonarModel ({type(model).__name__})"
+                )
             groups.setdefault(model, []).append(i)
         return [(m, np.asarray(ix, dtype=np.intp)) for m, ix in groups.items()]
 
     def _apply(self, params: NDArray[np.float64]) -> None:
         workers = numba.get_num_threads()
-        if workers > 1 and params.shape[0] >= _PARALLEL_MIN_READINGS and self._spec.rows > _STRIPE_ROWS:
+        if (
+            workers > 1
+            and params.shape[0] >= _PARALLEL_MIN_READINGS
+            and self._spec.rows > _STRIPE_ROWS
+        ):
             kernels.apply_parallel(
                 self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
                 self._hits, self._has_coverage, self._has_hits, workers, _STRIPE_ROWS,
@@ -424,7 +439,7 @@ class ResponseGrid:
         return self._occupancy.astype(np.float64)
 
     def responses(self) -> NDArray[np.float64]:
-        """Per-direction responses ``(directions, rows, cols)``: ``p(R)``, ``m(R)`` or ``Bel(R)``."""
+        """Per-direction responses ``(directions, rows, cols)``: p(R), m(R) or Bel(R)."""
         if self._rule.method == Method.BAYES:
             return bayes.responses(self._a)
         if self._rule.method == Method.DEMPSTER_SHAFER:
@@ -454,14 +469,18 @@ class ResponseGrid:
         if not self._has_coverage:
             raise ConfigError("this grid was built with coverage=False; coverage() needs the layer")
         bits = np.unpackbits(self._coverage[..., None], axis=-1).sum(axis=(0, 3), dtype=np.int64)
-        return bits.astype(np.float64) / self._n
+        return np.asarray(bits, dtype=np.float64) / self._n
 
     def coverage_bits(self) -> NDArray[np.bool_]:
         """Which bins of each cell were measured, ``(directions, rows, cols)`` bool."""
         if not self._has_coverage:
-            raise ConfigError("this grid was built with coverage=False; coverage_bits() needs the layer")
+            raise ConfigError(
+                "this grid was built with coverage=False; coverage_bits() needs the layer"
+            )
         bins = np.arange(self._n)
-        return ((self._coverage[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1).astype(bool)
+        return np.asarray(
+            (self._coverage[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1
+        ).astype(bool)
 
     def hits(self) -> NDArray[np.uint32]:
         """Number of readings whose cone touched each cell (front or arc), ``(rows, cols)``."""
@@ -473,8 +492,6 @@ class ResponseGrid:
 
     def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
         """Write the full state and its metadata to a versioned, checksummed ``.npz``."""
-        from respgrid import __version__
-
         meta = {
             "respgrid_version": __version__,
             "method": self._rule.method.value,
@@ -494,12 +511,12 @@ class ResponseGrid:
             arrays["coverage_bits"] = self._coverage
         if self._has_hits:
             arrays["hits"] = self._hits
-        return state_file.write_state(path, meta, arrays, overwrite=overwrite)
+        return write_state(path, meta, arrays, overwrite=overwrite)
 
     @classmethod
     def load(cls, path: str | Path) -> ResponseGrid:
         """Read a state written by :meth:`save`."""
-        meta, arrays = state_file.read_state(path)
+        meta, arrays = read_state(path)
         source = str(path)
         try:
             spec = GridSpec.from_dict(meta["grid"])
@@ -513,7 +530,7 @@ class ResponseGrid:
             raise StateFormatError(f"{source}: incomplete or invalid metadata: {exc}") from None
         except ConfigError as exc:
             raise StateFormatError(f"{source}: invalid metadata: {exc}") from None
-        expected = {name: grid._a.shape for name in grid._rule.stored}
+        expected: dict[str, tuple[int, ...]] = {name: grid._a.shape for name in grid._rule.stored}
         expected["occupancy"] = spec.shape
         if grid._has_coverage:
             expected["coverage_bits"] = grid._coverage.shape
@@ -522,7 +539,9 @@ class ResponseGrid:
         for name, shape in expected.items():
             if name not in arrays or arrays[name].shape != shape:
                 got = arrays[name].shape if name in arrays else "missing"
-                raise StateFormatError(f"{source}: array {name!r} should have shape {shape}, got {got}")
+                raise StateFormatError(
+                    f"{source}: array {name!r} should have shape {shape}, got {got}"
+                )
         grid._a[...] = arrays[grid._rule.stored[0]]
         if len(grid._rule.stored) == 2:
             grid._b[...] = arrays[grid._rule.stored[1]]
@@ -531,6 +550,38 @@ class ResponseGrid:
         if grid._has_hits:
             grid._hits[...] = arrays["hits"]
         grid._dirty = True
-        grid.used, grid.skipped, grid.clipped = (int(counts[k]) for k in ("used", "skipped", "clipped"))
+        grid.used, grid.skipped, grid.clipped = (
+            int(counts[k]) for k in ("used", "skipped", "clipped")
+        )
         grid.time = None if meta.get("time") is None else float(meta["time"])
         return grid
+
+
+def readings_bounds(
+    x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike, *, max_range: float,
+    margin: float = 0.5,
+) -> tuple[float, float, float, float]:  # fmt: skip
+    """``(xmin, ymin, xmax, ymax)`` holding every sensor position and echo point, plus ``margin``.
+
+    Echo points are ``(x + r cos theta, y + r sin theta)`` for the finite ranges below
+    ``max_range``; no-echo and invalid readings contribute only their sensor position.
+
+    Examples
+    --------
+    >>> readings_bounds([0.0], [0.0], [0.0], [2.0], max_range=10.0, margin=0.5)
+    (-0.5, -0.5, 2.5, 0.5)
+    """
+    xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    th = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+    rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+    pose_ok = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(th)
+    if not pose_ok.any():
+        raise ConfigError("cannot derive bounds: no reading has a finite pose")
+    echo = pose_ok & np.isfinite(rs) & (rs >= 0) & (rs < max_range)
+    px = np.concatenate([xs[pose_ok], xs[echo] + rs[echo] * np.cos(th[echo])])
+    py = np.concatenate([ys[pose_ok], ys[echo] + rs[echo] * np.sin(th[echo])])
+    return (
+        float(px.min() - margin), float(py.min() - margin),
+        float(px.max() + margin), float(py.max() + margin),
+    )  # fmt: skip

@@ -118,7 +118,8 @@ class SonarModel:
             object.__setattr__(self, "alpha", _parse_enum(AlphaRule, self.alpha, "alpha").value)
         elif isinstance(self.alpha, bool) or not isinstance(self.alpha, int | float):
             raise ConfigError(
-                f"alpha must be a length in metres or 'per-metre' or 'per-cell' (got {self.alpha!r})"
+                "alpha must be a length in metres or 'per-metre' or 'per-cell' "
+                f"(got {self.alpha!r})"
             )
         elif not (math.isfinite(self.alpha) and self.alpha > 0.0):
             raise ConfigError(f"alpha must be a finite length > 0 m (got {self.alpha})")
@@ -130,7 +131,9 @@ class SonarModel:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value < 1.0):
                 raise ConfigError(f"{name} must be in (0, 1) (got {value})")
-        object.__setattr__(self, "no_echo", _parse_enum(NoEchoPolicy, self.no_echo, "no_echo").value)
+        object.__setattr__(
+            self, "no_echo", _parse_enum(NoEchoPolicy, self.no_echo, "no_echo").value
+        )
 
     @classmethod
     def polaroid_6500(cls) -> SonarModel:
@@ -150,7 +153,7 @@ class SonarModel:
         return 0.5 * resolution if self.tol is None else float(self.tol)
 
     def p_echo(self, r: float, resolution: float) -> float:
-        """``min(alpha / r, echo_cap)``: eq. 10's ``p(r | R)`` and eq. 20's ``m(R | r)`` on the arc."""
+        """``min(alpha / r, echo_cap)``: eq. 10's p(r | R) and eq. 20's m(R | r) on the arc."""
         return min(self.alpha_for(resolution) / r, self.echo_cap)
 
     def to_dict(self) -> dict[str, Any]:

@@ -48,7 +48,11 @@ def array_checksum(arrays: dict[str, NDArray[Any]]) -> str:
 
 
 def write_state(
-    path: str | Path, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], *, overwrite: bool = False
+    path: str | Path,
+    meta: dict[str, Any],
+    arrays: dict[str, NDArray[Any]],
+    *,
+    overwrite: bool = False,
 ) -> Path:
     """Write ``meta`` and ``arrays`` atomically as a state file; refuse to overwrite unless told."""
     if _META in arrays:
@@ -75,7 +79,9 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, source: str) -
             else:
                 raise ValueError(f"unsupported .npy version {version}")
         except (ValueError, OSError, EOFError, SyntaxError) as exc:
-            raise StateFormatError(f"{source}: member {name!r} is not a valid array: {exc}") from None
+            raise StateFormatError(
+                f"{source}: member {name!r} is not a valid array: {exc}"
+            ) from None
         if dtype.kind not in _ALLOWED_KINDS or dtype.hasobject:
             raise StateFormatError(f"{source}: member {name!r} has unsupported dtype {dtype}")
         count = int(np.prod(shape, dtype=np.int64)) if shape else 1
@@ -106,7 +112,9 @@ def read_state(path: str | Path) -> tuple[dict[str, Any], dict[str, NDArray[Any]
         archive = zipfile.ZipFile(io.BytesIO(blob))
         infos = archive.infolist()
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise StateFormatError(f"{source}: not a respgrid state file (not an .npz archive: {exc})") from None
+        raise StateFormatError(
+            f"{source}: not a respgrid state file (not an .npz archive: {exc})"
+        ) from None
     arrays: dict[str, NDArray[Any]] = {}
     meta_array: NDArray[Any] | None = None
     try:
@@ -128,7 +136,8 @@ def read_state(path: str | Path) -> tuple[dict[str, Any], dict[str, NDArray[Any]
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise StateFormatError(f"{source}: unreadable metadata: {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-        raise StateFormatError(f"{source}: not a respgrid state file (format {meta.get('format') if isinstance(meta, dict) else None!r})")
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise StateFormatError(f"{source}: not a respgrid state file (format {found!r})")
     version = meta.get("version")
     if version != FORMAT_VERSION:
         raise StateFormatError(

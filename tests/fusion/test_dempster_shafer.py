@@ -41,9 +41,7 @@ def _closed_form(evidence: list[tuple[str, float]]) -> tuple[float, float, float
 
 
 @given(
-    st.lists(
-        st.tuples(st.sampled_from(["R", "N"]), st.floats(0.01, 0.95)), min_size=0, max_size=8
-    )
+    st.lists(st.tuples(st.sampled_from(["R", "N"]), st.floats(0.01, 0.95)), min_size=0, max_size=8)
 )
 def test_summed_weights_equal_sequential_dempster_rule(evidence: list[tuple[str, float]]) -> None:
     exact = _sequential(evidence)
@@ -73,7 +71,11 @@ def test_float32_sequential_masses_would_lock() -> None:
     def step(m: np.ndarray, e: np.ndarray) -> np.ndarray:
         kappa = m[0] * e[1] + m[1] * e[0]
         return np.array(
-            [m[0] * e[0] + m[0] * e[2] + m[2] * e[0], m[1] * e[1] + m[1] * e[2] + m[2] * e[1], m[2] * e[2]],
+            [
+                m[0] * e[0] + m[0] * e[2] + m[2] * e[0],
+                m[1] * e[1] + m[1] * e[2] + m[2] * e[1],
+                m[2] * e[2],
+            ],
             dtype=np.float32,
         ) / np.float32(1 - kappa)
 

@@ -32,7 +32,9 @@ def _build(method: str, n: int, readings: list[tuple[float, float, float, float]
 
 
 @given(readings_strategy, st.sampled_from([1, 4, 8]))
-def test_probabilities_and_masses_in_range(readings: list[tuple[float, float, float, float]], n: int) -> None:
+def test_probabilities_and_masses_in_range(
+    readings: list[tuple[float, float, float, float]], n: int
+) -> None:
     b = _build("bayes", n, readings)
     for values in (b.occupancy(), b.responses()):
         assert np.all((values >= 0) & (values <= 1))

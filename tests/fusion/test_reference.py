@@ -27,7 +27,9 @@ def _scene(rng: np.random.Generator, count: int) -> tuple[np.ndarray, ...]:
     return x, y, theta, r
 
 
-def _both(method: str, n: int, sonar: SonarModel, readings: tuple[np.ndarray, ...]) -> tuple[ResponseGrid, ReferenceGrid]:
+def _both(
+    method: str, n: int, sonar: SonarModel, readings: tuple[np.ndarray, ...]
+) -> tuple[ResponseGrid, ReferenceGrid]:
     fast = ResponseGrid(SPEC, sonar, method=method, directions=n)
     slow = ReferenceGrid(SPEC, sonar, method, n)
     fast.update_many(*readings)
@@ -54,7 +56,7 @@ def test_fast_equals_reference_on_random_scenes(method: str, n: int) -> None:
     fast, slow = _both(method, n, sonar, readings)
     _check(method, fast, slow)
     touched = np.zeros((n, *SPEC.shape), dtype=bool)
-    for key in slow.cells:
+    for key in slow.touched:
         touched[key] = True
     assert np.array_equal(fast.coverage_bits(), touched), "the cones differ"
 
@@ -71,7 +73,11 @@ def test_fast_equals_reference_with_other_settings(method: str) -> None:
     _check(method, fast, slow)
 
 
-@given(seed=st.integers(0, 2**32 - 1), n=st.sampled_from([1, 2, 8, 16]), method=st.sampled_from(METHODS))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.sampled_from([1, 2, 8, 16]),
+    method=st.sampled_from(METHODS),
+)
 def test_fast_equals_reference_property(seed: int, n: int, method: str) -> None:
     rng = np.random.default_rng(seed)
     readings = _scene(rng, 6)

@@ -19,7 +19,8 @@ def _write(tmp_path: Path, text: str) -> Path:
 def test_reads_columns_by_name_and_ignores_extras(tmp_path: Path) -> None:
     path = _write(
         tmp_path,
-        "# a comment\nrange,theta,extra,x,y,t,sensor\n2.5,0.1,zz,1.0,2.0,0.5,front\n,0.2,zz,1.1,2.1,0.6,rear\ninf,0,zz,0,0,0.7,rear\n",
+        "# a comment\nrange,theta,extra,x,y,t,sensor\n2.5,0.1,zz,1.0,2.0,0.5,front\n"
+        ",0.2,zz,1.1,2.1,0.6,rear\ninf,0,zz,0,0,0.7,rear\n",
     )
     readings = read_readings_csv(path)
     assert len(readings) == 3
@@ -49,11 +50,17 @@ def test_nan_and_negative_ranges_are_kept_for_the_mapper_to_skip(tmp_path: Path)
         ("x,y,theta,range\n", "run.csv: no readings after the header"),
         ("x,y,theta,range\n1,2,3\n", r"run.csv:2: expected 4 columns \(x,y,theta,range\), got 3"),
         ("x,y,theta,range\n1,abc,3,4\n", r"run.csv:2: column 'y': expected a number, got 'abc'"),
-        ("x,y,theta,range\n1,2,3,4\nnan,2,3,4\n", r"run.csv:3: column 'x': pose must be finite, got nan"),
+        (
+            "x,y,theta,range\n1,2,3,4\nnan,2,3,4\n",
+            r"run.csv:3: column 'x': pose must be finite, got nan",
+        ),
         ("x,y,theta,range\n1,2,inf,4\n", r"run.csv:2: column 'theta': pose must be finite"),
         ("t,x,y,theta,range\ninf,1,2,3,4\n", r"run.csv:2: column 't': time must be finite"),
         ("t,x,y,theta,range\n0,1,2,3,4\n,1,2,3,4\n", r"column 't' is empty on 1 of 2 lines"),
-        ("x,y,theta,range\n1,2,3,four\n", r"run.csv:2: column 'range': expected a number, got 'four'"),
+        (
+            "x,y,theta,range\n1,2,3,four\n",
+            r"run.csv:2: column 'range': expected a number, got 'four'",
+        ),
     ],
 )
 def test_malformed_files(tmp_path: Path, text: str, match: str) -> None:

@@ -30,7 +30,7 @@ def logit(p: float | NDArray[np.float64]) -> NDArray[np.float64]:
 
 def prior_probability(directions: int) -> float:
     """Eq. 9: ``1 - 0.5 ** (1 / n)``."""
-    return 1.0 - 0.5 ** (1.0 / directions)
+    return float(1.0 - 0.5 ** (1.0 / directions))
 
 
 def prior_log_odds(directions: int) -> float:
@@ -62,4 +62,4 @@ def occupancy(log_odds: NDArray[np.float32]) -> NDArray[np.float64]:
     p = -np.expm1(q)
     untouched = np.all(log_odds == np.float32(prior_log_odds(n)), axis=0)
     p[untouched] = 0.5
-    return p
+    return np.asarray(p, dtype=np.float64)

@@ -58,12 +58,18 @@ def masses(
     return m_r, m_n, m_theta
 
 
-def conflict(w_response: NDArray[np.float32], w_no_response: NDArray[np.float32]) -> NDArray[np.float64]:
+def conflict(
+    w_response: NDArray[np.float32], w_no_response: NDArray[np.float32]
+) -> NDArray[np.float64]:
     """``kappa`` of combining the two aggregates: ``(1 - u)(1 - v)``, eq. 19."""
-    return (-np.expm1(-w_response.astype(np.float64))) * (-np.expm1(-w_no_response.astype(np.float64)))
+    return (-np.expm1(-w_response.astype(np.float64))) * (
+        -np.expm1(-w_no_response.astype(np.float64))
+    )
 
 
-def occupancy(w_response: NDArray[np.float32], w_no_response: NDArray[np.float32]) -> NDArray[np.float64]:
+def occupancy(
+    w_response: NDArray[np.float32], w_no_response: NDArray[np.float32]
+) -> NDArray[np.float64]:
     """Eq. 13, ``Sup(O) = 1 - prod_phi (1 - m(R_phi))``, shape ``(rows, cols)``."""
     m_r, _, _ = masses(w_response, w_no_response)
-    return 1.0 - np.prod(1.0 - m_r, axis=0)
+    return np.asarray(1.0 - np.prod(1.0 - m_r, axis=0), dtype=np.float64)

@@ -37,12 +37,18 @@ class ReferenceGrid:
         self.method = method
         self.n = directions
         rows, cols = spec.shape
-        self.cells: dict[tuple[int, int, int], object] = {}
+        # Per (bin, row, col): p(R) for Bayes, exact masses (R, not R, either) for
+        # Dempster-Shafer, (Ev(R), Ev(not R)) for winner-take-all.
+        self.bayes: dict[tuple[int, int, int], float] = {}
+        self.ds: dict[tuple[int, int, int], tuple[Fraction, Fraction, Fraction]] = {}
+        self.wta: dict[tuple[int, int, int], tuple[float, float]] = {}
         self.rows = rows
         self.cols = cols
         self.prior = 1.0 - 0.5 ** (1.0 / directions)  # eq. 9
 
-    def classify(self, x: float, y: float, theta: float, r: float, row: int, col: int) -> str | None:
+    def classify(
+        self, x: float, y: float, theta: float, r: float, row: int, col: int
+    ) -> str | None:
         """The cone class of one cell for one reading: ``"front"``, ``"arc"`` or ``None``."""
         sonar = self.sonar
         res = self.spec.resolution
@@ -71,7 +77,11 @@ class ReferenceGrid:
         if r >= sonar.max_range and sonar.no_echo == NoEchoPolicy.IGNORE.value:
             return
         b = direction_bin(theta, self.n)
-        p_echo = 0.0 if r >= sonar.max_range else min(sonar.alpha_for(self.spec.resolution) / r, sonar.echo_cap)
+        p_echo = (
+            0.0
+            if r >= sonar.max_range
+            else min(sonar.alpha_for(self.spec.resolution) / r, sonar.echo_cap)
+        )
         for row in range(self.rows):
             for col in range(self.cols):
                 kind = self.classify(x, y, theta, r, row, col)
@@ -84,30 +94,29 @@ class ReferenceGrid:
     def _update_cell(self, key: tuple[int, int, int], kind: str, p_echo: float, s: float) -> None:
         sonar = self.sonar
         if self.method == "bayes":
-            prior = float(self.cells.get(key, self.prior))  # type: ignore[arg-type]
+            prior = self.bayes.get(key, self.prior)
             v = sonar.p_front if kind == FRONT else p_echo  # eq. 10
-            self.cells[key] = v * prior / (v * prior + (1.0 - v) * (1.0 - prior))  # eq. 27
+            self.bayes[key] = v * prior / (v * prior + (1.0 - v) * (1.0 - prior))  # eq. 27
         elif self.method == "dempster-shafer":
-            old = self.cells.get(key, (Fraction(0), Fraction(0), Fraction(1)))
-            m_r, m_n, m_t = old  # type: ignore[misc]
+            m_r, m_n, m_t = self.ds.get(key, (Fraction(0), Fraction(0), Fraction(1)))
             if kind == FRONT:  # eq. 20
                 e_r, e_n, e_t = Fraction(0), Fraction(sonar.m_front), 1 - Fraction(sonar.m_front)
             else:
                 e_r, e_n, e_t = Fraction(p_echo), Fraction(0), 1 - Fraction(p_echo)
             kappa = e_r * m_n + e_n * m_r  # eq. 19
             norm = 1 - kappa  # eq. 18 (the printed eq. 29 divides by kappa)
-            self.cells[key] = (
+            self.ds[key] = (
                 (e_r * m_r + e_t * m_r + e_r * m_t) / norm,
                 (e_n * m_n + e_t * m_n + e_n * m_t) / norm,
                 (e_t * m_t) / norm,
             )
         else:
-            ev_r, ev_n = self.cells.get(key, (0.0, 0.0))  # type: ignore[misc]
+            ev_r, ev_n = self.wta.get(key, (0.0, 0.0))
             if kind == ARC:  # eq. 24, 31
                 ev_r = max(ev_r, 1.0 / s)
             else:  # eq. 25 ("otherwise" read as "in front"), 31
                 ev_n = max(ev_n, 1.0 / s)
-            self.cells[key] = (ev_r, ev_n)
+            self.wta[key] = (ev_r, ev_n)
 
     def responses(self) -> NDArray[np.float64]:
         """``p(R)``, ``m(R)`` or ``Bel(R)`` (eq. 22), shape ``(n, rows, cols)``."""
@@ -115,25 +124,28 @@ class ReferenceGrid:
             out = np.full((self.n, self.rows, self.cols), self.prior)
         else:
             out = np.zeros((self.n, self.rows, self.cols))
-        for (b, row, col), value in self.cells.items():
-            if self.method == "bayes":
-                out[b, row, col] = float(value)  # type: ignore[arg-type]
-            elif self.method == "dempster-shafer":
-                out[b, row, col] = float(value[0])  # type: ignore[index]
-            else:
-                ev_r, ev_n = value  # type: ignore[misc]
-                out[b, row, col] = ev_r if ev_r > ev_n else 0.0  # eq. 22
+        for key, p in self.bayes.items():
+            out[key] = p
+        for key, masses in self.ds.items():
+            out[key] = float(masses[0])
+        for key, (ev_r, ev_n) in self.wta.items():
+            out[key] = ev_r if ev_r > ev_n else 0.0  # eq. 22
         return out
+
+    @property
+    def touched(self) -> set[tuple[int, int, int]]:
+        """The ``(bin, row, col)`` that some reading updated."""
+        return set(self.bayes) | set(self.ds) | set(self.wta)
 
     def masses(self) -> dict[tuple[int, int, int], tuple[Fraction, Fraction, Fraction]]:
         """Dempster-Shafer masses per touched ``(bin, row, col)`` (exact fractions)."""
-        return dict(self.cells)  # type: ignore[arg-type]
+        return dict(self.ds)
 
     def occupancy(self) -> NDArray[np.float64]:
         """Eq. 7 (Bayes), 13 (Dempster-Shafer) or 21 (winner-take-all), ``(rows, cols)``."""
         resp = self.responses()
         if self.method == "winner-take-all":
-            return resp.max(axis=0)
+            return np.asarray(resp.max(axis=0), dtype=np.float64)
         out = np.empty((self.rows, self.cols))
         for row in range(self.rows):
             for col in range(self.cols):
@@ -141,4 +153,4 @@ class ReferenceGrid:
                 for b in range(self.n):
                     prod *= 1.0 - resp[b, row, col]
                 out[row, col] = 1.0 - prod
-        return out
+        return np.asarray(out, dtype=np.float64)

@@ -15,12 +15,16 @@ from numpy.typing import NDArray
 __all__ = ["belief", "occupancy"]
 
 
-def belief(ev_response: NDArray[np.float32], ev_no_response: NDArray[np.float32]) -> NDArray[np.float64]:
+def belief(
+    ev_response: NDArray[np.float32], ev_no_response: NDArray[np.float32]
+) -> NDArray[np.float64]:
     """Eq. 22: ``Bel(R) = Ev(R)`` where ``Ev(R) > Ev(not R)``, else 0; shape ``(n, rows, cols)``."""
     er = ev_response.astype(np.float64)
     return np.where(ev_response > ev_no_response, er, 0.0)
 
 
-def occupancy(ev_response: NDArray[np.float32], ev_no_response: NDArray[np.float32]) -> NDArray[np.float64]:
+def occupancy(
+    ev_response: NDArray[np.float32], ev_no_response: NDArray[np.float32]
+) -> NDArray[np.float64]:
     """Eq. 21: ``Bel(O) = max_phi Bel(R_phi)`` in 1/m, shape ``(rows, cols)``."""
-    return belief(ev_response, ev_no_response).max(axis=0)
+    return np.asarray(belief(ev_response, ev_no_response).max(axis=0), dtype=np.float64)

@@ -76,7 +76,9 @@ def _parse_float(text: str, where: str, column: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise LogFormatError(f"{where}: column {column!r}: expected a number, got {text!r}") from None
+        raise LogFormatError(
+            f"{where}: column {column!r}: expected a number, got {text!r}"
+        ) from None
 
 
 def read_readings_csv(path: str | Path) -> Readings:
@@ -121,11 +123,15 @@ def read_readings_csv(path: str | Path) -> Readings:
             continue
         where = f"{source}:{line}"
         if len(row) != width:
-            raise LogFormatError(f"{where}: expected {width} columns ({','.join(header)}), got {len(row)}")
+            raise LogFormatError(
+                f"{where}: expected {width} columns ({','.join(header)}), got {len(row)}"
+            )
         for column in ("x", "y", "theta"):
             value = _parse_float(row[index[column]].strip(), where, column)
             if not math.isfinite(value):
-                raise LogFormatError(f"{where}: column {column!r}: pose must be finite, got {value}")
+                raise LogFormatError(
+                    f"{where}: column {column!r}: pose must be finite, got {value}"
+                )
             values[column].append(value)
         cell = row[index["range"]].strip()
         values["range"].append(math.inf if cell == "" else _parse_float(cell, where, "range"))
@@ -146,7 +152,9 @@ def read_readings_csv(path: str | Path) -> Readings:
     if n == 0:
         raise LogFormatError(f"{source}: no readings after the header")
     if has_t and 0 < t_empty < n:
-        raise LogFormatError(f"{source}: column 't' is empty on {t_empty} of {n} lines; fill all or none")
+        raise LogFormatError(
+            f"{source}: column 't' is empty on {t_empty} of {n} lines; fill all or none"
+        )
     t_array = np.array(values["t"]) if has_t and t_empty == 0 else None
     return Readings(
         x=np.array(values["x"]),

@@ -1,0 +1,257 @@
+"""The ``respgrid`` command line: one small function per subcommand, no algorithm code.
+
+Errors a user can act on (:class:`respgrid.errors.RespgridError`) print ``error: ...`` and
+exit with status 1; anything else is a bug and shows its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from respgrid._version import __version__
+from respgrid.atomic import check_writable
+from respgrid.errors import ConfigError, RespgridError
+from respgrid.fusion import Method
+from respgrid.grid import GridSpec
+from respgrid.io.readings import Readings, read_readings_csv
+from respgrid.mapper import ResponseGrid, readings_bounds
+from respgrid.progress import Progress
+from respgrid.sonar import SonarModel
+
+__all__ = ["main"]
+
+_CHUNK = 50_000
+
+
+def _alpha(text: str) -> float | str:
+    if text in ("per-metre", "per-cell"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a length in metres, 'per-metre' or 'per-cell' (got {text!r})"
+        ) from None
+
+
+def _bounds(text: str) -> tuple[float, float, float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected XMIN,YMIN,XMAX,YMAX in metres (got {text!r})")
+    return values[0], values[1], values[2], values[3]
+
+
+def _add_map_options(parser: argparse.ArgumentParser) -> None:
+    """Method, grid and sonar-model options shared by every command that builds a map."""
+    methods = ", ".join(m.value for m in Method)
+    parser.add_argument(
+        "--method", default="bayes", help=f"fusion method: {methods} (default bayes)"
+    )
+    parser.add_argument(
+        "--directions", "-n", type=int, default=8, help="direction bins per cell (default 8)"
+    )
+    parser.add_argument(
+        "--resolution", type=float, default=0.04, help="cell size in metres (default 0.04)"
+    )
+    parser.add_argument(
+        "--bounds", type=_bounds, help="XMIN,YMIN,XMAX,YMAX in metres (default: from the data)"
+    )
+    parser.add_argument(
+        "--margin", type=float, default=0.5, help="margin around the data in metres (default 0.5)"
+    )
+    parser.add_argument(
+        "--beam-width-deg", type=float, default=20.0, help="full beam width in degrees (default 20)"
+    )
+    parser.add_argument(
+        "--max-range",
+        type=float,
+        default=10.0,
+        help="metres; ranges at or above mean no echo (default 10)",
+    )
+    parser.add_argument(
+        "--min-range",
+        type=float,
+        default=0.1,
+        help="metres; nearer cells are not updated (default 0.1)",
+    )
+    parser.add_argument(
+        "--alpha",
+        type=_alpha,
+        default="per-metre",
+        help="eq. 10's alpha: metres, per-metre or per-cell (default per-metre)",
+    )
+    parser.add_argument(
+        "--tol", type=float, default=None, help="arc half-width in metres (default half a cell)"
+    )
+    parser.add_argument(
+        "--no-echo",
+        choices=("free", "ignore"),
+        default="free",
+        help="what a no-echo reading does (default free)",
+    )
+
+
+def _sonar_from_args(args: argparse.Namespace) -> SonarModel:
+    beam = args.beam_width_deg
+    if not (math.isfinite(beam) and 0.0 < beam < 180.0):
+        raise ConfigError(f"--beam-width-deg must be in (0, 180) degrees (got {beam:g})")
+    return SonarModel(
+        beam_width=math.radians(beam), max_range=args.max_range, min_range=args.min_range,
+        alpha=args.alpha, tol=args.tol, no_echo=args.no_echo,
+    )  # fmt: skip
+
+
+def _load_readings(path: Path, args: argparse.Namespace) -> Readings:
+    """Read the input of ``build`` (a readings CSV)."""
+    return read_readings_csv(path)
+
+
+def _build_map(
+    readings: Readings, args: argparse.Namespace, sonar: SonarModel
+) -> tuple[ResponseGrid, float]:
+    bounds = args.bounds or readings_bounds(
+        readings.x,
+        readings.y,
+        readings.theta,
+        readings.r,
+        max_range=sonar.max_range,
+        margin=args.margin,
+    )
+    spec = GridSpec.from_bounds(*bounds, resolution=args.resolution)
+    grid = ResponseGrid(spec, sonar, method=args.method, directions=args.directions)
+    bar = Progress("mapping", len(readings))
+    start = time.perf_counter()
+    for begin in range(0, len(readings), _CHUNK):
+        part = slice(begin, begin + _CHUNK)
+        grid.update_many(
+            readings.x[part], readings.y[part], readings.theta[part], readings.r[part],
+            t=None if readings.t is None else readings.t[part],
+        )  # fmt: skip
+        bar.advance(len(readings.x[part]))
+    bar.close()
+    return grid, time.perf_counter() - start
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    """``respgrid build INPUT --out PREFIX``: build a map and write PREFIX.npz and PREFIX.png."""
+    from respgrid.viz.maps import write_map_png
+
+    prefix = Path(args.out)
+    outputs = {
+        "state": prefix.with_name(prefix.name + ".npz"),
+        "picture": prefix.with_name(prefix.name + ".png"),
+    }
+    for path in outputs.values():
+        check_writable(path, overwrite=args.overwrite)
+    sonar = _sonar_from_args(args)
+    readings = _load_readings(Path(args.input), args)
+    grid, seconds = _build_map(readings, args, sonar)
+    grid.save(outputs["state"], overwrite=args.overwrite)
+    occupancy = grid.occupancy()
+    title = f"{grid.method.value}, n = {grid.directions}: {Path(args.input).name}"
+    write_map_png(
+        outputs["picture"], occupancy, grid.spec, grid.method.value,
+        path_xy=(readings.x, readings.y), title=title, overwrite=args.overwrite,
+    )  # fmt: skip
+    _print_summary(args.input, readings, grid, seconds, outputs)
+    return 0
+
+
+def _print_summary(
+    source: str, readings: Readings, grid: ResponseGrid, seconds: float, outputs: dict[str, Path]
+) -> None:
+    spec = grid.spec
+    xmin, ymin, xmax, ymax = spec.bounds
+    no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
+    occupancy = grid.occupancy()
+    if grid.method == Method.WINNER_TAKE_ALL:
+        occupied = int(np.sum(occupancy > 0))
+        occ_text = f"{occupied} cells with belief > 0 (max {occupancy.max():.3g} 1/m)"
+    else:
+        threshold = 0.5 if grid.method == Method.BAYES else 0.3
+        occupied = int(np.sum(occupancy > threshold))
+        occ_text = f"{occupied} cells above {threshold}"
+    rate = grid.used / seconds if seconds > 0 else float("inf")
+    lines = [
+        f"input      {source}: {len(readings)} readings ({no_echo} no echo)",
+        f"applied    {grid.used} used, {grid.skipped} skipped (invalid or ignored), "
+        f"{grid.clipped} with cones reaching off the grid",
+        f"grid       {spec.rows} x {spec.cols} cells of {spec.resolution} m, "
+        f"x {xmin:.2f}..{xmax:.2f} m, y {ymin:.2f}..{ymax:.2f} m",
+        f"method     {grid.method.value}, n = {grid.directions}, "
+        f"alpha = {grid.sonar.alpha_for(spec.resolution):.4g} m, "
+        f"beam {math.degrees(grid.sonar.beam_width):g} deg",
+        f"occupancy  {occ_text}",
+        f"time       {seconds:.3f} s ({rate:,.0f} readings/s)",
+    ]
+    lines += [f"wrote      {path}" for path in outputs.values()]
+    print("\n".join(lines))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """``respgrid demo``: simulate the paper's experiment and reproduce its Figure 2."""
+    from respgrid.experiments.demo import DemoConfig, run_demo
+
+    config = DemoConfig(
+        out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
+    )
+    run_demo(config)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``respgrid`` command."""
+    parser = argparse.ArgumentParser(
+        prog="respgrid",
+        description="Response-grid sonar mapping for mobile robots (specular rooms).",
+    )
+    parser.add_argument("--version", action="version", version=f"respgrid {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    build = sub.add_parser("build", help="build a map from readings", description=cmd_build.__doc__)
+    build.add_argument("input", help="readings CSV (t,x,y,theta,range[,sensor])")
+    build.add_argument(
+        "--out", required=True, help="output prefix: writes PREFIX.npz and PREFIX.png"
+    )
+    build.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    _add_map_options(build)
+    build.set_defaults(func=cmd_build)
+
+    demo = sub.add_parser(
+        "demo", help="reproduce the paper's experiment", description=cmd_demo.__doc__
+    )
+    demo.add_argument(
+        "--out", default="respgrid-demo", help="output folder (default ./respgrid-demo)"
+    )
+    demo.add_argument("--seeds", type=int, default=3, help="simulated runs per world (default 3)")
+    demo.add_argument(
+        "--worlds", default="paper-lab", help="comma-separated worlds, or 'all' (default paper-lab)"
+    )
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except RespgridError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
