@@ -59,6 +59,7 @@ __all__ = [
     "interpolate_poses",
     "read_log_spec",
     "read_text_log",
+    "summarise",
 ]
 
 
@@ -318,10 +319,15 @@ class LogSummary:
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class RobotLog:
-    """Map-frame readings from a log, and its summary."""
+    """Map-frame readings from a log, the rig that took them, and the log's summary.
+
+    ``readings.sensor`` holds names of ``rig``'s sensors, whose beam widths and ranges give
+    each reading's sonar model (:meth:`SensorMount.sonar_model`).
+    """
 
     readings: Readings
     summary: LogSummary
+    rig: Rig
 
 
 def summarise(
@@ -772,6 +778,7 @@ def read_text_log(spec: LogSpec) -> RobotLog:
     )
     return RobotLog(
         readings=readings,
+        rig=spec.rig,
         summary=summarise(
             readings,
             source=source,

@@ -1,0 +1,609 @@
+"""ROS bags without ROS (through ``rosbags``): sonar readings in, an OccupancyGrid out.
+
+Bags: ROS 1 ``.bag`` files; ROS 2 bag directories (``metadata.yaml`` with sqlite3 ``.db3`` or
+``.mcap`` storage), or a ``.db3`` / ``.mcap`` file inside one. ``rosbags`` is imported only
+when a bag is opened (``pip install 'respgrid[ros]'``).
+
+What is read, by message type:
+
+- ``sensor_msgs/Range``: one reading per message; ULTRASOUND only (INFRARED messages are
+  skipped and counted). Ranges follow REP 117: ``+inf`` no echo within range, ``-inf`` too
+  close, NaN invalid (kept as such and counted; the mapper skips the last two). The beam width
+  is ``field_of_view`` and the range limits are ``min_range`` / ``max_range``. Each
+  ``header.frame_id`` is one sensor, mounted where ``/tf_static`` puts it relative to the robot
+  frame, or else where the rig's sensor of that name (or of the topic's last name) sits.
+- ``sensor_msgs/PointCloud`` (RosAria's ``/RosAria/sonar``): one point per transducer, in rig
+  order, in the robot frame. A transducer's range is the distance from its origin in the rig
+  to its point; a range within 1 mm of ``max_range`` is no echo. ARIA republishes a transducer's
+  last value between firings, so a value equal to that transducer's previous one is dropped as a
+  stale repeat (counted; ``keep_repeats`` keeps them). A transducer that is absent reports the
+  point (0, 0): ignored and counted.
+- ``nav_msgs/Odometry`` or ``tf2_msgs/TFMessage`` on ``/tf`` (transforms whose child is the
+  robot frame): robot poses, interpolated to each reading's ``header.stamp``. A reading with no
+  pose within ``time_tolerance`` is skipped and counted, as are non-finite poses and poses whose
+  stamp goes backwards.
+
+A truncated or corrupt bag, a missing topic (the error lists the topics there) or a topic of a
+type we do not read raises :class:`BagFormatError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import struct
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.errors import BagFormatError, ConfigError, OutputExistsError, RigFormatError
+from respgrid.grid import GridSpec
+from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
+from respgrid.io.textlog import RobotLog, interpolate_poses, summarise
+
+__all__ = [
+    "BagOptions",
+    "BagTopic",
+    "bag_topics",
+    "is_bag",
+    "read_bag",
+    "read_occupancy_grid_bag",
+    "write_occupancy_grid_bag",
+]
+
+RANGE = "sensor_msgs/msg/Range"
+POINT_CLOUD = "sensor_msgs/msg/PointCloud"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
+READ_TYPES = (RANGE, POINT_CLOUD, ODOMETRY, TF)
+_ULTRASOUND = 0
+# ARIA reports a transducer that heard nothing at its maximum range; float32 points put the
+# distance a little short of it.
+_NO_ECHO_MARGIN = 1e-3
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BagOptions:
+    """What to read from a bag.
+
+    Parameters
+    ----------
+    topics : tuple of str
+        Topics to read (ranges, sonar clouds, and at most one pose topic). Empty (default):
+        every Range topic and every PointCloud topic whose name ends in ``sonar``, with the
+        odometry topic (if there is exactly one) or else ``/tf``.
+    rig : Rig or None
+        Sensor mounts for RosAria clouds (default ``p3dx``) and for Range frames that
+        ``/tf_static`` does not place.
+    robot_frame : str
+        The robot's frame in ``/tf`` and ``/tf_static``. Default ``base_link``.
+    time_tolerance : float
+        Seconds: a reading needs a pose this close in time. Default 0.1.
+    keep_repeats : bool
+        Keep RosAria's stale repeated values. Default False.
+    """
+
+    topics: tuple[str, ...] = ()
+    rig: Rig | None = None
+    robot_frame: str = "base_link"
+    time_tolerance: float = 0.1
+    keep_repeats: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.time_tolerance) and self.time_tolerance >= 0.0):
+            raise ConfigError(
+                f"time_tolerance must be a finite time >= 0 s (got {self.time_tolerance})"
+            )
+        if not self.robot_frame:
+            raise ConfigError("robot_frame must not be empty")
+        object.__setattr__(self, "topics", tuple(self.topics))
+
+
+@dataclass(frozen=True, slots=True)
+class BagTopic:
+    """A topic of a bag: name, message type (ROS 2 spelling) and message count."""
+
+    name: str
+    msgtype: str
+    count: int
+
+
+def is_bag(path: str | Path) -> bool:
+    """Whether ``path`` looks like a ROS bag (by extension or a ``metadata.yaml``)."""
+    p = Path(path)
+    if p.is_dir():
+        return (p / "metadata.yaml").is_file()
+    if p.suffix == ".bag":
+        return True
+    if p.suffix in (".db3", ".mcap"):
+        return True
+    if p.is_file():
+        with contextlib.suppress(OSError), p.open("rb") as handle:
+            return handle.read(13) == b"#ROSBAG V2.0\n"
+    return False
+
+
+def _bag_path(path: Path) -> Path:
+    if not path.exists():
+        raise BagFormatError(f"{path}: no such bag")
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise BagFormatError(f"{path}: a ROS 2 bag directory needs a metadata.yaml")
+        return path
+    if path.suffix in (".db3", ".mcap"):
+        if (path.parent / "metadata.yaml").is_file():
+            return path.parent
+        raise BagFormatError(
+            f"{path}: a ROS 2 {path.suffix} file is read from its bag directory, which needs "
+            "a metadata.yaml beside it"
+        )
+    return path
+
+
+def _read_errors() -> tuple[type[BaseException], ...]:
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.serde import SerdeError
+
+    # A truncated or corrupt file surfaces from rosbags' parsers as any of these; they are
+    # input errors here, reported with the bag's name.
+    return (
+        AnyReaderError, Reader1Error, Reader2Error, SerdeError, OSError, EOFError,
+        struct.error, ValueError, KeyError, IndexError, AssertionError,
+    )  # fmt: skip
+
+
+@contextlib.contextmanager
+def _reader(path: Path) -> Iterator[Any]:
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise ConfigError("reading ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
+    errors = _read_errors()
+    bag = _bag_path(path)
+    try:
+        reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except errors as exc:
+        raise BagFormatError(f"{path}: cannot read bag: {exc}") from None
+    try:
+        yield reader
+    except errors as exc:
+        raise BagFormatError(f"{path}: cannot read bag (truncated or corrupt?): {exc}") from None
+    finally:
+        with contextlib.suppress(*errors):
+            reader.close()
+
+
+def bag_topics(path: str | Path) -> list[BagTopic]:
+    """The topics of a bag, sorted by name.
+
+    Raises
+    ------
+    BagFormatError
+        No such bag, or the bag cannot be read.
+    """
+    with _reader(Path(path)) as reader:
+        counts: dict[tuple[str, str], int] = {}
+        for c in reader.connections:
+            key = (c.topic, c.msgtype)
+            counts[key] = counts.get(key, 0) + int(c.msgcount)
+    return [BagTopic(name, msgtype, n) for (name, msgtype), n in sorted(counts.items())]
+
+
+def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str, str]:
+    """topic -> msgtype of what to read, by the options."""
+    by_name = {t.name: t.msgtype for t in topics}
+    listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics) or "none"
+    chosen: dict[str, str] = {}
+    for name in options.topics:
+        if name not in by_name:
+            raise BagFormatError(f"{path}: no topic {name!r}; the bag has: {listing}")
+        if by_name[name] not in READ_TYPES:
+            raise BagFormatError(
+                f"{path}: topic {name!r} is a {by_name[name]}, which respgrid does not read; "
+                f"it reads {', '.join(READ_TYPES)}"
+            )
+        chosen[name] = by_name[name]
+    if not any(m in (RANGE, POINT_CLOUD) for m in chosen.values()):
+        for t in topics:
+            if t.msgtype == RANGE or (t.msgtype == POINT_CLOUD and t.name.endswith("sonar")):
+                chosen[t.name] = t.msgtype
+    if not any(m in (RANGE, POINT_CLOUD) for m in chosen.values()):
+        raise BagFormatError(
+            f"{path}: no sonar topic (sensor_msgs/Range, or a PointCloud named .../sonar); "
+            f"the bag has: {listing}"
+        )
+    poses = [n for n, m in chosen.items() if m in (ODOMETRY, TF)]
+    if len(poses) > 1:
+        raise BagFormatError(f"{path}: give one pose topic, not {len(poses)} ({', '.join(poses)})")
+    if not poses:
+        odometry = [t.name for t in topics if t.msgtype == ODOMETRY]
+        if len(odometry) == 1:
+            chosen[odometry[0]] = ODOMETRY
+        elif "/tf" in by_name and by_name["/tf"] == TF:
+            chosen["/tf"] = TF
+        else:
+            raise BagFormatError(
+                f"{path}: no pose topic (one nav_msgs/Odometry, or /tf); pass one with --topic; "
+                f"the bag has: {listing}"
+            )
+    return chosen
+
+
+def _stamp(header: Any, fallback_ns: int) -> float:
+    t = float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
+    return t if t > 0.0 else 1e-9 * fallback_ns
+
+
+def _yaw(q: Any) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _frame(name: str) -> str:
+    return name.lstrip("/")
+
+
+@dataclass(slots=True)
+class _Collected:
+    pose_t: list[float] = field(default_factory=list)
+    poses: list[tuple[float, float, float]] = field(default_factory=list)
+    static: dict[str, tuple[str, float, float, float]] = field(default_factory=dict)
+    ranges: list[tuple[float, str, str, float, float, float, float]] = field(default_factory=list)
+    clouds: list[tuple[float, NDArray[np.float64]]] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)
+
+    def skip(self, reason: str, count: int = 1) -> None:
+        self.skipped[reason] = self.skipped.get(reason, 0) + count
+
+    def add_pose(self, t: float, x: float, y: float, yaw: float) -> None:
+        if not all(math.isfinite(v) for v in (t, x, y, yaw)):
+            self.skip("non-finite pose")
+        elif self.pose_t and t < self.pose_t[-1]:
+            self.skip("pose time going backwards")
+        else:
+            self.pose_t.append(t)
+            self.poses.append((x, y, yaw))
+
+
+def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Collected:
+    out = _Collected()
+    robot = _frame(options.robot_frame)
+    wanted = [c for c in reader.connections if c.topic in chosen or c.topic == "/tf_static"]
+    for connection, timestamp, raw in reader.messages(connections=wanted):
+        msg = reader.deserialize(raw, connection.msgtype)
+        kind = connection.msgtype
+        if connection.topic == "/tf_static" and kind == TF:
+            for tr in msg.transforms:
+                v = tr.transform.translation
+                out.static[_frame(tr.child_frame_id)] = (
+                    _frame(tr.header.frame_id), float(v.x), float(v.y), _yaw(tr.transform.rotation),
+                )  # fmt: skip
+            if connection.topic not in chosen:
+                continue
+        if kind == RANGE:
+            if int(msg.radiation_type) != _ULTRASOUND:
+                out.skip("not ultrasound (radiation_type INFRARED)")
+                continue
+            out.ranges.append((
+                _stamp(msg.header, timestamp), _frame(msg.header.frame_id), connection.topic,
+                float(msg.range), float(msg.field_of_view), float(msg.min_range),
+                float(msg.max_range),
+            ))  # fmt: skip
+        elif kind == POINT_CLOUD:
+            points = np.array([(p.x, p.y) for p in msg.points], dtype=np.float64).reshape(-1, 2)
+            out.clouds.append((_stamp(msg.header, timestamp), points))
+        elif kind == ODOMETRY:
+            p = msg.pose.pose
+            out.add_pose(
+                _stamp(msg.header, timestamp), p.position.x, p.position.y, _yaw(p.orientation)
+            )
+        elif kind == TF:
+            for tr in msg.transforms:
+                if _frame(tr.child_frame_id) == robot:
+                    v = tr.transform.translation
+                    out.add_pose(
+                        _stamp(tr.header, timestamp), float(v.x), float(v.y),
+                        _yaw(tr.transform.rotation),
+                    )  # fmt: skip
+    return out
+
+
+def _mount_from_static(
+    static: dict[str, tuple[str, float, float, float]], frame: str, robot: str
+) -> tuple[float, float, float] | None:
+    """``sensor2robot`` of ``frame`` through the /tf_static chain, or None if it has none."""
+    x, y, yaw = 0.0, 0.0, 0.0
+    current = frame
+    for _ in range(64):
+        if current == robot:
+            return x, y, yaw
+        if current not in static:
+            return None
+        parent, px, py, pyaw = static[current]
+        # parent2robot composed with current2parent.
+        x, y = (
+            px + math.cos(pyaw) * x - math.sin(pyaw) * y,
+            py + math.sin(pyaw) * x + math.cos(pyaw) * y,
+        )
+        yaw += pyaw
+        current = parent
+    return None
+
+
+def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, list[int]]:
+    """The rig of the Range sensors (one per frame) and each Range reading's sensor index."""
+    robot = _frame(options.robot_frame)
+    mounts: dict[str, SensorMount] = {}
+    index: list[int] = []
+    order: dict[str, int] = {}
+    for _t, frame, topic, _r, fov, rmin, rmax in data.ranges:
+        name = frame or topic
+        if name not in order:
+            placed = _mount_from_static(data.static, frame, robot) if frame else None
+            rig_mount = None
+            if options.rig is not None:
+                for candidate in (frame, topic, topic.rsplit("/", 1)[-1]):
+                    rig_mount = next((s for s in options.rig.sensors if s.name == candidate), None)
+                    if rig_mount is not None:
+                        break
+            if placed is None and rig_mount is None:
+                known = ", ".join(sorted(data.static)) or "none"
+                raise BagFormatError(
+                    f"{path}: topic {topic!r}: no pose for sensor frame {frame!r}: not in "
+                    f"/tf_static (frames there: {known}) and no rig sensor of that name; "
+                    "pass a rig (--rig) whose sensor names are the frames or topics"
+                )
+            if placed is None:
+                assert rig_mount is not None
+                placed = (rig_mount.x, rig_mount.y, rig_mount.yaw)
+            beam = fov if 0.0 < fov < math.pi else (rig_mount.beam_width if rig_mount else math.nan)
+            if not 0.0 < beam < math.pi:
+                raise BagFormatError(
+                    f"{path}: topic {topic!r}: field_of_view {fov} rad is not in (0, pi) and no "
+                    "rig sensor gives a beam width"
+                )
+            try:
+                mounts[name] = SensorMount(
+                    name=name, x=placed[0], y=placed[1], yaw=placed[2], beam_width=beam,
+                    min_range=max(rmin, 0.0), max_range=rmax,
+                )  # fmt: skip
+            except RigFormatError as exc:
+                raise BagFormatError(f"{path}: topic {topic!r}: {exc}") from None
+            order[name] = len(order)
+        index.append(order[name])
+    return Rig(name=f"{path.name} ranges", sensors=tuple(mounts.values())), index
+
+
+def _cloud_readings(
+    data: _Collected, rig: Rig, options: BagOptions, path: Path
+) -> tuple[list[float], list[int], list[float]]:
+    mx = np.array([s.x for s in rig.sensors])
+    my = np.array([s.y for s in rig.sensors])
+    rmax = np.array([s.max_range for s in rig.sensors])
+    last = np.full(len(rig.sensors), np.nan)
+    times: list[float] = []
+    sensors: list[int] = []
+    ranges: list[float] = []
+    stale = 0
+    absent = 0
+    for t, points in data.clouds:
+        n = points.shape[0]
+        if n > len(rig.sensors):
+            raise BagFormatError(
+                f"{path}: a sonar cloud at t = {t:.3f} s has {n} points but rig {rig.name!r} has "
+                f"{len(rig.sensors)} sensors; pass the robot's rig (--rig)"
+            )
+        missing = (points[:, 0] == 0.0) & (points[:, 1] == 0.0)
+        absent += int(missing.sum())
+        r = np.hypot(points[:, 0] - mx[:n], points[:, 1] - my[:n])
+        r = np.where(r >= rmax[:n] - _NO_ECHO_MARGIN, math.inf, r)
+        for k in np.flatnonzero(~missing):
+            if not options.keep_repeats and r[k] == last[k]:
+                stale += 1
+                continue
+            last[k] = r[k]
+            times.append(t)
+            sensors.append(int(k))
+            ranges.append(float(r[k]))
+    if absent:
+        data.skip("absent transducer, point (0, 0)", absent)
+    data.skip("__stale__", stale)
+    return times, sensors, ranges
+
+
+def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
+    """Read sonar readings and robot poses from a bag into map-frame readings.
+
+    Parameters
+    ----------
+    path : path
+        A ROS 1 ``.bag``, a ROS 2 bag directory, or a ``.db3`` / ``.mcap`` file inside one.
+    options : BagOptions, optional
+        Topics, rig, robot frame, tolerance, repeats.
+
+    Returns
+    -------
+    RobotLog
+        Readings (map frame = the frame of the poses: odometry's or /tf's parent), the
+        effective rig (Range sensors are named by frame) and a summary with the topics and
+        the counts of what was skipped.
+
+    Raises
+    ------
+    BagFormatError
+        Unreadable bag, missing topic, unread message type, no sonar or pose topic, a sensor
+        frame with no pose, a cloud with more points than the rig has sensors.
+    """
+    source = Path(path)
+    opts = BagOptions() if options is None else options
+    topics = bag_topics(source)
+    chosen = _select(source, topics, opts)
+    with _reader(source) as reader:
+        data = _collect(reader, chosen, opts)
+    if any(m == RANGE for m in chosen.values()) and any(m == POINT_CLOUD for m in chosen.values()):
+        raise BagFormatError(
+            f"{source}: read Range topics or a sonar cloud, not both; pick with --topic"
+        )
+    if data.ranges:
+        rig, sensor_list = _range_rig(source, data, opts)
+        times = [rec[0] for rec in data.ranges]
+        ranges = [rec[3] for rec in data.ranges]
+    else:
+        rig = opts.rig if opts.rig is not None else BUILTIN_RIGS["p3dx"]
+        times, sensor_list, ranges = _cloud_readings(data, rig, opts, source)
+    stale = data.skipped.pop("__stale__", 0)
+    t = np.array(times, dtype=np.float64)
+    robot2map, ok = interpolate_poses(data.pose_t, data.poses, t, opts.time_tolerance)
+    sensor = np.array(sensor_list, dtype=np.int64)
+    readings = readings_from_robot_poses(
+        robot2map[ok], sensor[ok], np.array(ranges, dtype=np.float64)[ok], rig, t=t[ok]
+    )
+    kind = "ROS 1 bag" if source.suffix == ".bag" else "ROS 2 bag"
+    summary = summarise(
+        readings, source=str(source), kind=kind, sensors=tuple(s.name for s in rig.sensors),
+        stale_repeats=stale, no_pose=int(np.count_nonzero(~ok)),
+        topics=tuple((tp.name, tp.msgtype, tp.count) for tp in topics),
+        skipped=tuple(sorted(data.skipped.items())),
+    )  # fmt: skip
+    return RobotLog(readings=readings, summary=summary, rig=rig)
+
+
+# ---------------------------------------------------------------------------- OccupancyGrid out
+
+
+def _replace_dir(built: Path, target: Path, overwrite: bool) -> None:
+    if target.exists():
+        if not overwrite:
+            raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+        os.replace(target, old / target.name)
+        os.replace(built, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(built, target)
+
+
+def write_occupancy_grid_bag(
+    path: str | Path,
+    spec: GridSpec,
+    values: NDArray[np.int8],
+    *,
+    frame_id: str = "map",
+    storage: str = "sqlite3",
+    overwrite: bool = False,
+) -> Path:
+    """Write one ``nav_msgs/OccupancyGrid`` on ``/map`` into a new ROS 2 bag directory.
+
+    Parameters
+    ----------
+    path : path
+        The bag directory to create (atomically: built beside it, then renamed).
+    spec : GridSpec
+        Resolution and origin (``info.origin``, the lower-left corner, yaw 0).
+    values : int8 array, shape (rows, cols)
+        -1 unknown, 0..100 occupancy; row 0 = lowest y, the OccupancyGrid's own order.
+    frame_id : str
+        ``header.frame_id``. Default ``map``.
+    storage : str
+        ``"sqlite3"`` (default, readable by every ROS 2 release) or ``"mcap"``.
+    overwrite : bool
+        Replace an existing bag.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    target = Path(path)
+    grid = np.asarray(values)
+    if grid.shape != spec.shape or grid.dtype != np.int8:
+        raise ConfigError(
+            f"values must be int8 of shape {spec.shape} (got {grid.dtype} {grid.shape})"
+        )
+    if storage not in ("sqlite3", "mcap"):
+        raise ConfigError(f"storage must be 'sqlite3' or 'mcap' (got {storage!r})")
+    if target.exists() and not overwrite:
+        raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
+    try:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise ConfigError("writing ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+    ox, oy = spec.origin
+    message = T[OCCUPANCY_GRID](
+        header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id),
+        info=T["nav_msgs/msg/MapMetaData"](
+            map_load_time=stamp, resolution=spec.resolution, width=spec.cols, height=spec.rows,
+            origin=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=ox, y=oy, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+        ),
+        data=np.ascontiguousarray(grid.reshape(-1)),
+    )  # fmt: skip
+    target.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        built = work / target.name
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        with Writer(built, version=8, storage_plugin=plugin) as writer:
+            conn = writer.add_connection("/map", OCCUPANCY_GRID, typestore=ts)
+            writer.write(conn, 1, ts.serialize_cdr(message, OCCUPANCY_GRID))
+        _replace_dir(built, target, overwrite)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return target
+
+
+def read_occupancy_grid_bag(
+    path: str | Path, topic: str = "/map"
+) -> tuple[GridSpec, NDArray[np.int8], str]:
+    """The last ``nav_msgs/OccupancyGrid`` on ``topic``: ``(spec, values, frame_id)``.
+
+    ``values`` is int8 ``(rows, cols)``, row 0 = lowest y. A rotated origin is refused.
+    """
+    source = Path(path)
+    topics = bag_topics(source)
+    match = [t for t in topics if t.name == topic]
+    if not match or match[0].msgtype != OCCUPANCY_GRID:
+        listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics) or "none"
+        raise BagFormatError(f"{source}: no OccupancyGrid topic {topic!r}; the bag has: {listing}")
+    last: Any = None
+    with _reader(source) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        for connection, _ts, raw in reader.messages(connections=conns):
+            last = reader.deserialize(raw, connection.msgtype)
+    if last is None:
+        raise BagFormatError(f"{source}: topic {topic!r} has no messages")
+    info = last.info
+    if abs(_yaw(info.origin.orientation)) > 1e-9:
+        raise BagFormatError(f"{source}: the map origin is rotated; not supported")
+    try:
+        spec = GridSpec(
+            # The message holds float32: take its shortest decimal form (0.05, not 0.0500000007).
+            resolution=float(str(np.float32(info.resolution))),
+            shape=(int(info.height), int(info.width)),
+            origin=(float(info.origin.position.x), float(info.origin.position.y)),
+        )  # fmt: skip
+    except ConfigError as exc:
+        raise BagFormatError(f"{source}: {exc}") from None
+    data = np.asarray(last.data, dtype=np.int8)
+    if data.size != spec.size:
+        raise BagFormatError(
+            f"{source}: map has {data.size} cells, info says {spec.rows} x {spec.cols}"
+        )
+    return spec, data.reshape(spec.shape), str(last.header.frame_id)

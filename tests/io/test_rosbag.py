@@ -1,0 +1,313 @@
+"""ROS bags: Range and RosAria readers on bags written in tmp_path, the OccupancyGrid writer."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from _bags import (
+    laser_scan,
+    odometry,
+    point_cloud,
+    sonar_range,
+    tf,
+    transform,
+    typestore,
+    write_bag,
+)
+
+from respgrid.errors import BagFormatError, ConfigError, OutputExistsError
+from respgrid.grid import GridSpec
+from respgrid.io.rigs import Rig, SensorMount
+from respgrid.io.rosbag import (
+    BagOptions,
+    bag_topics,
+    is_bag,
+    read_bag,
+    read_occupancy_grid_bag,
+    write_occupancy_grid_bag,
+)
+
+KINDS = ["ros1", "sqlite3", "mcap"]
+RANGE = "sensor_msgs/msg/Range"
+ODOM = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+CLOUD = "sensor_msgs/msg/PointCloud"
+
+
+def _name(tmp_path: Path, kind: str) -> Path:
+    return tmp_path / ("log.bag" if kind == "ros1" else "log")
+
+
+def range_bag(tmp_path: Path, kind: str) -> Path:
+    ts = typestore(kind)
+    static = tf(ts, [
+        transform(ts, 0.0, "base_link", "sonar_front", 0.2, 0.0, 0.0),
+        transform(ts, 0.0, "base_link", "mount", 0.0, 0.1, 0.0),
+        transform(ts, 0.0, "mount", "sonar_left", 0.0, 0.0, math.pi / 2),
+    ])  # fmt: skip
+    messages = [
+        ("/tf_static", TF, 0.5, static),
+        ("/odom", ODOM, 1.0, odometry(ts, 1.0, 1.0, 0.0, 0.0)),
+        ("/odom", ODOM, 2.0, odometry(ts, 2.0, 2.0, 0.0, math.pi / 2)),
+        ("/sonar/front", RANGE, 1.5, sonar_range(ts, 1.5, "sonar_front", 1.0)),
+        ("/sonar/left", RANGE, 1.5, sonar_range(ts, 1.5, "sonar_left", math.inf)),
+        ("/ir", RANGE, 1.6, sonar_range(ts, 1.6, "sonar_front", 0.5, radiation=1)),
+        ("/sonar/left", RANGE, 2.0, sonar_range(ts, 2.0, "sonar_left", -math.inf)),
+        ("/sonar/front", RANGE, 2.0, sonar_range(ts, 2.0, "sonar_front", math.nan)),
+        ("/sonar/front", RANGE, 5.0, sonar_range(ts, 5.0, "sonar_front", 2.0)),
+        ("/scan", "sensor_msgs/msg/LaserScan", 1.0, laser_scan(ts, 1.0)),
+    ]
+    return write_bag(_name(tmp_path, kind), kind, ts, messages)
+
+
+TRIO = Rig(
+    name="trio",
+    sensors=(
+        SensorMount(name="a", x=0.1, yaw=0.0, max_range=5.0),
+        SensorMount(name="b", y=0.1, yaw=math.pi / 2, max_range=5.0),
+        SensorMount(name="c", y=-0.1, yaw=-math.pi / 2, max_range=5.0),
+    ),
+)
+
+
+def rosaria_bag(tmp_path: Path, kind: str) -> Path:
+    ts = typestore(kind)
+    messages = [
+        ("/tf", TF, float(t), tf(ts, [transform(ts, float(t), "odom", "base_link", t, 0.0, 0.0)]))
+        for t in (0, 1, 2)
+    ]
+    clouds = [
+        (0.5, [(1.1, 0.0), (0.0, 0.6), (0.0, 0.0)]),
+        (0.6, [(1.1, 0.0), (0.0, 0.7), (0.0, 0.0)]),  # a stale, b new, c absent
+        (0.7, [(1.2, 0.0), (0.0, 0.7), (0.0, -5.1)]),  # a new, b stale, c at max range
+    ]
+    messages += [("/RosAria/sonar", CLOUD, t, point_cloud(ts, t, pts)) for t, pts in clouds]
+    return write_bag(_name(tmp_path, kind), kind, ts, messages)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_range_topics_with_tf_static(tmp_path: Path, kind: str) -> None:
+    bag = range_bag(tmp_path, kind)
+    assert is_bag(bag)
+    # Odometry at 1 s and 2 s only: the readings at 1.5 s need a 0.5 s tolerance.
+    log = read_bag(bag, BagOptions(time_tolerance=0.5))
+    assert log.readings.sensor is not None
+    assert log.readings.t is not None
+    # Messages with one stamp come in storage order; compare sorted by (t, sensor).
+    rd = log.readings.select(np.lexsort((log.readings.sensor, log.readings.t)))
+    assert rd.sensor is not None
+    assert rd.t is not None
+    assert rd.sensor.tolist() == ["sonar_front", "sonar_left", "sonar_front", "sonar_left"]
+    np.testing.assert_allclose(rd.t, [1.5, 1.5, 2.0, 2.0])
+    # t = 1.5: robot halfway, (1.5, 0) heading 45 deg; the front sonar 0.2 m ahead of it.
+    c = math.cos(math.pi / 4)
+    np.testing.assert_allclose(
+        [rd.x[0], rd.y[0], rd.theta[0]], [1.5 + 0.2 * c, 0.2 * c, math.pi / 4]
+    )
+    # t = 2: robot (2, 0) heading 90 deg; the left sonar (0, 0.1) through "mount", yaw 90.
+    np.testing.assert_allclose([rd.x[3], rd.y[3], rd.theta[3]], [1.9, 0.0, math.pi], atol=1e-7)
+    assert rd.r[0] == pytest.approx(1.0)
+    assert rd.r[1] == math.inf
+    assert math.isnan(rd.r[2])
+    assert rd.r[3] == -math.inf
+    s = log.summary
+    assert (s.readings, s.no_echo, s.too_close, s.invalid, s.no_pose) == (4, 1, 1, 1, 1)
+    assert dict(s.skipped) == {"not ultrasound (radiation_type INFRARED)": 1}
+    assert ("/sonar/front", RANGE, 3) in s.topics
+    front = log.rig.sensors[log.rig.index("sonar_front")]
+    assert front.beam_width == pytest.approx(0.35)
+    assert (front.min_range, front.max_range) == pytest.approx((0.1, 4.0))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_rosaria_sonar_cloud(tmp_path: Path, kind: str) -> None:
+    bag = rosaria_bag(tmp_path, kind)
+    log = read_bag(bag, BagOptions(rig=TRIO, time_tolerance=0.5))
+    rd = log.readings
+    assert rd.sensor is not None
+    assert rd.sensor.tolist() == ["a", "b", "b", "a", "c"]
+    np.testing.assert_allclose(rd.r, [1.0, 0.5, 0.6, 1.1, math.inf], rtol=1e-6)
+    # Robot at x = t (from /tf): transducer a sits 0.1 m ahead of it.
+    np.testing.assert_allclose(rd.x, [0.6, 0.5, 0.6, 0.8, 0.7])
+    np.testing.assert_allclose(rd.theta, [0.0, math.pi / 2, math.pi / 2, 0.0, -math.pi / 2])
+    s = log.summary
+    assert (s.stale_repeats, s.no_echo) == (2, 1)
+    assert dict(s.skipped) == {"absent transducer, point (0, 0)": 2}
+    every = read_bag(bag, BagOptions(rig=TRIO, keep_repeats=True, time_tolerance=0.5))
+    assert len(every.readings) == 7
+    assert every.summary.stale_repeats == 0
+
+
+def test_topics_listed(tmp_path: Path) -> None:
+    topics = bag_topics(range_bag(tmp_path, "ros1"))
+    assert [t.name for t in topics] == [
+        "/ir", "/odom", "/scan", "/sonar/front", "/sonar/left", "/tf_static",
+    ]  # fmt: skip
+    assert topics[3].count == 3
+
+
+def test_missing_and_unread_topics(tmp_path: Path) -> None:
+    bag = range_bag(tmp_path, "sqlite3")
+    with pytest.raises(BagFormatError, match=r"no topic '/nope'; the bag has: /ir \[sensor_msgs"):
+        read_bag(bag, BagOptions(topics=("/nope",)))
+    with pytest.raises(BagFormatError, match=r"'/scan' is a sensor_msgs/msg/LaserScan, which"):
+        read_bag(bag, BagOptions(topics=("/scan",)))
+    with pytest.raises(BagFormatError, match=r"give one pose topic, not 2"):
+        read_bag(bag, BagOptions(topics=("/sonar/front", "/odom", "/tf_static")))
+    only = read_bag(bag, BagOptions(topics=("/sonar/left",)))
+    assert only.summary.sensors == ("sonar_left",)
+    assert (only.summary.readings, only.summary.no_pose) == (1, 1)
+
+
+def test_rig_places_frames_missing_from_tf_static(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    messages = [
+        ("/odom", ODOM, 1.0, odometry(ts, 1.0, 0.0, 0.0, 0.0)),
+        ("/sonar/b", RANGE, 1.0, sonar_range(ts, 1.0, "", 1.0, fov=0.0)),
+    ]
+    bag = write_bag(tmp_path / "x.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"no pose for sensor frame '': not in /tf_static"):
+        read_bag(bag)
+    log = read_bag(bag, BagOptions(rig=TRIO))  # matched by the topic's last name, "b"
+    assert log.readings.theta.tolist() == [math.pi / 2]
+    assert log.rig.sensors[0].beam_width == TRIO.sensors[1].beam_width  # fov 0: the rig's
+
+
+def test_bad_field_of_view_without_rig(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    messages = [
+        ("/tf_static", TF, 0.0, tf(ts, [transform(ts, 0.0, "base_link", "s", 0, 0, 0)])),
+        ("/odom", ODOM, 1.0, odometry(ts, 1.0, 0.0, 0.0, 0.0)),
+        ("/sonar", RANGE, 1.0, sonar_range(ts, 1.0, "s", 1.0, fov=4.0)),
+    ]
+    bag = write_bag(tmp_path / "x.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"field_of_view 4.0 rad is not in \(0, pi\)"):
+        read_bag(bag)
+
+
+def test_poses_backwards_and_non_finite_are_counted(tmp_path: Path) -> None:
+    ts = typestore("sqlite3")
+    messages = [
+        ("/tf_static", TF, 0.0, tf(ts, [transform(ts, 0.0, "base_link", "s", 0, 0, 0)])),
+        ("/odom", ODOM, 1.0, odometry(ts, 1.0, 0.0, 0.0, 0.0)),
+        ("/odom", ODOM, 1.1, odometry(ts, 0.5, 9.0, 0.0, 0.0)),  # stamp goes backwards
+        ("/odom", ODOM, 1.2, odometry(ts, 1.2, math.nan, 0.0, 0.0)),
+        ("/odom", ODOM, 1.3, odometry(ts, 1.3, 0.3, 0.0, 0.0)),
+        ("/sonar", RANGE, 1.3, sonar_range(ts, 1.3, "s", 1.0)),
+    ]
+    log = read_bag(write_bag(tmp_path / "b", "sqlite3", ts, messages))
+    assert dict(log.summary.skipped) == {"non-finite pose": 1, "pose time going backwards": 1}
+    assert log.readings.x.tolist() == pytest.approx([0.3])
+    assert any("skipped, non-finite pose: 1" in line for line in log.summary.lines())
+
+
+def test_no_sonar_or_pose_topic(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    odom_only = write_bag(
+        tmp_path / "a.bag", "ros1", ts, [("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0))]
+    )
+    with pytest.raises(BagFormatError, match=r"no sonar topic .* the bag has: /odom \[nav_msgs"):
+        read_bag(odom_only)
+    ranges_only = write_bag(
+        tmp_path / "b.bag", "ros1", ts, [("/s", RANGE, 1.0, sonar_range(ts, 1.0, "s", 1.0))]
+    )
+    with pytest.raises(BagFormatError, match=r"no pose topic \(one nav_msgs/Odometry, or /tf\)"):
+        read_bag(ranges_only)
+
+
+def test_ranges_and_cloud_together_are_refused(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    messages = [
+        ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+        ("/s", RANGE, 1.0, sonar_range(ts, 1.0, "a", 1.0)),
+        ("/RosAria/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)])),
+    ]
+    bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match="read Range topics or a sonar cloud, not both"):
+        read_bag(bag, BagOptions(rig=TRIO))
+
+
+def test_cloud_larger_than_rig(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    messages = [
+        ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+        ("/RosAria/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)] * 4)),
+    ]
+    bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"has 4 points but rig 'trio' has 3 sensors"):
+        read_bag(bag, BagOptions(rig=TRIO))
+    # The default rig is the Pioneer's 16-sonar ring.
+    assert read_bag(bag).summary.sensors[:2] == ("s0", "s1")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_truncated_bag(tmp_path: Path, kind: str) -> None:
+    bag = range_bag(tmp_path, kind)
+    files = [bag] if kind == "ros1" else [p for p in bag.iterdir() if p.suffix != ".yaml"]
+    for f in files:
+        data = f.read_bytes()
+        f.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagFormatError, match=r"cannot read bag"):
+        read_bag(bag)
+
+
+def test_corrupt_metadata_and_paths(tmp_path: Path) -> None:
+    bag = range_bag(tmp_path, "mcap")
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
+    with pytest.raises(BagFormatError, match=r"cannot read bag"):
+        read_bag(bag)
+    with pytest.raises(BagFormatError, match=r"nope\.bag: no such bag"):
+        read_bag(tmp_path / "nope.bag")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagFormatError, match=r"empty: a ROS 2 bag directory needs a metadata"):
+        read_bag(tmp_path / "empty")
+    (tmp_path / "lone.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(BagFormatError, match=r"lone\.mcap: a ROS 2 \.mcap file is read from its"):
+        read_bag(tmp_path / "lone.mcap")
+    (tmp_path / "text.bag").write_text("not a bag")
+    with pytest.raises(BagFormatError, match=r"text\.bag: cannot read bag"):
+        read_bag(tmp_path / "text.bag")
+    mcap = next(p for p in bag.iterdir() if p.suffix == ".mcap")
+    assert is_bag(mcap)
+    assert not is_bag(tmp_path / "empty")
+
+
+def test_options_validation() -> None:
+    with pytest.raises(ConfigError, match="time_tolerance must be a finite time >= 0 s"):
+        BagOptions(time_tolerance=math.nan)
+    with pytest.raises(ConfigError, match="robot_frame must not be empty"):
+        BagOptions(robot_frame="")
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_occupancy_grid_round_trip(tmp_path: Path, storage: str) -> None:
+    spec = GridSpec(resolution=0.05, shape=(3, 4), origin=(-1.25, 2.5))
+    values = np.array([[-1, 0, 100, 50], [0, 0, 0, 0], [100, -1, -1, 7]], dtype=np.int8)
+    out = write_occupancy_grid_bag(tmp_path / "map", spec, values, storage=storage)
+    assert [t.name for t in bag_topics(out)] == ["/map"]
+    back_spec, back, frame = read_occupancy_grid_bag(out)
+    assert back_spec == spec
+    np.testing.assert_array_equal(back, values)
+    assert frame == "map"
+    with pytest.raises(OutputExistsError, match=r"map exists"):
+        write_occupancy_grid_bag(out, spec, values)
+    write_occupancy_grid_bag(out, spec, np.zeros((3, 4), np.int8), overwrite=True, storage=storage)
+    assert read_occupancy_grid_bag(out)[1].sum() == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map"]
+
+
+def test_occupancy_grid_errors(tmp_path: Path) -> None:
+    spec = GridSpec(resolution=1.0, shape=(1, 2))
+    with pytest.raises(ConfigError, match=r"values must be int8 of shape \(1, 2\)"):
+        write_occupancy_grid_bag(tmp_path / "m", spec, np.zeros((2, 1), np.int8))
+    with pytest.raises(ConfigError, match=r"storage must be 'sqlite3' or 'mcap'"):
+        write_occupancy_grid_bag(tmp_path / "m", spec, np.zeros((1, 2), np.int8), storage="zip")
+    bag = range_bag(tmp_path, "ros1")
+    with pytest.raises(BagFormatError, match=r"no OccupancyGrid topic '/map'; the bag has: /ir"):
+        read_occupancy_grid_bag(bag)
