@@ -210,6 +210,68 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """``respgrid simulate WORLD --out DIR``: simulate sonar readings and their ground truth.
+
+    Writes DIR/readings.csv (for ``respgrid build``), DIR/truth.npz, DIR/truth.png and
+    DIR/summary.json, and prints the readings per cause.
+    """
+    from respgrid.sim import EchoModel, OdometryModel, Trajectory, load_world, simulate
+    from respgrid.sim.output import format_summary, write_run
+    from respgrid.sim.truth import default_spec
+
+    world = load_world(args.world)
+    order = 0 if args.no_multipath else args.multipath_order
+    echo = EchoModel.paper().replace(multipath_order=order)
+    if args.margin_db is not None:
+        echo = echo.replace(margin_db=args.margin_db)
+    trajectory = None
+    if args.sweeps is not None:
+        if world.path is None:
+            raise ConfigError(f"world {world.name!r} has no [robot] path to sweep along")
+        trajectory = Trajectory.from_path(world.path, sweeps=args.sweeps)
+    odometry = OdometryModel.perfect() if args.perfect_odometry else OdometryModel()
+    bar = Progress("simulating", 1)
+
+    def advance(done: int, total: int) -> None:
+        bar.total = max(total, 1)
+        bar.advance(done - bar.done)
+
+    run = simulate(
+        world,
+        args.rig,
+        trajectory=trajectory,
+        echo=echo,
+        odometry=odometry,
+        rng=args.seed,
+        progress=advance,
+    )
+    bar.close()
+    spec = default_spec(world, args.resolution)
+    write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
+    print(format_summary(run))
+    print(
+        f"wrote      {Path(args.out)}/ (readings.csv, truth.npz, summary.json"
+        f"{'' if args.no_picture else ', truth.png'})"
+    )
+    return 0
+
+
+def cmd_world_show(args: argparse.Namespace) -> int:
+    """``respgrid world show WORLD --out world.png``: draw a world and its robot path."""
+    from respgrid.sim import load_world
+    from respgrid.viz.worlds import save_world_png
+
+    world = load_world(args.world)
+    path = save_world_png(world, args.out, overwrite=args.overwrite)
+    g = world.geometry
+    print(
+        f"world {world.name}: {len(g.seg)} walls, {int((g.pt_kind == 0).sum())} corners, "
+        f"{int((g.pt_kind == 1).sum())} edges, {len(world.circles)} poles; wrote {path}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``respgrid`` command."""
     parser = argparse.ArgumentParser(
@@ -239,6 +301,55 @@ def build_parser() -> argparse.ArgumentParser:
         "--worlds", default="paper-lab", help="comma-separated worlds, or 'all' (default paper-lab)"
     )
     demo.set_defaults(func=cmd_demo)
+
+    simulate = sub.add_parser(
+        "simulate", help="simulate sonar readings in a world", description=cmd_simulate.__doc__
+    )
+    simulate.add_argument(
+        "world", help="paper-lab, mirror-hallway, office, a .toml or a map_server .yaml"
+    )
+    simulate.add_argument("--out", required=True, help="output folder")
+    simulate.add_argument(
+        "--rig", default=None, help="rig name or file (default: the world's, else rotating)"
+    )
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument(
+        "--sweeps", type=int, default=None, help="stops along the path (default: the world's)"
+    )
+    simulate.add_argument(
+        "--multipath-order",
+        type=int,
+        choices=(0, 1, 2),
+        default=2,
+        help="extra reflections per path (default 2)",
+    )
+    simulate.add_argument("--no-multipath", action="store_true", help="direct echoes only")
+    simulate.add_argument(
+        "--margin-db",
+        type=float,
+        default=None,
+        help="on-axis margin over threshold in dB (default 55, the paper's)",
+    )
+    simulate.add_argument("--perfect-odometry", action="store_true", help="log the true poses")
+    simulate.add_argument(
+        "--resolution",
+        type=float,
+        default=0.04,
+        help="truth grid cell size in metres (default 0.04)",
+    )
+    simulate.add_argument("--no-picture", action="store_true", help="skip truth.png")
+    simulate.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    simulate.set_defaults(func=cmd_simulate)
+
+    world = sub.add_parser("world", help="inspect simulator worlds")
+    world_sub = world.add_subparsers(dest="world_command", required=True, metavar="ACTION")
+    show = world_sub.add_parser("show", help="draw a world", description=cmd_world_show.__doc__)
+    show.add_argument(
+        "world", help="paper-lab, mirror-hallway, office, a .toml or a map_server .yaml"
+    )
+    show.add_argument("--out", required=True, help="PNG to write")
+    show.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    show.set_defaults(func=cmd_world_show)
     return parser
 
 

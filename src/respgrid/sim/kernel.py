@@ -1,0 +1,602 @@
+"""The echo kernel (numba): every path a reading's pulse can return by, and the first one heard.
+
+For each reading the kernel gathers the walls and point targets within range (spatial
+hash), keeps those the beam can reach (within :func:`respgrid.sim.physics.cone_limit` of
+its axis), and lists candidate echoes with their path length and level:
+
+- direct: the foot of the perpendicular on each wall (specular), sampled rays on rough
+  walls (diffuse), corners, edges and poles;
+- ``multipath_order >= 1``: two-wall image paths, and corners, edges and poles seen in a
+  mirror (out and back by the mirror, or out direct and back by the mirror);
+- ``multipath_order >= 2``: three-wall image paths.
+
+A candidate is heard if its level is over the threshold and its apparent range (half the
+path plus the late threshold crossing) lies between blanking and maximum range. Candidates
+are then taken in order of apparent range and the first whose every leg is unobstructed is
+the reading. The kernel is deterministic; noise is added afterwards by the caller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.sim.geometry import Geometry
+from respgrid.sim.physics import _pattern
+
+__all__ = ["CAUSES", "trace_readings"]
+
+CAUSES = ("plane", "corner", "edge", "pole", "ghost", "spurious", "no-echo")
+PLANE, CORNER_C, EDGE_C, POLE_C, GHOST, SPURIOUS, NO_ECHO = range(7)
+# Indices into EchoModel.kernel_params().
+P_KA, P_SIDE, P_XFILL, P_MARGIN, P_LREF, P_ABS, P_TVG, P_BLANK, P_MAXR = range(9)
+P_RISE, P_LAMBDA, P_K, P_EDGE, P_DIFFUSE, P_ORDER, P_CONE = range(9, 16)
+_CAP = 2048  # candidate echoes per reading (far more than any real scene produces)
+_NODES = 3  # nodes per path besides the sensor (three-wall paths, mirrored points)
+_DIFFUSE_RAYS = 9
+_EPS = 1e-7  # metres: a leg touching an obstacle closer than this to its ends is clear
+
+
+@numba.njit(cache=True, nogil=True)
+def _level(amp: float, b1: float, b2: float, path: float, p: NDArray[np.float64]) -> float:
+    if amp <= 0.0 or b1 <= 0.0 or b2 <= 0.0:
+        return -1e300
+    raw = 20.0 * math.log10(path / p[P_LREF]) + p[P_ABS] * (path - p[P_LREF])
+    return float(p[P_MARGIN] + 20.0 * math.log10(amp * b1 * b2) - (1.0 - p[P_TVG]) * raw)
+
+
+@numba.njit(cache=True, nogil=True)
+def _off_axis(dx: float, dy: float, theta: float) -> float:
+    a = math.atan2(dy, dx) - theta
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@numba.njit(cache=True, nogil=True)
+def _reflect(px: float, py: float, s: NDArray[np.float64]) -> tuple[float, float]:
+    dx, dy = s[2] - s[0], s[3] - s[1]
+    t = ((px - s[0]) * dx + (py - s[1]) * dy) / (dx * dx + dy * dy)
+    fx, fy = s[0] + t * dx, s[1] + t * dy
+    return 2.0 * fx - px, 2.0 * fy - py
+
+
+@numba.njit(cache=True, nogil=True)
+def _cross_seg(
+    ox: float, oy: float, tx: float, ty: float, s: NDArray[np.float64]
+) -> tuple[float, float]:
+    """Parameters ``(t, u)`` where line o->t meets segment s (t along o->t, u along s)."""
+    rx, ry = tx - ox, ty - oy
+    sx, sy = s[2] - s[0], s[3] - s[1]
+    den = rx * sy - ry * sx
+    if abs(den) < 1e-15:
+        return -1.0, -1.0
+    qx, qy = s[0] - ox, s[1] - oy
+    return (qx * sy - qy * sx) / den, (qx * ry - qy * rx) / den
+
+
+@numba.njit(cache=True, nogil=True)
+def _spec(rough: float, k: float) -> float:
+    # Coherent (specular) reflection left by an rms roughness at normal incidence (Kirchhoff).
+    return math.exp(-2.0 * (k * rough) ** 2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _leg_clear(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    ex_seg: NDArray[np.int64],
+    ex_pt: NDArray[np.int64],
+    segs: NDArray[np.int64],
+    nseg: int,
+    poles: NDArray[np.int64],
+    npole: int,
+    seg: NDArray[np.float64],
+    pt_xy: NDArray[np.float64],
+    pt_radius: NDArray[np.float64],
+) -> bool:
+    length = math.hypot(bx - ax, by - ay)
+    if length < _EPS:
+        return True
+    tol = _EPS / length
+    for q in range(nseg):
+        k = segs[q]
+        if k == ex_seg[0] or k == ex_seg[1]:
+            continue
+        t, u = _cross_seg(ax, ay, bx, by, seg[k])
+        if tol < t < 1.0 - tol and -1e-12 <= u <= 1.0 + 1e-12:
+            return False
+    dx, dy = (bx - ax) / length, (by - ay) / length
+    for q in range(npole):
+        k = poles[q]
+        if k == ex_pt[0] or k == ex_pt[1]:
+            continue
+        cx, cy, r = pt_xy[k, 0] - ax, pt_xy[k, 1] - ay, pt_radius[k]
+        along = cx * dx + cy * dy
+        if along < -r or along > length + r:
+            continue
+        across2 = cx * cx + cy * cy - along * along
+        if across2 < r * r:
+            half = math.sqrt(r * r - across2)
+            if along - half < length - _EPS and along + half > _EPS:
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _in_wedge(wx: float, wy: float, w: NDArray[np.float64]) -> bool:
+    return bool(w[0] * wy - w[1] * wx > 0.0 and wx * w[3] - wy * w[2] > 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _point_amp(
+    kind: int,
+    k: int,
+    vx: float,
+    vy: float,
+    r: float,
+    mixed: bool,
+    pt_xy: NDArray[np.float64],
+    pt_reflect: NDArray[np.float64],
+    pt_radius: NDArray[np.float64],
+    pt_wedge: NDArray[np.float64],
+    p: NDArray[np.float64],
+) -> float:
+    """Amplitude of point target ``k`` seen from ``(vx, vy)`` at range ``r`` (0: not visible)."""
+    wx, wy = vx - pt_xy[k, 0], vy - pt_xy[k, 1]
+    if kind == 0:
+        if mixed or not _in_wedge(wx, wy, pt_wedge[k]):
+            return 0.0  # a retro-reflector sends its echo back only towards its source
+        return float(pt_reflect[k])
+    if kind == 1:
+        if _in_wedge(wx, wy, pt_wedge[k]):
+            return 0.0
+        return float(p[P_EDGE] * pt_reflect[k] * math.sqrt(p[P_LAMBDA] / (2.0 * max(r, 1e-6))))
+    a = pt_radius[k]
+    return float(pt_reflect[k] * math.sqrt(a / (a + 2.0 * max(r, 0.0))))
+
+
+@numba.njit(cache=True, nogil=True)
+def _beam(phi: float, p: NDArray[np.float64]) -> float:
+    return _pattern(phi, p[P_KA], int(p[P_SIDE]), p[P_XFILL])
+
+
+@numba.njit(cache=True, nogil=True)
+def _in_cone(
+    sx: float, sy: float, theta: float, s: NDArray[np.float64], cone: float, rmax: float
+) -> bool:
+    dx, dy = s[2] - s[0], s[3] - s[1]
+    t = ((sx - s[0]) * dx + (sy - s[1]) * dy) / (dx * dx + dy * dy)
+    t = min(1.0, max(0.0, t))
+    if math.hypot(s[0] + t * dx - sx, s[1] + t * dy - sy) > rmax:
+        return False
+    a1 = _off_axis(s[0] - sx, s[1] - sy, theta)
+    a2 = _off_axis(s[2] - sx, s[3] - sy, theta)
+    if abs(a1) <= cone or abs(a2) <= cone:
+        return True
+    span = (a2 - a1 + math.pi) % (2.0 * math.pi) - math.pi
+    # The segment's angular span (the short way round) straddles the axis.
+    return a1 * (a1 + span) < 0.0 and abs(span) < math.pi and abs(a1) + abs(a1 + span) < math.pi
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(
+    sx: float,
+    sy: float,
+    rmax: float,
+    origin: NDArray[np.float64],
+    cell: float,
+    ny: int,
+    nx: int,
+    start: NDArray[np.int64],
+    items: NDArray[np.int64],
+    cells: NDArray[np.int64],
+    out: NDArray[np.int64],
+) -> int:
+    c0 = max(0, int((sx - rmax - origin[0]) // cell))
+    c1 = min(nx - 1, int((sx + rmax - origin[0]) // cell))
+    r0 = max(0, int((sy - rmax - origin[1]) // cell))
+    r1 = min(ny - 1, int((sy + rmax - origin[1]) // cell))
+    n = 0
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            cid = r * nx + c
+            for q in range(start[cid], start[cid + 1]):
+                k = items[q]
+                # Take an item only at the first cell where its box and the query overlap.
+                if r == max(r0, cells[k, 0]) and c == max(c0, cells[k, 1]):
+                    out[n] = k
+                    n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _one_reading(
+    sx: float,
+    sy: float,
+    theta: float,
+    blank: float,
+    rmax: float,
+    p: NDArray[np.float64],
+    seg: NDArray[np.float64],
+    seg_reflect: NDArray[np.float64],
+    seg_rough: NDArray[np.float64],
+    seg_pair: NDArray[np.int64],
+    seg_pair_kind: NDArray[np.int64],
+    pt_xy: NDArray[np.float64],
+    pt_kind: NDArray[np.int64],
+    pt_radius: NDArray[np.float64],
+    pt_reflect: NDArray[np.float64],
+    pt_wedge: NDArray[np.float64],
+    near_seg: NDArray[np.int64],
+    n_near: int,
+    cone_seg: NDArray[np.int64],
+    near_pt: NDArray[np.int64],
+    n_npt: int,
+    poles: NDArray[np.int64],
+    ev: NDArray[np.float64],
+    ev_int: NDArray[np.int64],
+    nodes: NDArray[np.float64],
+    node_id: NDArray[np.int64],
+) -> tuple[float, float, int, int, int]:
+    cone = p[P_CONE]
+    order = int(p[P_ORDER])
+    k_wave = p[P_K]
+    n_cone = 0
+    for q in range(n_near):
+        if _in_cone(sx, sy, theta, seg[near_seg[q]], cone, rmax):
+            cone_seg[n_cone] = near_seg[q]
+            n_cone += 1
+    n_pole = 0
+    for q in range(n_npt):
+        if pt_kind[near_pt[q]] == 2:
+            poles[n_pole] = near_pt[q]
+            n_pole += 1
+    n_ev = 0
+    # ---- direct echoes from walls: specular foot of the perpendicular, diffuse rays
+    for q in range(n_cone):
+        w = cone_seg[q]
+        s = seg[w]
+        dx, dy = s[2] - s[0], s[3] - s[1]
+        t = ((sx - s[0]) * dx + (sy - s[1]) * dy) / (dx * dx + dy * dy)
+        if 0.0 <= t <= 1.0 and n_ev < _CAP:
+            fx, fy = s[0] + t * dx, s[1] + t * dy
+            d = math.hypot(fx - sx, fy - sy)
+            if d > 1e-6:
+                b = _beam(_off_axis(fx - sx, fy - sy, theta), p)
+                amp = seg_reflect[w] * _spec(seg_rough[w], k_wave)
+                lev = _level(amp, b, b, 2.0 * d, p)
+                if lev > 0.0:
+                    ev[n_ev, 0], ev[n_ev, 1] = d, lev
+                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = PLANE, 1, w
+                    nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = fx, fy
+                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
+                    n_ev += 1
+        rough = seg_rough[w]
+        if rough > 0.0 and p[P_DIFFUSE] > 0.0:
+            share = math.sqrt(1.0 - math.exp(-((2.0 * k_wave * rough) ** 2)))
+            length = math.hypot(dx, dy)
+            for j in range(_DIFFUSE_RAYS):
+                phi = -cone + 2.0 * cone * j / (_DIFFUSE_RAYS - 1)
+                ux, uy = math.cos(theta + phi), math.sin(theta + phi)
+                tt, uu = _cross_seg(sx, sy, sx + ux, sy + uy, s)
+                if tt <= 1e-6 or tt > rmax or uu < 0.0 or uu > 1.0 or n_ev >= _CAP:
+                    continue
+                cos_inc = abs(ux * dy - uy * dx) / length
+                b = _beam(phi, p)
+                lev = _level(seg_reflect[w] * p[P_DIFFUSE] * share * cos_inc, b, b, 2.0 * tt, p)
+                if lev > 0.0:
+                    ev[n_ev, 0], ev[n_ev, 1] = tt, lev
+                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = PLANE, 1, w
+                    nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = sx + tt * ux, sy + tt * uy
+                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
+                    n_ev += 1
+    # ---- direct echoes from corners, edges and poles
+    for q in range(n_npt):
+        k = near_pt[q]
+        kind = pt_kind[k]
+        cx, cy = pt_xy[k, 0], pt_xy[k, 1]
+        dist = math.hypot(cx - sx, cy - sy)
+        r = dist - pt_radius[k]
+        if r <= 1e-6 or r > rmax:
+            continue
+        b = _beam(_off_axis(cx - sx, cy - sy, theta), p)
+        if b <= 0.0:
+            continue
+        amp = _point_amp(kind, k, sx, sy, r, False, pt_xy, pt_reflect, pt_radius, pt_wedge, p)
+        lev = _level(amp, b, b, 2.0 * r, p)
+        if lev > 0.0 and n_ev < _CAP:
+            ev[n_ev, 0], ev[n_ev, 1] = r, lev
+            ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = kind + 1, 1, k
+            nodes[n_ev, 0, 0] = cx - pt_radius[k] * (cx - sx) / dist
+            nodes[n_ev, 0, 1] = cy - pt_radius[k] * (cy - sy) / dist
+            node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = -1, k
+            n_ev += 1
+    if order >= 1:
+        # ---- two-wall paths S -> P1 (w1) -> P2 (w2) -> S
+        for q1 in range(n_cone):
+            w1 = cone_seg[q1]
+            i1x, i1y = _reflect(sx, sy, seg[w1])
+            r1 = seg_reflect[w1] * _spec(seg_rough[w1], k_wave)
+            for q2 in range(n_cone):
+                w2 = cone_seg[q2]
+                if w2 == w1:
+                    continue
+                cause = GHOST
+                for j in range(4):
+                    if seg_pair[w1, j] == w2:
+                        cause = -1 if seg_pair_kind[w1, j] == 1 else CORNER_C
+                if cause < 0:
+                    continue  # a right-angle corner: its point target stands for this path
+                i2x, i2y = _reflect(i1x, i1y, seg[w2])
+                path = math.hypot(i2x - sx, i2y - sy)
+                if path > 2.0 * rmax or path < 2.0 * blank:
+                    continue
+                t2, u2 = _cross_seg(sx, sy, i2x, i2y, seg[w2])
+                if not (0.0 < t2 < 1.0 and 0.0 <= u2 <= 1.0):
+                    continue
+                p2x, p2y = sx + t2 * (i2x - sx), sy + t2 * (i2y - sy)
+                t1, u1 = _cross_seg(p2x, p2y, i1x, i1y, seg[w1])
+                if not (0.0 < t1 < 1.0 and 0.0 <= u1 <= 1.0):
+                    continue
+                p1x, p1y = p2x + t1 * (i1x - p2x), p2y + t1 * (i1y - p2y)
+                b1 = _beam(_off_axis(p1x - sx, p1y - sy, theta), p)
+                b2 = _beam(_off_axis(p2x - sx, p2y - sy, theta), p)
+                amp = r1 * seg_reflect[w2] * _spec(seg_rough[w2], k_wave)
+                lev = _level(amp, b1, b2, path, p)
+                if lev > 0.0 and n_ev < _CAP:
+                    ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
+                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = cause, 2, w2
+                    nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = p1x, p1y
+                    nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = p2x, p2y
+                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w1, -1
+                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w2, -1
+                    ev_int[n_ev, 3] = 2
+                    n_ev += 1
+        # ---- corners, edges and poles seen in a mirror
+        for q1 in range(n_cone):
+            w = cone_seg[q1]
+            ix, iy = _reflect(sx, sy, seg[w])
+            rw = seg_reflect[w] * _spec(seg_rough[w], k_wave)
+            for q in range(n_npt):
+                k = near_pt[q]
+                kind = pt_kind[k]
+                cx, cy = pt_xy[k, 0], pt_xy[k, 1]
+                a = pt_radius[k]
+                tm, um = _cross_seg(ix, iy, cx, cy, seg[w])
+                if not (0.0 < tm < 1.0 and 0.0 <= um <= 1.0):
+                    continue
+                mx, my = ix + tm * (cx - ix), iy + tm * (cy - iy)
+                di = math.hypot(cx - ix, cy - iy)
+                bm = _beam(_off_axis(mx - sx, my - sy, theta), p)
+                if bm <= 0.0:
+                    continue
+                # out and back by the mirror
+                r = di - a
+                amp = _point_amp(
+                    kind, k, ix, iy, r, False, pt_xy, pt_reflect, pt_radius, pt_wedge, p
+                )
+                lev = _level(amp * rw * rw, bm, bm, 2.0 * r, p)
+                qx, qy = cx - a * (cx - ix) / di, cy - a * (cy - iy) / di
+                if lev > 0.0 and r < rmax and n_ev < _CAP:
+                    ev[n_ev, 0], ev[n_ev, 1] = r, lev
+                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 3, k
+                    nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = mx, my
+                    nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = qx, qy
+                    nodes[n_ev, 2, 0], nodes[n_ev, 2, 1] = mx, my
+                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
+                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = -1, k
+                    node_id[n_ev, 2, 0], node_id[n_ev, 2, 1] = w, -1
+                    ev_int[n_ev, 3] = 3
+                    n_ev += 1
+                # out direct, back by the mirror (and its reverse, which arrives together)
+                if kind == 0:
+                    continue
+                ds = math.hypot(cx - sx, cy - sy)
+                bd = _beam(_off_axis(cx - sx, cy - sy, theta), p)
+                if bd <= 0.0 or ds <= a:
+                    continue
+                cos_half = 1.0
+                if a > 0.0:
+                    cos_b = ((sx - cx) * (ix - cx) + (sy - cy) * (iy - cy)) / (ds * di)
+                    cos_half = math.sqrt(max(0.0, 0.5 * (1.0 + cos_b)))
+                path = ds + di - 2.0 * a * cos_half
+                if not _point_amp(kind, k, sx, sy, 0.5 * path, True, pt_xy, pt_reflect,
+                                  pt_radius, pt_wedge, p) > 0.0:  # fmt: skip
+                    continue
+                amp = _point_amp(kind, k, ix, iy, 0.5 * path, True, pt_xy, pt_reflect,
+                                 pt_radius, pt_wedge, p)  # fmt: skip
+                lev = _level(2.0 * amp * rw, bd, bm, path, p)
+                if lev > 0.0 and 0.5 * path < rmax and n_ev < _CAP:
+                    ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
+                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 2, k
+                    nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = (
+                        cx - a * (cx - sx) / ds,
+                        cy - a * (cy - sy) / ds,
+                    )
+                    nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = mx, my
+                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = -1, k
+                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w, -1
+                    ev_int[n_ev, 3] = 2
+                    n_ev += 1
+    if order >= 2:
+        # ---- three-wall paths S -> P1 (w1) -> P2 (w2) -> P3 (w3) -> S; w2 need not be in the beam
+        for q1 in range(n_cone):
+            w1 = cone_seg[q1]
+            i1x, i1y = _reflect(sx, sy, seg[w1])
+            for q2 in range(n_near):
+                w2 = near_seg[q2]
+                if w2 == w1:
+                    continue
+                i2x, i2y = _reflect(i1x, i1y, seg[w2])
+                for q3 in range(n_cone):
+                    w3 = cone_seg[q3]
+                    if w3 == w2:
+                        continue
+                    i3x, i3y = _reflect(i2x, i2y, seg[w3])
+                    path = math.hypot(i3x - sx, i3y - sy)
+                    if path > 2.0 * rmax or path < 2.0 * blank:
+                        continue
+                    t3, u3 = _cross_seg(sx, sy, i3x, i3y, seg[w3])
+                    if not (0.0 < t3 < 1.0 and 0.0 <= u3 <= 1.0):
+                        continue
+                    p3x, p3y = sx + t3 * (i3x - sx), sy + t3 * (i3y - sy)
+                    t2, u2 = _cross_seg(p3x, p3y, i2x, i2y, seg[w2])
+                    if not (0.0 < t2 < 1.0 and 0.0 <= u2 <= 1.0):
+                        continue
+                    p2x, p2y = p3x + t2 * (i2x - p3x), p3y + t2 * (i2y - p3y)
+                    t1, u1 = _cross_seg(p2x, p2y, i1x, i1y, seg[w1])
+                    if not (0.0 < t1 < 1.0 and 0.0 <= u1 <= 1.0):
+                        continue
+                    p1x, p1y = p2x + t1 * (i1x - p2x), p2y + t1 * (i1y - p2y)
+                    b1 = _beam(_off_axis(p1x - sx, p1y - sy, theta), p)
+                    b3 = _beam(_off_axis(p3x - sx, p3y - sy, theta), p)
+                    amp = seg_reflect[w1] * seg_reflect[w2] * seg_reflect[w3] * _spec(
+                        seg_rough[w1], k_wave) * _spec(seg_rough[w2], k_wave) * _spec(
+                        seg_rough[w3], k_wave)  # fmt: skip
+                    lev = _level(amp, b1, b3, path, p)
+                    if lev > 0.0 and n_ev < _CAP:
+                        ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
+                        ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 3, w3
+                        nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = p1x, p1y
+                        nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = p2x, p2y
+                        nodes[n_ev, 2, 0], nodes[n_ev, 2, 1] = p3x, p3y
+                        node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w1, -1
+                        node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w2, -1
+                        node_id[n_ev, 2, 0], node_id[n_ev, 2, 1] = w3, -1
+                        ev_int[n_ev, 3] = 3
+                        n_ev += 1
+    # ---- the first candidate heard whose legs are all clear
+    for q in range(n_ev):
+        ev_int[q, 3] = ev_int[q, 1]  # nodes on the path besides the sensor
+        ev[q, 2] = ev[q, 0] + p[P_RISE] * 10.0 ** (-ev[q, 1] / 20.0)
+    ex_s = np.empty(2, dtype=np.int64)
+    ex_p = np.empty(2, dtype=np.int64)
+    while True:
+        best = -1
+        best_r = math.inf
+        for q in range(n_ev):
+            r = ev[q, 2]
+            if ev_int[q, 0] >= 0 and blank <= r <= rmax and r < best_r:
+                best, best_r = q, r
+        if best < 0:
+            return math.inf, -math.inf, NO_ECHO, -1, 0
+        clear = True
+        ax, ay = sx, sy
+        aseg, apt = -1, -1
+        m = ev_int[best, 3]
+        for j in range(m + 1):
+            if j < m:
+                bx, by = nodes[best, j, 0], nodes[best, j, 1]
+                bseg, bpt = node_id[best, j, 0], node_id[best, j, 1]
+            else:
+                bx, by, bseg, bpt = sx, sy, -1, -1
+            ex_s[0], ex_s[1], ex_p[0], ex_p[1] = aseg, bseg, apt, bpt
+            if not _leg_clear(ax, ay, bx, by, ex_s, ex_p, near_seg, n_near, poles, n_pole,
+                              seg, pt_xy, pt_radius):  # fmt: skip
+                clear = False
+                break
+            ax, ay, aseg, apt = bx, by, bseg, bpt
+        if clear:
+            return best_r, ev[best, 1], ev_int[best, 0], ev_int[best, 2], ev_int[best, 3]
+        ev_int[best, 0] = -1
+
+
+@numba.njit(cache=True, parallel=True)
+def _trace_chunk(
+    sx: NDArray[np.float64],
+    sy: NDArray[np.float64],
+    theta: NDArray[np.float64],
+    blank: NDArray[np.float64],
+    rmax: NDArray[np.float64],
+    p: NDArray[np.float64],
+    seg: NDArray[np.float64],
+    seg_reflect: NDArray[np.float64],
+    seg_rough: NDArray[np.float64],
+    seg_pair: NDArray[np.int64],
+    seg_pair_kind: NDArray[np.int64],
+    pt_xy: NDArray[np.float64],
+    pt_kind: NDArray[np.int64],
+    pt_radius: NDArray[np.float64],
+    pt_reflect: NDArray[np.float64],
+    pt_wedge: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    cell: float,
+    ny: int,
+    nx: int,
+    seg_start: NDArray[np.int64],
+    seg_items: NDArray[np.int64],
+    seg_cells: NDArray[np.int64],
+    pt_start: NDArray[np.int64],
+    pt_items: NDArray[np.int64],
+    pt_cells: NDArray[np.int64],
+    out_r: NDArray[np.float64],
+    out_level: NDArray[np.float64],
+    out_cause: NDArray[np.int64],
+    out_target: NDArray[np.int64],
+    out_order: NDArray[np.int64],
+) -> None:
+    n = sx.shape[0]
+    blocks = max(1, min(n, 64))
+    for b in numba.prange(blocks):
+        near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
+        cone_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
+        near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
+        poles = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
+        ev = np.empty((_CAP, 3), dtype=np.float64)
+        ev_int = np.empty((_CAP, 4), dtype=np.int64)
+        nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
+        node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
+        for i in range(b * n // blocks, (b + 1) * n // blocks):
+            n_near = _gather(sx[i], sy[i], rmax[i], origin, cell, ny, nx, seg_start, seg_items,
+                             seg_cells, near_seg)  # fmt: skip
+            n_npt = _gather(sx[i], sy[i], rmax[i], origin, cell, ny, nx, pt_start, pt_items,
+                            pt_cells, near_pt)  # fmt: skip
+            r, lev, cause, target, order = _one_reading(
+                sx[i], sy[i], theta[i], blank[i], rmax[i], p, seg, seg_reflect, seg_rough,
+                seg_pair, seg_pair_kind, pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge,
+                near_seg, n_near, cone_seg, near_pt, n_npt, poles, ev, ev_int, nodes, node_id,
+            )  # fmt: skip
+            out_r[i], out_level[i], out_cause[i] = r, lev, cause
+            out_target[i], out_order[i] = target, order
+
+
+def trace_readings(
+    geometry: Geometry,
+    params: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    limits: NDArray[np.float64],
+) -> dict[str, NDArray[np.generic]]:
+    """Noise-free first echoes of readings taken from sensor poses ``(N, 3)`` (map frame).
+
+    ``limits`` is ``(N, 2)``: blanking and maximum range of each reading (metres). Returns
+    ``range`` (m, ``inf`` for no echo), ``level`` (dB over threshold), ``cause`` (index into
+    :data:`CAUSES`), ``target`` (wall segment or point index) and ``order`` (path legs).
+    """
+    g = geometry
+    n = poses.shape[0]
+    r = np.empty(n, dtype=np.float64)
+    level = np.empty(n, dtype=np.float64)
+    cause = np.empty(n, dtype=np.int64)
+    target = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    out: dict[str, NDArray[np.generic]] = {
+        "range": r, "level": level, "cause": cause, "target": target, "order": order,
+    }  # fmt: skip
+    if n == 0:
+        return out
+    ny, nx = g.hash_shape
+    _trace_chunk(
+        np.ascontiguousarray(poses[:, 0]), np.ascontiguousarray(poses[:, 1]),
+        np.ascontiguousarray(poses[:, 2]), np.ascontiguousarray(limits[:, 0]),
+        np.ascontiguousarray(limits[:, 1]), params,
+        g.seg, g.seg_reflect, g.seg_rough, g.seg_pair, g.seg_pair_kind,
+        g.pt_xy, g.pt_kind, g.pt_radius, g.pt_reflect, g.pt_wedge,
+        g.hash_origin, g.cell, ny, nx, g.seg_start, g.seg_items, g.seg_cells,
+        g.pt_start, g.pt_items, g.pt_cells,
+        r, level, cause, target, order,
+    )  # fmt: skip
+    return out

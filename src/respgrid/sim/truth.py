@@ -1,0 +1,326 @@
+"""Ground truth of a simulated run on a grid: what is there, what was seen, what hid.
+
+- ``occupied``: cells a surface (wall, box side, pole) passes through; ``interior``: cells
+  inside solid obstacles. A sonar map can only ever find ``occupied`` cells.
+- ``seen``: cells some reading's cone (the rig's ``beam_width``, up to its range limit)
+  reached with an unobstructed line of sight; ``hit`` the occupied ones among them, where a
+  cone ray first met a surface.
+- ``specular_hard``: hit cells that no ray met within the critical angle, i.e. where a smooth
+  surface would answer (its level at that incidence and range over the threshold, as in
+  :mod:`respgrid.sim.physics`); the surfaces a mapper can be expected to miss.
+
+Each reading is sampled by rays across its cone, spaced half a cell apart at the range limit.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.errors import MapFormatError
+from respgrid.grid import GridSpec
+from respgrid.io.atomic import atomic_write_bytes
+from respgrid.sim.geometry import CORNER, point_in_polygon
+from respgrid.sim.kernel import _beam, _cross_seg, _gather, _level, _spec
+from respgrid.sim.physics import EchoModel
+from respgrid.sim.world import World
+
+if TYPE_CHECKING:
+    from respgrid.sim.simulate import SimRun
+
+__all__ = ["Truth", "default_spec", "ground_truth", "occupied_cells"]
+
+TRUTH_FORMAT = "respgrid-sim-truth"
+TRUTH_VERSION = 1
+_MAX_RAYS = 256
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Truth:
+    """Ground truth arrays (all ``(rows, cols)`` bool, row 0 = lowest y) and true poses.
+
+    ``robot_true`` and ``robot_odom`` are ``(N, 3)`` robot poses per reading,
+    ``sensor_true`` ``(N, 3)`` true sensor poses ``(x, y, theta)``. ``surface_names`` lists the
+    world's shapes; ``surface_seen`` and ``surface_specular_hard`` flag, per shape, whether any
+    of it was hit and whether it was hit only beyond the critical angle.
+    """
+
+    spec: GridSpec
+    occupied: NDArray[np.bool_]
+    interior: NDArray[np.bool_]
+    seen: NDArray[np.bool_]
+    hit: NDArray[np.bool_]
+    specular_hard: NDArray[np.bool_]
+    robot_true: NDArray[np.float64]
+    robot_odom: NDArray[np.float64]
+    sensor_true: NDArray[np.float64]
+    surface_names: tuple[str, ...]
+    surface_seen: NDArray[np.bool_]
+    surface_specular_hard: NDArray[np.bool_]
+
+    _ARRAYS = (
+        "occupied", "interior", "seen", "hit", "specular_hard", "robot_true", "robot_odom",
+        "sensor_true", "surface_seen", "surface_specular_hard",
+    )  # fmt: skip
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write a ``.npz`` (atomically; byte-identical for equal truths: fixed zip dates)."""
+        meta = {
+            "format": TRUTH_FORMAT, "version": TRUTH_VERSION, "spec": self.spec.to_dict(),
+            "surface_names": list(self.surface_names),
+        }  # fmt: skip
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            entries: list[tuple[str, NDArray[Any]]] = [
+                ("meta", np.array(json.dumps(meta, sort_keys=True)))
+            ]
+            entries += [(name, getattr(self, name)) for name in self._ARRAYS]
+            for name, array in entries:
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                data = io.BytesIO()
+                np.lib.format.write_array(data, np.ascontiguousarray(array), allow_pickle=False)
+                archive.writestr(info, data.getvalue())
+        return atomic_write_bytes(path, buffer.getvalue(), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Truth:
+        """Read a truth written by :meth:`save`."""
+        source = Path(path)
+        try:
+            with np.load(source, allow_pickle=False) as data:
+                arrays = {name: data[name] for name in data.files}
+        except FileNotFoundError:
+            raise MapFormatError(f"{source}: no such file") from None
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise MapFormatError(f"{source}: not a truth .npz file: {exc}") from None
+        missing = sorted({"meta", *cls._ARRAYS} - set(arrays))
+        if missing:
+            raise MapFormatError(f"{source}: not a respgrid truth file (missing {missing})")
+        meta = json.loads(str(arrays.pop("meta")))
+        if meta.get("format") != TRUTH_FORMAT or meta.get("version") != TRUTH_VERSION:
+            raise MapFormatError(
+                f"{source}: expected format {TRUTH_FORMAT!r} version {TRUTH_VERSION}, got "
+                f"{meta.get('format')!r} version {meta.get('version')!r}"
+            )
+        return cls(
+            spec=GridSpec.from_dict(meta["spec"]),
+            surface_names=tuple(meta["surface_names"]),
+            **arrays,
+        )
+
+
+def default_spec(world: World, resolution: float = 0.04) -> GridSpec:
+    """The world's bounds plus a margin of 5 cells, at ``resolution`` (default 4 cm)."""
+    xmin, ymin, xmax, ymax = world.bounds
+    pad = 5 * resolution
+    return GridSpec.from_bounds(
+        xmin - pad, ymin - pad, xmax + pad, ymax + pad, resolution=resolution
+    )
+
+
+def _mark(
+    spec: GridSpec, x: NDArray[np.float64], y: NDArray[np.float64], out: NDArray[np.bool_]
+) -> None:
+    row, col = spec.to_cell(x, y)
+    inside = spec.contains(row, col)
+    out[row[inside], col[inside]] = True
+
+
+def occupied_cells(world: World, spec: GridSpec) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """``(occupied, interior)``: cells a surface passes through, and cells inside solids."""
+    occupied = np.zeros(spec.shape, dtype=bool)
+    step = 0.25 * spec.resolution
+    for line in world.polylines:
+        for ax, ay, bx, by in line.segments:
+            n = max(2, math.ceil(math.hypot(bx - ax, by - ay) / step) + 1)
+            t = np.linspace(0.0, 1.0, n)
+            _mark(spec, ax + t * (bx - ax), ay + t * (by - ay), occupied)
+    for c in world.circles:
+        n = max(8, math.ceil(2 * math.pi * c.radius / step))
+        a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+        _mark(
+            spec, c.centre[0] + c.radius * np.cos(a), c.centre[1] + c.radius * np.sin(a), occupied
+        )
+        _mark(spec, np.array([c.centre[0]]), np.array([c.centre[1]]), occupied)
+    x, y = spec.cell_centres()
+    interior = np.zeros(spec.shape, dtype=bool)
+    for line in world.polylines:
+        if line.solid:
+            interior |= point_in_polygon(x, y, line.points)
+    for c in world.circles:
+        interior |= np.hypot(x - c.centre[0], y - c.centre[1]) <= c.radius
+    return occupied, interior
+
+
+@numba.njit(cache=True, parallel=True)
+def _cast(
+    sx: NDArray[np.float64],
+    sy: NDArray[np.float64],
+    theta: NDArray[np.float64],
+    half: NDArray[np.float64],
+    rmax: NDArray[np.float64],
+    p: NDArray[np.float64],
+    seg: NDArray[np.float64],
+    seg_reflect: NDArray[np.float64],
+    seg_rough: NDArray[np.float64],
+    pt_xy: NDArray[np.float64],
+    pt_kind: NDArray[np.int64],
+    pt_radius: NDArray[np.float64],
+    pt_reflect: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    cell: float,
+    hny: int,
+    hnx: int,
+    seg_start: NDArray[np.int64],
+    seg_items: NDArray[np.int64],
+    seg_cells: NDArray[np.int64],
+    pt_start: NDArray[np.int64],
+    pt_items: NDArray[np.int64],
+    pt_cells: NDArray[np.int64],
+    gox: float,
+    goy: float,
+    res: float,
+    rows: int,
+    cols: int,
+    seen: NDArray[np.bool_],
+    hit: NDArray[np.bool_],
+    answer: NDArray[np.bool_],
+    seg_hit: NDArray[np.bool_],
+    seg_answer: NDArray[np.bool_],
+    pt_hit: NDArray[np.bool_],
+    pt_answer: NDArray[np.bool_],
+) -> None:
+    n = sx.shape[0]
+    blocks = max(1, min(n, 64))
+    for b in numba.prange(blocks):
+        near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
+        near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
+        for i in range(b * n // blocks, (b + 1) * n // blocks):
+            ns = _gather(sx[i], sy[i], rmax[i], origin, cell, hny, hnx, seg_start, seg_items,
+                         seg_cells, near_seg)  # fmt: skip
+            npt = _gather(sx[i], sy[i], rmax[i], origin, cell, hny, hnx, pt_start, pt_items,
+                          pt_cells, near_pt)  # fmt: skip
+            rays = min(256, max(3, int(math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res))) + 1))
+            for j in range(rays):
+                phi = theta[i] - half[i] + 2.0 * half[i] * j / (rays - 1)
+                ux, uy = math.cos(phi), math.sin(phi)
+                best, kind, which, cos_inc = rmax[i], -1, -1, 1.0
+                for q in range(ns):
+                    k = near_seg[q]
+                    t, u = _cross_seg(sx[i], sy[i], sx[i] + ux, sy[i] + uy, seg[k])
+                    if 0.0 < t < best and 0.0 <= u <= 1.0:
+                        dx, dy = seg[k, 2] - seg[k, 0], seg[k, 3] - seg[k, 1]
+                        best, kind, which = t, 0, k
+                        cos_inc = abs(ux * dy - uy * dx) / math.hypot(dx, dy)
+                for q in range(npt):
+                    k = near_pt[q]
+                    if pt_kind[k] != 2:
+                        continue
+                    cx, cy = pt_xy[k, 0] - sx[i], pt_xy[k, 1] - sy[i]
+                    along = cx * ux + cy * uy
+                    across2 = cx * cx + cy * cy - along * along
+                    r = pt_radius[k]
+                    if along > 0.0 and across2 < r * r:
+                        t = along - math.sqrt(r * r - across2)
+                        if 0.0 < t < best:
+                            best, kind, which, cos_inc = t, 1, k, 1.0
+                steps = int(best / (0.5 * res)) + 1
+                for s in range(steps + 1):
+                    d = min(best, s * 0.5 * res)
+                    c = int(math.floor((sx[i] + d * ux - gox) / res))
+                    rr = int(math.floor((sy[i] + d * uy - goy) / res))
+                    if 0 <= rr < rows and 0 <= c < cols:
+                        seen[rr, c] = True
+                if kind < 0:
+                    continue
+                c = int(math.floor((sx[i] + best * ux - gox) / res))
+                rr = int(math.floor((sy[i] + best * uy - goy) / res))
+                inside = 0 <= rr < rows and 0 <= c < cols
+                # Would this surface answer a beam at this incidence and range? (critical angle)
+                inc = math.acos(min(1.0, cos_inc))
+                b_inc = _beam(inc, p)
+                if kind == 0:
+                    amp = seg_reflect[which] * _spec(seg_rough[which], p[11])
+                    ok = _level(amp, b_inc, b_inc, 2.0 * best, p) > 0.0
+                    rough = seg_rough[which]
+                    if not ok and rough > 0.0:
+                        share = math.sqrt(1.0 - math.exp(-((2.0 * p[11] * rough) ** 2)))
+                        ok = _level(seg_reflect[which] * p[13] * share * cos_inc, 1.0, 1.0,
+                                    2.0 * best, p) > 0.0  # fmt: skip
+                    seg_hit[which] = True
+                    if ok:
+                        seg_answer[which] = True
+                else:
+                    a = pt_radius[which]
+                    amp = pt_reflect[which] * math.sqrt(a / (a + 2.0 * best))
+                    ok = _level(amp, 1.0, 1.0, 2.0 * best, p) > 0.0
+                    pt_hit[which] = True
+                    if ok:
+                        pt_answer[which] = True
+                if inside:
+                    hit[rr, c] = True
+                    if ok:
+                        answer[rr, c] = True
+
+
+def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | None = None) -> Truth:
+    """The ground truth of ``run`` on ``spec``; see the module docstring.
+
+    ``echo`` (default: the run's) sets the critical angle used for ``specular_hard``.
+    """
+    model = echo if echo is not None else run.echo
+    g = world.geometry
+    occupied, interior = occupied_cells(world, spec)
+    rows, cols = spec.shape
+    seen = np.zeros(spec.shape, dtype=bool)
+    hit = np.zeros(spec.shape, dtype=bool)
+    answer = np.zeros(spec.shape, dtype=bool)
+    seg_hit = np.zeros(g.seg.shape[0], dtype=bool)
+    seg_answer = np.zeros(g.seg.shape[0], dtype=bool)
+    pt_hit = np.zeros(g.pt_xy.shape[0], dtype=bool)
+    pt_answer = np.zeros(g.pt_xy.shape[0], dtype=bool)
+    tr = run.true_readings
+    mounts = run.rig.sensors
+    half = np.array([0.5 * m.beam_width for m in mounts])[run.sensor_index]
+    rmax = np.array([min(model.max_range, m.max_range) for m in mounts])[run.sensor_index]
+    ny, nx = g.hash_shape
+    if len(tr):
+        _cast(
+            np.ascontiguousarray(tr.x), np.ascontiguousarray(tr.y),
+            np.ascontiguousarray(tr.theta), half, rmax, model.kernel_params(),
+            g.seg, g.seg_reflect, g.seg_rough, g.pt_xy, g.pt_kind, g.pt_radius, g.pt_reflect,
+            g.hash_origin, g.cell, ny, nx, g.seg_start, g.seg_items, g.seg_cells, g.pt_start,
+            g.pt_items, g.pt_cells, spec.origin[0], spec.origin[1], spec.resolution, rows, cols,
+            seen, hit, answer, seg_hit, seg_answer, pt_hit, pt_answer,
+        )  # fmt: skip
+    # A right-angle corner answers from anywhere inside it: its cell is never specular-hard.
+    corners = np.flatnonzero(g.pt_kind == CORNER)
+    if corners.size:
+        row, col = spec.to_cell(g.pt_xy[corners, 0], g.pt_xy[corners, 1])
+        ok = spec.contains(row, col)
+        answer[row[ok], col[ok]] |= hit[row[ok], col[ok]]
+    hit &= occupied | interior
+    names = g.shape_names
+    surface_seen = np.zeros(len(names), dtype=bool)
+    surface_answer = np.zeros(len(names), dtype=bool)
+    np.logical_or.at(surface_seen, g.seg_shape, seg_hit)
+    np.logical_or.at(surface_answer, g.seg_shape, seg_answer)
+    np.logical_or.at(surface_seen, g.pt_shape, pt_hit)
+    np.logical_or.at(surface_answer, g.pt_shape, pt_answer)
+    return Truth(
+        spec=spec, occupied=occupied, interior=interior, seen=seen, hit=hit,
+        specular_hard=hit & ~answer, robot_true=np.asarray(run.robot_true, dtype=np.float64),
+        robot_odom=np.asarray(run.robot_odom, dtype=np.float64),
+        sensor_true=np.column_stack([tr.x, tr.y, tr.theta]), surface_names=names,
+        surface_seen=surface_seen, surface_specular_hard=surface_seen & ~surface_answer,
+    )  # fmt: skip

@@ -1,0 +1,1 @@
+"""Bundled simulator worlds (TOML), read with :func:`respgrid.sim.load_world`."""
