@@ -21,6 +21,7 @@ from respgrid.errors import ConfigError, RespgridError
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings, read_readings_csv
+from respgrid.io.textlog import RobotLog
 from respgrid.mapper import ResponseGrid, readings_bounds
 from respgrid.progress import Progress
 from respgrid.sonar import SonarModel
@@ -117,8 +118,67 @@ def _load_readings(path: Path, args: argparse.Namespace) -> Readings:
     return read_readings_csv(path)
 
 
+def _add_log_options(parser: argparse.ArgumentParser) -> None:
+    """Options for robot logs and bags (``build`` and ``info``)."""
+    from respgrid.io.rigs import BUILTIN_RIGS
+
+    rigs = "|".join(sorted(BUILTIN_RIGS))
+    group = parser.add_argument_group("robot logs and bags")
+    group.add_argument("--rig", help=f"sensor mounts: {rigs} or a rig TOML file")
+    group.add_argument(
+        "--topic", action="append", default=[], help="bag topic to read (repeatable; default: all)"
+    )
+    group.add_argument("--poses", help="column logs: the poses file (t x y yaw), ranges in INPUT")
+    group.add_argument("--length-unit", default="m", help="column logs: m or mm (default m)")
+    group.add_argument("--range-unit", help="column logs: m or mm (default: the length unit)")
+    group.add_argument("--angle-unit", default="rad", help="column logs: rad, deg or tenth-deg")
+    group.add_argument("--time-unit", default="s", help="column logs: s or ms (default s)")
+    group.add_argument(
+        "--no-echo-value", type=float, help="column logs: a range at or above it means no echo"
+    )
+    group.add_argument(
+        "--time-tolerance", type=float, default=0.1,
+        help="seconds between a reading and its nearest pose (default 0.1)",
+    )  # fmt: skip
+    group.add_argument(
+        "--keep-repeats", action="store_true", help="RosAria: keep stale repeated sonar values"
+    )
+    group.add_argument("--robot-frame", default="base_link", help="tf frame of the robot")
+
+
+def _is_log(path: Path, args: argparse.Namespace) -> bool:
+    from respgrid.io.logs import log_kind
+
+    return log_kind(path) != "columns" or bool(args.rig or args.poses)
+
+
+def _read_log(path: Path, args: argparse.Namespace) -> RobotLog:
+    from respgrid.io.logs import LogOptions, read_log
+    from respgrid.io.rigs import load_rig
+    from respgrid.io.rosbag import BagOptions
+    from respgrid.io.textlog import Units
+
+    options = LogOptions(
+        rig=None if args.rig is None else load_rig(args.rig),
+        poses=None if args.poses is None else Path(args.poses),
+        units=Units(
+            length=args.length_unit, range=args.range_unit, angle=args.angle_unit,
+            time=args.time_unit,
+        ),
+        no_echo=args.no_echo_value, time_tolerance=args.time_tolerance,
+        bag=BagOptions(
+            topics=tuple(args.topic), robot_frame=args.robot_frame,
+            keep_repeats=args.keep_repeats,
+        ),
+    )  # fmt: skip
+    return read_log(path, options)
+
+
 def _build_map(
-    readings: Readings, args: argparse.Namespace, sonar: SonarModel
+    readings: Readings,
+    args: argparse.Namespace,
+    sonar: SonarModel,
+    models: Sequence[SonarModel] | None = None,
 ) -> tuple[ResponseGrid, float]:
     bounds = args.bounds or readings_bounds(
         readings.x,
@@ -137,6 +197,7 @@ def _build_map(
         grid.update_many(
             readings.x[part], readings.y[part], readings.theta[part], readings.r[part],
             t=None if readings.t is None else readings.t[part],
+            sonar=None if models is None else models[part],
         )  # fmt: skip
         bar.advance(len(readings.x[part]))
     bar.close()
@@ -152,11 +213,23 @@ def cmd_build(args: argparse.Namespace) -> int:
         "state": prefix.with_name(prefix.name + ".npz"),
         "picture": prefix.with_name(prefix.name + ".png"),
     }
+    log_input = _is_log(Path(args.input), args)
+    if log_input:
+        outputs["map_server"] = prefix.with_name(prefix.name + ".yaml")
+        outputs["map_image"] = prefix.with_name(prefix.name + ".pgm")
     for path in outputs.values():
         check_writable(path, overwrite=args.overwrite)
     sonar = _sonar_from_args(args)
-    readings = _load_readings(Path(args.input), args)
-    grid, seconds = _build_map(readings, args, sonar)
+    log = _read_log(Path(args.input), args) if log_input else None
+    readings = _load_readings(Path(args.input), args) if log is None else log.readings
+    if not len(readings):
+        raise ConfigError(f"{args.input}: no readings to map")
+    models = None
+    if log is not None:
+        from respgrid.io.logs import sonar_models
+
+        models = sonar_models(log, sonar)
+    grid, seconds = _build_map(readings, args, sonar, models)
     grid.save(outputs["state"], overwrite=args.overwrite)
     occupancy = grid.occupancy()
     title = f"{grid.method.value}, n = {grid.directions}: {Path(args.input).name}"
@@ -164,7 +237,54 @@ def cmd_build(args: argparse.Namespace) -> int:
         outputs["picture"], occupancy, grid.spec, grid.method.value,
         path_xy=(readings.x, readings.y), title=title, overwrite=args.overwrite,
     )  # fmt: skip
+    if log is not None:
+        from respgrid.io.export import ExportOptions, export_grid
+
+        export_grid(grid, "map-server", prefix, ExportOptions(overwrite=args.overwrite))
+        print("\n".join(log.summary.lines()))
     _print_summary(args.input, readings, grid, seconds, outputs)
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    """``respgrid info LOG``: topics, sensors, duration, readings, no-echo and stale shares."""
+    path = Path(args.input)
+    if not _is_log(path, args):
+        raise ConfigError(
+            f"{path}: not a log spec (.toml) or bag; for a column log pass --rig (and --poses)"
+        )
+    print("\n".join(_read_log(path, args).summary.lines()))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``respgrid export STATE.npz --format map-server|png|rosbag --out PREFIX``."""
+    from respgrid.io.export import ExportOptions, export_state
+
+    options = ExportOptions(
+        occupied=args.occupied_thresh, free=args.free_thresh, coverage=args.coverage,
+        mode=args.mode, storage=args.storage, overwrite=args.overwrite,
+    )  # fmt: skip
+    for path in export_state(args.state, args.format, args.out, options):
+        print(f"wrote      {path}")
+    return 0
+
+
+def cmd_rig_show(args: argparse.Namespace) -> int:
+    """``respgrid rig show RIG --out rig.png``: draw a rig seen from above."""
+    from respgrid.io.rigs import load_rig
+    from respgrid.viz.rigs import draw_rig
+
+    rig = load_rig(args.rig)
+    path = draw_rig(rig, args.out, overwrite=args.overwrite)
+    for i, s in enumerate(rig.sensors):
+        yaw = math.degrees(s.yaw)
+        print(
+            f"{i:3d} {s.name:>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
+            f"  beam {math.degrees(s.beam_width):g} deg  {s.min_range:g}..{s.max_range:g} m"
+            + (f"  rotating, {s.steps} steps" if s.rotating else "")
+        )
+    print(f"wrote      {path}")
     return 0
 
 
@@ -210,6 +330,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _waypoints(text: str) -> list[tuple[float, float]]:
+    try:
+        points = [tuple(float(v) for v in pair.split(",")) for pair in text.split()]
+    except ValueError:
+        points = []
+    if not points or any(len(p) != 2 for p in points):
+        raise argparse.ArgumentTypeError(f"expected waypoints 'X,Y X,Y ...' (got {text!r})")
+    return [(p[0], p[1]) for p in points]
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``respgrid simulate WORLD --out DIR``: simulate sonar readings and their ground truth.
 
@@ -226,7 +356,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.margin_db is not None:
         echo = echo.replace(margin_db=args.margin_db)
     trajectory = None
-    if args.sweeps is not None:
+    if args.path is not None:
+        trajectory = Trajectory(waypoints=args.path, sweeps=args.sweeps)
+    elif args.sweeps is not None:
         if world.path is None:
             raise ConfigError(f"world {world.name!r} has no [robot] path to sweep along")
         trajectory = Trajectory.from_path(world.path, sweeps=args.sweeps)
@@ -282,13 +414,48 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     build = sub.add_parser("build", help="build a map from readings", description=cmd_build.__doc__)
-    build.add_argument("input", help="readings CSV (t,x,y,theta,range[,sensor])")
+    build.add_argument(
+        "input",
+        help="readings CSV (t,x,y,theta,range[,sensor]), log spec (.toml), ROS bag "
+        "(.bag, ROS 2 bag folder, .db3, .mcap) or column log (with --rig)",
+    )
     build.add_argument(
         "--out", required=True, help="output prefix: writes PREFIX.npz and PREFIX.png"
     )
     build.add_argument("--overwrite", action="store_true", help="replace existing output files")
     _add_map_options(build)
+    _add_log_options(build)
     build.set_defaults(func=cmd_build)
+
+    info = sub.add_parser("info", help="describe a robot log or bag", description=cmd_info.__doc__)
+    info.add_argument("input", help="log spec (.toml), ROS bag, or column log (with --rig)")
+    _add_log_options(info)
+    info.set_defaults(func=cmd_info)
+
+    export = sub.add_parser("export", help="export a saved map", description=cmd_export.__doc__)
+    export.add_argument("state", help="a state file written by build (PREFIX.npz)")
+    export.add_argument("--format", required=True, choices=("map-server", "png", "rosbag"))
+    export.add_argument("--out", required=True, help="output prefix (rosbag: the bag folder)")
+    export.add_argument(
+        "--mode", choices=("trinary", "scale"), default="trinary",
+        help="map-server and rosbag: trinary (default) or scale (undecided cells in grey)",
+    )  # fmt: skip
+    export.add_argument(
+        "--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="rosbag storage"
+    )
+    export.add_argument("--occupied-thresh", type=float, help="occupancy above: occupied")
+    export.add_argument("--free-thresh", type=float, help="occupancy below (well measured): free")
+    export.add_argument("--coverage", type=float, help="share of direction bins for well measured")
+    export.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    export.set_defaults(func=cmd_export)
+
+    rig = sub.add_parser("rig", help="inspect rigs")
+    rig_sub = rig.add_subparsers(dest="rig_command", required=True, metavar="COMMAND")
+    rig_show = rig_sub.add_parser("show", help="draw a rig", description=cmd_rig_show.__doc__)
+    rig_show.add_argument("rig", help="p3dx, rotating or a rig TOML file")
+    rig_show.add_argument("--out", required=True, help="PNG to write")
+    rig_show.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    rig_show.set_defaults(func=cmd_rig_show)
 
     demo = sub.add_parser(
         "demo", help="reproduce the paper's experiment", description=cmd_demo.__doc__
@@ -322,6 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=(0, 1, 2),
         default=2,
         help="extra reflections per path (default 2)",
+    )
+    simulate.add_argument(
+        "--path", type=_waypoints, default=None, help="waypoints 'X,Y X,Y ...' in metres"
     )
     simulate.add_argument("--no-multipath", action="store_true", help="direct echoes only")
     simulate.add_argument(

@@ -84,14 +84,25 @@ class FreeSpaceThresholds:
             )
 
     @classmethod
-    def for_method(cls, method: str, *, coverage: float = 0.25) -> FreeSpaceThresholds:
-        """The default occupancy thresholds for a fusion method (its value or name)."""
+    def for_method(
+        cls,
+        method: str,
+        *,
+        occupied: float | None = None,
+        free: float | None = None,
+        coverage: float | None = None,
+    ) -> FreeSpaceThresholds:
+        """The default thresholds for a fusion method (its value), with any of them replaced."""
         key = str(getattr(method, "value", method))
         if key not in _DEFAULTS:
             valid = ", ".join(repr(k) for k in _DEFAULTS)
             raise ConfigError(f"method must be one of {valid} (got {method!r})")
-        occupied, free = _DEFAULTS[key]
-        return cls(occupied=occupied, free=free, coverage=coverage)
+        default_occupied, default_free = _DEFAULTS[key]
+        return cls(
+            occupied=default_occupied if occupied is None else occupied,
+            free=default_free if free is None else free,
+            coverage=0.25 if coverage is None else coverage,
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
