@@ -175,9 +175,14 @@ def check_crossings(world: World) -> None:
 
 
 def _is_free(world: World, x: float, y: float) -> bool:
+    # Even-odd parity across solids: a loop inside a solid loop (a room inside the walls of
+    # a map_server map) is free again.
+    inside = False
     for line in world.polylines:
         if line.solid and point_in_polygon(np.array(x), np.array(y), line.points):
-            return False
+            inside = not inside
+    if inside:
+        return False
     return all(math.hypot(x - c.centre[0], y - c.centre[1]) > c.radius for c in world.circles)
 
 

@@ -156,7 +156,7 @@ def occupied_cells(world: World, spec: GridSpec) -> tuple[NDArray[np.bool_], NDA
     interior = np.zeros(spec.shape, dtype=bool)
     for line in world.polylines:
         if line.solid:
-            interior |= point_in_polygon(x, y, line.points)
+            interior ^= point_in_polygon(x, y, line.points)  # even-odd, as in geometry
     for c in world.circles:
         interior |= np.hypot(x - c.centre[0], y - c.centre[1]) <= c.radius
     return occupied, interior
@@ -210,7 +210,7 @@ def _cast(
                          seg_cells, near_seg)  # fmt: skip
             npt = _gather(sx[i], sy[i], rmax[i], origin, cell, hny, hnx, pt_start, pt_items,
                           pt_cells, near_pt)  # fmt: skip
-            rays = min(256, max(3, int(math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res))) + 1))
+            rays = min(256, max(3, math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res)) + 1))
             for j in range(rays):
                 phi = theta[i] - half[i] + 2.0 * half[i] * j / (rays - 1)
                 ux, uy = math.cos(phi), math.sin(phi)
@@ -237,14 +237,14 @@ def _cast(
                 steps = int(best / (0.5 * res)) + 1
                 for s in range(steps + 1):
                     d = min(best, s * 0.5 * res)
-                    c = int(math.floor((sx[i] + d * ux - gox) / res))
-                    rr = int(math.floor((sy[i] + d * uy - goy) / res))
+                    c = math.floor((sx[i] + d * ux - gox) / res)
+                    rr = math.floor((sy[i] + d * uy - goy) / res)
                     if 0 <= rr < rows and 0 <= c < cols:
                         seen[rr, c] = True
                 if kind < 0:
                     continue
-                c = int(math.floor((sx[i] + best * ux - gox) / res))
-                rr = int(math.floor((sy[i] + best * uy - goy) / res))
+                c = math.floor((sx[i] + best * ux - gox) / res)
+                rr = math.floor((sy[i] + best * uy - goy) / res)
                 inside = 0 <= rr < rows and 0 <= c < cols
                 # Would this surface answer a beam at this incidence and range? (critical angle)
                 inc = math.acos(min(1.0, cos_inc))

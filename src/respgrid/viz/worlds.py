@@ -31,14 +31,23 @@ def draw_world(ax: Any, world: World, *, path: bool = True, targets: bool = True
     robot path a dashed line.
     """
     from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import PathPatch
     from matplotlib.patches import Polygon as PolygonPatch
+    from matplotlib.path import Path as MplPath
 
+    solids = [line.points for line in world.polylines if line.solid]
+    if solids:
+        # One compound path, so that loops inside loops (a map's rooms) stay unfilled.
+        vertices = np.vstack([np.vstack([p, p[:1]]) for p in solids])
+        codes = np.concatenate([[MplPath.MOVETO] + [MplPath.LINETO] * (len(p) - 1)
+                                + [MplPath.CLOSEPOLY] for p in solids])  # fmt: skip
+        ax.add_patch(PathPatch(MplPath(vertices, codes), facecolor="#d9c7a7", edgecolor="none"))
     for line in world.polylines:
         colour = _MATERIAL_COLOURS.get(line.material, "black")
         if "glass" in line.material or "mirror" in line.material:
             colour = _MATERIAL_COLOURS["glass"]
         if line.solid:
-            ax.add_patch(PolygonPatch(line.points, closed=True, facecolor="#d9c7a7",
+            ax.add_patch(PolygonPatch(line.points, closed=True, facecolor="none",
                                       edgecolor=colour, linewidth=1.2))  # fmt: skip
         else:
             pts = np.vstack([line.points, line.points[:1]]) if line.closed else line.points
