@@ -1,0 +1,245 @@
+"""The reproduction study: simulated runs, every method's map, metrics over seeds.
+
+One *run* is a simulated log (the paper's rig: one rotating sonar, 48 readings a sweep,
+about 30 sweeps along the world's path, odometry poses) and its ground truth on 4 cm
+cells. Every map of a run is built from the same logged readings, so methods and settings
+are compared on identical data. A *variant* is one map configuration: method, directions,
+alpha rule; the sensor physics (critical angle) varies per run.
+
+The ``"classic"`` variant is the textbook occupancy grid (Elfes; Thrun's log-odds form):
+``n = 1``, constant inverse sensor model ``p = 0.7`` on the arc and ``0.3`` in front,
+expressed as a Bayesian response grid with ``echo_cap = 0.7`` (alpha large enough that
+the cap always binds) and ``p_front = 0.3``.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.evaluate import MapMetrics, evaluate_map, no_evidence_value, top_k_mask
+from respgrid.grid import GridSpec
+from respgrid.mapper import ResponseGrid
+from respgrid.sim import EchoModel, SimRun, load_world, plane_visibility_angle, simulate
+from respgrid.sim.truth import Truth, default_spec
+from respgrid.sonar import SonarModel
+
+__all__ = [
+    "METRIC_NAMES",
+    "MapResult",
+    "Run",
+    "Variant",
+    "aggregate",
+    "build_map",
+    "classic_sonar",
+    "make_run",
+    "score_variant",
+]
+
+METRIC_NAMES = (
+    "auc",
+    "f1",
+    "precision",
+    "recall",
+    "f1_threshold",
+    "ghost_cells",
+    "noise_cells",
+    "specular_hard_recall",
+    "map_score",
+    "us_per_reading",
+    "bytes_per_cell",
+)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Variant:
+    """One map configuration: method, number of direction bins and alpha rule."""
+
+    method: str
+    directions: int
+    alpha: float | str = "per-metre"
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``bayes n=8``."""
+        alpha = "" if self.alpha == "per-metre" else f" alpha={self.alpha}"
+        return f"{self.method} n={self.directions}{alpha}"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Run:
+    """A simulated log with its truth and the critical angle of its walls."""
+
+    world: str
+    seed: int
+    sim: SimRun
+    truth: Truth
+    critical_angle_deg: float
+    margin_db: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class MapResult:
+    """One map of one run: its values, metrics and cost."""
+
+    variant: Variant
+    run: Run
+    occupancy: NDArray[np.float64]
+    metrics: MapMetrics
+    us_per_reading: float
+    bytes_per_cell: int
+    top_k: NDArray[np.bool_]
+    min_value: float
+    grid: ResponseGrid = field(repr=False)
+
+
+def classic_sonar(beam_width: float) -> SonarModel:
+    """The textbook inverse sensor model (0.7 on the arc, 0.3 in front) as a SonarModel."""
+    return SonarModel(beam_width=beam_width, alpha=1e6, echo_cap=0.7, p_front=0.3, max_range=10.0)
+
+
+def make_run(world: str, seed: int, *, margin_db: float | None = None) -> Run:
+    """Simulate one run of the paper's rig in ``world`` (bundled name or path)."""
+    world_obj = load_world(world)
+    echo = (
+        EchoModel.paper() if margin_db is None else EchoModel.paper().replace(margin_db=margin_db)
+    )
+    sim = simulate(world_obj, "rotating", echo=echo, rng=seed)
+    truth = sim.truth(default_spec(world_obj))
+    critical = math.degrees(plane_visibility_angle(echo))
+    return Run(
+        world=world,
+        seed=seed,
+        sim=sim,
+        truth=truth,
+        critical_angle_deg=critical,
+        margin_db=echo.margin_db,
+    )
+
+
+def _sonar_for(variant: Variant, run: Run) -> tuple[SonarModel, str, int]:
+    rig_sensor = run.sim.rig.sensors[0]
+    beam = rig_sensor.beam_width
+    if variant.method == "classic":
+        return classic_sonar(beam), "bayes", 1
+    sonar = SonarModel(
+        beam_width=beam,
+        max_range=min(10.0, rig_sensor.max_range),
+        min_range=rig_sensor.min_range,
+        alpha=variant.alpha,
+    )
+    return sonar, variant.method, variant.directions
+
+
+def build_map(
+    variant: Variant, run: Run, spec: GridSpec | None = None
+) -> tuple[ResponseGrid, float]:
+    """Build ``variant``'s map from the run's logged readings; return it and µs per reading.
+
+    The time is the median of three builds of ``update_many`` over all readings.
+    """
+    spec = run.truth.spec if spec is None else spec
+    sonar, method, n = _sonar_for(variant, run)
+    readings = run.sim.readings
+    times = []
+    grid = ResponseGrid(spec, sonar, method=method, directions=n, coverage=True)
+    for repeat in range(3):
+        trial = (
+            grid
+            if repeat == 0
+            else ResponseGrid(spec, sonar, method=method, directions=n, coverage=True)
+        )
+        start = time.perf_counter()
+        trial.update_many(readings.x, readings.y, readings.theta, readings.r, t=readings.t)
+        times.append(time.perf_counter() - start)
+    return grid, 1e6 * statistics.median(times) / max(len(readings), 1)
+
+
+def score_variant(variant: Variant, run: Run) -> MapResult:
+    """Build and score one map."""
+    grid, us = build_map(variant, run)
+    values = grid.occupancy()
+    truth = run.truth
+    metrics = evaluate_map(
+        values,
+        variant.method,
+        occupied=truth.occupied,
+        seen=truth.seen,
+        specular_hard=truth.specular_hard,
+    )
+    k = int((truth.occupied & truth.seen).sum())
+    top = top_k_mask(values, truth.seen, k, no_evidence_value(variant.method))
+    return MapResult(
+        variant=variant,
+        run=run,
+        occupancy=values,
+        metrics=metrics,
+        us_per_reading=us,
+        bytes_per_cell=grid.state_bytes_per_cell,
+        top_k=top,
+        min_value=float(values.min()),
+        grid=grid,
+    )
+
+
+def _stats(values: Iterable[float | None]) -> dict[str, float | None]:
+    vals = [
+        float(v) for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))
+    ]
+    if not vals:
+        return {"mean": None, "std": None}
+    std = statistics.stdev(vals) if len(vals) > 1 else None
+    return {"mean": statistics.fmean(vals), "std": std}
+
+
+def aggregate(results: list[MapResult]) -> list[dict[str, Any]]:
+    """One metrics.json row per (world, variant, critical angle), each metric ``{mean, std}``."""
+    groups: dict[tuple[str, str, int, str, float], list[MapResult]] = {}
+    for res in results:
+        key = (
+            res.run.world,
+            res.variant.method,
+            res.variant.directions,
+            str(res.variant.alpha),
+            round(res.run.critical_angle_deg, 1),
+        )
+        groups.setdefault(key, []).append(res)
+    rows = []
+    for (world, method, n, alpha, critical), items in groups.items():
+        row: dict[str, Any] = {
+            "world": world,
+            "method": method,
+            "directions": n,
+            "seeds": len(items),
+            "alpha": alpha,
+            "critical_angle_deg": critical,
+        }
+        for name in METRIC_NAMES:
+            if name == "us_per_reading":
+                row[name] = _stats(r.us_per_reading for r in items)
+            elif name == "bytes_per_cell":
+                row[name] = _stats(float(r.bytes_per_cell) for r in items)
+            else:
+                row[name] = _stats(r.metrics.to_dict()[name] for r in items)
+        rows.append(row)
+    return rows
+
+
+def run_variants(
+    runs: list[Run], variants: list[Variant], progress: Callable[[int], None] | None = None
+) -> list[MapResult]:
+    """Score every variant on every run."""
+    out = []
+    for run in runs:
+        for variant in variants:
+            out.append(score_variant(variant, run))
+            if progress is not None:
+                progress(1)
+    return out
