@@ -121,3 +121,15 @@ def test_invalid_ranges_are_counted(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["build", str(path), "--out", str(tmp_path / "m")]) == 0
     assert "1 used, 2 skipped" in capsys.readouterr().out
     assert np.isfinite(ResponseGrid.load(tmp_path / "m.npz").occupancy()).all()
+
+
+def test_missing_matplotlib_is_a_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    csv = _readings(tmp_path)
+    assert main(["build", str(csv), "--out", str(tmp_path / "m")]) == 1
+    assert "error: drawing pictures needs matplotlib: pip install 'respgrid[viz]'" in capsys.readouterr().err
+    assert not list(tmp_path.glob("m.*")), "nothing is written when the picture cannot be drawn"

@@ -3,8 +3,10 @@
 from respgrid._version import __version__
 from respgrid.errors import (
     ConfigError,
+    BagFormatError,
     LogFormatError,
     MapFormatError,
+    MissingDependencyError,
     OutputExistsError,
     ReadingError,
     RespgridError,
@@ -18,11 +20,13 @@ from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.sonar import SonarModel
 
 __all__ = [
+    "BagFormatError",
     "ConfigError",
     "GridSpec",
     "LogFormatError",
     "MapFormatError",
     "Method",
+    "MissingDependencyError",
     "OutputExistsError",
     "ReadingError",
     "RespgridError",

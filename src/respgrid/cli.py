@@ -25,6 +25,7 @@ from respgrid.io.textlog import RobotLog
 from respgrid.mapper import ResponseGrid, readings_bounds
 from respgrid.progress import Progress
 from respgrid.sonar import SonarModel
+from respgrid.viz import pyplot
 
 __all__ = ["main"]
 
@@ -219,6 +220,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         outputs["map_image"] = prefix.with_name(prefix.name + ".pgm")
     for path in outputs.values():
         check_writable(path, overwrite=args.overwrite)
+    pyplot()  # fail before any work when the picture cannot be drawn
     sonar = _sonar_from_args(args)
     log = _read_log(Path(args.input), args) if log_input else None
     readings = _load_readings(Path(args.input), args) if log is None else log.readings

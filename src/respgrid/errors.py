@@ -16,6 +16,7 @@ Any other exception is a bug and shows its traceback.
      +-- WorldFormatError     a simulator world file is invalid (names file, line, shape)
      +-- RigFormatError       a rig file is invalid (names file, sensor, field)
      +-- OutputExistsError    a writer refuses to overwrite an existing file
+     +-- MissingDependencyError  an optional dependency (an extra) is not installed
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     "ConfigError",
     "LogFormatError",
     "MapFormatError",
+    "MissingDependencyError",
     "OutputExistsError",
     "ReadingError",
     "RespgridError",
@@ -72,3 +74,7 @@ class RigFormatError(RespgridError):
 
 class OutputExistsError(RespgridError, FileExistsError):
     """A writer was asked to write over an existing file without ``overwrite=True``."""
+
+
+class MissingDependencyError(RespgridError, ImportError):
+    """An optional dependency is missing; the message names the extra that installs it."""

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.grid import GridSpec
+from respgrid.viz import pyplot
 from respgrid.viz.maps import draw_map, figure_to_png
 
 __all__ = ["CAUSE_COLOURS", "write_figure2", "write_truth_figure"]
@@ -57,10 +58,7 @@ def write_figure2(
     Unknown cells are grey for Bayes (p(O) = 0.5) and white for the others (no support or
     belief), as the paper shows them; the robot path is dotted and the truth outlined.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     xmin, ymin, xmax, ymax = spec.bounds
     aspect = (ymax - ymin) / (xmax - xmin)
@@ -100,10 +98,7 @@ def write_truth_figure(
     overwrite: bool = True,
 ) -> Path:
     """Ground truth with the echo point of every reading coloured by its cause (ghosts red)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     xmin, ymin, xmax, ymax = spec.bounds
     aspect = (ymax - ymin) / (xmax - xmin)

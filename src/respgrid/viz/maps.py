@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from respgrid.atomic import atomic_write_bytes
 from respgrid.grid import GridSpec
+from respgrid.viz import pyplot
 
 __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
 
@@ -38,8 +39,7 @@ def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.fl
 
 def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: int = 110) -> Path:
     """Render a matplotlib figure to PNG and write it atomically."""
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
@@ -71,10 +71,7 @@ def map_figure(
     title: str | None = None,
 ) -> Any:  # fmt: skip
     """A figure of one map with a colour bar."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     xmin, ymin, xmax, ymax = spec.bounds
     aspect = (ymax - ymin) / max(xmax - xmin, 1e-9)
