@@ -16,7 +16,8 @@ Examples
 from respgrid.sim.kernel import CAUSES
 from respgrid.sim.motion import MotionMode, OdometryModel, Trajectory
 from respgrid.sim.physics import EchoModel, SideLobes, beam_pattern, plane_visibility_angle
-from respgrid.sim.simulate import SimRun, simulate
+from respgrid.sim.simulate import Echoes, SimRun, echo_paths, first_echoes, simulate
+from respgrid.sim.truth import Truth, ground_truth
 from respgrid.sim.world import (
     BUNDLED_WORLDS,
     Circle,
@@ -34,6 +35,7 @@ __all__ = [
     "CAUSES",
     "Circle",
     "EchoModel",
+    "Echoes",
     "Material",
     "MotionMode",
     "OdometryModel",
@@ -42,8 +44,12 @@ __all__ = [
     "SideLobes",
     "SimRun",
     "Trajectory",
+    "Truth",
     "World",
     "beam_pattern",
+    "echo_paths",
+    "first_echoes",
+    "ground_truth",
     "load_world",
     "plane_visibility_angle",
     "simulate",

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from respgrid.sim.geometry import Geometry
 from respgrid.sim.physics import _pattern
 
-__all__ = ["CAUSES", "trace_readings"]
+__all__ = ["CAUSES", "all_paths", "trace_readings"]
 
 CAUSES = ("plane", "corner", "edge", "pole", "ghost", "spurious", "no-echo")
 PLANE, CORNER_C, EDGE_C, POLE_C, GHOST, SPURIOUS, NO_ECHO = range(7)
@@ -214,7 +214,7 @@ def _gather(
 
 
 @numba.njit(cache=True, nogil=True)
-def _one_reading(
+def _collect(
     sx: float,
     sy: float,
     theta: float,
@@ -241,7 +241,8 @@ def _one_reading(
     ev_int: NDArray[np.int64],
     nodes: NDArray[np.float64],
     node_id: NDArray[np.int64],
-) -> tuple[float, float, int, int, int]:
+) -> tuple[int, int]:
+    """Fill the candidate arrays for one reading; return ``(candidates, poles near)``."""
     cone = p[P_CONE]
     order = int(p[P_ORDER])
     k_wave = p[P_K]
@@ -469,12 +470,68 @@ def _one_reading(
                         node_id[n_ev, 2, 0], node_id[n_ev, 2, 1] = w3, -1
                         ev_int[n_ev, 3] = 3
                         n_ev += 1
-    # ---- the first candidate heard whose legs are all clear
     for q in range(n_ev):
         ev_int[q, 3] = ev_int[q, 1]  # nodes on the path besides the sensor
         ev[q, 2] = ev[q, 0] + p[P_RISE] * 10.0 ** (-ev[q, 1] / 20.0)
+    return n_ev, n_pole
+
+
+@numba.njit(cache=True, nogil=True)
+def _path_clear(
+    q: int,
+    sx: float,
+    sy: float,
+    ev_int: NDArray[np.int64],
+    nodes: NDArray[np.float64],
+    node_id: NDArray[np.int64],
+    near_seg: NDArray[np.int64],
+    n_near: int,
+    poles: NDArray[np.int64],
+    n_pole: int,
+    seg: NDArray[np.float64],
+    pt_xy: NDArray[np.float64],
+    pt_radius: NDArray[np.float64],
+) -> bool:
+    """Whether every leg of candidate ``q`` is unobstructed."""
     ex_s = np.empty(2, dtype=np.int64)
     ex_p = np.empty(2, dtype=np.int64)
+    ax, ay = sx, sy
+    aseg, apt = -1, -1
+    m = ev_int[q, 3]
+    for j in range(m + 1):
+        if j < m:
+            bx, by = nodes[q, j, 0], nodes[q, j, 1]
+            bseg, bpt = node_id[q, j, 0], node_id[q, j, 1]
+        else:
+            bx, by, bseg, bpt = sx, sy, -1, -1
+        ex_s[0], ex_s[1], ex_p[0], ex_p[1] = aseg, bseg, apt, bpt
+        if not _leg_clear(ax, ay, bx, by, ex_s, ex_p, near_seg, n_near, poles, n_pole,
+                          seg, pt_xy, pt_radius):  # fmt: skip
+            return False
+        ax, ay, aseg, apt = bx, by, bseg, bpt
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _first(
+    n_ev: int,
+    sx: float,
+    sy: float,
+    blank: float,
+    rmax: float,
+    ev: NDArray[np.float64],
+    ev_int: NDArray[np.int64],
+    nodes: NDArray[np.float64],
+    node_id: NDArray[np.int64],
+    near_seg: NDArray[np.int64],
+    n_near: int,
+    poles: NDArray[np.int64],
+    n_pole: int,
+    seg: NDArray[np.float64],
+    pt_xy: NDArray[np.float64],
+    pt_radius: NDArray[np.float64],
+) -> tuple[float, float, int, int, int]:
+    """The first candidate heard, in order of apparent range, whose legs are all clear."""
     while True:
         best = -1
         best_r = math.inf
@@ -484,23 +541,8 @@ def _one_reading(
                 best, best_r = q, r
         if best < 0:
             return math.inf, -math.inf, NO_ECHO, -1, 0
-        clear = True
-        ax, ay = sx, sy
-        aseg, apt = -1, -1
-        m = ev_int[best, 3]
-        for j in range(m + 1):
-            if j < m:
-                bx, by = nodes[best, j, 0], nodes[best, j, 1]
-                bseg, bpt = node_id[best, j, 0], node_id[best, j, 1]
-            else:
-                bx, by, bseg, bpt = sx, sy, -1, -1
-            ex_s[0], ex_s[1], ex_p[0], ex_p[1] = aseg, bseg, apt, bpt
-            if not _leg_clear(ax, ay, bx, by, ex_s, ex_p, near_seg, n_near, poles, n_pole,
-                              seg, pt_xy, pt_radius):  # fmt: skip
-                clear = False
-                break
-            ax, ay, aseg, apt = bx, by, bseg, bpt
-        if clear:
+        if _path_clear(best, sx, sy, ev_int, nodes, node_id, near_seg, n_near, poles, n_pole,
+                       seg, pt_xy, pt_radius):  # fmt: skip
             return best_r, ev[best, 1], ev_int[best, 0], ev_int[best, 2], ev_int[best, 3]
         ev_int[best, 0] = -1
 
@@ -555,10 +597,14 @@ def _trace_chunk(
                              seg_cells, near_seg)  # fmt: skip
             n_npt = _gather(sx[i], sy[i], rmax[i], origin, cell, ny, nx, pt_start, pt_items,
                             pt_cells, near_pt)  # fmt: skip
-            r, lev, cause, target, order = _one_reading(
+            n_ev, n_pole = _collect(
                 sx[i], sy[i], theta[i], blank[i], rmax[i], p, seg, seg_reflect, seg_rough,
                 seg_pair, seg_pair_kind, pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge,
                 near_seg, n_near, cone_seg, near_pt, n_npt, poles, ev, ev_int, nodes, node_id,
+            )  # fmt: skip
+            r, lev, cause, target, order = _first(
+                n_ev, sx[i], sy[i], blank[i], rmax[i], ev, ev_int, nodes, node_id, near_seg,
+                n_near, poles, n_pole, seg, pt_xy, pt_radius,
             )  # fmt: skip
             out_r[i], out_level[i], out_cause[i] = r, lev, cause
             out_target[i], out_order[i] = target, order
@@ -600,3 +646,81 @@ def trace_readings(
         r, level, cause, target, order,
     )  # fmt: skip
     return out
+
+
+@numba.njit(cache=True)
+def _all_paths(
+    sx: float,
+    sy: float,
+    theta: float,
+    blank: float,
+    rmax: float,
+    p: NDArray[np.float64],
+    seg: NDArray[np.float64],
+    seg_reflect: NDArray[np.float64],
+    seg_rough: NDArray[np.float64],
+    seg_pair: NDArray[np.int64],
+    seg_pair_kind: NDArray[np.int64],
+    pt_xy: NDArray[np.float64],
+    pt_kind: NDArray[np.int64],
+    pt_radius: NDArray[np.float64],
+    pt_reflect: NDArray[np.float64],
+    pt_wedge: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    cell: float,
+    ny: int,
+    nx: int,
+    seg_start: NDArray[np.int64],
+    seg_items: NDArray[np.int64],
+    seg_cells: NDArray[np.int64],
+    pt_start: NDArray[np.int64],
+    pt_items: NDArray[np.int64],
+    pt_cells: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
+    near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
+    cone_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
+    near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
+    poles = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
+    ev = np.empty((_CAP, 3), dtype=np.float64)
+    ev_int = np.empty((_CAP, 4), dtype=np.int64)
+    nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
+    node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
+    n_near = _gather(sx, sy, rmax, origin, cell, ny, nx, seg_start, seg_items, seg_cells, near_seg)
+    n_npt = _gather(sx, sy, rmax, origin, cell, ny, nx, pt_start, pt_items, pt_cells, near_pt)
+    n_ev, n_pole = _collect(
+        sx, sy, theta, blank, rmax, p, seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind,
+        pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge, near_seg, n_near, cone_seg, near_pt,
+        n_npt, poles, ev, ev_int, nodes, node_id,
+    )  # fmt: skip
+    clear = np.zeros(n_ev, dtype=np.bool_)
+    for q in range(n_ev):
+        clear[q] = _path_clear(q, sx, sy, ev_int, nodes, node_id, near_seg, n_near, poles,
+                               n_pole, seg, pt_xy, pt_radius)  # fmt: skip
+    return ev[:n_ev].copy(), ev_int[:n_ev].copy(), clear
+
+
+def all_paths(
+    geometry: Geometry,
+    params: NDArray[np.float64],
+    pose: tuple[float, float, float],
+    limits: tuple[float, float],
+) -> dict[str, NDArray[np.generic]]:
+    """Every candidate echo of one reading, heard or not, with whether its legs are clear.
+
+    Returns ``half_path`` (m, half the path length), ``range`` (apparent, with the late
+    crossing), ``level`` (dB over threshold), ``cause`` and ``legs`` arrays and a ``clear``
+    mask; the reading itself is the clear, heard candidate of smallest ``range`` between the
+    ``limits`` (blanking, maximum range).
+    """
+    g = geometry
+    ny, nx = g.hash_shape
+    ev, ev_int, clear = _all_paths(
+        float(pose[0]), float(pose[1]), float(pose[2]), float(limits[0]), float(limits[1]),
+        params, g.seg, g.seg_reflect, g.seg_rough, g.seg_pair, g.seg_pair_kind, g.pt_xy,
+        g.pt_kind, g.pt_radius, g.pt_reflect, g.pt_wedge, g.hash_origin, g.cell, ny, nx,
+        g.seg_start, g.seg_items, g.seg_cells, g.pt_start, g.pt_items, g.pt_cells,
+    )  # fmt: skip
+    return {
+        "half_path": ev[:, 0], "range": ev[:, 2], "level": ev[:, 1], "cause": ev_int[:, 0],
+        "legs": ev_int[:, 3], "clear": clear,
+    }  # fmt: skip

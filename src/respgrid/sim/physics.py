@@ -47,9 +47,10 @@ class SideLobes(enum.StrEnum):
     FILLED = "filled"  # main lobe, then the side-lobe envelope (nulls filled)
     EXACT = "exact"  # 2 J1(x)/x with its nulls
     NONE = "none"  # main lobe only: zero beyond the first null
+    OMNI = "omni"  # no pattern at all (B = 1 all round): for checking path geometry
 
 
-_SIDE_LOBE_CODE = {SideLobes.FILLED: 0, SideLobes.EXACT: 1, SideLobes.NONE: 2}
+_SIDE_LOBE_CODE = {SideLobes.FILLED: 0, SideLobes.EXACT: 1, SideLobes.NONE: 2, SideLobes.OMNI: 3}
 
 
 @numba.njit(cache=True, nogil=True)
@@ -73,6 +74,8 @@ def _j1(x: float) -> float:
 @numba.njit(cache=True, nogil=True)
 def _pattern(phi: float, ka: float, mode: int, x_fill: float) -> float:
     """One-way amplitude pattern (0..1) at ``phi`` rad off axis; 0 behind the baffle."""
+    if mode == 3:
+        return 1.0
     c = math.cos(phi)
     if c <= 0.0:
         return 0.0
@@ -162,8 +165,8 @@ class EchoModel:
     Examples
     --------
     >>> model = EchoModel.paper()
-    >>> round(math.degrees(model.first_null), 1)
-    12.7
+    >>> round(math.degrees(model.first_null), 2)
+    12.75
     >>> round(math.degrees(plane_visibility_angle(model)), 1)
     40.5
     """
@@ -363,6 +366,8 @@ def cone_limit(model: EchoModel) -> float:
 
     Bounds the search for echoes: a perfect plane at the blanking range, plus 1 dB of slack.
     """
+    if SideLobes(model.side_lobes) == SideLobes.OMNI:
+        return math.pi
     near = max(model.blanking, 1e-3)
     budget = model.margin_db - float(model.residual_loss_db(2.0 * near)) + 1.0
     return min(0.5 * math.pi, _angle_where(model, budget) + math.radians(0.5))

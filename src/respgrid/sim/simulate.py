@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
 from respgrid.grid import GridSpec, wrap_angle
 from respgrid.io.readings import Readings
 from respgrid.io.rigs import Rig, load_rig, sensor_poses
-from respgrid.sim.kernel import CAUSES, NO_ECHO, SPURIOUS, trace_readings
+from respgrid.sim.kernel import CAUSES, NO_ECHO, SPURIOUS, all_paths, trace_readings
 from respgrid.sim.motion import OdometryModel, Trajectory, odometry_poses
 from respgrid.sim.physics import EchoModel
 from respgrid.sim.world import World, load_world
@@ -29,7 +29,7 @@ from respgrid.sim.world import World, load_world
 if TYPE_CHECKING:
     from respgrid.sim.truth import Truth
 
-__all__ = ["Progress", "SimRun", "simulate"]
+__all__ = ["Echoes", "Progress", "SimRun", "echo_paths", "first_echoes", "simulate"]
 
 Progress = Callable[[int, int], None]
 _CHUNK = 25_000  # readings per kernel call, so that progress can be reported
@@ -86,6 +86,73 @@ class SimRun:
         return ground_truth(
             self.world, spec if spec is not None else default_spec(self.world), self
         )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Echoes:
+    """Noise-free first echoes: ``range`` (m, ``inf`` for none), ``level`` (dB over
+    threshold), ``cause`` names and ``legs`` (reflection points on the path)."""
+
+    range: NDArray[np.float64]
+    level: NDArray[np.float64]
+    cause: NDArray[np.str_]
+    legs: NDArray[np.int64]
+
+
+def first_echoes(
+    world: World, x: ArrayLike, y: ArrayLike, theta: ArrayLike, *, echo: EchoModel | None = None
+) -> Echoes:
+    """The noise-free first echo of readings from sensor poses (map frame, m and rad).
+
+    Uses the echo model's blanking and maximum range; no noise, spurious readings or
+    rounding are added (those come from :func:`simulate`).
+
+    Examples
+    --------
+    >>> import math
+    >>> from respgrid.sim import Polyline
+    >>> wall = World(name="wall", polylines=(Polyline(name="w", points=[[-9, 2], [9, 2]]),))
+    >>> e = first_echoes(wall, [0.0], [0.0], [math.pi / 2], echo=EchoModel.ideal())
+    >>> float(e.range[0]), str(e.cause[0])
+    (2.0, 'plane')
+    """
+    model = echo if echo is not None else EchoModel.paper()
+    sx, sy, sth = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (x, y, theta))
+    poses = np.column_stack(np.broadcast_arrays(sx, sy, sth))
+    limits = np.tile([model.blanking, model.max_range], (poses.shape[0], 1))
+    out = trace_readings(world.geometry, model.kernel_params(), poses, limits)
+    return Echoes(
+        range=np.asarray(out["range"], dtype=np.float64),
+        level=np.asarray(out["level"], dtype=np.float64),
+        cause=np.array(CAUSES)[np.asarray(out["cause"], dtype=np.int64)],
+        legs=np.asarray(out["order"], dtype=np.int64),
+    )
+
+
+def echo_paths(
+    world: World, x: float, y: float, theta: float, *, echo: EchoModel | None = None
+) -> dict[str, NDArray[np.generic]]:
+    """Every echo path of one reading that is heard and unobstructed, nearest first.
+
+    Returns arrays ``half_path`` (m), ``range`` (apparent, m), ``level`` (dB), ``cause``
+    (names) and ``legs``. With ``EchoModel(side_lobes="omni", margin_db=...)`` high enough,
+    these are the image-source paths of the world seen from ``(x, y)``.
+    """
+    model = echo if echo is not None else EchoModel.paper()
+    out = all_paths(world.geometry, model.kernel_params(), (x, y, theta),
+                    (model.blanking, model.max_range))  # fmt: skip
+    rng = np.asarray(out["range"], dtype=np.float64)
+    keep = (
+        np.asarray(out["clear"], dtype=bool)
+        & (np.asarray(out["level"], dtype=np.float64) > 0.0)
+        & (np.asarray(out["cause"]) >= 0)
+        & (rng >= model.blanking)
+        & (rng <= model.max_range)
+    )
+    order = np.argsort(rng[keep], kind="stable")
+    result = {key: np.asarray(value)[keep][order] for key, value in out.items() if key != "clear"}
+    result["cause"] = np.array(CAUSES)[np.asarray(result["cause"], dtype=np.int64)]
+    return result
 
 
 def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
