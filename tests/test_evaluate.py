@@ -50,6 +50,7 @@ def test_tolerant_precision_recall() -> None:
     assert f1_score(p, r) == pytest.approx(2 * 0.5 * (1 / 3) / (0.5 + 1 / 3))
     assert f1_score(0.0, 0.0) == 0.0
     assert math.isnan(f1_score(math.nan, 1.0))
+    assert f1_score(math.nan, 0.0) == 0.0  # nothing predicted: recall 0, F1 0
     empty = np.zeros((1, 8), bool)
     assert math.isnan(tolerant_precision_recall(empty, truth)[0])
 

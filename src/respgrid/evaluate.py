@@ -118,11 +118,12 @@ def tolerant_precision_recall(
 
 
 def f1_score(precision: float, recall: float) -> float:
-    """``2 P R / (P + R)``; 0 when both are 0, NaN when either is undefined."""
+    """``2 P R / (P + R)``: 0 when either is 0 (an empty prediction has recall 0), else NaN
+    when either is undefined."""
+    if precision == 0.0 or recall == 0.0:
+        return 0.0
     if math.isnan(precision) or math.isnan(recall):
         return math.nan
-    if precision + recall == 0:
-        return 0.0
     return 2.0 * precision * recall / (precision + recall)
 
 
