@@ -291,6 +291,7 @@ def test_occupancy_grid_round_trip(tmp_path: Path, storage: str) -> None:
     values = np.array([[-1, 0, 100, 50], [0, 0, 0, 0], [100, -1, -1, 7]], dtype=np.int8)
     out = write_occupancy_grid_bag(tmp_path / "map", spec, values, storage=storage)
     assert [t.name for t in bag_topics(out)] == ["/map"]
+    assert "durability: 1" in (out / "metadata.yaml").read_text()  # offered latched
     back_spec, back, frame = read_occupancy_grid_bag(out)
     assert back_spec == spec
     np.testing.assert_array_equal(back, values)

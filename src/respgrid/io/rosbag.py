@@ -505,6 +505,8 @@ def write_occupancy_grid_bag(
 ) -> Path:
     """Write one ``nav_msgs/OccupancyGrid`` on ``/map`` into a new ROS 2 bag directory.
 
+    The topic is offered latched (reliable, transient local, depth 1), as map_server does.
+
     Parameters
     ----------
     path : path
@@ -536,10 +538,27 @@ def write_occupancy_grid_bag(
     if target.exists() and not overwrite:
         raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
     try:
+        from rosbags.interfaces import (
+            Qos,
+            QosDurability,
+            QosHistory,
+            QosLiveliness,
+            QosReliability,
+            QosTime,
+        )
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
         raise ConfigError("writing ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
+    # A latched map, as map_server offers it: `ros2 bag play` republishes with this QoS, so
+    # RViz's Map display (transient local by default) receives it whenever it subscribes.
+    zero = QosTime(sec=0, nsec=0)
+    latched = Qos(
+        history=QosHistory.KEEP_LAST, depth=1, reliability=QosReliability.RELIABLE,
+        durability=QosDurability.TRANSIENT_LOCAL, deadline=zero, lifespan=zero,
+        liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
+        avoid_ros_namespace_conventions=False,
+    )  # fmt: skip
     ts = get_typestore(Stores.ROS2_HUMBLE)
     T = ts.types
     stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
@@ -561,7 +580,9 @@ def write_occupancy_grid_bag(
         built = work / target.name
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         with Writer(built, version=8, storage_plugin=plugin) as writer:
-            conn = writer.add_connection("/map", OCCUPANCY_GRID, typestore=ts)
+            conn = writer.add_connection(
+                "/map", OCCUPANCY_GRID, typestore=ts, offered_qos_profiles=[latched]
+            )
             writer.write(conn, 1, ts.serialize_cdr(message, OCCUPANCY_GRID))
         _replace_dir(built, target, overwrite)
     finally:
