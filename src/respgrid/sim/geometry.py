@@ -271,9 +271,8 @@ def compile_world(world: World) -> Geometry:
     radius = np.zeros(table.shape[0])
     poles = table[:, 2] == POLE
     radius[poles] = [c.radius for c in world.circles]
-    pt_shape = np.where(
-        poles, table[:, 8], owner[table[:, 8].astype(np.int64)] if len(owner) else 0
-    )
+    pt_shape = table[:, 8].astype(np.int64)  # poles: their shape; vertices: a segment
+    pt_shape[~poles] = owner[pt_shape[~poles]]
     seg_pair = np.full((seg.shape[0], 4), -1, dtype=np.int64)
     seg_pair_kind = np.zeros((seg.shape[0], 4), dtype=np.int64)
     fill = np.zeros(seg.shape[0], dtype=np.int64)
@@ -304,7 +303,7 @@ def compile_world(world: World) -> Geometry:
         "seg_pair": seg_pair, "seg_pair_kind": seg_pair_kind,
         "pt_xy": np.ascontiguousarray(table[:, :2]), "pt_kind": table[:, 2].astype(np.int64),
         "pt_radius": radius, "pt_reflect": np.ascontiguousarray(table[:, 3]),
-        "pt_wedge": np.ascontiguousarray(table[:, 4:8]), "pt_shape": pt_shape.astype(np.int64),
+        "pt_wedge": np.ascontiguousarray(table[:, 4:8]), "pt_shape": pt_shape,
         "hash_origin": origin, "seg_start": seg_start, "seg_items": seg_items,
         "pt_start": pt_start, "pt_items": pt_items, "seg_cells": seg_cells, "pt_cells": pt_cells,
     }  # fmt: skip

@@ -367,7 +367,11 @@ def _collect(
                 kind = pt_kind[k]
                 cx, cy = pt_xy[k, 0], pt_xy[k, 1]
                 a = pt_radius[k]
-                tm, um = _cross_seg(ix, iy, cx, cy, seg[w])
+                sw = seg[w]
+                wdx, wdy = sw[2] - sw[0], sw[3] - sw[1]
+                if abs(wdx * (cy - sw[1]) - wdy * (cx - sw[0])) < 1e-9 * math.hypot(wdx, wdy):
+                    continue  # a vertex of the mirror itself: the path would graze along it
+                tm, um = _cross_seg(ix, iy, cx, cy, sw)
                 if not (0.0 < tm < 1.0 and 0.0 <= um <= 1.0):
                     continue
                 mx, my = ix + tm * (cx - ix), iy + tm * (cy - iy)
