@@ -30,6 +30,7 @@ from respgrid.experiments.study import (
     Run,
     Variant,
     aggregate,
+    headline,
     make_run,
     score_variant,
 )
@@ -226,12 +227,27 @@ def _main_angle(rows: list[dict[str, Any]], world: str) -> float:
     return float(max(r["critical_angle_deg"] for r in rows if r["world"] == world))
 
 
+def _headline_lines(items: list[dict[str, Any]]) -> list[str]:
+    lines = []
+    for h in items:
+        gain = h["f1_gain"]
+        spread = "" if gain["std"] is None else f" ± {gain['std']:.3f}"
+        lines.append(
+            f"headline {h['world']} (critical angle {h['critical_angle_deg']:.0f} deg): "
+            "response grid "
+            f"(Bayes, n = 8) top-K F1 {h['response_grid_f1']:.3f} vs classic grid "
+            f"{h['classic_f1']:.3f}: gain {gain['mean']:+.3f}{spread} over {h['seeds']} seeds"
+        )
+    return lines
+
+
 def _report(
     config: DemoConfig,
     rows: list[dict[str, Any]],
     claims: list[dict[str, Any]],
     runs: list[Run],
     seconds: float,
+    headline_items: list[dict[str, Any]],
 ) -> str:
     lines = [
         "# respgrid demo: the paper's experiment reproduced",
@@ -318,6 +334,9 @@ def _report(
                             f"| {r['critical_angle_deg']:.1f} | {_fmt(r['f1'])} |"
                         )
                 lines.append("")
+    lines += ["## Headline: the response grid against the classic grid", ""]
+    lines += [f"- {line.removeprefix('headline ')}" for line in _headline_lines(headline_items)]
+    lines.append("")
     lines += ["## The paper's claims", ""]
     for claim in claims:
         verdict = "holds" if claim["holds"] else "does not hold"
@@ -404,11 +423,14 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
     written.append(
         atomic_write_text(
             config.out_dir / "report.md",
-            _report(config, rows, claims, runs, seconds),
+            _report(config, rows, claims, runs, seconds, headline(results)),
             overwrite=True,
         )
     )
     print("\n".join(_table(rows, primary, markdown=False)))
+    print()
+    for line in _headline_lines(headline(results)):
+        print(line)
     print()
     for c in claims:
         print(f"{c['id']} {'holds' if c['holds'] else 'FAILS'}: {c['text']}")

@@ -243,3 +243,44 @@ def run_variants(
             if progress is not None:
                 progress(1)
     return out
+
+
+def headline(results: list[MapResult]) -> list[dict[str, Any]]:
+    """How much better the response grid (Bayes, n = 8) is than the classic grid, per world.
+
+    For every world and critical angle: the paired difference of top-K F1 between the two
+    maps of the same run, mean and standard deviation over seeds (``std`` None for one seed).
+    """
+    out = []
+    keys = sorted({(r.run.world, round(r.run.critical_angle_deg, 1)) for r in results})
+    for world, angle in keys:
+
+        def f1_of(
+            method: str, n: int, world: str = world, angle: float = angle
+        ) -> dict[int, float]:
+            return {
+                r.run.seed: r.metrics.f1
+                for r in results
+                if r.run.world == world
+                and round(r.run.critical_angle_deg, 1) == angle
+                and r.variant.method == method
+                and r.variant.directions == n
+                and r.variant.alpha == "per-metre"
+            }
+
+        grid, classic = f1_of("bayes", 8), f1_of("classic", 1)
+        seeds = sorted(set(grid) & set(classic))
+        diffs = [grid[s] - classic[s] for s in seeds if not math.isnan(grid[s] - classic[s])]
+        if not diffs:
+            continue
+        out.append(
+            {
+                "world": world,
+                "critical_angle_deg": angle,
+                "seeds": len(diffs),
+                "response_grid_f1": statistics.fmean(grid[s] for s in seeds),
+                "classic_f1": statistics.fmean(classic[s] for s in seeds),
+                "f1_gain": _stats(diffs),
+            }
+        )
+    return out

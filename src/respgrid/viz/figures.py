@@ -136,7 +136,10 @@ def write_truth_figure(
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(
-        loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, title="echo points by cause"
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=8,
+        title="echo points (true pose + range\non the beam axis) by cause",
     )
     ax.set_title(title or "ground truth (grey: specular-hard) and the causes of the readings")
     return figure_to_png(fig, path, overwrite=overwrite, dpi=110)
