@@ -182,3 +182,26 @@ def test_udacity_corridor_walls_are_straight_and_parallel(tmp_path: Path, method
         strip = (x > 1) & (x < 10) & (y > lo) & (y < hi)
         assert m.free[strip].mean() > share
     assert math.isclose(m.spec.resolution, 0.05)
+
+
+def test_column_log_needs_a_rig_and_a_file(tmp_path: Path) -> None:
+    from respgrid.errors import ConfigError, LogFormatError
+    from respgrid.io.logs import LogOptions, read_log
+    from respgrid.io.rigs import BUILTIN_RIGS
+
+    (tmp_path / "r.txt").write_text("0 0 0 0 1\n")
+    with pytest.raises(ConfigError, match=r"r\.txt: a column log needs a rig \(--rig"):
+        read_log(tmp_path / "r.txt")
+    with pytest.raises(LogFormatError, match=r"gone\.txt: no such log"):
+        read_log(tmp_path / "gone.txt", LogOptions(rig=BUILTIN_RIGS["p3dx"]))
+
+
+def test_build_with_no_usable_reading(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = _corridor_log(tmp_path)
+    # Every range row is 100 s after the poses: none has a pose within the tolerance.
+    text = (tmp_path / "ranges.txt").read_text().splitlines()
+    shifted = [text[0]] + [f"{float(r.split()[0]) + 100:.1f} 900 900" for r in text[1:]]
+    (tmp_path / "ranges.txt").write_text("\n".join(shifted) + "\n")
+    assert main(["build", str(spec), "--out", str(tmp_path / "none")]) == 1
+    assert "no readings to map" in capsys.readouterr().err
+    assert list(tmp_path.glob("none*")) == []

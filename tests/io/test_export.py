@@ -133,3 +133,21 @@ def test_without_pillow(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
     with pytest.raises(ConfigError, match="writing PNG images needs Pillow"):
         export_grid(_grid(), "png", tmp_path / "p")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_png_export_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import respgrid.io.export as export
+
+    real = export.atomic_write_bytes
+    calls: list[int] = []
+
+    def second_fails(path: Path, data: bytes, *, overwrite: bool = False) -> Path:
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return real(path, data, overwrite=overwrite)
+
+    monkeypatch.setattr(export, "atomic_write_bytes", second_fails)
+    with pytest.raises(OSError, match="disk full"):
+        export_grid(_grid(), "png", tmp_path / "p")
+    assert list(tmp_path.iterdir()) == []

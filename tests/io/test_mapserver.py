@@ -288,3 +288,37 @@ def test_without_pillow(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
     # PGM maps need no Pillow at all.
     write_map_server(tmp_path / "t.yaml", _sample_map())
     assert read_map_server(tmp_path / "t.yaml").occupied.sum() == 2
+
+
+def test_unreadable_yaml_and_image(tmp_path: Path) -> None:
+    (tmp_path / "bad.yaml").write_bytes(b"\xff\xfe image")
+    with pytest.raises(MapFormatError, match=r"bad\.yaml: cannot read map YAML"):
+        read_map_server(tmp_path / "bad.yaml")
+    (tmp_path / "dir.pgm").mkdir()
+    with pytest.raises(MapFormatError, match=r"dir\.pgm: cannot read map image"):
+        read_map_server(_yaml(tmp_path / "m.yaml", "dir.pgm"))
+
+
+def test_palette_and_bilevel_images(tmp_path: Path) -> None:
+    from PIL import Image
+
+    palette = Image.fromarray(np.array([[0, 1]], dtype=np.uint8)).convert("P")
+    palette.putpalette([0, 0, 0, 254, 254, 254])
+    palette.save(tmp_path / "p.png")
+    assert read_map_server(_yaml(tmp_path / "p.yaml", "p.png")).occupied.tolist() == [[True, False]]
+    Image.fromarray(np.array([[0, 255]], dtype=np.uint8)).convert("1").save(tmp_path / "b.png")
+    assert read_map_server(_yaml(tmp_path / "b.yaml", "b.png")).free.tolist() == [[False, True]]
+
+
+def test_failed_yaml_write_removes_the_image(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import respgrid.io.mapserver as mapserver
+
+    def fail(*args: object, **kwargs: object) -> Path:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(mapserver, "atomic_write_text", fail)
+    with pytest.raises(OSError, match="disk full"):
+        write_map_server(tmp_path / "m.yaml", _sample_map())
+    assert list(tmp_path.iterdir()) == []

@@ -177,3 +177,13 @@ def test_draw_rig(tmp_path: Path) -> None:
         draw_rig(BUILTIN_RIGS["p3dx"], out)
     with pytest.raises(ConfigError, match=r"beam_length must be a finite length > 0 m \(got 0"):
         draw_rig(BUILTIN_RIGS["p3dx"], tmp_path / "x.png", beam_length=0.0)
+
+
+def test_readings_from_robot_poses_checks_lengths() -> None:
+    from respgrid.io.rigs import readings_from_robot_poses
+
+    with pytest.raises(RigFormatError, match="got 1 robot poses but 2 ranges"):
+        readings_from_robot_poses([[0.0, 0.0, 0.0]], [0], [1.0, 2.0], BUILTIN_RIGS["p3dx"])
+    rd = readings_from_robot_poses([[0.0, 0.0, 0.0]], [1], [1.0], BUILTIN_RIGS["p3dx"], t=[3.0])
+    assert rd.t is not None
+    assert (rd.t.tolist(), str(rd.sensor[0]) if rd.sensor is not None else "") == ([3.0], "s1")

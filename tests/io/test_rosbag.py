@@ -312,3 +312,123 @@ def test_occupancy_grid_errors(tmp_path: Path) -> None:
     bag = range_bag(tmp_path, "ros1")
     with pytest.raises(BagFormatError, match=r"no OccupancyGrid topic '/map'; the bag has: /ir"):
         read_occupancy_grid_bag(bag)
+
+
+def _grid_message(
+    ts: object, *, width: int = 2, height: int = 1, yaw: float = 0.0, cells: int = 2
+) -> object:
+    from _bags import header, quaternion
+
+    T = ts.types  # type: ignore[attr-defined]
+    stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+    return T["nav_msgs/msg/OccupancyGrid"](
+        header=header(ts, 0.0, "map"),
+        info=T["nav_msgs/msg/MapMetaData"](
+            map_load_time=stamp, resolution=0.1, width=width, height=height,
+            origin=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                orientation=quaternion(ts, yaw),
+            ),
+        ),
+        data=np.zeros(cells, np.int8),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"yaw": 0.5}, r"the map origin is rotated; not supported"),
+        ({"width": 0, "cells": 0}, r"shape must be \(rows, cols\) with each >= 1"),
+        ({"cells": 3}, r"map has 3 cells, info says 1 x 2"),
+    ],
+)
+def test_bad_occupancy_grid_messages(
+    tmp_path: Path, kwargs: dict[str, float], message: str
+) -> None:
+    ts = typestore("sqlite3")
+    grid = _grid_message(ts, **kwargs)  # type: ignore[arg-type]
+    bag = write_bag(
+        tmp_path / "m", "sqlite3", ts, [("/map", "nav_msgs/msg/OccupancyGrid", 1.0, grid)]
+    )
+    with pytest.raises(BagFormatError, match=message):
+        read_occupancy_grid_bag(bag)
+
+
+def test_occupancy_grid_topic_without_messages(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import Writer
+
+    ts = typestore("sqlite3")
+    with Writer(tmp_path / "m", version=8) as writer:
+        writer.add_connection("/map", "nav_msgs/msg/OccupancyGrid", typestore=ts)
+    with pytest.raises(BagFormatError, match=r"topic '/map' has no messages"):
+        read_occupancy_grid_bag(tmp_path / "m")
+
+
+def test_db3_file_inside_its_bag_is_read(tmp_path: Path) -> None:
+    bag = range_bag(tmp_path, "sqlite3")
+    db3 = next(bag.glob("*.db3"))
+    assert read_bag(db3, BagOptions(time_tolerance=0.5)).summary.readings == 4
+
+
+def test_corrupt_message_data(tmp_path: Path) -> None:
+    import sqlite3
+
+    bag = range_bag(tmp_path, "sqlite3")
+    db3 = next(bag.glob("*.db3"))
+    with sqlite3.connect(db3) as db:
+        db.execute("UPDATE messages SET data = X'0001'")
+    db.close()
+    with pytest.raises(BagFormatError, match=r"cannot read bag \(truncated or corrupt\?\)"):
+        read_bag(bag)
+
+
+def test_static_frames_that_do_not_reach_the_robot(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    static = tf(ts, [
+        transform(ts, 0.0, "a", "b", 0, 0, 0),
+        transform(ts, 0.0, "b", "a", 0, 0, 0),  # a cycle
+        transform(ts, 0.0, "elsewhere", "c", 0, 0, 0),
+    ])  # fmt: skip
+    for frame in ("a", "c", "ghost"):
+        messages = [
+            ("/tf_static", TF, 0.0, static),
+            ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+            ("/s", RANGE, 1.0, sonar_range(ts, 1.0, frame, 1.0)),
+        ]
+        bag = write_bag(tmp_path / f"{frame}.bag", "ros1", ts, messages)
+        with pytest.raises(BagFormatError, match=rf"frame '{frame}': not in /tf_static \(frames"):
+            read_bag(bag)
+
+
+def test_range_limits_that_make_no_sensor(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    broken = sonar_range(ts, 1.0, "s", 1.0)
+    broken.max_range = 0.05  # below min_range 0.1
+    messages = [
+        ("/tf_static", TF, 0.0, tf(ts, [transform(ts, 0.0, "base_link", "s", 0, 0, 0)])),
+        ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+        ("/s", RANGE, 1.0, broken),
+    ]
+    bag = write_bag(tmp_path / "x.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"topic '/s': sensor 's': need 0 <= min_range"):
+        read_bag(bag)
+
+
+def test_summary_lines_count_too_close_and_invalid(tmp_path: Path) -> None:
+    lines = read_bag(range_bag(tmp_path, "ros1"), BagOptions(time_tolerance=0.5)).summary.lines()
+    assert "  too close: 1 (25.0 %)" in lines
+    assert "  invalid: 1 (25.0 %)" in lines
+    assert "  topic /sonar/front [sensor_msgs/msg/Range]: 3 messages" in lines
+
+
+def test_without_rosbags(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    bag = range_bag(tmp_path, "ros1")
+    for name in ("rosbags.highlevel", "rosbags.rosbag2"):
+        monkeypatch.setitem(sys.modules, name, None)
+    with pytest.raises(ConfigError, match=r"reading ROS bags needs rosbags"):
+        read_bag(bag)
+    spec = GridSpec(resolution=1.0, shape=(1, 1))
+    with pytest.raises(ConfigError, match=r"writing ROS bags needs rosbags"):
+        write_occupancy_grid_bag(tmp_path / "m", spec, np.zeros((1, 1), np.int8))

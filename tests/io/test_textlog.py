@@ -345,3 +345,13 @@ def test_udacity_handedness_evidence(tmp_path: Path) -> None:
 
     chosen, mirrored = cells(heading + mount), cells(heading - mount)
     assert chosen < 0.93 * mirrored
+
+
+def test_empty_range_cell_is_no_echo_and_one_file_head_column(tmp_path: Path) -> None:
+    (tmp_path / "run.csv").write_text("0,1,2,0,90,\n0.1,1,2,0,180,2.5\n")
+    spec = LogSpec.from_options(
+        tmp_path / "run.csv", rig=BUILTIN_RIGS["rotating"], units=Units(angle="deg")
+    )
+    log = read_text_log(spec)
+    np.testing.assert_allclose(log.readings.r, [math.inf, 2.5])
+    np.testing.assert_allclose(log.readings.theta, [math.pi / 2, math.pi])

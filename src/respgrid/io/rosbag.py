@@ -482,10 +482,9 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
 # ---------------------------------------------------------------------------- OccupancyGrid out
 
 
-def _replace_dir(built: Path, target: Path, overwrite: bool) -> None:
+def _replace_dir(built: Path, target: Path) -> None:
+    """Move ``built`` to ``target``, replacing it (the caller checked ``overwrite``)."""
     if target.exists():
-        if not overwrite:
-            raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
         old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
         os.replace(target, old / target.name)
         os.replace(built, target)
@@ -584,7 +583,7 @@ def write_occupancy_grid_bag(
                 "/map", OCCUPANCY_GRID, typestore=ts, offered_qos_profiles=[latched]
             )
             writer.write(conn, 1, ts.serialize_cdr(message, OCCUPANCY_GRID))
-        _replace_dir(built, target, overwrite)
+        _replace_dir(built, target)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return target
