@@ -174,12 +174,26 @@ def check_crossings(world: World) -> None:
         )
 
 
-def _is_free(world: World, x: float, y: float) -> bool:
+def _solids(world: World) -> list[tuple[NDArray[np.float64], float, float, float, float]]:
+    out = []
+    for line in world.polylines:
+        if line.solid:
+            p = line.points
+            out.append((p, p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()))
+    return out
+
+
+def _is_free(
+    world: World,
+    solids: list[tuple[NDArray[np.float64], float, float, float, float]],
+    x: float,
+    y: float,
+) -> bool:
     # Even-odd parity across solids: a loop inside a solid loop (a room inside the walls of
     # a map_server map) is free again.
     inside = False
-    for line in world.polylines:
-        if line.solid and point_in_polygon(np.array(x), np.array(y), line.points):
+    for poly, x0, y0, x1, y1 in solids:
+        if x0 <= x <= x1 and y0 <= y <= y1 and point_in_polygon(np.array(x), np.array(y), poly):
             inside = not inside
     if inside:
         return False
@@ -201,6 +215,7 @@ def _classify_vertices(
             incident.setdefault((round(x / _SNAP), round(y / _SNAP)), []).append((i, end))
     points: list[tuple[float, ...]] = []
     pairs: list[tuple[int, int, int]] = []
+    solids = _solids(world)
     for members in incident.values():
         i0, e0 = members[0]
         vx, vy = seg[i0, 2 * e0], seg[i0, 2 * e0 + 1]
@@ -214,7 +229,7 @@ def _classify_vertices(
             beta = (beta_next - alpha) % (2 * math.pi) if len(rays) > 1 else 2 * math.pi
             mid = alpha + 0.5 * beta
             probe = 1e-4
-            if not _is_free(world, vx + probe * math.cos(mid), vy + probe * math.sin(mid)):
+            if not _is_free(world, solids, vx + probe * math.cos(mid), vy + probe * math.sin(mid)):
                 continue
             if beta < math.pi - _STRAIGHT:
                 if abs(beta - 0.5 * math.pi) <= RIGHT_ANGLE_TOLERANCE:
