@@ -11,6 +11,7 @@ for W3-scale runs.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from respgrid.errors import ConfigError
 from respgrid.sim.world import Circle, Material, Polyline, RobotPath, World
@@ -23,14 +24,27 @@ CORRIDOR = 2.0
 DOOR = 0.9
 
 
+def _line(
+    *,
+    name: str,
+    points: ArrayLike,
+    material: str = "plaster",
+    closed: bool = False,
+    solid: bool = False,
+) -> Polyline:
+    array = np.asarray(points, dtype=np.float64)
+    return Polyline(name=name, points=array, material=material, closed=closed, solid=solid)
+
+
 def _room_furniture(
     x0: float, y0: float, facing_up: bool, k: int, rng: np.random.Generator
 ) -> tuple[list[Polyline], list[Circle]]:
     """A desk against the back wall and a chair in front of it, jittered per room."""
     dx = float(rng.uniform(1.0, ROOM_WIDTH - 2.8))
     back = y0 + ROOM_DEPTH - 1.3 if facing_up else y0 + 0.5
-    desk = np.array([[x0 + dx, back], [x0 + dx + 1.6, back], [x0 + dx + 1.6, back + 0.8],
-                     [x0 + dx, back + 0.8]])  # fmt: skip
+    desk = np.array(
+        [[x0 + dx, back], [x0 + dx + 1.6, back], [x0 + dx + 1.6, back + 0.8], [x0 + dx, back + 0.8]]
+    )
     chair_y = back - 0.7 if facing_up else back + 1.2
     cx = x0 + dx + 0.6
     legs = [
@@ -39,10 +53,10 @@ def _room_furniture(
             centre=(cx + 0.4 * (j % 2), chair_y + 0.4 * (j // 2)),
             radius=0.015,
             material="metal",
-        )  # fmt: skip
+        )
         for j in range(4)
     ]
-    return [Polyline(name=f"desk-{k}", points=desk, closed=True, solid=True, material="wood")], legs
+    return [_line(name=f"desk-{k}", points=desk, closed=True, solid=True, material="wood")], legs
 
 
 def office_world(columns: int = 5, bands: int = 1, *, seed: int = 0) -> World:
@@ -77,20 +91,29 @@ def office_world(columns: int = 5, bands: int = 1, *, seed: int = 0) -> World:
                 xs += [door, door + DOOR]
             xs.append(width)
             for k in range(0, len(xs), 2):
-                lines.append(Polyline(name=f"b{b}-{side}-wall-{k // 2}",
-                                      points=[[xs[k], wall_y], [xs[k + 1], wall_y]]))  # fmt: skip
+                lines.append(
+                    _line(
+                        name=f"b{b}-{side}-wall-{k // 2}",
+                        points=[[xs[k], wall_y], [xs[k + 1], wall_y]],
+                    )
+                )
             for c in range(columns):
                 if (c + b + (side == "north")) % 3 == 0:
                     # A glass door standing open, along the wall inside the room.
                     hinge = c * ROOM_WIDTH + 1.0 + DOOR
                     inward = -1.0 if side == "south" else 1.0
-                    lines.append(Polyline(name=f"b{b}-{side}-door-{c}", material="glass",
-                                          points=[[hinge, wall_y], [hinge, wall_y + inward * DOOR]]))  # fmt: skip
+                    lines.append(
+                        _line(
+                            name=f"b{b}-{side}-door-{c}",
+                            material="glass",
+                            points=[[hinge, wall_y], [hinge, wall_y + inward * DOOR]],
+                        )
+                    )
         for c in range(1, columns):
             x = c * ROOM_WIDTH
-            lines.append(Polyline(name=f"b{b}-south-partition-{c}", points=[[x, y0], [x, c_lo]]))
+            lines.append(_line(name=f"b{b}-south-partition-{c}", points=[[x, y0], [x, c_lo]]))
             lines.append(
-                Polyline(name=f"b{b}-north-partition-{c}", points=[[x, c_hi], [x, y0 + band]])
+                _line(name=f"b{b}-north-partition-{c}", points=[[x, c_hi], [x, y0 + band]])
             )
         for c in range(columns):
             for facing_up, yy in ((False, y0), (True, c_hi)):
@@ -111,23 +134,34 @@ def office_world(columns: int = 5, bands: int = 1, *, seed: int = 0) -> World:
     depth = bands * band
     # Interior band boundaries span the rooms; side corridors run the building's height.
     for y in range(1, bands):
-        lines.append(Polyline(name=f"band-wall-{y}", points=[[0.0, y * band], [width, y * band]]))
-    outer = [[-CORRIDOR, 0.0], [width + CORRIDOR, 0.0], [width + CORRIDOR, depth],
-             [-CORRIDOR, depth]]  # fmt: skip
-    lines.append(Polyline(name="outer", points=outer, closed=True))
+        lines.append(_line(name=f"band-wall-{y}", points=[[0.0, y * band], [width, y * band]]))
+    outer = [
+        [-CORRIDOR, 0.0],
+        [width + CORRIDOR, 0.0],
+        [width + CORRIDOR, depth],
+        [-CORRIDOR, depth],
+    ]
+    lines.append(_line(name="outer", points=outer, closed=True))
     for b in range(bands):
         y0 = b * band
         for x, name in ((0.0, "west"), (width, "east")):
+            lines.append(_line(name=f"b{b}-{name}-south", points=[[x, y0], [x, y0 + ROOM_DEPTH]]))
             lines.append(
-                Polyline(name=f"b{b}-{name}-south", points=[[x, y0], [x, y0 + ROOM_DEPTH]])
+                _line(
+                    name=f"b{b}-{name}-north",
+                    points=[[x, y0 + ROOM_DEPTH + CORRIDOR], [x, y0 + band]],
+                )
             )
-            lines.append(Polyline(name=f"b{b}-{name}-north",
-                                  points=[[x, y0 + ROOM_DEPTH + CORRIDOR], [x, y0 + band]]))  # fmt: skip
     pts = np.array(path)
     keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
     pts = pts[keep]
     length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
     robot = RobotPath(waypoints=pts, sweeps=max(2, int(length / 0.25)), speed=0.4, rig="p3dx")
     materials = {"plaster": Material(name="plaster", reflection=0.95, roughness=0.0001)}
-    return World(name="office", materials=materials, polylines=tuple(lines),
-                 circles=tuple(circles), path=robot)  # fmt: skip
+    return World(
+        name="office",
+        materials=materials,
+        polylines=tuple(lines),
+        circles=tuple(circles),
+        path=robot,
+    )
