@@ -355,3 +355,14 @@ def test_empty_range_cell_is_no_echo_and_one_file_head_column(tmp_path: Path) ->
     log = read_text_log(spec)
     np.testing.assert_allclose(log.readings.r, [math.inf, 2.5])
     np.testing.assert_allclose(log.readings.theta, [math.pi / 2, math.pi])
+
+
+def test_one_file_with_every_column_under_poses(tmp_path: Path) -> None:
+    (tmp_path / "run.txt").write_text("0.0 1000 0 90 s3 1500\n")
+    (tmp_path / "log.toml").write_text(
+        'rig = "p3dx"\n[units]\nlength = "mm"\nangle = "deg"\n[poses]\nfile = "run.txt"\n'
+        "columns = { t = 1, x = 2, y = 3, yaw = 4, sensor = 5, range = 6 }\n"
+    )
+    rd = read_text_log(read_log_spec(tmp_path / "log.toml")).readings
+    # Robot at (1, 0) facing +y; p3dx s3 sits at (0.166, 0.027): map (1 - 0.027, 0.166).
+    np.testing.assert_allclose([rd.x[0], rd.y[0], rd.r[0]], [0.973, 0.166, 1.5])

@@ -208,6 +208,16 @@ def export_grid(
         Unknown format, or a missing optional dependency.
     OutputExistsError
         An output exists and ``options.overwrite`` is false (nothing is written).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from respgrid.grid import GridSpec
+    >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(20, 40)), directions=8)
+    >>> grid.update(0.2, 1.0, 0.0, 3.0)
+    >>> d = Path(tempfile.mkdtemp())
+    >>> [p.name for p in export_grid(grid, "map-server", d / "room")]
+    ['room.yaml', 'room.pgm']
     """
     opts = ExportOptions() if options is None else options
     outputs = export_outputs(fmt, prefix, opts.mode)

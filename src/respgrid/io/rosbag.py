@@ -525,6 +525,16 @@ def write_occupancy_grid_bag(
     -------
     Path
         ``path``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> spec = GridSpec(resolution=0.05, shape=(1, 3), origin=(-1.0, 2.0))
+    >>> bag = write_occupancy_grid_bag(d / "map", spec, np.array([[-1, 0, 100]], np.int8))
+    >>> back, values, frame = read_occupancy_grid_bag(bag)
+    >>> back == spec, values.tolist(), frame
+    (True, [[-1, 0, 100]], 'map')
     """
     target = Path(path)
     grid = np.asarray(values)

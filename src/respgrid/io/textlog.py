@@ -19,7 +19,8 @@ the spec's folder::
     header = "auto"           # optional: auto (a first row without numbers) | true | false
     columns = { t = 1, x = 2, y = 3, yaw = 4 }        # 1-based numbers (as awk) or header names
 
-    [ranges]                  # optional "file" (default: the poses file, one row = pose + ranges)
+    [ranges]                  # optional; no "file": the poses file (one row = pose + ranges);
+                              # no [ranges] at all: the range columns go under [poses]
     file = "measurement.txt"
     columns = { t = 1, ranges = [2, 3, 4, 5, 6, 7, 8, 9] }   # wide: one column per rig sensor
     # long: columns = { t = 1, sensor = 2, range = 3 }       # sensor: name or 0-based index
@@ -373,7 +374,7 @@ def interpolate_poses(
     --------
     >>> poses, ok = interpolate_poses([0.0, 1.0], [[0, 0, 3.0], [2, 0, -3.0]], [0.25, 5.0], 0.5)
     >>> poses[0].round(4).tolist(), ok.tolist()
-    [[0.5, 0.0, 3.0708], [True, False]]
+    ([0.5, 0.0, 3.0708], [True, False])
     """
     times = np.asarray(pose_t, dtype=np.float64).reshape(-1)
     poses = np.asarray(robot2map, dtype=np.float64).reshape(-1, 3)
@@ -447,7 +448,8 @@ def _table(
             f"{where(name, 'columns')}: columns must be a table such as {{ t = 1, x = 2 }}"
         )
     valid = _POSE_KEYS if name == "poses" else _RANGE_KEYS
-    if default_file is not None and file is None:
+    if (default_file is not None and file is None) or (name == "poses" and "ranges" not in data):
+        # One file for both: its columns may be given under either table.
         valid = _POSE_KEYS | _RANGE_KEYS
     bad = sorted(set(columns) - valid)
     if bad:
@@ -700,6 +702,19 @@ def read_text_log(spec: LogSpec) -> RobotLog:
     LogFormatError
         Missing or empty file, missing column, non-number, non-finite pose or time, time going
         backwards, unknown sensor: each names the file, line and column.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> _ = (d / "run.txt").write_text("0.0 1000 0 90 s3 1500\\n")
+    >>> _ = (d / "log.toml").write_text(
+    ...     'rig = "p3dx"\\n[units]\\nlength = "mm"\\nangle = "deg"\\n[poses]\\nfile = "run.txt"\\n'
+    ...     'columns = { t = 1, x = 2, y = 3, yaw = 4, sensor = 5, range = 6 }\\n')
+    >>> log = read_text_log(read_log_spec(d / "log.toml"))
+    >>> rd = log.readings
+    >>> round(float(rd.x[0]), 3), round(float(rd.y[0]), 3), float(rd.r[0]), str(rd.sensor[0])
+    (0.973, 0.166, 1.5, 's3')
     """
     units = spec.units
     assert units.range is not None
