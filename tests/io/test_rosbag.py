@@ -432,3 +432,72 @@ def test_without_rosbags(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     spec = GridSpec(resolution=1.0, shape=(1, 1))
     with pytest.raises(ConfigError, match=r"writing ROS bags needs rosbags"):
         write_occupancy_grid_bag(tmp_path / "m", spec, np.zeros((1, 1), np.int8))
+
+
+UDACITY = (
+    Path(__file__).resolve().parents[2] / ".." / "shared" / "datasets" / "udacity-robond-8sonar"
+)
+SPEC_EXAMPLE = (
+    Path(__file__).resolve().parents[2] / "docs" / "examples" / "udacity-robond-8sonar.toml"
+)
+
+
+@pytest.mark.skipif(not UDACITY.is_dir(), reason="../shared dataset not present")
+@pytest.mark.parametrize(("kind", "cloud"), [("ros1", False), ("mcap", True)])
+def test_udacity_log_as_bags_gives_the_same_readings(
+    tmp_path: Path, kind: str, cloud: bool
+) -> None:
+    """The real log as Range topics (ROS 1) or a RosAria cloud (mcap) reads back the same."""
+    from respgrid.io.textlog import read_log_spec, read_text_log
+
+    spec = tmp_path / "u.toml"
+    spec.write_text(SPEC_EXAMPLE.read_text().replace('file = "', f'file = "{UDACITY.resolve()}/'))
+    text = read_text_log(read_log_spec(spec))
+    rig = text.rig
+    poses = np.loadtxt(UDACITY / "poses.txt")
+    ranges = np.loadtxt(UDACITY / "measurement.txt")
+    ts = typestore(kind)
+    names = [s.name for s in rig.sensors]
+    messages = []
+    if not cloud:
+        mounts = [transform(ts, 0.0, "base_link", s.name, s.x, s.y, s.yaw) for s in rig.sensors]
+        messages.append(("/tf_static", TF, 0.0, tf(ts, mounts)))
+    for pose, row in zip(poses, ranges, strict=True):
+        t = pose[0] / 1000.0
+        yaw = math.radians(pose[3] / 10.0)
+        messages.append(("/odom", ODOM, t, odometry(ts, t, pose[1] / 1000, pose[2] / 1000, yaw)))
+        r = np.where(row[1:] >= 5110, math.inf, row[1:] / 1000.0)
+        if cloud:
+            d = np.minimum(r, 5.0)  # ARIA reports "nothing heard" at the maximum range
+            pts = [
+                (s.x + di * math.cos(s.yaw), s.y + di * math.sin(s.yaw))
+                for s, di in zip(rig.sensors, d, strict=True)
+            ]
+            messages.append(("/RosAria/sonar", CLOUD, t, point_cloud(ts, t, pts)))
+        else:
+            for n, ri in zip(names, r, strict=True):
+                messages.append(
+                    (f"/sonar/{n}", RANGE, t, sonar_range(ts, t, n, ri, fov=math.radians(20)))
+                )
+    bag = write_bag(_name(tmp_path, kind), kind, ts, messages)
+    log = read_bag(bag, BagOptions(rig=rig, keep_repeats=True))
+    a, b = text.readings, log.readings
+    assert a.sensor is not None
+    assert b.sensor is not None
+    order_a = np.lexsort((a.sensor, a.t))
+    order_b = np.lexsort((b.sensor, b.t))
+    assert len(b) == len(a) == 3304
+    np.testing.assert_array_equal(b.sensor[order_b], a.sensor[order_a])
+    for field in ("x", "y", "t"):
+        np.testing.assert_allclose(
+            getattr(b, field)[order_b], getattr(a, field)[order_a], atol=1e-6
+        )
+    dtheta = np.angle(np.exp(1j * (b.theta[order_b] - a.theta[order_a])))
+    np.testing.assert_allclose(dtheta, 0.0, atol=1e-6)
+    expected = a.r[order_a]
+    if cloud:  # a cloud cannot tell 5.06 m from "nothing heard" at the 5 m maximum
+        expected = np.where(expected >= 5.0, math.inf, expected)
+    np.testing.assert_allclose(b.r[order_b], expected, rtol=1e-6)
+    if cloud:
+        # ARIA's stale repeats: the robot stands still at the start, its sonars repeat.
+        assert read_bag(bag, BagOptions(rig=rig)).summary.stale_repeats > 100
