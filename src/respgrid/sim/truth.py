@@ -106,7 +106,10 @@ class Truth:
         missing = sorted({"meta", *cls._ARRAYS} - set(arrays))
         if missing:
             raise MapFormatError(f"{source}: not a respgrid truth file (missing {missing})")
-        meta = json.loads(str(arrays.pop("meta")))
+        try:
+            meta = json.loads(str(arrays.pop("meta").reshape(-1)[0]))
+        except (ValueError, IndexError):
+            raise MapFormatError(f"{source}: not a respgrid truth file (bad metadata)") from None
         if meta.get("format") != TRUTH_FORMAT or meta.get("version") != TRUTH_VERSION:
             raise MapFormatError(
                 f"{source}: expected format {TRUTH_FORMAT!r} version {TRUTH_VERSION}, got "
