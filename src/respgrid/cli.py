@@ -21,7 +21,7 @@ from respgrid.errors import ConfigError, RespgridError
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings, read_readings_csv
-from respgrid.io.textlog import RobotLog
+from respgrid.io.robotlog import RobotLog
 from respgrid.mapper import ResponseGrid, readings_bounds
 from respgrid.progress import Progress
 from respgrid.sonar import SonarModel
@@ -155,9 +155,9 @@ def _is_log(path: Path, args: argparse.Namespace) -> bool:
 
 def _read_log(path: Path, args: argparse.Namespace) -> RobotLog:
     from respgrid.io.logs import LogOptions, read_log
+    from respgrid.io.logspec import Units
     from respgrid.io.rigs import load_rig
     from respgrid.io.rosbag import BagOptions
-    from respgrid.io.textlog import Units
 
     options = LogOptions(
         rig=None if args.rig is None else load_rig(args.rig),

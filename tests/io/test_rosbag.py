@@ -448,7 +448,8 @@ def test_udacity_log_as_bags_gives_the_same_readings(
     tmp_path: Path, kind: str, cloud: bool
 ) -> None:
     """The real log as Range topics (ROS 1) or a RosAria cloud (mcap) reads back the same."""
-    from respgrid.io.textlog import read_log_spec, read_text_log
+    from respgrid.io.logspec import read_log_spec
+    from respgrid.io.textlog import read_text_log
 
     spec = tmp_path / "u.toml"
     spec.write_text(SPEC_EXAMPLE.read_text().replace('file = "', f'file = "{UDACITY.resolve()}/'))

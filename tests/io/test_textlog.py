@@ -9,15 +9,10 @@ import numpy as np
 import pytest
 
 from respgrid.errors import ConfigError, LogFormatError
+from respgrid.io.logspec import LogSpec, TableSpec, Units, read_log_spec
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount
-from respgrid.io.textlog import (
-    LogSpec,
-    TableSpec,
-    Units,
-    interpolate_poses,
-    read_log_spec,
-    read_text_log,
-)
+from respgrid.io.robotlog import interpolate_poses
+from respgrid.io.textlog import read_text_log
 
 REPO = Path(__file__).resolve().parents[2]
 UDACITY = REPO / ".." / "shared" / "datasets" / "udacity-robond-8sonar"

@@ -3,8 +3,8 @@
 :func:`read_log` decides by the path: a ``.toml`` file is a log spec
 (:mod:`respgrid.io.textlog`); a ``.bag``, ``.db3``, ``.mcap`` file or a folder with a
 ``metadata.yaml`` is a ROS bag (:mod:`respgrid.io.rosbag`); any other file is a column log
-described by :class:`LogOptions` (default layout of :meth:`LogSpec.from_options`), which then
-needs a rig.
+described by :class:`LogOptions` (the default layout of
+:meth:`respgrid.io.logspec.LogSpec.from_options`), which then needs a rig.
 """
 
 from __future__ import annotations
@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from respgrid.errors import ConfigError, LogFormatError
+from respgrid.io.logspec import LogSpec, Units, read_log_spec
 from respgrid.io.rigs import Rig
+from respgrid.io.robotlog import RobotLog
 from respgrid.io.rosbag import BagOptions, is_bag, read_bag
-from respgrid.io.textlog import LogSpec, RobotLog, Units, read_log_spec, read_text_log
+from respgrid.io.textlog import read_text_log
 from respgrid.sonar import SonarModel
 
 __all__ = ["LogOptions", "log_kind", "read_log", "sonar_models"]
@@ -102,7 +104,7 @@ def sonar_models(log: RobotLog, base: SonarModel) -> list[SonarModel]:
     Examples
     --------
     >>> from respgrid.io.rigs import BUILTIN_RIGS, readings_from_robot_poses
-    >>> from respgrid.io.textlog import summarise
+    >>> from respgrid.io.robotlog import summarise
     >>> rig = BUILTIN_RIGS["p3dx"]
     >>> rd = readings_from_robot_poses([[0, 0, 0]], [0], [1.0], rig)
     >>> log = RobotLog(readings=rd, rig=rig, summary=summarise(rd, source="x", kind="x",

@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from respgrid.errors import BagFormatError, ConfigError, OutputExistsError, RigFormatError
 from respgrid.grid import GridSpec
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
-from respgrid.io.textlog import RobotLog, interpolate_poses, summarise
+from respgrid.io.robotlog import RobotLog, interpolate_poses, summarise
 
 __all__ = [
     "BagOptions",
