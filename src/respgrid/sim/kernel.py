@@ -214,6 +214,31 @@ def _gather(
 
 
 @numba.njit(cache=True, nogil=True)
+def _through(ix: float, iy: float, via: NDArray[np.float64], nxt: NDArray[np.float64]) -> bool:
+    """Can a ray from image ``(ix, iy)`` through wall ``via`` reach wall ``nxt``?
+
+    Beam-tracing prune, conservative: False only when ``nxt`` lies wholly outside the wedge
+    from the image through ``via``, or wholly on the image's side of ``via``.
+    """
+    ax, ay = via[0] - ix, via[1] - iy
+    bx, by = via[2] - ix, via[3] - iy
+    if ax * by - ay * bx < 0.0:
+        ax, ay, bx, by = bx, by, ax, ay
+    cx, cy = nxt[0] - ix, nxt[1] - iy
+    dx, dy = nxt[2] - ix, nxt[3] - iy
+    if ax * cy - ay * cx < -1e-12 and ax * dy - ay * dx < -1e-12:
+        return False
+    if cx * by - cy * bx < -1e-12 and dx * by - dy * bx < -1e-12:
+        return False
+    # The far side of via's line, seen from the image.
+    vx, vy = via[2] - via[0], via[3] - via[1]
+    side_i = vx * (iy - via[1]) - vy * (ix - via[0])
+    side_c = vx * (nxt[1] - via[1]) - vy * (nxt[0] - via[0])
+    side_d = vx * (nxt[3] - via[1]) - vy * (nxt[2] - via[0])
+    return not (side_c * side_i > 1e-12 and side_d * side_i > 1e-12)
+
+
+@numba.njit(cache=True, nogil=True)
 def _collect(
     sx: float,
     sy: float,
@@ -332,6 +357,8 @@ def _collect(
                         cause = -1 if seg_pair_kind[w1, j] == 1 else CORNER_C
                 if cause < 0:
                     continue  # a right-angle corner: its point target stands for this path
+                if not _through(i1x, i1y, seg[w1], seg[w2]):
+                    continue
                 i2x, i2y = _reflect(i1x, i1y, seg[w2])
                 path = math.hypot(i2x - sx, i2y - sy)
                 if path > 2.0 * rmax or path < 2.0 * blank:
@@ -434,12 +461,12 @@ def _collect(
             i1x, i1y = _reflect(sx, sy, seg[w1])
             for q2 in range(n_near):
                 w2 = near_seg[q2]
-                if w2 == w1:
+                if w2 == w1 or not _through(i1x, i1y, seg[w1], seg[w2]):
                     continue
                 i2x, i2y = _reflect(i1x, i1y, seg[w2])
                 for q3 in range(n_cone):
                     w3 = cone_seg[q3]
-                    if w3 == w2:
+                    if w3 == w2 or not _through(i2x, i2y, seg[w2], seg[w3]):
                         continue
                     i3x, i3y = _reflect(i2x, i2y, seg[w3])
                     path = math.hypot(i3x - sx, i3y - sy)
