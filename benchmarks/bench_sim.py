@@ -57,7 +57,7 @@ def main() -> int:
         bar.advance(done - bar.done)
 
     echo = EchoModel.paper().replace(multipath_order=1)
-    timed(f"office 100 x 100 m, p3dx, multipath 1", world=office, rig="p3dx",
+    timed("office 100 x 100 m, p3dx, multipath 1", world=office, rig="p3dx",
           trajectory=trajectory, echo=echo, rng=0, progress=advance)  # fmt: skip
     bar.close()
     return 0
