@@ -1,0 +1,626 @@
+"""Unbounded maps: a response grid made of fixed-size tiles allocated as readings arrive.
+
+The map frame carries one global lattice of cells: cell ``(row, col)`` covers
+``[ox + col*res, ox + (col+1)*res) x [oy + row*res, oy + (row+1)*res)`` for *any* integers
+``row`` and ``col`` (negative ones too), with ``(ox, oy)`` the lattice origin. Tile
+``(ti, tj)`` holds the ``T x T`` cells with ``row // T == ti`` and ``col // T == tj``
+(``T = tile_cells``, floor division), and is an ordinary :class:`~respgrid.mapper.ResponseGrid`
+over those cells, so the kernels are the same.
+
+A reading goes, in order, to every tile its cone's bounding box overlaps; the kernel clips
+the cone to the tile, so each tile receives exactly its cells of the cone and each cell sees
+the same updates in the same order as in one fixed grid over the same area. Memory is
+proportional to the tiles touched (the explored area), not to a bounding box.
+
+Cell centres inside a tile are computed from the tile's own corner, which differs from the
+lattice origin by ``tj * T * res``; the two float64 roundings of a centre differ by at most
+an ulp (about 1e-15 m), so a cell could change sides only if the cone's edge passed within
+1e-15 m of its centre. The tests compare tiled and fixed grids cell for cell, all methods.
+
+Examples
+--------
+>>> tiled = TiledGrid(0.05, method="bayes", directions=8, tile_cells=32)
+>>> tiled.update(0.0, 0.0, 0.0, 2.0)
+>>> sorted(tiled.tiles)
+[(-1, 0), (-1, 1), (0, 0), (0, 1)]
+>>> spec = tiled.extent()
+>>> occupancy = tiled.occupancy()
+>>> occupancy.shape == spec.shape
+True
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from respgrid._version import __version__
+from respgrid.errors import ConfigError, ReadingError, StateFormatError
+from respgrid.fusion import Method, get_rule
+from respgrid.grid import GridSpec
+from respgrid.mapper import ResponseGrid, UpdateSummary
+from respgrid.sonar import NoEchoPolicy, SonarModel
+from respgrid.state import read_state, write_state
+
+__all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
+
+TileKey = tuple[int, int]
+STATE_KIND = "tiled"
+_MAX_TILE_CELLS = 4096
+# Widen each cone's bounding box by this many cells: more than the float64 rounding of the
+# box (1e-12 cells for maps within 1e5 m), so no cell of the cone is ever left out; a tile
+# included by the widening only receives the kernel's (empty) clip of the cone.
+_BBOX_SLACK = 1e-6
+
+
+def cone_cell_bounds(
+    params: tuple[NDArray[np.float64], ...], origin: tuple[float, float], resolution: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Lattice cells whose centres may lie in each cone: ``(row0, row1, col0, col1)`` inclusive.
+
+    Parameters
+    ----------
+    params : tuple of arrays
+        ``(x, y, theta, half, radius)``, each ``(k,)``: sensor position (m, map frame), beam
+        axis (rad), half-angle (rad, < pi/2) and outer radius (m) of ``k`` cones.
+    origin, resolution
+        The lattice: origin ``(ox, oy)`` in metres and cell size in metres.
+
+    Returns
+    -------
+    tuple of int64 arrays
+        Each ``(k,)``; a cone's centre-holding cells lie in rows ``row0..row1`` and columns
+        ``col0..col1`` (the box of its circular sector, widened by 1e-6 cells).
+
+    Examples
+    --------
+    >>> one = lambda v: np.array([v])
+    >>> r0, r1, c0, c1 = cone_cell_bounds(
+    ...     (one(0.0), one(0.0), one(0.0), one(0.1), one(1.0)), (0.0, 0.0), 0.1)
+    >>> int(c0[0]), int(c1[0])
+    (0, 9)
+    """
+    x, y, theta, half, radius = params
+    px = [x, x + radius * np.cos(theta - half), x + radius * np.cos(theta + half)]
+    py = [y, y + radius * np.sin(theta - half), y + radius * np.sin(theta + half)]
+    # The arc reaches an axis-aligned extreme where it contains the angle k pi/2.
+    for k in range(4):
+        ang = k * 0.5 * math.pi
+        inside = np.abs((ang - theta + math.pi) % (2.0 * math.pi) - math.pi) <= half
+        px.append(np.where(inside, x + radius * math.cos(ang), x))
+        py.append(np.where(inside, y + radius * math.sin(ang), y))
+    xmin, xmax = np.minimum.reduce(px), np.maximum.reduce(px)
+    ymin, ymax = np.minimum.reduce(py), np.maximum.reduce(py)
+    ox, oy = origin
+    # A centre ox + (c + 0.5) res lies in [xmin, xmax] for c in this range.
+    col0 = np.ceil((xmin - ox) / resolution - 0.5 - _BBOX_SLACK).astype(np.int64)
+    col1 = np.floor((xmax - ox) / resolution - 0.5 + _BBOX_SLACK).astype(np.int64)
+    row0 = np.ceil((ymin - oy) / resolution - 0.5 - _BBOX_SLACK).astype(np.int64)
+    row1 = np.floor((ymax - oy) / resolution - 0.5 + _BBOX_SLACK).astype(np.int64)
+    return row0, row1, col0, col1
+
+
+class TiledGrid:
+    """An unbounded response grid: tiles of ``tile_cells x tile_cells`` cells made on demand.
+
+    Parameters
+    ----------
+    resolution : float
+        Cell side in metres, > 0.
+    sonar : SonarModel, optional
+        The default sensor model. Default ``SonarModel()``.
+    method : str
+        ``"bayes"``, ``"dempster-shafer"`` or ``"winner-take-all"``.
+    directions : int
+        Direction bins per cell, >= 1.
+    tile_cells : int
+        Cells along a tile's side, 1..4096. Default 256 (a 10 x 10 m tile at 4 cm).
+    origin : tuple of float
+        The lattice origin ``(ox, oy)`` in metres; every grid of a fleet build shares it.
+    coverage, hits : bool
+        The optional layers, as in :class:`~respgrid.mapper.ResponseGrid`.
+
+    Examples
+    --------
+    >>> tiled = TiledGrid(0.04, directions=8, tile_cells=64)
+    >>> summary = tiled.update_many([0.5, 0.5], [0.5, 0.5], [0.0, 1.5], [2.0, 3.0])
+    >>> summary.used, len(tiled.tiles) > 0
+    (2, True)
+    """
+
+    def __init__(
+        self,
+        resolution: float,
+        sonar: SonarModel | None = None,
+        method: str | Method = "bayes",
+        directions: int = 8,
+        *,
+        tile_cells: int = 256,
+        origin: tuple[float, float] = (0.0, 0.0),
+        coverage: bool = True,
+        hits: bool = False,
+    ) -> None:
+        if isinstance(tile_cells, bool) or not isinstance(tile_cells, int | np.integer):
+            raise ConfigError(f"tile_cells must be an integer in 1..{_MAX_TILE_CELLS} "
+                              f"(got {tile_cells!r})")  # fmt: skip
+        if not 1 <= tile_cells <= _MAX_TILE_CELLS:
+            raise ConfigError(f"tile_cells must be in 1..{_MAX_TILE_CELLS} (got {tile_cells})")
+        # One tile's spec validates resolution and origin with GridSpec's own messages.
+        GridSpec(resolution=resolution, shape=(int(tile_cells),) * 2, origin=origin)
+        self._template = ResponseGrid(
+            GridSpec(resolution=resolution, shape=(1, 1), origin=origin), sonar,
+            method=method, directions=directions, coverage=coverage, hits=hits,
+        )  # fmt: skip
+        self._res = float(resolution)
+        self._origin = (float(origin[0]), float(origin[1]))
+        self._t = int(tile_cells)
+        self._tiles: dict[TileKey, ResponseGrid] = {}
+        self._extent: list[int] | None = None  # row0, row1, col0, col1 of every cone applied
+        self.used = 0
+        self.skipped = 0
+        self.clipped = 0  # nothing is off an unbounded map; kept for ResponseGrid's interface
+        self.time: float | None = None
+
+    # -- description ---------------------------------------------------------------------
+
+    @property
+    def resolution(self) -> float:
+        """Cell side in metres."""
+        return self._res
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        """The lattice origin ``(ox, oy)`` in metres."""
+        return self._origin
+
+    @property
+    def tile_cells(self) -> int:
+        """Cells along a tile's side."""
+        return self._t
+
+    @property
+    def sonar(self) -> SonarModel:
+        """The default sensor model."""
+        return self._template.sonar
+
+    @property
+    def method(self) -> Method:
+        """The fusion method."""
+        return self._template.method
+
+    @property
+    def directions(self) -> int:
+        """Number of direction bins ``n``."""
+        return self._template.directions
+
+    @property
+    def has_coverage(self) -> bool:
+        """Whether the coverage layer is kept."""
+        return self._template.has_coverage
+
+    @property
+    def has_hits(self) -> bool:
+        """Whether per-cell reading counts are kept."""
+        return self._template.has_hits
+
+    @property
+    def tiles(self) -> Mapping[TileKey, ResponseGrid]:
+        """The allocated tiles by ``(ti, tj)``, a read-only mapping."""
+        return MappingProxyType(self._tiles)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of state held by the allocated tiles (fusion state plus optional layers)."""
+        per_cell = self._template.state_bytes_per_cell + self._template.extra_bytes_per_cell
+        return len(self._tiles) * self._t * self._t * per_cell
+
+    def __repr__(self) -> str:
+        return (
+            f"TiledGrid({len(self._tiles)} tiles of {self._t} x {self._t} cells of {self._res} m, "
+            f"method={self.method.value!r}, directions={self.directions}, used={self.used})"
+        )
+
+    def tile_spec(self, key: TileKey) -> GridSpec:
+        """The cells of tile ``key = (ti, tj)`` and their place in the map frame."""
+        ti, tj = key
+        ox, oy = self._origin
+        step = self._t * self._res
+        return GridSpec(
+            resolution=self._res, shape=(self._t, self._t), origin=(ox + tj * step, oy + ti * step)
+        )
+
+    def _tile(self, key: TileKey) -> ResponseGrid:
+        tile = self._tiles.get(key)
+        if tile is None:
+            t = self._template
+            tile = ResponseGrid(
+                self.tile_spec(key), t.sonar, method=t.method, directions=t.directions,
+                coverage=t.has_coverage, hits=t.has_hits,
+            )  # fmt: skip
+            self._tiles[key] = tile
+        return tile
+
+    def compatible_with(self, other: TiledGrid) -> bool:
+        """Whether ``other`` has the same lattice, tiles, method, directions and layers."""
+        return (
+            self._res == other._res and self._origin == other._origin and self._t == other._t
+            and self.method == other.method and self.directions == other.directions
+            and self.has_coverage == other.has_coverage and self.has_hits == other.has_hits
+        )  # fmt: skip
+
+    # -- updates -------------------------------------------------------------------------
+
+    def update(
+        self, x: float, y: float, theta: float, r: float, t: float | None = None,
+        sonar: SonarModel | None = None,
+    ) -> None:  # fmt: skip
+        """Apply one reading (as :meth:`ResponseGrid.update`); the map grows to hold its cone.
+
+        Raises
+        ------
+        ReadingError
+            Non-finite pose or time, or a range that is NaN, negative or below min_range.
+        """
+        model = self.sonar if sonar is None else sonar
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            raise ReadingError(f"reading pose must be finite (got x={x}, y={y}, theta={theta})")
+        if math.isnan(r) or r < 0.0 or r < model.min_range:
+            raise ReadingError(
+                f"invalid range {r} m: must be >= min_range ({model.min_range} m), "
+                "or inf for no echo"
+            )
+        if t is not None and not math.isfinite(t):
+            raise ReadingError(f"reading time must be finite (got t={t})")
+        self.update_many([x], [y], [theta], [r], t=None if t is None else [t], sonar=model)
+
+    def update_many(
+        self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
+        t: ArrayLike | None = None, sonar: SonarModel | Sequence[SonarModel] | None = None,
+    ) -> UpdateSummary:  # fmt: skip
+        """Apply a batch of readings in order (as :meth:`ResponseGrid.update_many`).
+
+        Every valid reading's cone goes to the tiles it overlaps, which are allocated on
+        first use. ``clipped`` is always 0: no cone reaches off an unbounded map.
+        """
+        xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+        ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+        ths = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+        rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+        count = xs.shape[0]
+        for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
+            if arr.shape != (count,):
+                raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
+        if t is not None:
+            ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            if ts.shape != (count,):
+                raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
+            finite_t = ts[np.isfinite(ts)]
+            if finite_t.size:
+                latest = float(finite_t.max())
+                self.time = latest if self.time is None else max(self.time, latest)
+        models, codes = self._model_codes(sonar, count)
+        keep, half, radius = self._cones(xs, ys, ths, rs, (models, codes))
+        idx = np.flatnonzero(keep)
+        if idx.size:
+            self._dispatch(idx, (xs, ys, ths, rs), (half[idx], radius[idx]), (models, codes))
+        used = int(idx.size)
+        self.used += used
+        self.skipped += count - used
+        return UpdateSummary(used=used, skipped=count - used, clipped=0)
+
+    def _model_codes(
+        self, sonar: SonarModel | Sequence[SonarModel] | None, count: int
+    ) -> tuple[list[SonarModel], NDArray[np.intp]]:
+        if sonar is None or isinstance(sonar, SonarModel):
+            return [self.sonar if sonar is None else sonar], np.zeros(count, dtype=np.intp)
+        listed = list(sonar)
+        if len(listed) != count:
+            raise ConfigError(f"update_many: got {len(listed)} sonar models for {count} readings")
+        index: dict[SonarModel, int] = {}
+        codes = np.empty(count, dtype=np.intp)
+        for i, model in enumerate(listed):
+            if not isinstance(model, SonarModel):
+                raise ConfigError(
+                    f"update_many: sonar[{i}] is not a SonarModel ({type(model).__name__})"
+                )
+            codes[i] = index.setdefault(model, len(index))
+        return list(index), codes
+
+    def _cones(
+        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
+        rs: NDArray[np.float64], models: tuple[list[SonarModel], NDArray[np.intp]],
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+        """Which readings the grid applies (the rules of ResponseGrid), their half-angles and
+        outer radii."""
+        keep = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
+        half = np.zeros_like(xs)
+        radius = np.zeros_like(xs)
+        for code, model in enumerate(models[0]):
+            sel = models[1] == code
+            rr = rs[sel]
+            valid = ~np.isnan(rr) & (rr >= 0.0) & (rr >= model.min_range)
+            no_echo = rr >= model.max_range
+            if model.no_echo == NoEchoPolicy.IGNORE.value:
+                valid &= ~no_echo
+            keep[sel] &= valid
+            half[sel] = 0.5 * model.beam_width
+            tol = model.tol_for(self._res)
+            radius[sel] = np.where(no_echo | ~valid, model.max_range, rr + tol)
+        return keep, half, radius
+
+    def _dispatch(
+        self, idx: NDArray[np.intp], readings: tuple[NDArray[np.float64], ...],
+        cones: tuple[NDArray[np.float64], NDArray[np.float64]],
+        models: tuple[list[SonarModel], NDArray[np.intp]],
+    ) -> None:  # fmt: skip
+        xs, ys, ths, rs = readings
+        row0, row1, col0, col1 = cone_cell_bounds(
+            (xs[idx], ys[idx], ths[idx], cones[0], cones[1]), self._origin, self._res
+        )
+        touches = (row0 <= row1) & (col0 <= col1)  # a thin cone may hold no cell centre
+        if not touches.any():
+            return
+        idx, row0, row1, col0, col1 = (a[touches] for a in (idx, row0, row1, col0, col1))
+        self._grow_extent(row0, row1, col0, col1)
+        t = self._t
+        ti0, ti1, tj0, tj1 = row0 // t, row1 // t, col0 // t, col1 // t
+        ncols = tj1 - tj0 + 1
+        per = (ti1 - ti0 + 1) * ncols
+        which = np.repeat(np.arange(idx.size), per)
+        within = np.arange(which.size) - np.repeat(np.cumsum(per) - per, per)
+        ti = ti0[which] + within // ncols[which]
+        tj = tj0[which] + within % ncols[which]
+        order = np.lexsort((which, tj, ti))  # by tile, readings in their order within a tile
+        ti, tj, which = ti[order], tj[order], which[order]
+        starts = np.flatnonzero(np.r_[True, (ti[1:] != ti[:-1]) | (tj[1:] != tj[:-1])])
+        ends = np.r_[starts[1:], which.size]
+        model_list, codes = models
+        for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
+            sel = idx[which[begin:end]]
+            sel_codes = codes[sel]
+            sonar: SonarModel | list[SonarModel]
+            if len(model_list) == 1 or bool((sel_codes == sel_codes[0]).all()):
+                sonar = model_list[int(sel_codes[0])]
+            else:
+                sonar = [model_list[c] for c in sel_codes.tolist()]
+            tile = self._tile((int(ti[begin]), int(tj[begin])))
+            tile.update_many(xs[sel], ys[sel], ths[sel], rs[sel], sonar=sonar)
+
+    def _grow_extent(self, *bounds: NDArray[np.int64]) -> None:
+        row0, row1, col0, col1 = bounds
+        box = [int(row0.min()), int(row1.max()), int(col0.min()), int(col1.max())]
+        if self._extent is None:
+            self._extent = box
+        else:
+            e = self._extent
+            self._extent = [min(e[0], box[0]), max(e[1], box[1]), min(e[2], box[2]),
+                            max(e[3], box[3])]  # fmt: skip
+
+    # -- results -------------------------------------------------------------------------
+
+    def extent(self) -> GridSpec:
+        """The explored extent: the lattice cells of the bounding box of every cone applied.
+
+        Raises
+        ------
+        ConfigError
+            No reading has been applied yet.
+        """
+        if self._extent is None:
+            raise ConfigError("the tiled grid is empty: no reading has been applied yet")
+        row0, row1, col0, col1 = self._extent
+        ox, oy = self._origin
+        return GridSpec(
+            resolution=self._res, shape=(row1 - row0 + 1, col1 - col0 + 1),
+            origin=(ox + col0 * self._res, oy + row0 * self._res),
+        )  # fmt: skip
+
+    def _cell_offset(self, spec: GridSpec) -> tuple[int, int]:
+        """Lattice ``(row, col)`` of ``spec``'s cell (0, 0); ``spec`` must lie on the lattice."""
+        if spec.resolution != self._res:
+            raise ConfigError(
+                f"spec resolution {spec.resolution} m differs from the tiled grid's {self._res} m"
+            )
+        col = (spec.origin[0] - self._origin[0]) / self._res
+        row = (spec.origin[1] - self._origin[1]) / self._res
+        if abs(col - round(col)) > 1e-6 or abs(row - round(row)) > 1e-6:
+            raise ConfigError(
+                f"spec origin {spec.origin} is not on the lattice of origin {self._origin} "
+                f"and {self._res} m cells"
+            )
+        return round(row), round(col)
+
+    def _overlaps(self, spec: GridSpec) -> Iterator[tuple[ResponseGrid, tuple[slice, slice],
+                                                          tuple[slice, slice]]]:  # fmt: skip
+        """Each tile overlapping ``spec`` with the slices ``(in tile, in spec)`` they share."""
+        r0, c0 = self._cell_offset(spec)
+        r1, c1 = r0 + spec.rows, c0 + spec.cols
+        t = self._t
+        for (ti, tj), tile in sorted(self._tiles.items()):
+            a0, a1 = max(r0, ti * t), min(r1, (ti + 1) * t)
+            b0, b1 = max(c0, tj * t), min(c1, (tj + 1) * t)
+            if a0 < a1 and b0 < b1:
+                in_tile = (slice(a0 - ti * t, a1 - ti * t), slice(b0 - tj * t, b1 - tj * t))
+                in_spec = (slice(a0 - r0, a1 - r0), slice(b0 - c0, b1 - c0))
+                yield tile, in_tile, in_spec
+
+    def occupancy(self, spec: GridSpec | None = None) -> NDArray[np.float64]:
+        """Occupancy over ``spec`` (default :meth:`extent`), ``(rows, cols)`` float64.
+
+        Cells of tiles never allocated hold the value of a cell no reading touched.
+        ``spec`` must lie on the lattice (same resolution, origin a whole number of cells away).
+        """
+        spec = self.extent() if spec is None else spec
+        out = np.full(spec.shape, self._template.occupancy()[0, 0], dtype=np.float64)
+        for tile, in_tile, in_spec in self._overlaps(spec):
+            out[in_spec] = tile.occupancy()[in_tile]
+        return out
+
+    def coverage(self, spec: GridSpec | None = None) -> NDArray[np.float64]:
+        """Share of each cell's bins measured, over ``spec`` (default :meth:`extent`)."""
+        spec = self.extent() if spec is None else spec
+        out = np.zeros(spec.shape, dtype=np.float64)
+        if not self.has_coverage:
+            self._template.coverage()  # raises the ConfigError of a grid without the layer
+        for tile, in_tile, in_spec in self._overlaps(spec):
+            out[in_spec] = tile.coverage()[in_tile]
+        return out
+
+    def to_grid(self, spec: GridSpec | None = None) -> ResponseGrid:
+        """A fixed :class:`ResponseGrid` over ``spec`` (default :meth:`extent`) holding the state.
+
+        Counts (``used``, ``skipped``) and time are copied; ``clipped`` is 0. The result
+        saves, exports and derives free space like any grid built with bounds.
+        """
+        spec = self.extent() if spec is None else spec
+        t = self._template
+        grid = ResponseGrid(
+            spec, t.sonar, method=t.method, directions=t.directions,
+            coverage=t.has_coverage, hits=t.has_hits,
+        )  # fmt: skip
+        for tile, in_tile, in_spec in self._overlaps(spec):
+            _copy_state(tile, grid, in_tile, in_spec)
+        grid._dirty = True
+        grid.used, grid.skipped, grid.clipped, grid.time = self.used, self.skipped, 0, self.time
+        return grid
+
+    # -- merging support -----------------------------------------------------------------
+
+    def _adopt(self, key: TileKey, tile: ResponseGrid) -> None:
+        """Take ``tile`` as tile ``key`` (used by merges and loading); checks its spec."""
+        if tile.spec != self.tile_spec(key):
+            raise ConfigError(f"tile {key}: spec {tile.spec} is not {self.tile_spec(key)}")
+        self._tiles[key] = tile
+
+    def _absorb_counts(self, other: TiledGrid) -> None:
+        self.used += other.used
+        self.skipped += other.skipped
+        if other.time is not None:
+            self.time = other.time if self.time is None else max(self.time, other.time)
+        if other._extent is not None:
+            e = other._extent
+            self._grow_extent(*(np.array([v]) for v in e))
+
+    # -- persistence ---------------------------------------------------------------------
+
+    def _meta(self) -> dict[str, Any]:
+        return {
+            "kind": STATE_KIND,
+            "respgrid_version": __version__,
+            "method": self.method.value,
+            "directions": self.directions,
+            "resolution": self._res,
+            "origin": list(self._origin),
+            "tile_cells": self._t,
+            "sonar": self.sonar.to_dict(),
+            "counts": {"used": self.used, "skipped": self.skipped, "clipped": 0},
+            "time": self.time,
+            "coverage": self.has_coverage,
+            "hits": self.has_hits,
+            "extent": self._extent,
+            "tiles": [list(k) for k in sorted(self._tiles)],
+        }
+
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
+        """The tiles' arrays, named ``tile_<ti>_<tj>/<layer>`` (the members of :meth:`save`)."""
+        arrays: dict[str, NDArray[Any]] = {}
+        for (ti, tj), tile in sorted(self._tiles.items()):
+            for name, arr in _raw_layers(tile).items():
+                arrays[f"tile_{ti}_{tj}/{name}"] = arr
+        return arrays
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write every tile and the metadata to one versioned, checksummed state file."""
+        return write_state(path, self._meta(), self.state_arrays(), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | Path) -> TiledGrid:
+        """Read a tiled state written by :meth:`save`.
+
+        Raises
+        ------
+        StateFormatError
+            Not a tiled state, corrupt, or with arrays that do not match the metadata.
+        """
+        meta, arrays = read_state(path)
+        return cls.from_state(meta, arrays, str(path))
+
+    @classmethod
+    def from_state(
+        cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str
+    ) -> TiledGrid:
+        """Rebuild from the ``(meta, arrays)`` of :func:`respgrid.state.read_state`."""
+        if meta.get("kind") != STATE_KIND:
+            raise StateFormatError(
+                f"{source}: not a tiled state (kind {meta.get('kind')!r}, expected {STATE_KIND!r})"
+            )
+        try:
+            grid = cls(
+                float(meta["resolution"]), SonarModel.from_dict(meta["sonar"]),
+                method=meta["method"], directions=int(meta["directions"]),
+                tile_cells=int(meta["tile_cells"]),
+                origin=(float(meta["origin"][0]), float(meta["origin"][1])),
+                coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
+            )  # fmt: skip
+            keys = [(int(k[0]), int(k[1])) for k in meta["tiles"]]
+            counts = meta["counts"]
+            grid.used, grid.skipped = int(counts["used"]), int(counts["skipped"])
+            grid.time = None if meta.get("time") is None else float(meta["time"])
+            extent = meta.get("extent")
+            grid._extent = None if extent is None else [int(v) for v in extent][:4]
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise StateFormatError(f"{source}: incomplete or invalid metadata: {exc}") from None
+        except ConfigError as exc:
+            raise StateFormatError(f"{source}: invalid metadata: {exc}") from None
+        if grid._extent is not None and len(grid._extent) != 4:
+            raise StateFormatError(f"{source}: extent must hold 4 integers (got {extent!r})")
+        expected: set[str] = set()
+        for key in keys:
+            tile = grid._tile(key)
+            layers = {f"tile_{key[0]}_{key[1]}/{n}": a for n, a in _raw_layers(tile).items()}
+            for name, target in layers.items():
+                got = arrays.get(name)
+                if got is None or got.shape != target.shape or got.dtype != target.dtype:
+                    shape = "missing" if got is None else f"{got.shape} {got.dtype}"
+                    raise StateFormatError(
+                        f"{source}: array {name!r} should be {target.shape} {target.dtype}, "
+                        f"got {shape}"
+                    )
+                target[...] = got
+            tile._dirty = True
+            expected.update(layers)
+        extra = sorted(set(arrays) - expected)
+        if extra:
+            raise StateFormatError(f"{source}: unexpected arrays {extra[:3]} in a tiled state")
+        return grid
+
+
+def _raw_layers(grid: ResponseGrid) -> dict[str, NDArray[Any]]:
+    """The writable arrays of a grid's state (fusion layers and optional layers)."""
+    # tiles.py is the mapper's own layer and owns the tiles it builds, so it reaches in.
+    rule = get_rule(grid.method)
+    out: dict[str, NDArray[Any]] = {rule.stored[0]: grid._a}
+    if len(rule.stored) == 2:
+        out[rule.stored[1]] = grid._b
+    if grid.has_coverage:
+        out["coverage_bits"] = grid._coverage
+    if grid.has_hits:
+        out["hits"] = grid._hits
+    return out
+
+
+def _copy_state(
+    src: ResponseGrid, dst: ResponseGrid, in_src: tuple[slice, slice], in_dst: tuple[slice, slice]
+) -> None:
+    a, b = _raw_layers(src), _raw_layers(dst)
+    for name, arr in a.items():
+        b[name][(slice(None), *in_dst) if arr.ndim == 3 else in_dst] = (
+            arr[(slice(None), *in_src)] if arr.ndim == 3 else arr[in_src]
+        )
+    dst._dirty = True
