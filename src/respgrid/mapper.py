@@ -31,7 +31,15 @@ from numpy.typing import ArrayLike, NDArray
 from respgrid._version import __version__
 from respgrid.cone import clipped_flags
 from respgrid.errors import ConfigError, ReadingError, StateFormatError
-from respgrid.fusion import FusionRule, Method, bayes, dempster_shafer, get_rule, kernels
+from respgrid.fusion import (
+    FusionRule,
+    Method,
+    bayes,
+    dempster_shafer,
+    forgetting,
+    get_rule,
+    kernels,
+)
 from respgrid.fusion import winner_take_all as wta
 from respgrid.grid import GridSpec, direction_bin
 from respgrid.sonar import NoEchoPolicy, SonarModel
@@ -93,6 +101,12 @@ class ResponseGrid:
         needed by :meth:`coverage`. ``ceil(n / 8)`` bytes per cell. Default on.
     hits : bool
         Count the readings that touched each cell (uint32, 4 bytes per cell). Default off.
+    half_life : float or None
+        Forgetting (``docs/beyond-the-paper.md``): each direction bin's evidence decays toward
+        the prior with this half-life in seconds of log time, lazily
+        (:mod:`respgrid.fusion.forgetting`); readings then need times. Keeps a float64
+        reference time per bin (``8 n`` bytes per cell). Default ``None``: no forgetting,
+        the paper's maps.
 
     Examples
     --------
@@ -113,7 +127,15 @@ class ResponseGrid:
         *,
         coverage: bool = True,
         hits: bool = False,
+        half_life: float | None = None,
     ) -> None:
+        if half_life is not None and not (
+            isinstance(half_life, int | float) and math.isfinite(half_life) and half_life > 0
+        ):
+            raise ConfigError(
+                f"half_life must be a finite time > 0 s, or None for no forgetting "
+                f"(got {half_life!r})"
+            )
         if not isinstance(spec, GridSpec):
             raise ConfigError(f"spec must be a GridSpec (got {type(spec).__name__})")
         sonar = SonarModel() if sonar is None else sonar
@@ -129,6 +151,7 @@ class ResponseGrid:
         self._n = int(directions)
         rows, cols = spec.shape
         needed = self._bytes_needed(spec, self._rule, self._n, coverage, hits)
+        needed += spec.size * 8 * self._n if half_life is not None else 0
         available = _available_memory()
         if available is not None and needed > available:
             raise ConfigError(
@@ -155,6 +178,13 @@ class ResponseGrid:
         self._has_coverage = bool(coverage)
         self._hits = np.zeros((rows, cols) if hits else (1, 1), dtype=np.uint32)
         self._has_hits = bool(hits)
+        self._half_life = None if half_life is None else float(half_life)
+        self._t_last = np.full(
+            (self._n, rows, cols) if half_life is not None else (1, 1, 1), -np.inf
+        )
+        # With forgetting: the layers decayed to ``time``, computed when read, kept until the
+        # next update or clock change.
+        self._decayed: tuple[float, NDArray[np.float32], NDArray[np.float32]] | None = None
         self._grid_params = np.array([spec.origin[0], spec.origin[1], spec.resolution])
         self._resolved_cache: dict[SonarModel, _Resolved] = {}
         self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
@@ -204,14 +234,22 @@ class ResponseGrid:
         return self._has_hits
 
     @property
+    def half_life(self) -> float | None:
+        """Forgetting half-life in seconds, or ``None`` (no forgetting, the paper's maps)."""
+        return self._half_life
+
+    @property
     def state_bytes_per_cell(self) -> int:
         """Bytes per cell of the fusion state: ``4 (n + 1)`` for Bayes, ``4 (2n + 1)`` otherwise."""
         return 4 * self._rule.values_per_cell(self._n)
 
     @property
     def extra_bytes_per_cell(self) -> int:
-        """Bytes per cell of the optional layers (coverage bits, hit counts)."""
-        return (((self._n + 7) // 8) if self._has_coverage else 0) + (4 if self._has_hits else 0)
+        """Bytes per cell of the optional layers (coverage bits, hit counts, forgetting times)."""
+        return (
+            (((self._n + 7) // 8) if self._has_coverage else 0) + (4 if self._has_hits else 0)
+            + (8 * self._n if self._half_life is not None else 0)
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         rows, cols = self._spec.shape
@@ -278,6 +316,8 @@ class ResponseGrid:
             if not math.isfinite(t):
                 raise ReadingError(f"reading time must be finite (got t={t})")
             self.time = t if self.time is None else max(self.time, t)
+        elif self._half_life is not None:
+            raise ReadingError("a grid with forgetting (half_life) needs each reading's time t")
         no_echo = r >= p.rmax
         if no_echo and p.ignore_no_echo:
             self.skipped += 1
@@ -291,11 +331,16 @@ class ResponseGrid:
             row[10] = float(self._arc_delta(np.array(min(p.alpha / r, p.cap)))) if r > 0 else 0.0
         row[8] = direction_bin(theta, self._n)
         row[9] = p.d_front
-        kernels.apply_serial(
-            self._rule.code, self._one, self._grid_params, self._a, self._b,
-            self._coverage, self._hits, self._has_coverage, self._has_hits,
-        )  # fmt: skip
+        if self._half_life is not None:
+            assert t is not None  # checked above
+            self._forget(np.append(self._one[0], t)[None, :])
+        else:
+            kernels.apply_serial(
+                self._rule.code, self._one, self._grid_params, self._a, self._b,
+                self._coverage, self._hits, self._has_coverage, self._has_hits,
+            )  # fmt: skip
         self._dirty = True
+        self._decayed = None
         self.used += 1
         if clipped_flags(self._one[:, 0], self._one[:, 1], self._one[:, 2], self._one[:, 3],
                          self._one[:, 6], self._bounds)[0]:  # fmt: skip
@@ -309,7 +354,8 @@ class ResponseGrid:
 
         Invalid readings (range NaN, negative or below min_range; non-finite pose) are
         skipped and counted, as are no-echo readings under ``no_echo="ignore"``.
-        ``sonar`` is one model for all readings or one per reading.
+        ``sonar`` is one model for all readings or one per reading. A grid with forgetting
+        needs ``t``, and skips readings whose time is not finite.
 
         Returns
         -------
@@ -324,6 +370,7 @@ class ResponseGrid:
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
+        ts = None
         if t is not None:
             ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
             if ts.shape != (count,):
@@ -332,7 +379,9 @@ class ResponseGrid:
             if finite_t.size:
                 latest = float(finite_t.max())
                 self.time = latest if self.time is None else max(self.time, latest)
-        used_params = self._batch_params(xs, ys, ths, rs, sonar)
+        elif self._half_life is not None:
+            raise ConfigError("update_many: a grid with forgetting (half_life) needs times t")
+        used_params = self._batch_params(xs, ys, ths, rs, sonar, ts)
         if used_params.shape[0]:
             self._apply(used_params)
             clipped = int(
@@ -351,11 +400,22 @@ class ResponseGrid:
     def _batch_params(
         self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
         rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
+        ts: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:  # fmt: skip
-        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply."""
+        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply.
+
+        With forgetting, a last column holds each reading's time
+        (``forgetting.FORGETTING_COLUMNS``) and readings without a finite time are dropped.
+        """
         count = xs.shape[0]
-        params = np.empty((count, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
+        forget = self._half_life is not None and ts is not None
+        width = len(forgetting.FORGETTING_COLUMNS) if forget else len(kernels.PARAM_COLUMNS)
+        params = np.empty((count, width), dtype=np.float64)
         keep = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
+        if forget:
+            assert ts is not None
+            keep &= np.isfinite(ts)
+            params[:, -1] = ts
         models = self._models_for(sonar, count)
         for model, idx in models:
             p = self._resolve(model)
@@ -403,7 +463,56 @@ class ResponseGrid:
             groups.setdefault(model, []).append(i)
         return [(m, np.asarray(ix, dtype=np.intp)) for m, ix in groups.items()]
 
+    def _forget(self, params: NDArray[np.float64]) -> None:
+        assert self._half_life is not None
+        forgetting.apply_forgetting(
+            self._rule.code, params, self._grid_params, (self._a, self._b, self._t_last),
+            self._coverage, self._hits, (self._has_coverage, self._has_hits),
+            (self._prior32(), self._half_life),
+        )  # fmt: skip
+
+    def _prior32(self) -> float:
+        """The value ``state_a`` is initialised with (float32), that forgetting decays toward."""
+        return float(np.float32(bayes.prior_log_odds(self._n))) if (
+            self._rule.method == Method.BAYES
+        ) else 0.0  # fmt: skip
+
+    def _current(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The stored layers as of :attr:`time`: decayed copies with forgetting, else themselves."""
+        if self._half_life is None or self.time is None:
+            return self._a, self._b
+        if self._decayed is None or self._decayed[0] != self.time:
+            two = len(self._rule.stored) == 2
+            a, b = forgetting.decayed(
+                self._a, self._b if two else None, self._t_last, self.time,
+                (self._prior32(), self._half_life),
+            )  # fmt: skip
+            self._decayed = (self.time, a, self._b if b is None else b)
+            self._dirty = True
+        return self._decayed[1], self._decayed[2]
+
+    def advance_time(self, t: float) -> None:
+        """Move the grid's clock to log time ``t`` (seconds) without a reading.
+
+        With forgetting, the evidence read next (:meth:`occupancy`, :meth:`layers`, ...) has
+        decayed to ``t``: a robot that has stopped sensing still forgets. A ``t`` earlier
+        than :attr:`time` changes nothing.
+
+        Raises
+        ------
+        ConfigError
+            ``t`` is not finite.
+        """
+        if not math.isfinite(t):
+            raise ConfigError(f"advance_time: t must be finite (got {t})")
+        self.time = t if self.time is None else max(self.time, t)
+
     def _apply(self, params: NDArray[np.float64]) -> None:
+        if self._half_life is not None:
+            self._forget(params)
+            self._dirty = True
+            self._decayed = None
+            return
         workers = numba.get_num_threads()
         if (
             workers > 1
@@ -424,15 +533,17 @@ class ResponseGrid:
     # -- results -------------------------------------------------------------------------
 
     def _compute_occupancy(self) -> NDArray[np.float64]:
+        a, b = self._current()
         if self._rule.method == Method.BAYES:
-            return bayes.occupancy(self._a)
+            return bayes.occupancy(a)
         if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.occupancy(self._a, self._b)
-        return wta.occupancy(self._a, self._b)
+            return dempster_shafer.occupancy(a, b)
+        return wta.occupancy(a, b)
 
     def occupancy(self) -> NDArray[np.float64]:
         """Cell occupancy, ``(rows, cols)`` float64: ``p(O)`` (eq. 7), ``Sup(O)`` (eq. 13) or
         ``Bel(O)`` in 1/m (eq. 21), by method. Cached in float32 between updates."""
+        self._current()
         if self._dirty:
             self._occupancy[...] = self._compute_occupancy()
             self._dirty = False
@@ -440,36 +551,56 @@ class ResponseGrid:
 
     def responses(self) -> NDArray[np.float64]:
         """Per-direction responses ``(directions, rows, cols)``: p(R), m(R) or Bel(R)."""
+        a, b = self._current()
         if self._rule.method == Method.BAYES:
-            return bayes.responses(self._a)
+            return bayes.responses(a)
         if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.masses(self._a, self._b)[0]
-        return wta.belief(self._a, self._b)
+            return dempster_shafer.masses(a, b)[0]
+        return wta.belief(a, b)
 
     def layers(self) -> dict[str, NDArray[Any]]:
         """Named per-direction arrays ``(directions, rows, cols)`` (read-only views or new arrays).
 
         Bayes: ``log_odds``; Dempster-Shafer: ``w_response``, ``w_no_response``,
         ``m_response``, ``m_no_response``; winner-take-all: ``ev_response``, ``ev_no_response``.
+        With forgetting, the values have decayed to :attr:`time`.
         """
+        a, b = self._current()
         out: dict[str, NDArray[Any]] = {}
-        for name, arr in zip(self._rule.stored, (self._a, self._b), strict=False):
+        for name, arr in zip(self._rule.stored, (a, b), strict=False):
             view = arr.view()
             view.flags.writeable = False
             out[name] = view
         if self._rule.method == Method.DEMPSTER_SHAFER:
-            m_r, m_n, _ = dempster_shafer.masses(self._a, self._b)
+            m_r, m_n, _ = dempster_shafer.masses(a, b)
             out["m_response"] = m_r
             out["m_no_response"] = m_n
         return out
 
     def coverage(self) -> NDArray[np.float64]:
         """Share of each cell's ``n`` direction bins measured by any reading, ``(rows, cols)``
-        in [0, 1] (the paper's "well measured" value, section 6)."""
+        in [0, 1] (the paper's "well measured" value, section 6).
+
+        With forgetting, a measured bin counts with the share of its evidence it keeps,
+        ``2 ** (-age / half_life)``: a bin not measured for a long time is unknown again.
+        """
         if not self._has_coverage:
             raise ConfigError("this grid was built with coverage=False; coverage() needs the layer")
+        if self._half_life is not None:
+            return self._forgotten_coverage()
         bits = np.unpackbits(self._coverage[..., None], axis=-1).sum(axis=(0, 3), dtype=np.int64)
         return np.asarray(bits, dtype=np.float64) / self._n
+
+    def _forgotten_coverage(self) -> NDArray[np.float64]:
+        assert self._half_life is not None
+        if self.time is None:
+            return np.zeros(self._spec.shape)
+        bits = self.coverage_bits()
+        keep = np.zeros(self._spec.shape)
+        for b in range(self._n):
+            age = self.time - self._t_last[b]
+            keep += np.where(bits[b], forgetting.decay_factor(age, self._half_life), 0.0)
+        return np.asarray(keep / self._n, dtype=np.float64)
 
     def coverage_bits(self) -> NDArray[np.bool_]:
         """Which bins of each cell were measured, ``(directions, rows, cols)`` bool."""
@@ -503,6 +634,8 @@ class ResponseGrid:
             "coverage": self._has_coverage,
             "hits": self._has_hits,
         }
+        if self._half_life is not None:
+            meta["half_life"] = self._half_life
         arrays: dict[str, NDArray[Any]] = {self._rule.stored[0]: self._a}
         if len(self._rule.stored) == 2:
             arrays[self._rule.stored[1]] = self._b
@@ -511,6 +644,8 @@ class ResponseGrid:
             arrays["coverage_bits"] = self._coverage
         if self._has_hits:
             arrays["hits"] = self._hits
+        if self._half_life is not None:
+            arrays["t_last"] = self._t_last  # the lazy state as it is: values and their times
         return write_state(path, meta, arrays, overwrite=overwrite)
 
     @classmethod
@@ -524,6 +659,7 @@ class ResponseGrid:
             grid = cls(
                 spec, sonar, method=meta["method"], directions=int(meta["directions"]),
                 coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
+                half_life=meta.get("half_life"),
             )  # fmt: skip
             counts = meta["counts"]
         except (KeyError, TypeError, ValueError) as exc:
@@ -536,6 +672,8 @@ class ResponseGrid:
             expected["coverage_bits"] = grid._coverage.shape
         if grid._has_hits:
             expected["hits"] = spec.shape
+        if grid._half_life is not None:
+            expected["t_last"] = grid._a.shape
         for name, shape in expected.items():
             if name not in arrays or arrays[name].shape != shape:
                 got = arrays[name].shape if name in arrays else "missing"
@@ -554,7 +692,114 @@ class ResponseGrid:
             int(counts[k]) for k in ("used", "skipped", "clipped")
         )
         grid.time = None if meta.get("time") is None else float(meta["time"])
+        if grid._half_life is not None:
+            grid._t_last[...] = arrays["t_last"]
         return grid
+
+    @classmethod
+    def from_layers(
+        cls, spec: GridSpec, sonar: SonarModel, method: str | Method,
+        layers: dict[str, NDArray[Any]], *, time: float | None = None,
+        half_life: float | None = None,
+    ) -> ResponseGrid:  # fmt: skip
+        """A grid holding given state arrays (copied), e.g. a merge of maps (:mod:`respgrid.merge`).
+
+        Parameters
+        ----------
+        spec, sonar, method
+            As for the constructor.
+        layers : dict of arrays
+            The method's stored layers by name (``log_odds``; ``w_response`` and
+            ``w_no_response``; ``ev_response`` and ``ev_no_response``), each float32-castable
+            ``(n, rows, cols)``; ``n`` is taken from them. Optional: ``coverage_bits`` (uint8
+            ``(ceil(n / 8), rows, cols)``, bit ``b & 7`` of byte ``b >> 3`` for bin ``b``) and
+            ``hits`` (uint32 ``(rows, cols)``); the grid keeps the layers it is given. With
+            ``half_life``: ``t_last``, the float64 reference time of each bin.
+        time : float or None
+            The grid's log time (:attr:`time`).
+        half_life : float or None
+            Forgetting half-life in seconds.
+
+        Raises
+        ------
+        ConfigError
+            A layer is missing, unknown or has the wrong shape.
+
+        Examples
+        --------
+        >>> spec = GridSpec(resolution=0.1, shape=(2, 3))
+        >>> w = np.zeros((4, 2, 3), dtype=np.float32)
+        >>> w[1, 0, 2] = 3.0
+        >>> grid = ResponseGrid.from_layers(
+        ...     spec, SonarModel(), "dempster-shafer", {"w_response": w, "w_no_response": 0 * w}
+        ... )
+        >>> grid.directions, round(float(grid.occupancy()[0, 2]), 4)
+        (4, 0.9502)
+        """
+        rule = get_rule(method)
+        missing = [name for name in rule.stored if name not in layers]
+        if missing:
+            raise ConfigError(
+                f"from_layers: {rule.method.value} needs layers {list(rule.stored)} "
+                f"(missing {missing})"
+            )
+        allowed = {*rule.stored, "coverage_bits", "hits", "t_last"}
+        unknown = sorted(set(layers) - allowed)
+        if unknown:
+            raise ConfigError(
+                f"from_layers: unknown layers {unknown}; valid for {rule.method.value}: "
+                f"{sorted(allowed)}"
+            )
+        first = np.asarray(layers[rule.stored[0]])
+        n = int(first.shape[0]) if first.ndim == 3 else 0
+        grid = cls(
+            spec, sonar, rule.method, max(n, 1), coverage="coverage_bits" in layers,
+            hits="hits" in layers, half_life=half_life,
+        )  # fmt: skip
+        expected: dict[str, tuple[int, ...]] = {name: grid._a.shape for name in rule.stored}
+        expected["coverage_bits"] = grid._coverage.shape
+        expected["hits"] = spec.shape
+        expected["t_last"] = grid._a.shape
+        if half_life is not None and "t_last" not in layers:
+            raise ConfigError("from_layers: a grid with half_life needs the layer 't_last'")
+        if half_life is None and "t_last" in layers:
+            raise ConfigError("from_layers: layer 't_last' is given but half_life is None")
+        for name, value in layers.items():
+            shape = np.shape(value)
+            if shape != expected[name]:
+                raise ConfigError(
+                    f"from_layers: layer {name!r} should have shape {expected[name]} "
+                    f"(n = {n}, grid {spec.shape}), got {shape}"
+                )
+        grid._a[...] = layers[rule.stored[0]]
+        if len(rule.stored) == 2:
+            grid._b[...] = layers[rule.stored[1]]
+        if "coverage_bits" in layers:
+            grid._coverage[...] = layers["coverage_bits"]
+        if "hits" in layers:
+            grid._hits[...] = layers["hits"]
+        if "t_last" in layers:
+            grid._t_last[...] = layers["t_last"]
+        grid.time = None if time is None else float(time)
+        return grid
+
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
+        """The stored state as :meth:`from_layers` takes it: copies, not decayed.
+
+        The method's stored layers (float32 ``(n, rows, cols)``), then ``coverage_bits`` and
+        ``hits`` when kept and, with forgetting, ``t_last`` (each bin's reference time: its
+        value is as of that time, see :mod:`respgrid.fusion.forgetting`).
+        """
+        out: dict[str, NDArray[Any]] = {self._rule.stored[0]: self._a.copy()}
+        if len(self._rule.stored) == 2:
+            out[self._rule.stored[1]] = self._b.copy()
+        if self._has_coverage:
+            out["coverage_bits"] = self._coverage.copy()
+        if self._has_hits:
+            out["hits"] = self._hits.copy()
+        if self._half_life is not None:
+            out["t_last"] = self._t_last.copy()
+        return out
 
 
 def readings_bounds(

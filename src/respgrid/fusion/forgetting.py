@@ -1,0 +1,192 @@
+"""Forgetting: evidence that decays toward the prior with a half-life, applied lazily.
+
+The paper closes (section 6) with "dynamic extensions which will make the response grid
+approach suitable for use in changing environments". This is one: every direction bin of
+every cell forgets its evidence exponentially in *log time*, with a half-life ``h`` seconds.
+A bin's value ``v`` stands for its evidence at a reference time ``t_last`` (its last update);
+at a later time ``t`` it is worth::
+
+    v(t) = prior + (v - prior) * 2 ** (-(t - t_last) / h)
+
+with ``prior`` the value of a bin that has seen nothing: the eq. 9 prior log-odds for Bayes,
+0 for the Dempster-Shafer weights (the vacuous mass (0, 0, 1)) and 0 for winner-take-all
+evidence. For the additive methods this is exactly "each reading's contribution is weighted
+by ``2 ** (-age / h)``": the log-odds (or weight) distance to the prior halves per half-life.
+For winner-take-all, whose evidence combines by ``max`` (eq. 31), both ``Ev(R)`` and
+``Ev(not R)`` decay toward 0, so the stored value is ``max_i Ev_i * 2 ** (-age_i / h)``: the best
+piece of evidence, discounted by its age.
+
+Lazy: the kernel decays a bin only when a reading touches it (one ``exp2`` per touched cell),
+so forgetting costs nothing where nothing is updated; :func:`decayed` gives every bin's value at
+one time when results are read. A reading *older* than a bin's reference time (readings out
+of time order) adds its evidence discounted to that reference time instead, so the state is
+the same function of the readings' times whatever order they are applied in, and two maps
+decayed to a common time combine exactly (see ``docs/beyond-the-paper.md``).
+
+Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns of
+:data:`respgrid.fusion.kernels.PARAM_COLUMNS` and the reading's time in seconds.
+The kernel walks the cone with :func:`respgrid.cone.row_spans` (the exact path), on one thread.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox
+from respgrid.fusion import kernels
+
+__all__ = ["FORGETTING_COLUMNS", "apply_forgetting", "decay_factor", "decayed"]
+
+FORGETTING_COLUMNS = (*kernels.PARAM_COLUMNS, "t")
+_T = len(kernels.PARAM_COLUMNS)
+
+
+def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[np.float64]:
+    """``2 ** (-age / half_life)``: the share of its evidence a bin keeps after ``age`` seconds.
+
+    Examples
+    --------
+    >>> float(decay_factor(10.0, 10.0)), float(decay_factor(np.inf, 10.0))
+    (0.5, 0.0)
+    """
+    return np.asarray(np.exp2(-np.asarray(age, dtype=np.float64) / half_life))
+
+
+@numba.njit(cache=True)
+def _decay_cell(
+    a: NDArray[np.float32], b: NDArray[np.float32], two: bool, c: int, prior: float, f: float
+) -> None:
+    a[c] = np.float32(prior + (np.float64(a[c]) - prior) * f)
+    if two:
+        b[c] = np.float32(np.float64(b[c]) * f)
+
+
+@numba.njit(cache=True)
+def apply_forgetting(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
+    coverage: NDArray[np.uint8],
+    hits: NDArray[np.uint32],
+    flags: tuple[bool, bool],
+    decay: tuple[float, float],
+) -> None:
+    """Apply the readings of ``params`` in order, decaying every touched bin first.
+
+    Parameters
+    ----------
+    method : int
+        :data:`respgrid.fusion.kernels.BAYES`, ``DEMPSTER_SHAFER`` or ``WINNER_TAKE_ALL``.
+    params : array, shape (N, 12)
+        One row per reading, columns :data:`FORGETTING_COLUMNS`.
+    grid : array, shape (3,)
+        ``ox, oy, resolution``.
+    state : (state_a, state_b, t_last)
+        The float32 layers ``(n, rows, cols)`` (``state_b`` is ``(1, 1, 1)`` for Bayes) and
+        the float64 reference time of each bin, ``-inf`` for a bin never touched.
+    coverage, hits : arrays
+        The mapper's optional layers (bit per bin; uint32 counts), used per ``flags``.
+    flags : (use_coverage, use_hits)
+    decay : (prior, half_life)
+        The value a bin of ``state_a`` decays toward (pass the float32 value the layer is
+        initialised with, so that a bin holding the prior keeps it exactly; ``state_b``
+        decays toward 0) and the half-life in seconds.
+    """
+    state_a, state_b, t_last = state
+    use_coverage, use_hits = flags
+    prior, half_life = decay
+    two = method != kernels.BAYES
+    rows = state_a.shape[1]
+    cols = state_a.shape[2]
+    ox, oy, res = grid[0], grid[1], grid[2]
+    spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
+    geom = np.empty(10, dtype=np.float64)
+    for i in range(params.shape[0]):
+        sx, sy, theta, half = params[i, 0], params[i, 1], params[i, 2], params[i, 3]
+        r_outer = params[i, 6]
+        b = int(params[i, 8])
+        d_front = params[i, 9]
+        d_arc = params[i, 10]
+        t = params[i, _T]
+        geom[0], geom[1] = sx, sy
+        geom[2], geom[3] = math.cos(theta + half), math.sin(theta + half)
+        geom[4], geom[5] = math.cos(theta - half), math.sin(theta - half)
+        geom[6], geom[7], geom[8], geom[9] = params[i, 4], params[i, 5], r_outer, params[i, 7]
+        _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
+        r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
+        for row in range(r0, r1 + 1):
+            k = row_spans(row, geom, grid, cols, spans, 0)
+            dy = oy + (row + 0.5) * res - sy
+            line_a = state_a[b, row]
+            line_b = state_b[b, row] if two else state_b[0, 0]
+            line_t = t_last[b, row]
+            for m in range(k):
+                arc = spans[m, 3] == ARC
+                for c in range(spans[m, 1], spans[m, 2] + 1):
+                    tl = line_t[c]
+                    scale = 1.0
+                    if t >= tl:
+                        if t > tl:
+                            f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
+                            _decay_cell(line_a, line_b, two, c, prior, f)
+                            line_t[c] = t
+                    else:
+                        # An older reading: its evidence, discounted to the bin's time.
+                        scale = 2.0 ** (-(tl - t) / half_life)
+                    if method == kernels.BAYES:
+                        line_a[c] += np.float32(scale * (d_arc if arc else d_front))
+                    elif method == kernels.DEMPSTER_SHAFER:
+                        if arc:
+                            line_a[c] += np.float32(scale * d_arc)
+                        else:
+                            line_b[c] += np.float32(scale * d_front)
+                    else:
+                        dx = ox + (c + 0.5) * res - sx
+                        ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
+                        if arc:
+                            line_a[c] = max(line_a[c], ev)
+                        else:
+                            line_b[c] = max(line_b[c], ev)
+                if use_coverage:
+                    line_c = coverage[b >> 3, row]
+                    bit = np.uint8(1 << (b & 7))
+                    for c in range(spans[m, 1], spans[m, 2] + 1):
+                        line_c[c] |= bit
+                if use_hits:
+                    line_h = hits[row]
+                    for c in range(spans[m, 1], spans[m, 2] + 1):
+                        line_h[c] += np.uint32(1)
+
+
+def decayed(
+    state_a: NDArray[np.float32],
+    state_b: NDArray[np.float32] | None,
+    t_last: NDArray[np.float64],
+    time: float,
+    decay: tuple[float, float],
+) -> tuple[NDArray[np.float32], NDArray[np.float32] | None]:
+    """The layers as of ``time`` (seconds): new float32 arrays, the inputs unchanged.
+
+    ``decay`` is ``(prior, half_life)`` as for :func:`apply_forgetting`; ``state_b`` (the
+    second layer of the two-layer methods, ``None`` for Bayes) decays toward 0. A bin whose
+    reference time is ``time`` or later keeps its value.
+
+    Examples
+    --------
+    >>> a = np.full((1, 1, 1), 3.0, dtype=np.float32)
+    >>> now, _ = decayed(a, None, np.zeros((1, 1, 1)), 10.0, (1.0, 10.0))
+    >>> float(now[0, 0, 0]), float(a[0, 0, 0])
+    (2.0, 3.0)
+    """
+    prior, half_life = decay
+    f = decay_factor(np.maximum(time - t_last, 0.0), half_life)
+    a = (prior + (state_a.astype(np.float64) - prior) * f).astype(np.float32)
+    # A bin holding exactly the prior keeps it (Bayes occupancy tests for untouched bins).
+    a[state_a == np.float32(prior)] = np.float32(prior)
+    b = None if state_b is None else (state_b.astype(np.float64) * f).astype(np.float32)
+    return a, b
