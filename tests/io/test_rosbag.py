@@ -502,3 +502,9 @@ def test_udacity_log_as_bags_gives_the_same_readings(
     if cloud:
         # ARIA's stale repeats: the robot stands still at the start, its sonars repeat.
         assert read_bag(bag, BagOptions(rig=rig)).summary.stale_repeats > 100
+
+
+def test_robot_path_is_kept(tmp_path: Path) -> None:
+    log = read_bag(range_bag(tmp_path, "ros1"), BagOptions(time_tolerance=0.5))
+    assert log.path is not None
+    np.testing.assert_allclose(log.path, [[1.0, 0.0], [2.0, 0.0]])

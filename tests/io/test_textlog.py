@@ -85,6 +85,8 @@ def test_two_files_matched_by_time_with_units(tmp_path: Path) -> None:
     # At 1 s: (1, 0) heading 90 deg.
     np.testing.assert_allclose(rd.x[2:], [1.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(rd.y[2:], [0.1, 0.1])
+    assert log.path is not None
+    np.testing.assert_allclose(log.path, [[0.0, 0.0], [1.0, 0.0]])
     s = log.summary
     assert (s.readings, s.no_echo, s.no_pose) == (4, 1, 2)
     assert (s.start, s.end) == (0.5, 1.0)

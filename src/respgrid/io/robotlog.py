@@ -79,12 +79,14 @@ class RobotLog:
     """Map-frame readings from a log, the rig that took them, and the log's summary.
 
     ``readings.sensor`` holds names of ``rig``'s sensors, whose beam widths and ranges give
-    each reading's sonar model (:meth:`SensorMount.sonar_model`).
+    each reading's sonar model (:meth:`SensorMount.sonar_model`). ``path`` is the robot's
+    position at each pose of the log, shape (M, 2), map frame, metres (None if unknown).
     """
 
     readings: Readings
     summary: LogSummary
     rig: Rig
+    path: NDArray[np.float64] | None = None
 
 
 def summarise(

@@ -476,7 +476,8 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
         topics=tuple((tp.name, tp.msgtype, tp.count) for tp in topics),
         skipped=tuple(sorted(data.skipped.items())),
     )  # fmt: skip
-    return RobotLog(readings=readings, summary=summary, rig=rig)
+    robot_path = np.array(data.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
+    return RobotLog(readings=readings, summary=summary, rig=rig, path=robot_path)
 
 
 # ---------------------------------------------------------------------------- OccupancyGrid out

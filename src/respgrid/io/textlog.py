@@ -269,6 +269,7 @@ def read_text_log(spec: LogSpec) -> RobotLog:
     return RobotLog(
         readings=readings,
         rig=spec.rig,
+        path=robot[:, :2].copy(),
         summary=summarise(
             readings,
             source=source,
