@@ -30,8 +30,8 @@ from respgrid.errors import MapFormatError
 from respgrid.grid import GridSpec
 from respgrid.io.atomic import atomic_write_bytes
 from respgrid.sim.geometry import CORNER, point_in_polygon
-from respgrid.sim.kernel import _beam, _cross_seg, _gather, _level, _spec
 from respgrid.sim.physics import EchoModel
+from respgrid.sim.rays import _beam, _cross_seg, _gather, _level, _spec
 from respgrid.sim.world import World
 
 if TYPE_CHECKING:
