@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from respgrid.io.rigs import Rig, SensorMount
 from respgrid.sim import (
@@ -17,6 +19,7 @@ from respgrid.sim import (
     World,
     echo_paths,
     first_echoes,
+    load_world,
     simulate,
 )
 from respgrid.sim.world import Circle
@@ -224,3 +227,30 @@ def test_multipath_off_no_ghosts_on_some_ghosts() -> None:
     off = simulate("paper-lab", echo=EchoModel.paper().replace(multipath_order=0), rng=0)
     assert on.cause_counts()["ghost"] > 0
     assert off.cause_counts()["ghost"] == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(x=st.floats(-3.0, 3.0), y=st.floats(0.5, 3.5), tilt=st.floats(-35.0, 35.0))
+def test_any_pose_sees_a_wall_at_its_perpendicular_distance(
+    x: float, y: float, tilt: float
+) -> None:
+    # Wall y = 4: within 35 deg of its normal (inside the critical angle at every range up
+    # to 3.5 m: 35.1 deg at 3 m, more nearer) a perfect wall answers at exactly 4 - y.
+    echo = EchoModel.ideal().replace(multipath_order=0)
+    e = first_echoes(long_wall(4.0), x, y, math.radians(90.0 + tilt), echo=echo)
+    assert e.cause[0] == "plane"
+    assert e.range[0] == pytest.approx(4.0 - y, abs=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(x=st.floats(0.3, 5.7), y=st.floats(0.3, 3.7), theta=st.floats(0.0, 2 * math.pi))
+def test_every_reading_is_heard_between_blanking_and_max_range_or_flagged(
+    x: float, y: float, theta: float
+) -> None:
+    e = first_echoes(load_world("paper-lab"), x, y, theta)
+    r, level, cause = float(e.range[0]), float(e.level[0]), str(e.cause[0])
+    if cause == "no-echo":
+        assert r == math.inf
+    else:
+        assert 0.41 <= r <= 10.7
+        assert level > 0.0
