@@ -225,3 +225,52 @@ def test_map_server_errors(tmp_path: Path) -> None:
     broken.write_text("image: nowhere.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
     with pytest.raises(WorldFormatError, match=r"cannot use .*broken\.yaml as a world"):
         load_world(broken)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("polyline = 3\n", r"t\.toml: polyline must be an array of tables \[\[polyline\]\]"),
+        ("polyline = [3]\n", r"t\.toml: polyline 'polyline-0': expected a table"),
+        (
+            GOOD + '\n[[polyline]]\nname = "q"\nheight = 2\npoints = [[0, 3], [1, 3]]\n',
+            r"t\.toml:11: polyline 'q': unknown keys \['height'\]",
+        ),
+        (
+            GOOD + '\n[[polyline]]\nname = ""\npoints = [[0, 3], [1, 3]]\n',
+            r"name must be a non-empty string \(got ''\)",
+        ),
+        (
+            GOOD + '\n[[circle]]\nname = "pole"\ncentre = [1, 1]\n',
+            r"circle 'pole': missing key 'radius'",
+        ),
+        (
+            GOOD + '\n[[circle]]\nname = "pole"\ncentre = [1, 1]\nradius = "big"\n',
+            r"circle 'pole': radius must be a number \(got 'big'\)",
+        ),
+        (
+            GOOD + '\n[[circle]]\nname = "pole"\ncentre = ["a", 1]\nradius = 0.1\n',
+            r"circle 'pole': centre must be two numbers",
+        ),
+        ("robot = 3\n" + GOOD, r"t\.toml: \[robot\]: expected a table"),
+        (
+            GOOD + '\n[robot]\npath = [[0, "a"], [1, 1]]\n',
+            r"\[robot\]: path must be a list of \[x, y\] number pairs",
+        ),
+    ],
+)
+def test_more_world_file_errors(text: str, match: str) -> None:
+    with pytest.raises(WorldFormatError, match=match):
+        world_from_toml(text, source="t.toml")
+
+
+def test_office_generator_validates_and_scales() -> None:
+    from respgrid.errors import ConfigError
+    from respgrid.sim.generate import office_world
+
+    with pytest.raises(ConfigError, match=r"office: need columns >= 1 and bands >= 1 \(got 0, 1\)"):
+        office_world(columns=0)
+    big = office_world(columns=3, bands=2)
+    assert big.bounds == (-2.0, 0.0, 20.0, 40.0)
+    assert big.path is not None
+    assert big.path.rig == "p3dx"
