@@ -122,3 +122,24 @@ def write_bag(path: Path, kind: str, ts: Any, messages: Sequence[Message]) -> Pa
         for topic, msgtype, t, msg in sorted(messages, key=lambda m: m[2]):
             writer.write(conns[topic], round(t * 1e9), ts.serialize_cdr(msg, msgtype))
     return path
+
+
+def point_cloud2(
+    ts: Any, t: float, points: Sequence[tuple[float, float]], *, big_endian: bool = False
+) -> Any:
+    """A PointCloud2 with float32 x, y, z fields (12-byte points, 4 bytes of padding)."""
+    T = ts.types
+    dtype = np.dtype([("x", ">f4" if big_endian else "<f4"), ("y", ">f4" if big_endian else "<f4"),
+                      ("z", ">f4" if big_endian else "<f4"), ("pad", "V4")])  # fmt: skip
+    cloud = np.zeros(len(points), dtype=dtype)
+    for i, (x, y) in enumerate(points):
+        cloud[i]["x"], cloud[i]["y"] = x, y
+    fields = [
+        T["sensor_msgs/msg/PointField"](name=n, offset=4 * k, datatype=7, count=1)
+        for k, n in enumerate("xyz")
+    ]
+    return T["sensor_msgs/msg/PointCloud2"](
+        header=header(ts, t, "base_link"), height=1, width=len(points), fields=fields,
+        is_bigendian=big_endian, point_step=16, row_step=16 * len(points),
+        data=np.frombuffer(cloud.tobytes(), dtype=np.uint8), is_dense=True,
+    )  # fmt: skip

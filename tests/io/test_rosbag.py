@@ -508,3 +508,55 @@ def test_robot_path_is_kept(tmp_path: Path) -> None:
     log = read_bag(range_bag(tmp_path, "ros1"), BagOptions(time_tolerance=0.5))
     assert log.path is not None
     np.testing.assert_allclose(log.path, [[1.0, 0.0], [2.0, 0.0]])
+
+
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_rosaria_pointcloud2(tmp_path: Path, big_endian: bool) -> None:
+    from _bags import point_cloud2
+
+    ts = typestore("sqlite3")
+    messages = [
+        ("/tf", TF, float(t), tf(ts, [transform(ts, float(t), "odom", "base_link", t, 0.0, 0.0)]))
+        for t in (0, 1)
+    ]
+    pts = [(1.1, 0.0), (0.0, 0.6), (0.0, 0.0)]
+    messages.append(("/RosAria/sonar_pointcloud2", "sensor_msgs/msg/PointCloud2", 0.5,
+                     point_cloud2(ts, 0.5, pts, big_endian=big_endian)))  # fmt: skip
+    log = read_bag(
+        write_bag(tmp_path / "b", "sqlite3", ts, messages), BagOptions(rig=TRIO, time_tolerance=0.5)
+    )
+    assert log.readings.sensor is not None
+    assert log.readings.sensor.tolist() == ["a", "b"]
+    np.testing.assert_allclose(log.readings.r, [1.0, 0.5], rtol=1e-6)
+
+
+def test_bad_pointcloud2_layouts(tmp_path: Path) -> None:
+    from _bags import point_cloud2
+
+    ts = typestore("sqlite3")
+    odom = ("/odom", ODOM, 1.0, odometry(ts, 1.0, 0, 0, 0))
+    no_y = point_cloud2(ts, 1.0, [(1.0, 0.0)])
+    no_y.fields = [f for f in no_y.fields if f.name != "y"]
+    short = point_cloud2(ts, 1.0, [(1.0, 0.0)])
+    short.width = 5
+    for name, msg, message in (
+        ("a", no_y, r"PointCloud2 needs float x and y fields \(got x:7, z:7\)"),
+        ("b", short, r"PointCloud2 of 5 points of 16 bytes, fields x, y at \[0, 4\], holds 16"),
+    ):
+        cloud = ("/sonar_pointcloud2", "sensor_msgs/msg/PointCloud2", 1.0, msg)
+        bag = write_bag(tmp_path / name, "sqlite3", ts, [odom, cloud])
+        with pytest.raises(BagFormatError, match=message):
+            read_bag(bag, BagOptions(rig=TRIO))
+
+
+def test_one_cloud_at_a_time(tmp_path: Path) -> None:
+    ts = typestore("ros1")
+    messages = [
+        ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+        ("/a/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)])),
+        ("/b/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)])),
+    ]
+    bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"give one sonar cloud, not 2 \(/a/sonar, /b/sonar\)"):
+        read_bag(bag, BagOptions(rig=TRIO))
+    assert read_bag(bag, BagOptions(rig=TRIO, topics=("/b/sonar",))).summary.readings == 1

@@ -12,7 +12,8 @@ What is read, by message type:
   is ``field_of_view`` and the range limits are ``min_range`` / ``max_range``. Each
   ``header.frame_id`` is one sensor, mounted where ``/tf_static`` puts it relative to the robot
   frame, or else where the rig's sensor of that name (or of the topic's last name) sits.
-- ``sensor_msgs/PointCloud`` (RosAria's ``/RosAria/sonar``): one point per transducer, in rig
+- ``sensor_msgs/PointCloud`` (RosAria's ``/RosAria/sonar``; or its ``PointCloud2`` twin
+  ``/RosAria/sonar_pointcloud2``, float x and y fields): one point per transducer, in rig
   order, in the robot frame. A transducer's range is the distance from its origin in the rig
   to its point; a range within 1 mm of ``max_range`` is no echo. ARIA republishes a transducer's
   last value between firings, so a value equal to that transducer's previous one is dropped as a
@@ -60,10 +61,13 @@ __all__ = [
 
 RANGE = "sensor_msgs/msg/Range"
 POINT_CLOUD = "sensor_msgs/msg/PointCloud"
+POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
+CLOUDS = (POINT_CLOUD, POINT_CLOUD2)
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF = "tf2_msgs/msg/TFMessage"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
-READ_TYPES = (RANGE, POINT_CLOUD, ODOMETRY, TF)
+READ_TYPES = (RANGE, POINT_CLOUD, POINT_CLOUD2, ODOMETRY, TF)
+_SONARS = (RANGE, *CLOUDS)
 _ULTRASOUND = 0
 # ARIA reports a transducer that heard nothing at its maximum range; float32 points put the
 # distance a little short of it.
@@ -215,14 +219,25 @@ def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str
                 f"it reads {', '.join(READ_TYPES)}"
             )
         chosen[name] = by_name[name]
-    if not any(m in (RANGE, POINT_CLOUD) for m in chosen.values()):
+    if not any(m in _SONARS for m in chosen.values()):
         for t in topics:
             if t.msgtype == RANGE or (t.msgtype == POINT_CLOUD and t.name.endswith("sonar")):
                 chosen[t.name] = t.msgtype
-    if not any(m in (RANGE, POINT_CLOUD) for m in chosen.values()):
+    if not any(m in _SONARS for m in chosen.values()):
+        # Newer RosAria also publishes the cloud as PointCloud2 (.../sonar_pointcloud2).
+        for t in topics:
+            if t.msgtype == POINT_CLOUD2 and t.name.endswith(("sonar", "sonar_pointcloud2")):
+                chosen[t.name] = t.msgtype
+                break
+    if not any(m in _SONARS for m in chosen.values()):
         raise BagFormatError(
             f"{path}: no sonar topic (sensor_msgs/Range, or a PointCloud named .../sonar); "
             f"the bag has: {listing}"
+        )
+    clouds = [n for n, m in chosen.items() if m in CLOUDS]
+    if len(clouds) > 1:
+        raise BagFormatError(
+            f"{path}: give one sonar cloud, not {len(clouds)} ({', '.join(clouds)})"
         )
     poses = [n for n, m in chosen.items() if m in (ODOMETRY, TF)]
     if len(poses) > 1:
@@ -303,6 +318,8 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
         elif kind == POINT_CLOUD:
             points = np.array([(p.x, p.y) for p in msg.points], dtype=np.float64).reshape(-1, 2)
             out.clouds.append((_stamp(msg.header, timestamp), points))
+        elif kind == POINT_CLOUD2:
+            out.clouds.append((_stamp(msg.header, timestamp), _points2(msg, connection.topic)))
         elif kind == ODOMETRY:
             p = msg.pose.pose
             out.add_pose(
@@ -317,6 +334,35 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
                         _yaw(tr.transform.rotation),
                     )  # fmt: skip
     return out
+
+
+_FLOAT_FIELDS = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
+
+
+def _points2(msg: Any, topic: str) -> NDArray[np.float64]:
+    """The (x, y) of a ``sensor_msgs/PointCloud2``'s points, in order, shape (N, 2)."""
+    fields = {f.name: f for f in msg.fields}
+    if not all(k in fields and int(fields[k].datatype) in _FLOAT_FIELDS for k in ("x", "y")):
+        got = ", ".join(f"{f.name}:{int(f.datatype)}" for f in msg.fields) or "none"
+        raise BagFormatError(f"topic {topic!r}: PointCloud2 needs float x and y fields (got {got})")
+    step = int(msg.point_step)
+    kinds = [_FLOAT_FIELDS[int(fields[k].datatype)] for k in ("x", "y")]
+    offsets = [int(fields[k].offset) for k in ("x", "y")]
+    count = int(msg.width) * int(msg.height)
+    data = np.asarray(msg.data, dtype=np.uint8).tobytes()
+    fits = all(o + int(k[1]) <= step for o, k in zip(offsets, kinds, strict=True))
+    if not fits or len(data) < count * step:
+        raise BagFormatError(
+            f"topic {topic!r}: PointCloud2 of {count} points of {step} bytes, fields x, y at "
+            f"{offsets}, holds {len(data)} bytes"
+        )
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype({
+        "names": ["x", "y"], "formats": [order + k for k in kinds], "offsets": offsets,
+        "itemsize": step,
+    })  # fmt: skip
+    points = np.frombuffer(data, dtype=dtype, count=count)
+    return np.column_stack([points["x"], points["y"]]).astype(np.float64)
 
 
 def _mount_from_static(
@@ -451,7 +497,7 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     chosen = _select(source, topics, opts)
     with _reader(source) as reader:
         data = _collect(reader, chosen, opts)
-    if any(m == RANGE for m in chosen.values()) and any(m == POINT_CLOUD for m in chosen.values()):
+    if any(m == RANGE for m in chosen.values()) and any(m in CLOUDS for m in chosen.values()):
         raise BagFormatError(
             f"{source}: read Range topics or a sonar cloud, not both; pick with --topic"
         )
