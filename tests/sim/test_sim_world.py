@@ -254,6 +254,14 @@ def test_map_server_errors(tmp_path: Path) -> None:
         ),
         ("robot = 3\n" + GOOD, r"t\.toml: \[robot\]: expected a table"),
         (
+            GOOD + '\n[robot]\npath = [[0, 0], [1, 1]]\nmode = "fly"\n',
+            r"\[robot\]: robot path: mode must be 'stops' or 'continuous' \(got 'fly'\)",
+        ),
+        (
+            GOOD + "\n[robot]\npath = [[0, 0], [1, 1]]\nreading_interval = 0\n",
+            r"reading_interval must be > 0 s \(got 0\.0\)",
+        ),
+        (
             GOOD + '\n[robot]\npath = [[0, "a"], [1, 1]]\n',
             r"\[robot\]: path must be a list of \[x, y\] number pairs",
         ),
@@ -274,3 +282,23 @@ def test_office_generator_validates_and_scales() -> None:
     assert big.bounds == (-2.0, 0.0, 20.0, 40.0)
     assert big.path is not None
     assert big.path.rig == "p3dx"
+
+
+def test_continuous_robot_path_round_trips_and_plans() -> None:
+    from respgrid.io.rigs import BUILTIN_RIGS
+    from respgrid.sim import Trajectory
+
+    text = (
+        GOOD + '\n[robot]\npath = [[0, 0], [2, 0]]\nmode = "continuous"\nsweeps = 2\nrig = "p3dx"\n'
+    )
+    world = world_from_toml(text, source="t.toml")
+    again = world_from_toml(world_to_toml(world), source="again.toml")
+    assert again.path is not None
+    assert (again.path.mode, again.path.sweeps, again.path.reading_interval) == (
+        "continuous",
+        2,
+        0.05,
+    )
+    plan = Trajectory.from_path(again.path).plan(BUILTIN_RIGS["p3dx"])
+    assert len(plan) == 32
+    assert plan.robot2map[31, 0] > 0.0  # moving while firing

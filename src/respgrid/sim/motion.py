@@ -108,8 +108,9 @@ class Trajectory:
         """A world's default run (:class:`respgrid.sim.world.RobotPath`), optionally with
         another number of sweeps."""
         return cls(
-            waypoints=path.waypoints, speed=path.speed,
+            waypoints=path.waypoints, speed=path.speed, mode=path.mode,
             sweeps=sweeps if sweeps is not None else path.sweeps,
+            reading_interval=path.reading_interval,
         )  # fmt: skip
 
     @property

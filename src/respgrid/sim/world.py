@@ -31,6 +31,8 @@ A world file (all lengths in metres, map frame)::
     sweeps = 30                          # stops along the path with one sweep each
     speed = 0.2                          # m/s
     rig = "rotating"                     # a built-in rig name or a rig file
+    mode = "stops"                       # or "continuous": fire while moving (sweeps = cycles)
+    reading_interval = 0.05              # seconds between readings
 
 Built-in materials (usable without a ``[[material]]`` table): ``plaster``, ``glass``,
 ``mirror``, ``wood``, ``cardboard``, ``metal``, ``brick``, ``fabric``. Concave vertices
@@ -181,12 +183,19 @@ class Circle:
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class RobotPath:
-    """A world's default run: waypoints (m), stops with a sweep each, speed (m/s) and rig."""
+    """A world's default run: waypoints (m), sweeps, speed (m/s), rig and motion.
+
+    ``mode`` is ``"stops"`` (``sweeps`` stops, one rig cycle each) or ``"continuous"`` (the
+    rig cycles while the robot moves, a reading every ``reading_interval`` seconds;
+    ``sweeps`` then counts rig cycles), as in :class:`respgrid.sim.motion.Trajectory`.
+    """
 
     waypoints: NDArray[np.float64]
     sweeps: int = 30
     speed: float = 0.2
     rig: str = "rotating"
+    mode: str = "stops"
+    reading_interval: float = 0.05
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "waypoints", _points("robot path", self.waypoints, 2))
@@ -196,6 +205,14 @@ class RobotPath:
             )
         if not (math.isfinite(self.speed) and self.speed > 0.0):
             raise WorldFormatError(f"robot path: speed must be > 0 m/s (got {self.speed})")
+        if self.mode not in ("stops", "continuous"):
+            raise WorldFormatError(
+                f"robot path: mode must be 'stops' or 'continuous' (got {self.mode!r})"
+            )
+        if not (math.isfinite(self.reading_interval) and self.reading_interval > 0.0):
+            raise WorldFormatError(
+                f"robot path: reading_interval must be > 0 s (got {self.reading_interval})"
+            )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -397,9 +414,10 @@ def _robot(table: Any, source: str) -> RobotPath | None:
     where = f"{source}: [robot]"
     if not isinstance(table, dict):
         raise WorldFormatError(f"{where}: expected a table")
-    unknown = sorted(set(table) - {"path", "sweeps", "speed", "rig"})
+    valid = {"path", "sweeps", "speed", "rig", "mode", "reading_interval"}
+    unknown = sorted(set(table) - valid)
     if unknown:
-        raise WorldFormatError(f"{where}: unknown keys {unknown}; valid: path, rig, speed, sweeps")
+        raise WorldFormatError(f"{where}: unknown keys {unknown}; valid: {sorted(valid)}")
     if "path" not in table:
         raise WorldFormatError(f"{where}: missing key 'path' (a list of [x, y] waypoints)")
     try:
@@ -408,6 +426,8 @@ def _robot(table: Any, source: str) -> RobotPath | None:
             sweeps=table.get("sweeps", 30),
             speed=_number(where, table, "speed", 0.2),
             rig=str(table.get("rig", "rotating")),
+            mode=str(table.get("mode", "stops")),
+            reading_interval=_number(where, table, "reading_interval", 0.05),
         )
     except (ValueError, TypeError):
         raise WorldFormatError(f"{where}: path must be a list of [x, y] number pairs") from None
@@ -458,6 +478,8 @@ def world_to_toml(world: World) -> str:
             f"sweeps = {p.sweeps}",
             f"speed = {p.speed!r}",
             f'rig = "{p.rig}"',
+            f'mode = "{p.mode}"',
+            f"reading_interval = {p.reading_interval!r}",
             "",
         ]
     return "\n".join(lines)
