@@ -17,6 +17,7 @@ from respgrid.errors import (
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.mapper import ResponseGrid, UpdateSummary
+from respgrid.merge import Transform2D, merge, transform_grid
 from respgrid.sonar import SonarModel
 
 __all__ = [
@@ -34,10 +35,13 @@ __all__ = [
     "RigFormatError",
     "SonarModel",
     "StateFormatError",
+    "Transform2D",
     "UpdateSummary",
     "WorldFormatError",
     "__version__",
     "bin_centres",
     "direction_bin",
+    "merge",
+    "transform_grid",
     "wrap_angle",
 ]
