@@ -61,8 +61,8 @@ class Trajectory:
     mode : MotionMode or str
         ``"stops"`` (default) or ``"continuous"``.
     sweeps : int or None
-        Stops mode: number of stops (default 30). Continuous mode: number of rig cycles
-        (default: as many as the path takes).
+        Stops mode: number of stops (default 30). Continuous mode: number of rig cycles,
+        spread evenly over the path (default: a reading every ``reading_interval``).
     reading_interval : float
         Seconds between consecutive readings (0.05).
 
@@ -161,10 +161,12 @@ class Trajectory:
             cycles = stops
         else:
             if self.sweeps is not None:
+                # Spread the cycles over the whole path (reading_interval is then ignored).
                 n = self.sweeps * per_cycle
+                t = np.linspace(0.0, length / self.speed, n)
             else:
                 n = max(per_cycle, math.floor(length / self.speed / dt) + 1)
-            t = np.arange(n) * dt
+                t = np.arange(n) * dt
             poses = self.pose_at(t * self.speed)
             cycles = -(-n // per_cycle)
         sensor = np.tile(sensors, cycles)[: len(t)]
