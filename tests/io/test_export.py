@@ -91,7 +91,7 @@ def test_png_layers(tmp_path: Path) -> None:
 
 def test_rosbag_export(tmp_path: Path) -> None:
     pytest.importorskip("rosbags")
-    from respgrid.io.rosbag import read_occupancy_grid_bag
+    from respgrid.io.mapbag import read_occupancy_grid_bag
 
     grid = _grid()
     (bag,) = export_grid(grid, "rosbag", tmp_path / "mapbag", ExportOptions(storage="mcap"))

@@ -234,7 +234,7 @@ def export_grid(
         )
         return [yaml_path, image_path]
     if fmt == "rosbag":
-        from respgrid.io.rosbag import write_occupancy_grid_bag
+        from respgrid.io.mapbag import write_occupancy_grid_bag
 
         m = free_space_map(grid, th, mode=opts.mode)
         values = occupancy_grid_values(m)

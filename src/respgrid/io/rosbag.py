@@ -1,4 +1,6 @@
-"""ROS bags without ROS (through ``rosbags``): sonar readings in, an OccupancyGrid out.
+"""ROS bags without ROS (through ``rosbags``): sonar readings and robot poses in.
+
+The map goes out as a bag through :mod:`respgrid.io.mapbag`.
 
 Bags: ROS 1 ``.bag`` files; ROS 2 bag directories (``metadata.yaml`` with sqlite3 ``.db3`` or
 ``.mcap`` storage), or a ``.db3`` / ``.mcap`` file inside one. ``rosbags`` is imported only
@@ -32,10 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import shutil
 import struct
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,8 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.errors import BagFormatError, ConfigError, OutputExistsError, RigFormatError
-from respgrid.grid import GridSpec
+from respgrid.errors import BagFormatError, ConfigError, RigFormatError
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
 from respgrid.io.robotlog import RobotLog, interpolate_poses, summarise
 
@@ -54,9 +52,9 @@ __all__ = [
     "BagTopic",
     "bag_topics",
     "is_bag",
+    "open_bag",
+    "quaternion_yaw",
     "read_bag",
-    "read_occupancy_grid_bag",
-    "write_occupancy_grid_bag",
 ]
 
 RANGE = "sensor_msgs/msg/Range"
@@ -167,7 +165,9 @@ def _read_errors() -> tuple[type[BaseException], ...]:
 
 
 @contextlib.contextmanager
-def _reader(path: Path) -> Iterator[Any]:
+def open_bag(path: Path) -> Iterator[Any]:
+    """An open ``rosbags`` ``AnyReader`` of the bag at ``path``; read errors become
+    :class:`BagFormatError` naming the bag."""
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -197,7 +197,7 @@ def bag_topics(path: str | Path) -> list[BagTopic]:
     BagFormatError
         No such bag, or the bag cannot be read.
     """
-    with _reader(Path(path)) as reader:
+    with open_bag(Path(path)) as reader:
         counts: dict[tuple[str, str], int] = {}
         for c in reader.connections:
             key = (c.topic, c.msgtype)
@@ -261,7 +261,8 @@ def _stamp(header: Any, fallback_ns: int) -> float:
     return t if t > 0.0 else 1e-9 * fallback_ns
 
 
-def _yaw(q: Any) -> float:
+def quaternion_yaw(q: Any) -> float:
+    """Yaw (rad) of a ``geometry_msgs/Quaternion``, the rotation about z of its x axis."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
@@ -301,8 +302,9 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
         if connection.topic == "/tf_static" and kind == TF:
             for tr in msg.transforms:
                 v = tr.transform.translation
+                yaw = quaternion_yaw(tr.transform.rotation)
                 out.static[_frame(tr.child_frame_id)] = (
-                    _frame(tr.header.frame_id), float(v.x), float(v.y), _yaw(tr.transform.rotation),
+                    _frame(tr.header.frame_id), float(v.x), float(v.y), yaw,
                 )  # fmt: skip
             if connection.topic not in chosen:
                 continue
@@ -323,7 +325,10 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
         elif kind == ODOMETRY:
             p = msg.pose.pose
             out.add_pose(
-                _stamp(msg.header, timestamp), p.position.x, p.position.y, _yaw(p.orientation)
+                _stamp(msg.header, timestamp),
+                p.position.x,
+                p.position.y,
+                quaternion_yaw(p.orientation),
             )
         elif kind == TF:
             for tr in msg.transforms:
@@ -331,7 +336,7 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
                     v = tr.transform.translation
                     out.add_pose(
                         _stamp(tr.header, timestamp), float(v.x), float(v.y),
-                        _yaw(tr.transform.rotation),
+                        quaternion_yaw(tr.transform.rotation),
                     )  # fmt: skip
     return out
 
@@ -495,7 +500,7 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     opts = BagOptions() if options is None else options
     topics = bag_topics(source)
     chosen = _select(source, topics, opts)
-    with _reader(source) as reader:
+    with open_bag(source) as reader:
         data = _collect(reader, chosen, opts)
     if any(m == RANGE for m in chosen.values()) and any(m in CLOUDS for m in chosen.values()):
         raise BagFormatError(
@@ -524,163 +529,3 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     )  # fmt: skip
     robot_path = np.array(data.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
     return RobotLog(readings=readings, summary=summary, rig=rig, path=robot_path)
-
-
-# ---------------------------------------------------------------------------- OccupancyGrid out
-
-
-def _replace_dir(built: Path, target: Path) -> None:
-    """Move ``built`` to ``target``, replacing it (the caller checked ``overwrite``)."""
-    if target.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-        os.replace(target, old / target.name)
-        os.replace(built, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(built, target)
-
-
-def write_occupancy_grid_bag(
-    path: str | Path,
-    spec: GridSpec,
-    values: NDArray[np.int8],
-    *,
-    frame_id: str = "map",
-    storage: str = "sqlite3",
-    overwrite: bool = False,
-) -> Path:
-    """Write one ``nav_msgs/OccupancyGrid`` on ``/map`` into a new ROS 2 bag directory.
-
-    The topic is offered latched (reliable, transient local, depth 1), as map_server does.
-
-    Parameters
-    ----------
-    path : path
-        The bag directory to create (atomically: built beside it, then renamed).
-    spec : GridSpec
-        Resolution and origin (``info.origin``, the lower-left corner, yaw 0).
-    values : int8 array, shape (rows, cols)
-        -1 unknown, 0..100 occupancy; row 0 = lowest y, the OccupancyGrid's own order.
-    frame_id : str
-        ``header.frame_id``. Default ``map``.
-    storage : str
-        ``"sqlite3"`` (default, readable by every ROS 2 release) or ``"mcap"``.
-    overwrite : bool
-        Replace an existing bag.
-
-    Returns
-    -------
-    Path
-        ``path``.
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> d = Path(tempfile.mkdtemp())
-    >>> spec = GridSpec(resolution=0.05, shape=(1, 3), origin=(-1.0, 2.0))
-    >>> bag = write_occupancy_grid_bag(d / "map", spec, np.array([[-1, 0, 100]], np.int8))
-    >>> back, values, frame = read_occupancy_grid_bag(bag)
-    >>> back == spec, values.tolist(), frame
-    (True, [[-1, 0, 100]], 'map')
-    """
-    target = Path(path)
-    grid = np.asarray(values)
-    if grid.shape != spec.shape or grid.dtype != np.int8:
-        raise ConfigError(
-            f"values must be int8 of shape {spec.shape} (got {grid.dtype} {grid.shape})"
-        )
-    if storage not in ("sqlite3", "mcap"):
-        raise ConfigError(f"storage must be 'sqlite3' or 'mcap' (got {storage!r})")
-    if target.exists() and not overwrite:
-        raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
-    try:
-        from rosbags.interfaces import (
-            Qos,
-            QosDurability,
-            QosHistory,
-            QosLiveliness,
-            QosReliability,
-            QosTime,
-        )
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-    except ImportError:
-        raise ConfigError("writing ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
-    # A latched map, as map_server offers it: `ros2 bag play` republishes with this QoS, so
-    # RViz's Map display (transient local by default) receives it whenever it subscribes.
-    zero = QosTime(sec=0, nsec=0)
-    latched = Qos(
-        history=QosHistory.KEEP_LAST, depth=1, reliability=QosReliability.RELIABLE,
-        durability=QosDurability.TRANSIENT_LOCAL, deadline=zero, lifespan=zero,
-        liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
-        avoid_ros_namespace_conventions=False,
-    )  # fmt: skip
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    T = ts.types
-    stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
-    ox, oy = spec.origin
-    message = T[OCCUPANCY_GRID](
-        header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id),
-        info=T["nav_msgs/msg/MapMetaData"](
-            map_load_time=stamp, resolution=spec.resolution, width=spec.cols, height=spec.rows,
-            origin=T["geometry_msgs/msg/Pose"](
-                position=T["geometry_msgs/msg/Point"](x=ox, y=oy, z=0.0),
-                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-            ),
-        ),
-        data=np.ascontiguousarray(grid.reshape(-1)),
-    )  # fmt: skip
-    target.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        built = work / target.name
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        with Writer(built, version=8, storage_plugin=plugin) as writer:
-            conn = writer.add_connection(
-                "/map", OCCUPANCY_GRID, typestore=ts, offered_qos_profiles=[latched]
-            )
-            writer.write(conn, 1, ts.serialize_cdr(message, OCCUPANCY_GRID))
-        _replace_dir(built, target)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    return target
-
-
-def read_occupancy_grid_bag(
-    path: str | Path, topic: str = "/map"
-) -> tuple[GridSpec, NDArray[np.int8], str]:
-    """The last ``nav_msgs/OccupancyGrid`` on ``topic``: ``(spec, values, frame_id)``.
-
-    ``values`` is int8 ``(rows, cols)``, row 0 = lowest y. A rotated origin is refused.
-    """
-    source = Path(path)
-    topics = bag_topics(source)
-    match = [t for t in topics if t.name == topic]
-    if not match or match[0].msgtype != OCCUPANCY_GRID:
-        listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics) or "none"
-        raise BagFormatError(f"{source}: no OccupancyGrid topic {topic!r}; the bag has: {listing}")
-    last: Any = None
-    with _reader(source) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        for connection, _ts, raw in reader.messages(connections=conns):
-            last = reader.deserialize(raw, connection.msgtype)
-    if last is None:
-        raise BagFormatError(f"{source}: topic {topic!r} has no messages")
-    info = last.info
-    if abs(_yaw(info.origin.orientation)) > 1e-9:
-        raise BagFormatError(f"{source}: the map origin is rotated; not supported")
-    try:
-        spec = GridSpec(
-            # The message holds float32: take its shortest decimal form (0.05, not 0.0500000007).
-            resolution=float(str(np.float32(info.resolution))),
-            shape=(int(info.height), int(info.width)),
-            origin=(float(info.origin.position.x), float(info.origin.position.y)),
-        )  # fmt: skip
-    except ConfigError as exc:
-        raise BagFormatError(f"{source}: {exc}") from None
-    data = np.asarray(last.data, dtype=np.int8)
-    if data.size != spec.size:
-        raise BagFormatError(
-            f"{source}: map has {data.size} cells, info says {spec.rows} x {spec.cols}"
-        )
-    return spec, data.reshape(spec.shape), str(last.header.frame_id)
