@@ -353,6 +353,14 @@ def plane_visibility_angle(
     Solves ``M + 20 log10(R) + 40 log10 B(phi) - loss(2 r) = 0`` for ``phi`` on the pattern
     (the filled envelope unless ``side_lobes`` is ``"none"``), at ``range_`` (default: the
     reference range, where the loss is 0).
+
+    Examples
+    --------
+    >>> m = EchoModel.paper()
+    >>> round(math.degrees(plane_visibility_angle(m)), 1)
+    40.5
+    >>> round(math.degrees(plane_visibility_angle(m, reflection=0.95, range_=3.0)), 1)
+    34.4
     """
     r = model.reference_range if range_ is None else range_
     budget = (

@@ -137,6 +137,14 @@ def echo_paths(
     Returns arrays ``half_path`` (m), ``range`` (apparent, m), ``level`` (dB), ``cause``
     (names) and ``legs``. With ``EchoModel(side_lobes="omni", margin_db=...)`` high enough,
     these are the image-source paths of the world seen from ``(x, y)``.
+
+    Examples
+    --------
+    >>> import math
+    >>> from respgrid.sim import load_world
+    >>> paths = echo_paths(load_world("mirror-hallway"), 4.0, 0.9, math.pi / 2)
+    >>> [str(c) for c in paths["cause"][:2]], round(float(paths["half_path"][0]), 3)
+    (['plane', 'ghost'], 0.9)
     """
     model = echo if echo is not None else EchoModel.paper()
     out = all_paths(world.geometry, model.kernel_params(), (x, y, theta),

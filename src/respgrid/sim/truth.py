@@ -279,7 +279,28 @@ def _cast(
 def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | None = None) -> Truth:
     """The ground truth of ``run`` on ``spec``; see the module docstring.
 
-    ``echo`` (default: the run's) sets the critical angle used for ``specular_hard``.
+    Parameters
+    ----------
+    world : World
+        The run's world.
+    spec : GridSpec
+        The grid of the truth arrays (any resolution).
+    run : SimRun
+        A run of :func:`respgrid.sim.simulate` (its true sensor poses are used).
+    echo : EchoModel, optional
+        Sets the critical angle used for ``specular_hard`` (default: the run's).
+
+    Returns
+    -------
+    Truth
+
+    Examples
+    --------
+    >>> from respgrid.sim import load_world, simulate
+    >>> world = load_world("paper-lab")
+    >>> truth = ground_truth(world, default_spec(world, 0.1), simulate(world, rng=0))
+    >>> truth.occupied.shape, bool(truth.specular_hard.any())
+    ((51, 70), True)
     """
     model = echo if echo is not None else run.echo
     g = world.geometry
