@@ -42,10 +42,8 @@ def test_simulate_then_build_paper_lab(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_same_seed_same_bytes(tmp_path: Path) -> None:
     for name in ("a", "b"):
-        assert (
-            main(["simulate", "mirror-hallway", "--out", str(tmp_path / name), "--no-picture"]) == 0
-        )
-    for name in ("readings.csv", "truth.npz", "summary.json"):
+        assert main(["simulate", "mirror-hallway", "--out", str(tmp_path / name)]) == 0
+    for name in ("readings.csv", "truth.npz", "truth.png", "summary.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
