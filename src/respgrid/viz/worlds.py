@@ -21,6 +21,7 @@ CAUSE_COLOURS = {
     "plane": "#1f77b4", "corner": "#2ca02c", "edge": "#9467bd", "pole": "#ff7f0e",
     "ghost": "#d62728", "spurious": "#8c564b", "no-echo": "#7f7f7f",
 }  # fmt: skip
+_MAX_POINTS = 100_000
 _MATERIAL_COLOURS = {"glass": "#17becf", "mirror": "#17becf", "metal": "#555555"}
 
 
@@ -100,7 +101,8 @@ def save_truth_png(run: SimRun, truth: Truth, path: str | Path, *, overwrite: bo
     """Two panels: the readings' echo points coloured by cause, and the truth grid.
 
     Left: the world, and for each reading the point at its range along its true beam axis,
-    coloured by cause (no-echo readings are not drawn). Right: occupied cells seen at least
+    coloured by cause (no-echo readings are not drawn; at most 100,000 points, evenly
+    subsampled). Right: occupied cells seen at least
     once within the critical angle (black), specular-hard ones (red), occupied but never seen
     (grey), free cells some cone saw (light blue).
     """
@@ -116,6 +118,9 @@ def save_truth_png(run: SimRun, truth: Truth, path: str | Path, *, overwrite: bo
     tr = run.true_readings
     causes = tr.cause if tr.cause is not None else np.array(["plane"] * len(tr))
     finite = np.isfinite(tr.r)
+    if len(tr) > _MAX_POINTS:
+        # Large runs: draw every k-th reading (the legend still counts them all).
+        finite &= np.arange(len(tr)) % -(-len(tr) // _MAX_POINTS) == 0
     ex = tr.x + np.where(finite, tr.r, 0.0) * np.cos(tr.theta)
     ey = tr.y + np.where(finite, tr.r, 0.0) * np.sin(tr.theta)
     handles = []
