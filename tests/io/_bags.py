@@ -76,11 +76,12 @@ def odometry(ts: Any, t: float, x: float, y: float, yaw: float) -> Any:
 
 
 def sonar_range(
-    ts: Any, t: float, frame: str, r: float, *, fov: float = 0.35, radiation: int = 0
-) -> Any:
+    ts: Any, t: float, frame: str, r: float, *, fov: float = 0.35, radiation: int = 0,
+    max_range: float = 4.0,
+) -> Any:  # fmt: skip
     return ts.types["sensor_msgs/msg/Range"](
         header=header(ts, t, frame), radiation_type=radiation, field_of_view=fov,
-        min_range=0.1, max_range=4.0, range=r,
+        min_range=0.1, max_range=max_range, range=r,
     )  # fmt: skip
 
 

@@ -388,7 +388,12 @@ def test_udacity_log_as_bags_gives_the_same_readings(
         else:
             for n, ri in zip(names, r, strict=True):
                 messages.append(
-                    (f"/sonar/{n}", RANGE, t, sonar_range(ts, t, n, ri, fov=math.radians(20)))
+                    (
+                        f"/sonar/{n}",
+                        RANGE,
+                        t,
+                        sonar_range(ts, t, n, ri, fov=math.radians(20), max_range=5.0),
+                    )
                 )
     bag = write_bag(_name(tmp_path, kind), kind, ts, messages)
     log = read_bag(bag, BagOptions(rig=rig, keep_repeats=True))
@@ -406,8 +411,9 @@ def test_udacity_log_as_bags_gives_the_same_readings(
     dtheta = np.angle(np.exp(1j * (b.theta[order_b] - a.theta[order_a])))
     np.testing.assert_allclose(dtheta, 0.0, atol=1e-6)
     expected = a.r[order_a]
-    if cloud:  # a cloud cannot tell 5.06 m from "nothing heard" at the 5 m maximum
-        expected = np.where(expected >= 5.0, math.inf, expected)
+    # Neither a cloud nor a Range message tells 5.06 m from "nothing heard" at the 5 m
+    # maximum; the mapper treats both as no echo.
+    expected = np.where(expected >= 5.0, math.inf, expected)
     np.testing.assert_allclose(b.r[order_b], expected, rtol=1e-6)
     if cloud:
         # ARIA's stale repeats: the robot stands still at the start, its sonars repeat.
@@ -470,3 +476,17 @@ def test_one_cloud_at_a_time(tmp_path: Path) -> None:
     with pytest.raises(BagFormatError, match=r"give one sonar cloud, not 2 \(/a/sonar, /b/sonar\)"):
         read_bag(bag, BagOptions(rig=TRIO))
     assert read_bag(bag, BagOptions(rig=TRIO, topics=("/b/sonar",))).summary.readings == 1
+
+
+def test_range_at_max_range_is_no_echo(tmp_path: Path) -> None:
+    ts = typestore("mcap")
+    messages = [
+        ("/tf_static", TF, 0.0, tf(ts, [transform(ts, 0.0, "base_link", "s", 0, 0, 0)])),
+        ("/odom", ODOM, 1.0, odometry(ts, 1.0, 0.0, 0.0, 0.0)),
+        ("/s", RANGE, 1.0, sonar_range(ts, 1.0, "s", 4.0)),  # max_range is 4 m
+        ("/s", RANGE, 1.0, sonar_range(ts, 1.0, "s", 3.999)),
+    ]
+    log = read_bag(write_bag(tmp_path / "b", "mcap", ts, messages))
+    assert log.readings.r[0] == math.inf
+    assert log.readings.r[1] == pytest.approx(3.999)
+    assert log.summary.no_echo == 1

@@ -11,7 +11,8 @@ What is read, by message type:
 - ``sensor_msgs/Range``: one reading per message; ULTRASOUND only (INFRARED messages are
   skipped and counted). Ranges follow REP 117: ``+inf`` no echo within range, ``-inf`` too
   close, NaN invalid (kept as such and counted; the mapper skips the last two). The beam width
-  is ``field_of_view`` and the range limits are ``min_range`` / ``max_range``. Each
+  is ``field_of_view`` and the range limits are ``min_range`` / ``max_range`` (a finite range
+  at or above ``max_range``, as many drivers send, is no echo too). Each
   ``header.frame_id`` is one sensor, mounted where ``/tf_static`` puts it relative to the robot
   frame, or else where the rig's sensor of that name (or of the topic's last name) sits.
 - ``sensor_msgs/PointCloud`` (RosAria's ``/RosAria/sonar``; or its ``PointCloud2`` twin
@@ -509,7 +510,8 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     if data.ranges:
         rig, sensor_list = _range_rig(source, data, opts)
         times = [rec[0] for rec in data.ranges]
-        ranges = [rec[3] for rec in data.ranges]
+        # Many drivers send max_range, not REP 117's +inf, when nothing echoed.
+        ranges = [math.inf if rec[3] >= rec[6] else rec[3] for rec in data.ranges]
     else:
         rig = opts.rig if opts.rig is not None else BUILTIN_RIGS["p3dx"]
         times, sensor_list, ranges = _cloud_readings(data, rig, opts, source)
