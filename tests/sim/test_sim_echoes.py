@@ -230,12 +230,13 @@ def test_multipath_off_no_ghosts_on_some_ghosts() -> None:
 
 
 @settings(max_examples=30, deadline=None)
-@given(x=st.floats(-3.0, 3.0), y=st.floats(0.5, 3.5), tilt=st.floats(-35.0, 35.0))
+@given(x=st.floats(-3.0, 3.0), y=st.floats(0.5, 3.5), tilt=st.floats(-33.0, 33.0))
 def test_any_pose_sees_a_wall_at_its_perpendicular_distance(
     x: float, y: float, tilt: float
 ) -> None:
-    # Wall y = 4: within 35 deg of its normal (inside the critical angle at every range up
-    # to 3.5 m: 35.1 deg at 3 m, more nearer) a perfect wall answers at exactly 4 - y.
+    # Wall y = 4: within 33 deg of its normal (inside the critical angle at every range up
+    # to 3.5 m: 55 - 3.78 dB there gives 34.2 deg, more nearer) a perfect wall answers at
+    # exactly 4 - y.
     echo = EchoModel.ideal().replace(multipath_order=0)
     e = first_echoes(long_wall(4.0), x, y, math.radians(90.0 + tilt), echo=echo)
     assert e.cause[0] == "plane"
