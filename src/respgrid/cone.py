@@ -13,6 +13,14 @@ ends are checked against the exact cell predicate, so a span never includes a ce
 centre is outside the cone and never misses one inside it. The cost of a reading is
 proportional to the rows and cells it touches, never to the size of the map.
 
+Two paths give the same cells. :func:`row_spans` checks every end against the predicate.
+:func:`row_interval` (the kernels' path) computes the row's one interval in column units
+and its front part from per-reading constants (:func:`cone_setup`), with no division and
+no fix-up loop, and trusts ``ceil``/``floor`` when every end lies more than
+:data:`END_MARGIN` of a column from a cell centre: the rounding of the geometry is below
+1e-9 columns, so no centre can change sides. Other rows (an end within the margin, a
+nearly tangent disc, the unseen disc near the sensor) go to :func:`row_spans`.
+
 Span records are ``(row, first_col, last_col, kind)`` with ``kind`` :data:`FRONT` or
 :data:`ARC`; columns are inclusive and already clipped to the grid.
 """
@@ -27,10 +35,17 @@ from numpy.typing import NDArray
 
 __all__ = [
     "ARC",
+    "END_MARGIN",
     "FRONT",
+    "GEOM_SIZE",
     "MAX_SPANS_PER_ROW",
     "clipped_flags",
     "cone_row_range",
+    "ROW_EMPTY",
+    "ROW_EXACT",
+    "ROW_INTERVAL",
+    "cone_setup",
+    "row_interval",
     "row_spans",
     "sector_bbox",
 ]
@@ -38,6 +53,12 @@ __all__ = [
 FRONT = 0
 ARC = 1
 MAX_SPANS_PER_ROW = 4
+# A span end (in columns) this close to a cell centre goes to the exact path; the float64
+# rounding of the fast path's geometry is below 1e-9 columns for maps within 1e5 m.
+END_MARGIN = 1e-6
+# geom: the 10 values of row_spans, then the fast path's per-reading constants.
+GEOM_SIZE = 20
+_G_U, _G_IR, _G_KA, _G_KB, _G_WEDGE, _G_R2, _G_RF2, _G_RM2, _G_TINY, _G_FAST = range(10, 20)
 
 
 @numba.njit(cache=True, inline="always")
@@ -225,6 +246,159 @@ def row_spans(
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = row, a_start, hi, ARC
         k += 1
     return k
+
+
+@numba.njit(cache=True, inline="always")
+def cone_setup(
+    params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, geom: NDArray[np.float64]
+) -> tuple[int, int]:
+    """Fill ``geom`` (shape ``(GEOM_SIZE,)``) for one reading; return its row range.
+
+    Parameters
+    ----------
+    params : array, shape (8,) or more
+        ``x, y, theta, half, rmin, r_front, r_outer, front_inclusive`` (metres, radians;
+        the first columns of ``respgrid.fusion.kernels.PARAM_COLUMNS``).
+    grid : array, shape (3,)
+        ``ox, oy, resolution``.
+    rows : int
+        Number of grid rows.
+    geom : array, shape (GEOM_SIZE,)
+        Output: the 10 values :func:`row_spans` takes, then the constants of
+        :func:`row_spans_fast`.
+
+    Returns
+    -------
+    (int, int)
+        First and last grid row (clipped, inclusive) that may hold cells of the cone.
+    """
+    sx, sy, theta, half = params[0], params[1], params[2], params[3]
+    rmin, r_front, r_outer = params[4], params[5], params[6]
+    ox, oy, res = grid[0], grid[1], grid[2]
+    ca = math.cos(theta + half)
+    sa = math.sin(theta + half)
+    cb = math.cos(theta - half)
+    sb = math.sin(theta - half)
+    geom[0], geom[1], geom[2], geom[3], geom[4], geom[5] = sx, sy, ca, sa, cb, sb
+    geom[6], geom[7], geom[8], geom[9] = rmin, r_front, r_outer, params[7]
+    ir = 1.0 / res
+    geom[_G_U] = (sx - ox) * ir - 0.5
+    geom[_G_IR] = ir
+    # Wedge bounds on the column: dx >= dy * ca / sa when sa > 0 (<= when sa < 0), and
+    # dx <= dy * cb / sb when sb > 0 (>= when sb < 0); bit 0/1: a gives lower/upper,
+    # bit 2/3: b gives lower/upper. A horizontal edge (sa or sb == 0) takes the exact path.
+    fast = sa != 0.0 and sb != 0.0 and r_outer > 0.0
+    geom[_G_KA] = ca / sa * ir if sa != 0.0 else 0.0
+    geom[_G_KB] = cb / sb * ir if sb != 0.0 else 0.0
+    geom[_G_WEDGE] = (1.0 if sa > 0.0 else 2.0) + (8.0 if sb > 0.0 else 4.0)
+    rf = max(r_front, rmin)
+    geom[_G_R2] = r_outer * r_outer
+    geom[_G_RF2] = rf * rf
+    geom[_G_RM2] = rmin * rmin
+    # A disc whose half chord is under 1e-3 columns is nearly tangent: exact path.
+    geom[_G_TINY] = 1e-6 * res * res
+    geom[_G_FAST] = 1.0 if fast else 0.0
+    _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
+    return cone_row_range(sy, ymin, ymax, oy, res, rows)
+
+
+ROW_EMPTY = 0
+ROW_INTERVAL = 1
+ROW_EXACT = 2
+
+
+@numba.njit(cache=True, inline="always")
+def _chord(t: float, u: float, ir: float) -> tuple[bool, float, float]:
+    """``(clear, first, last)``: columns whose centres lie strictly within a half chord
+    ``sqrt(t)`` of the sensor column ``u``; ``clear`` when no end is within the margin."""
+    h = math.sqrt(t) * ir
+    lo_f = u - h
+    hi_f = u + h
+    lo_c = math.ceil(lo_f)
+    hi_c = math.floor(hi_f)
+    da = lo_c - lo_f
+    db = hi_f - hi_c
+    clear = da > END_MARGIN and da < 1.0 - END_MARGIN and db > END_MARGIN and db < 1.0 - END_MARGIN
+    return clear, lo_c, hi_c
+
+
+@numba.njit(cache=True, inline="always")
+def row_interval(
+    row: int, geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int
+) -> tuple[int, int, int, int, int, float]:
+    """The cone's cells of one row as an interval and its front part, where that is exact.
+
+    Parameters
+    ----------
+    row : int
+        Grid row.
+    geom : array, shape (GEOM_SIZE,)
+        Filled by :func:`cone_setup`.
+    grid : array, shape (3,)
+        ``ox, oy, resolution``.
+    cols : int
+        Number of grid columns.
+
+    Returns
+    -------
+    (status, first, last, front_first, front_last, dy2)
+        ``ROW_EMPTY``: no cell of the row is in the cone. ``ROW_INTERVAL``: columns
+        ``first..last`` (clipped, inclusive) are exactly the row's cells of the cone, none
+        nearer than ``rmin``; those in ``front_first..front_last`` (a sub-interval, empty
+        when ``front_first > front_last``) are in front, the others on the arc. ``dy2`` is
+        the squared y offset of the row's centres from the sensor. ``ROW_EXACT``: use
+        :func:`row_spans` (an end within :data:`END_MARGIN` of a cell centre, a nearly
+        tangent disc, a horizontal cone edge, or the row meets the unseen disc ``s < rmin``).
+    """
+    dy = grid[1] + (row + 0.5) * grid[2] - geom[1]
+    dy2 = dy * dy
+    tiny = geom[_G_TINY]
+    t = geom[_G_R2] - dy2
+    if t < -tiny:
+        return ROW_EMPTY, 1, 0, 1, 0, dy2
+    if t <= tiny or geom[_G_FAST] < 0.5 or geom[_G_RM2] - dy2 >= -tiny:
+        return ROW_EXACT, 1, 0, 1, 0, dy2
+    u = geom[_G_U]
+    ir = geom[_G_IR]
+    h = math.sqrt(t) * ir
+    lo_f = u - h
+    hi_f = u + h
+    wedge = int(geom[_G_WEDGE])
+    wa = u + dy * geom[_G_KA]
+    wb = u + dy * geom[_G_KB]
+    if wedge & 1:
+        lo_f = max(lo_f, wa)
+    else:
+        hi_f = min(hi_f, wa)
+    if wedge & 4:
+        lo_f = max(lo_f, wb)
+    else:
+        hi_f = min(hi_f, wb)
+    lo_c = math.ceil(lo_f)
+    hi_c = math.floor(hi_f)
+    da = lo_c - lo_f
+    db = hi_f - hi_c
+    if not (
+        da > END_MARGIN and da < 1.0 - END_MARGIN and db > END_MARGIN and db < 1.0 - END_MARGIN
+    ):
+        return ROW_EXACT, 1, 0, 1, 0, dy2
+    lo = max(int(lo_c), 0)
+    hi = min(int(hi_c), cols - 1)
+    if lo > hi:
+        return ROW_EMPTY, 1, 0, 1, 0, dy2
+    t = geom[_G_RF2] - dy2
+    if t < -tiny:
+        return ROW_INTERVAL, lo, hi, hi + 1, hi, dy2
+    if t <= tiny:
+        return ROW_EXACT, 1, 0, 1, 0, dy2
+    clear, f_lo, f_hi = _chord(t, u, ir)
+    if not clear:
+        return ROW_EXACT, 1, 0, 1, 0, dy2
+    front_lo = max(int(f_lo), lo)
+    front_hi = min(int(f_hi), hi)
+    if front_lo > front_hi:
+        return ROW_INTERVAL, lo, hi, hi + 1, hi, dy2
+    return ROW_INTERVAL, lo, hi, front_lo, front_hi, dy2
 
 
 @numba.njit(cache=True)

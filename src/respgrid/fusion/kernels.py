@@ -25,7 +25,16 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox
+from respgrid.cone import (
+    ARC,
+    GEOM_SIZE,
+    MAX_SPANS_PER_ROW,
+    ROW_EMPTY,
+    ROW_EXACT,
+    cone_setup,
+    row_interval,
+    row_spans,
+)
 
 __all__ = [
     "BAYES",
@@ -46,6 +55,41 @@ PARAM_COLUMNS = (
 )  # fmt: skip
 
 
+@numba.njit(cache=True, inline="always")
+def _update_span(
+    method: int, b: int, row: int, c0: int, c1: int, arc: bool, d_front: float, d_arc: float,
+    dy2: float, xs: tuple[float, float, float], state_a: NDArray[np.float32],
+    state_b: NDArray[np.float32],
+) -> None:  # fmt: skip
+    """One span of one kind: the exact path's update (rows :func:`row_interval` leaves)."""
+    ox, res, sx = xs
+    if method == BAYES:
+        delta = np.float32(d_arc if arc else d_front)
+        for c in range(c0, c1 + 1):
+            state_a[b, row, c] += delta
+    elif method == DEMPSTER_SHAFER:
+        if arc:
+            for c in range(c0, c1 + 1):
+                state_a[b, row, c] += np.float32(d_arc)
+        else:
+            for c in range(c0, c1 + 1):
+                state_b[b, row, c] += np.float32(d_front)
+    else:
+        target = state_a if arc else state_b
+        for c in range(c0, c1 + 1):
+            dx = ox + (c + 0.5) * res - sx
+            ev = _evidence(dx * dx + dy2)
+            if ev > target[b, row, c]:
+                target[b, row, c] = ev
+
+
+@numba.njit(cache=True, inline="always")
+def _evidence(s2: float) -> np.float32:
+    # eq. 24-25: 1/s, in float32 (the stored precision; float32 sqrt and division are
+    # correctly rounded, so this is within one float32 ulp of 1/s).
+    return np.float32(1.0) / np.sqrt(np.float32(s2))
+
+
 @numba.njit(cache=True)
 def _apply_rows(
     worker: int,
@@ -63,64 +107,74 @@ def _apply_rows(
 ) -> None:
     rows = state_a.shape[1]
     cols = state_a.shape[2]
-    ox, oy, res = grid[0], grid[1], grid[2]
+    ox, res = grid[0], grid[2]
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
-    geom = np.empty(10, dtype=np.float64)
+    geom = np.empty(GEOM_SIZE, dtype=np.float64)
     for i in range(params.shape[0]):
         sx = params[i, 0]
-        sy = params[i, 1]
-        theta = params[i, 2]
-        half = params[i, 3]
-        r_outer = params[i, 6]
         b = int(params[i, 8])
         d_front = params[i, 9]
         d_arc = params[i, 10]
-        geom[0] = sx
-        geom[1] = sy
-        geom[2] = math.cos(theta + half)
-        geom[3] = math.sin(theta + half)
-        geom[4] = math.cos(theta - half)
-        geom[5] = math.sin(theta - half)
-        geom[6] = params[i, 4]
-        geom[7] = params[i, 5]
-        geom[8] = r_outer
-        geom[9] = params[i, 7]
-        _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
-        r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
-        for row in range(r0, r1 + 1):
-            if workers > 1 and (row // stripe) % workers != worker:
-                continue
-            k = row_spans(row, geom, grid, cols, spans, 0)
-            dy = oy + (row + 0.5) * res - sy
-            for m in range(k):
-                c0 = spans[m, 1]
-                c1 = spans[m, 2]
-                arc = spans[m, 3] == ARC
+        f_front = np.float32(d_front)
+        f_arc = np.float32(d_arc)
+        r0, r1 = cone_setup(params[i], grid, rows, geom)
+        byte = b >> 3
+        bit = np.uint8(1 << (b & 7))
+        # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1).
+        s0 = r0 // stripe
+        first = s0 + (worker - s0) % workers
+        for s in range(first, r1 // stripe + 1, workers):
+            for row in range(max(r0, s * stripe), min(r1, s * stripe + stripe - 1) + 1):
+                status, lo, hi, f_lo, f_hi, dy2 = row_interval(row, geom, grid, cols)
+                if status == ROW_EMPTY:
+                    continue
+                if status == ROW_EXACT:
+                    k = row_spans(row, geom, grid, cols, spans, 0)
+                    for m in range(k):
+                        c0, c1 = spans[m, 1], spans[m, 2]
+                        _update_span(
+                            method, b, row, c0, c1, spans[m, 3] == ARC, d_front, d_arc, dy2,
+                            (ox, res, sx), state_a, state_b,
+                        )  # fmt: skip
+                        if use_coverage:
+                            for c in range(c0, c1 + 1):
+                                coverage[byte, row, c] |= bit
+                        if use_hits:
+                            for c in range(c0, c1 + 1):
+                                hits[row, c] += np.uint32(1)
+                    continue
+                # Arc left of the front, front, arc right of it: each cell updated once.
+                arc_end = min(hi, f_lo - 1)
+                arc_start = max(lo, f_hi + 1)
                 if method == BAYES:
-                    delta = d_arc if arc else d_front
-                    for c in range(c0, c1 + 1):
-                        state_a[b, row, c] += delta
+                    for c in range(lo, arc_end + 1):
+                        state_a[b, row, c] += f_arc
+                    for c in range(f_lo, f_hi + 1):
+                        state_a[b, row, c] += f_front
+                    for c in range(arc_start, hi + 1):
+                        state_a[b, row, c] += f_arc
                 elif method == DEMPSTER_SHAFER:
-                    if arc:
-                        for c in range(c0, c1 + 1):
-                            state_a[b, row, c] += d_arc
-                    else:
-                        for c in range(c0, c1 + 1):
-                            state_b[b, row, c] += d_front
+                    for c in range(lo, arc_end + 1):
+                        state_a[b, row, c] += f_arc
+                    for c in range(f_lo, f_hi + 1):
+                        state_b[b, row, c] += f_front
+                    for c in range(arc_start, hi + 1):
+                        state_a[b, row, c] += f_arc
                 else:
-                    target = state_a if arc else state_b
-                    for c in range(c0, c1 + 1):
+                    for c in range(lo, arc_end + 1):
                         dx = ox + (c + 0.5) * res - sx
-                        ev = 1.0 / math.sqrt(dx * dx + dy * dy)
-                        if ev > target[b, row, c]:
-                            target[b, row, c] = ev
+                        state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
+                    for c in range(f_lo, f_hi + 1):
+                        dx = ox + (c + 0.5) * res - sx
+                        state_b[b, row, c] = max(state_b[b, row, c], _evidence(dx * dx + dy2))
+                    for c in range(arc_start, hi + 1):
+                        dx = ox + (c + 0.5) * res - sx
+                        state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
                 if use_coverage:
-                    byte = b >> 3
-                    bit = np.uint8(1 << (b & 7))
-                    for c in range(c0, c1 + 1):
+                    for c in range(lo, hi + 1):
                         coverage[byte, row, c] |= bit
                 if use_hits:
-                    for c in range(c0, c1 + 1):
+                    for c in range(lo, hi + 1):
                         hits[row, c] += np.uint32(1)
 
 
@@ -137,9 +191,11 @@ def apply_serial(
     use_hits: bool,
 ) -> None:
     """Apply all readings in ``params`` on the calling thread."""
+    stripe = max(state_a.shape[1], 1)
     _apply_rows(
-        0, 1, 1, method, params, grid, state_a, state_b, coverage, hits, use_coverage, use_hits
-    )
+        0, 1, stripe, method, params, grid, state_a, state_b, coverage, hits, use_coverage,
+        use_hits,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, parallel=True)

@@ -1,0 +1,98 @@
+"""The kernels' fast row path (one interval, front by predicate) gives exactly the cells and
+kinds of the exact span path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from respgrid.cone import (
+    ARC,
+    FRONT,
+    GEOM_SIZE,
+    MAX_SPANS_PER_ROW,
+    ROW_EMPTY,
+    ROW_EXACT,
+    ROW_INTERVAL,
+    cone_setup,
+    row_interval,
+    row_spans,
+)
+
+
+def _exact_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dict[int, int]:
+    out = np.zeros((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
+    k = row_spans(row, geom, grid, cols, out, 0)
+    return {c: int(kind) for _, c0, c1, kind in out[:k] for c in range(c0, c1 + 1)}
+
+
+def _fast_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dict[int, int] | None:
+    status, lo, hi, f_lo, f_hi, _ = row_interval(row, geom, grid, cols)
+    if status == ROW_EXACT:
+        return None
+    if status == ROW_EMPTY:
+        return {}
+    assert status == ROW_INTERVAL
+    assert f_lo > f_hi or lo <= f_lo <= f_hi <= hi
+    return {c: FRONT if f_lo <= c <= f_hi else ARC for c in range(lo, hi + 1)}
+
+
+def _compare(params: np.ndarray, grid: np.ndarray, rows: int, cols: int) -> tuple[int, int]:
+    """(rows on the fast path, rows sent to the exact path); asserts equal cells and kinds."""
+    geom = np.zeros(GEOM_SIZE)
+    fast_rows = exact_rows = 0
+    for p in params:
+        r0, r1 = cone_setup(p, grid, rows, geom)
+        assert 0 <= r0 and r1 <= rows - 1
+        for row in range(rows):
+            exact = _exact_cells(row, geom, grid, cols)
+            if not r0 <= row <= r1:
+                assert exact == {}, (p.tolist(), row)
+                continue
+            fast = _fast_cells(row, geom, grid, cols)
+            if fast is None:
+                exact_rows += 1
+                continue
+            fast_rows += 1
+            assert fast == exact, (p.tolist(), row)
+    return fast_rows, exact_rows
+
+
+def _params(x, y, theta, half, rmin, r_front, r_outer, inclusive):  # type: ignore[no-untyped-def]
+    return np.column_stack(np.broadcast_arrays(x, y, theta, half, rmin, r_front, r_outer, inclusive))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fast_spans_equal_exact_spans_on_random_cones(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    count = 400
+    r = rng.uniform(0.05, 3.0, count)
+    tol = 0.025
+    inclusive = (rng.random(count) < 0.2).astype(float)
+    params = _params(
+        rng.uniform(-1.0, 5.0, count), rng.uniform(-1.0, 5.0, count),
+        rng.uniform(-7.0, 7.0, count), rng.uniform(0.05, 1.2, count), rng.uniform(0.0, 0.4, count),
+        np.where(inclusive > 0, 3.0, r - tol), np.where(inclusive > 0, 3.0, r + tol), inclusive,
+    )  # fmt: skip
+    grid = np.array([-0.3, -0.2, 0.05])
+    fast_rows, exact_rows = _compare(params, grid, 90, 110)
+    assert fast_rows > 3 * exact_rows
+
+
+def test_fast_spans_equal_exact_spans_at_ties() -> None:
+    # Sensors on cell centres and corners, axis-aligned and diagonal beams, ranges that put
+    # the arc exactly through cell centres: the cases the margin sends to the exact path.
+    res = 0.04
+    grid = np.array([0.0, 0.0, res])
+    rows = []
+    for sx in (1.0, 1.02, 1.04):
+        for sy in (1.0, 1.02):
+            for theta in np.arange(16) * (math.pi / 8):
+                for r in (0.4, 0.42, 0.5, 0.98):
+                    for half in (math.radians(10), math.pi / 4, math.radians(30)):
+                        rows.append((sx, sy, theta, half, 0.1, r - res / 2, r + res / 2, 0.0))
+                rows.append((sx, sy, theta, math.radians(10), 0.1, 1.0, 1.0, 1.0))
+    fast_rows, exact_rows = _compare(np.array(rows), grid, 60, 60)
+    assert fast_rows > 0 and exact_rows > 0
