@@ -1,0 +1,16 @@
+"""The simulator runs on numpy and numba alone: no matplotlib, PIL or scipy unless drawing."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def test_simulating_imports_no_heavy_or_test_only_packages() -> None:
+    code = (
+        "import sys; from respgrid.sim import simulate; run = simulate('paper-lab', rng=0); "
+        "run.truth(); heavy = [m for m in ('matplotlib', 'PIL', 'scipy', 'pyroomacoustics') "
+        "if m in sys.modules]; print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
