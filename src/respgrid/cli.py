@@ -17,14 +17,16 @@ import numpy as np
 
 from respgrid._version import __version__
 from respgrid.atomic import check_writable
+from respgrid.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
 from respgrid.errors import ConfigError, RespgridError
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
-from respgrid.mapper import ResponseGrid, readings_bounds
+from respgrid.mapper import ResponseGrid
 from respgrid.progress import Progress
 from respgrid.sonar import SonarModel
+from respgrid.tiles import GridRecipe, TiledGrid
 from respgrid.viz import pyplot
 
 __all__ = ["main"]
@@ -67,10 +69,15 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
         "--resolution", type=float, default=0.04, help="cell size in metres (default 0.04)"
     )
     parser.add_argument(
-        "--bounds", type=_bounds, help="XMIN,YMIN,XMAX,YMAX in metres (default: from the data)"
+        "--bounds",
+        type=_bounds,
+        help="XMIN,YMIN,XMAX,YMAX in metres (default: unbounded, tiles made as readings arrive)",
     )
     parser.add_argument(
-        "--margin", type=float, default=0.5, help="margin around the data in metres (default 0.5)"
+        "--margin",
+        type=float,
+        default=0.5,
+        help="unbounded maps: border in metres around the explored extent (default 0.5)",
     )
     parser.add_argument(
         "--beam-width-deg", type=float, default=20.0, help="full beam width in degrees (default 20)"
@@ -102,6 +109,62 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
         default="free",
         help="what a no-echo reading does (default free)",
     )
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 (got {text!r})")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0 (got {text!r})")
+    return value
+
+
+def _add_scale_options(parser: argparse.ArgumentParser) -> None:
+    """Unbounded maps, checkpoints and fleet builds (``build``)."""
+    group = parser.add_argument_group("large builds")
+    group.add_argument(
+        "--tile-cells", type=_positive_int, default=256,
+        help="unbounded maps (no --bounds): tile side in cells (default 256)",
+    )  # fmt: skip
+    group.add_argument(
+        "--checkpoint-every", type=_positive_int, metavar="N",
+        help="write a checkpoint every N readings",
+    )  # fmt: skip
+    group.add_argument(
+        "--checkpoint-seconds", type=_positive_float, metavar="S",
+        help="write a checkpoint every S seconds",
+    )  # fmt: skip
+    group.add_argument(
+        "--checkpoint", metavar="PATH", help="checkpoint file (default PREFIX.checkpoint.npz)"
+    )
+    group.add_argument(
+        "--resume", action="store_true",
+        help="continue from the checkpoint of an interrupted build (same input and options)",
+    )  # fmt: skip
+    group.add_argument(
+        "--workers", type=_positive_int, metavar="N",
+        help="build on a local Dask cluster of N worker processes (extra [dask])",
+    )  # fmt: skip
+    group.add_argument(
+        "--scheduler", metavar="ADDRESS",
+        help="build on an existing Dask cluster, e.g. tcp://host:8786 (extra [dask])",
+    )  # fmt: skip
+    group.add_argument(
+        "--shards", type=_positive_int, metavar="K",
+        help="fleet builds: split the readings into K shards by time (default 2 per worker)",
+    )  # fmt: skip
 
 
 def _sonar_from_args(args: argparse.Namespace) -> SonarModel:
@@ -175,78 +238,188 @@ def _read_log(path: Path, args: argparse.Namespace) -> RobotLog:
     return read_log(path, options)
 
 
+def _recipe(args: argparse.Namespace, sonar: SonarModel) -> GridRecipe:
+    """The grid to build: fixed over ``--bounds``, else tiled and grown to every cone."""
+    bounds = None
+    if args.bounds is not None:
+        bounds = GridSpec.from_bounds(*args.bounds, resolution=args.resolution)
+    return GridRecipe(
+        resolution=args.resolution, sonar=sonar, method=args.method,
+        directions=args.directions, tile_cells=args.tile_cells, bounds=bounds,
+    )  # fmt: skip
+
+
+def _batch(readings: Readings, models: Sequence[SonarModel] | None) -> ReadingBatch:
+    return ReadingBatch(
+        x=readings.x, y=readings.y, theta=readings.theta, r=readings.r, t=readings.t,
+        models=models,
+    )  # fmt: skip
+
+
+def _fingerprint(batch: ReadingBatch, recipe: GridRecipe) -> str:
+    from respgrid.checkpoint import input_fingerprint
+
+    codes: dict[SonarModel, int] = {}
+    per_reading = None
+    if batch.models is not None:
+        per_reading = np.array([codes.setdefault(m, len(codes)) for m in batch.models])
+    options = {"grid": recipe.describe(), "models": [m.to_dict() for m in codes]}
+    return input_fingerprint(
+        [batch.x, batch.y, batch.theta, batch.r, batch.t, per_reading], options
+    )
+
+
+def _checkpoint_plan(
+    args: argparse.Namespace, batch: ReadingBatch, recipe: GridRecipe
+) -> tuple[ResponseGrid | TiledGrid, BuildPlan]:
+    """The grid to start from and the plan: resume from a checkpoint when asked and present."""
+    from respgrid.checkpoint import CheckpointPolicy, load_checkpoint
+
+    path = Path(args.checkpoint) if args.checkpoint else _with_suffix(args.out, ".checkpoint.npz")
+    policy = None
+    if args.checkpoint_every is not None or args.checkpoint_seconds is not None:
+        policy = CheckpointPolicy(
+            path=path, every_readings=args.checkpoint_every, every_seconds=args.checkpoint_seconds
+        )
+    fingerprint = _fingerprint(batch, recipe) if policy or args.resume else ""
+    if args.resume and path.exists():
+        saved = load_checkpoint(path, fingerprint=fingerprint)
+        print(f"resuming   {path}: {saved.done} of {len(batch)} readings done", file=sys.stderr)
+        return saved.grid, BuildPlan(fingerprint=fingerprint, policy=policy, start=saved.done)
+    if args.resume:
+        print(f"resuming   no checkpoint at {path}; starting from the first reading",
+              file=sys.stderr)  # fmt: skip
+    return recipe.make(), BuildPlan(fingerprint=fingerprint, policy=policy)
+
+
+def _with_suffix(prefix: str, suffix: str) -> Path:
+    path = Path(prefix)
+    return path.with_name(path.name + suffix)
+
+
+def _as_fixed(grid: ResponseGrid | TiledGrid, margin: float) -> ResponseGrid:
+    """A tiled grid as a fixed one over its explored extent plus ``margin`` metres of border."""
+    if isinstance(grid, ResponseGrid):
+        return grid
+    if not (math.isfinite(margin) and margin >= 0.0):
+        raise ConfigError(f"--margin must be a finite length >= 0 m (got {margin:g})")
+    extent = grid.extent()
+    pad = round(margin / extent.resolution)
+    ox, oy = extent.origin
+    spec = GridSpec(
+        resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
+        origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
+    )  # fmt: skip
+    return grid.to_grid(spec)
+
+
 def _build_map(
     readings: Readings,
     args: argparse.Namespace,
     sonar: SonarModel,
     models: Sequence[SonarModel] | None = None,
 ) -> tuple[ResponseGrid, float]:
-    bounds = args.bounds or readings_bounds(
-        readings.x,
-        readings.y,
-        readings.theta,
-        readings.r,
-        max_range=sonar.max_range,
-        margin=args.margin,
-    )
-    spec = GridSpec.from_bounds(*bounds, resolution=args.resolution)
-    grid = ResponseGrid(spec, sonar, method=args.method, directions=args.directions)
-    bar = Progress("mapping", len(readings))
+    """Build the map on this process (with checkpoints) or on a Dask cluster (``--workers``)."""
+    recipe = _recipe(args, sonar)
+    batch = _batch(readings, models)
     start = time.perf_counter()
-    for begin in range(0, len(readings), _CHUNK):
-        part = slice(begin, begin + _CHUNK)
-        grid.update_many(
-            readings.x[part], readings.y[part], readings.theta[part], readings.r[part],
-            t=None if readings.t is None else readings.t[part],
-            sonar=None if models is None else models[part],
-        )  # fmt: skip
-        bar.advance(len(readings.x[part]))
-    bar.close()
-    return grid, time.perf_counter() - start
+    fleet = args.workers is not None or args.scheduler is not None
+    if fleet and (args.checkpoint_every or args.checkpoint_seconds or args.resume):
+        raise ConfigError(
+            "--checkpoint-every/--checkpoint-seconds/--resume apply to one-process builds; "
+            "a fleet build (--workers/--scheduler) recomputes lost shards itself"
+        )
+    if fleet:
+        from respgrid.fleet import FleetOptions, build_fleet
+
+        options = FleetOptions(workers=args.workers, scheduler=args.scheduler, shards=args.shards)
+        grid, report = build_fleet(batch, recipe, options)
+        print(report.text(), file=sys.stderr)
+    else:
+        grid, plan = _checkpoint_plan(args, batch, recipe)
+        bar = Progress("mapping", len(readings))
+        bar.advance(plan.start)
+        build_in_chunks(grid, batch, BuildPlan(
+            fingerprint=plan.fingerprint, policy=plan.policy, start=plan.start, chunk=_CHUNK,
+        ), progress=bar.advance)  # fmt: skip
+        bar.close()
+    return _as_fixed(grid, args.margin), time.perf_counter() - start
+
+
+def _read_inputs(
+    args: argparse.Namespace, sonar: SonarModel
+) -> tuple[Readings, list[SonarModel] | None, list[RobotLog]]:
+    """Read every input (in order) into one batch of readings and their sonar models."""
+    from respgrid.io.logs import sonar_models
+
+    parts: list[tuple[Readings, list[SonarModel] | None]] = []
+    logs: list[RobotLog] = []
+    for name in args.input:
+        path = Path(name)
+        if _is_log(path, args):
+            log = _read_log(path, args)
+            logs.append(log)
+            parts.append((log.readings, sonar_models(log, sonar)))
+        else:
+            parts.append((_load_readings(path, args), None))
+        if not len(parts[-1][0]):
+            raise ConfigError(f"{name}: no readings to map")
+    if len(parts) == 1:
+        return parts[0][0], parts[0][1], logs
+    rd = [p[0] for p in parts]
+    has_t = all(r.t is not None for r in rd)
+    readings = Readings(
+        x=np.concatenate([r.x for r in rd]), y=np.concatenate([r.y for r in rd]),
+        theta=np.concatenate([r.theta for r in rd]), r=np.concatenate([r.r for r in rd]),
+        t=np.concatenate([r.t for r in rd if r.t is not None]) if has_t else None,
+    )  # fmt: skip
+    models = None
+    if any(p[1] is not None for p in parts):
+        models = [m for r, ms in parts for m in (ms if ms is not None else [sonar] * len(r))]
+    return readings, models, logs
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    """``respgrid build INPUT --out PREFIX``: build a map and write PREFIX.npz and PREFIX.png."""
+    """``respgrid build INPUT... --out PREFIX``: build a map and write PREFIX.npz and PREFIX.png.
+
+    Without ``--bounds`` the map is unbounded: tiles are made as the cones reach them and the
+    outputs cover every cell any reading touched (plus ``--margin``). Several inputs are
+    mapped as one log, in the order given; ``--workers``/``--scheduler`` build on Dask.
+    """
     from respgrid.viz.maps import write_map_png
 
+    outputs = {"state": _with_suffix(args.out, ".npz"), "picture": _with_suffix(args.out, ".png")}
     prefix = Path(args.out)
-    outputs = {
-        "state": prefix.with_name(prefix.name + ".npz"),
-        "picture": prefix.with_name(prefix.name + ".png"),
-    }
-    log_input = _is_log(Path(args.input), args)
+    log_input = any(_is_log(Path(name), args) for name in args.input)
     if log_input:
-        outputs["map_server"] = prefix.with_name(prefix.name + ".yaml")
-        outputs["map_image"] = prefix.with_name(prefix.name + ".pgm")
+        outputs["map_server"] = _with_suffix(args.out, ".yaml")
+        outputs["map_image"] = _with_suffix(args.out, ".pgm")
     for path in outputs.values():
         check_writable(path, overwrite=args.overwrite)
     pyplot()  # fail before any work when the picture cannot be drawn
     sonar = _sonar_from_args(args)
-    log = _read_log(Path(args.input), args) if log_input else None
-    readings = _load_readings(Path(args.input), args) if log is None else log.readings
-    if not len(readings):
-        raise ConfigError(f"{args.input}: no readings to map")
-    models = None
-    if log is not None:
-        from respgrid.io.logs import sonar_models
-
-        models = sonar_models(log, sonar)
+    readings, models, logs = _read_inputs(args, sonar)
     grid, seconds = _build_map(readings, args, sonar, models)
     grid.save(outputs["state"], overwrite=args.overwrite)
     occupancy = grid.occupancy()
-    title = f"{grid.method.value}, n = {grid.directions}: {Path(args.input).name}"
-    robot = None if log is None else log.path
-    path_xy = (readings.x, readings.y) if robot is None else (robot[:, 0], robot[:, 1])
+    names = ", ".join(Path(name).name for name in args.input)
+    title = f"{grid.method.value}, n = {grid.directions}: {names}"
     write_map_png(
         outputs["picture"], occupancy, grid.spec, grid.method.value,
-        path_xy=path_xy, title=title, overwrite=args.overwrite,
+        path_xy=(readings.x, readings.y), title=title, overwrite=args.overwrite,
     )  # fmt: skip
-    if log is not None:
+    if log_input:
         from respgrid.io.export import ExportOptions, export_grid
 
         export_grid(grid, "map-server", prefix, ExportOptions(overwrite=args.overwrite))
-        print("\n".join(log.summary.lines()))
-    _print_summary(args.input, readings, grid, seconds, outputs)
+        for log in logs:
+            print("\n".join(log.summary.lines()))
+    checkpoint = (
+        Path(args.checkpoint) if args.checkpoint else _with_suffix(args.out, ".checkpoint.npz")
+    )
+    if checkpoint.exists() and (args.checkpoint_every or args.checkpoint_seconds or args.resume):
+        checkpoint.unlink()  # the outputs are written: the build is complete
+    _print_summary(" ".join(args.input), readings, grid, seconds, outputs)
     return 0
 
 
@@ -420,8 +593,10 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build a map from readings", description=cmd_build.__doc__)
     build.add_argument(
         "input",
+        nargs="+",
         help="readings CSV (t,x,y,theta,range[,sensor]), log spec (.toml), ROS bag "
-        "(.bag, ROS 2 bag folder, .db3, .mcap) or column log (with --rig)",
+        "(.bag, ROS 2 bag folder, .db3, .mcap) or column log (with --rig); several are "
+        "mapped together, in order",
     )
     build.add_argument(
         "--out", required=True, help="output prefix: writes PREFIX.npz and PREFIX.png"
@@ -429,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("--overwrite", action="store_true", help="replace existing output files")
     _add_map_options(build)
     _add_log_options(build)
+    _add_scale_options(build)
     build.set_defaults(func=cmd_build)
 
     info = sub.add_parser("info", help="describe a robot log or bag", description=cmd_info.__doc__)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -48,7 +49,7 @@ from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.sonar import NoEchoPolicy, SonarModel
 from respgrid.state import read_state, write_state
 
-__all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
+__all__ = ["GridRecipe", "TileKey", "TiledGrid", "cone_cell_bounds", "state_layers"]
 
 TileKey = tuple[int, int]
 STATE_KIND = "tiled"
@@ -531,7 +532,7 @@ class TiledGrid:
         """The tiles' arrays, named ``tile_<ti>_<tj>/<layer>`` (the members of :meth:`save`)."""
         arrays: dict[str, NDArray[Any]] = {}
         for (ti, tj), tile in sorted(self._tiles.items()):
-            for name, arr in _raw_layers(tile).items():
+            for name, arr in state_layers(tile).items():
                 arrays[f"tile_{ti}_{tj}/{name}"] = arr
         return arrays
 
@@ -583,7 +584,7 @@ class TiledGrid:
         expected: set[str] = set()
         for key in keys:
             tile = grid._tile(key)
-            layers = {f"tile_{key[0]}_{key[1]}/{n}": a for n, a in _raw_layers(tile).items()}
+            layers = {f"tile_{key[0]}_{key[1]}/{n}": a for n, a in state_layers(tile).items()}
             for name, target in layers.items():
                 got = arrays.get(name)
                 if got is None or got.shape != target.shape or got.dtype != target.dtype:
@@ -601,7 +602,7 @@ class TiledGrid:
         return grid
 
 
-def _raw_layers(grid: ResponseGrid) -> dict[str, NDArray[Any]]:
+def state_layers(grid: ResponseGrid) -> dict[str, NDArray[Any]]:
     """The writable arrays of a grid's state (fusion layers and optional layers)."""
     # tiles.py is the mapper's own layer and owns the tiles it builds, so it reaches in.
     rule = get_rule(grid.method)
@@ -618,9 +619,83 @@ def _raw_layers(grid: ResponseGrid) -> dict[str, NDArray[Any]]:
 def _copy_state(
     src: ResponseGrid, dst: ResponseGrid, in_src: tuple[slice, slice], in_dst: tuple[slice, slice]
 ) -> None:
-    a, b = _raw_layers(src), _raw_layers(dst)
+    a, b = state_layers(src), state_layers(dst)
     for name, arr in a.items():
         b[name][(slice(None), *in_dst) if arr.ndim == 3 else in_dst] = (
             arr[(slice(None), *in_src)] if arr.ndim == 3 else arr[in_src]
         )
     dst._dirty = True
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GridRecipe:
+    """Everything needed to make an empty grid, fixed or tiled, anywhere (a worker, a resume).
+
+    Parameters
+    ----------
+    resolution : float
+        Cell side in metres.
+    sonar : SonarModel
+        The default sensor model.
+    method : str
+        The fusion method's name.
+    directions : int
+        Direction bins per cell.
+    tile_cells : int
+        Tile side in cells (tiled grids).
+    origin : tuple of float
+        The lattice origin of tiled grids, metres.
+    bounds : GridSpec or None
+        A fixed grid over these cells when given (its resolution must be ``resolution``);
+        a tiled, unbounded grid when None.
+    coverage, hits : bool
+        The optional layers.
+
+    Examples
+    --------
+    >>> GridRecipe(resolution=0.05, tile_cells=64).make()
+    TiledGrid(0 tiles of 64 x 64 cells of 0.05 m, method='bayes', directions=8, used=0)
+    """
+
+    resolution: float
+    sonar: SonarModel = field(default_factory=SonarModel)
+    method: str = "bayes"
+    directions: int = 8
+    tile_cells: int = 256
+    origin: tuple[float, float] = (0.0, 0.0)
+    bounds: GridSpec | None = None
+    coverage: bool = True
+    hits: bool = False
+
+    def __post_init__(self) -> None:
+        self._tiled()  # validates every parameter with the grid's own messages (no tile made)
+        if self.bounds is not None and self.bounds.resolution != self.resolution:
+            raise ConfigError(
+                f"recipe bounds have {self.bounds.resolution} m cells, "
+                f"resolution is {self.resolution} m"
+            )
+
+    def _tiled(self) -> TiledGrid:
+        return TiledGrid(
+            self.resolution, self.sonar, method=self.method, directions=self.directions,
+            tile_cells=self.tile_cells, origin=self.origin, coverage=self.coverage, hits=self.hits,
+        )  # fmt: skip
+
+    def make(self) -> ResponseGrid | TiledGrid:
+        """An empty grid: fixed over ``bounds`` if given, else tiled."""
+        if self.bounds is None:
+            return self._tiled()
+        return ResponseGrid(
+            self.bounds, self.sonar, method=self.method, directions=self.directions,
+            coverage=self.coverage, hits=self.hits,
+        )  # fmt: skip
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-ready description (part of a build's fingerprint)."""
+        return {
+            "resolution": self.resolution, "sonar": self.sonar.to_dict(),
+            "method": Method(self.method).value, "directions": self.directions,
+            "tile_cells": self.tile_cells, "origin": list(self.origin),
+            "bounds": None if self.bounds is None else self.bounds.to_dict(),
+            "coverage": self.coverage, "hits": self.hits,
+        }  # fmt: skip

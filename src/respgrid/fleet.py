@@ -1,0 +1,395 @@
+"""Fleet builds on Dask: shards of readings mapped on workers, partial states merged in a tree.
+
+The readings (one log, or several mapped as one in the order given) are split into
+``K`` contiguous shards in log order (so by time for a time-ordered log). Each shard goes
+to a worker (``client.scatter``), which builds a partial state with the same grid recipe
+(:class:`~respgrid.tiles.GridRecipe`: a fixed grid over given bounds, or tiles on the shared
+global lattice, so partial tiled states line up tile for tile). Partial states are merged
+pairwise, on the workers, in a balanced tree of depth ``ceil(log2 K)``; only the final state
+comes back to the client.
+
+The merge is the exact combination of evidence of each method:
+
+- Bayes: log-odds add, minus the prior counted ``k - 1`` times (eq. 27 in log-odds form);
+- Dempster-Shafer: weights of evidence add (both layers);
+- winner-take-all: the maximum of the evidences (eq. 31);
+- coverage bits are OR-ed, hit counts and reading counts add, the time is the latest.
+
+Winner-take-all, coverage and hits are bit-identical to a sequential build; Bayes and
+Dempster-Shafer sums are equal up to float32 rounding of the order of addition (the tests
+allow 1e-4 in log-odds and weights).
+
+What crosses the network: each shard's readings once (5 float64 per reading plus one
+int32 sonar-model code when readings carry their own models), and each partial state once
+per tree level (``4 (n + 1)`` or ``4 (2n + 1)`` bytes per cell of the tiles the shard
+touched, plus the optional layers). See ``docs/fleet.md``.
+
+``dask.distributed`` is imported only here, inside the functions (extra ``[dask]``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.checkpoint import ReadingBatch, build_in_chunks, grid_from_state, grid_to_state
+from respgrid.errors import ConfigError, MissingDependencyError
+from respgrid.fusion import Method, bayes
+from respgrid.mapper import ResponseGrid
+from respgrid.sonar import SonarModel
+from respgrid.tiles import GridRecipe, TiledGrid, state_layers
+
+__all__ = [
+    "FleetOptions",
+    "FleetReport",
+    "Shard",
+    "build_fleet",
+    "build_shard",
+    "merge_grids",
+    "merge_states",
+    "sequential_equivalent",
+    "shard_ranges",
+    "tree_depth",
+]
+
+PartialState = tuple[dict[str, Any], dict[str, NDArray[Any]]]
+AnyGrid = ResponseGrid | TiledGrid
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetOptions:
+    """Where and how a fleet build runs.
+
+    Parameters
+    ----------
+    workers : int or None
+        Start a local cluster of this many worker processes (one thread each), >= 1.
+    scheduler : str or None
+        Address of an existing Dask scheduler (``tcp://host:8786``); exactly one of
+        ``workers`` and ``scheduler`` is given.
+    shards : int or None
+        Number of shards, >= 1; default two per worker.
+    kernel_threads : int or None
+        Numba threads per task; default: the cores divided among local workers (at least 1),
+        unchanged on an existing cluster.
+    """
+
+    workers: int | None = None
+    scheduler: str | None = None
+    shards: int | None = None
+    kernel_threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if (self.workers is None) == (self.scheduler is None):
+            raise ConfigError(
+                "a fleet build needs exactly one of workers (a local cluster) or scheduler "
+                f"(an existing one) (got workers={self.workers!r}, scheduler={self.scheduler!r})"
+            )
+        for name in ("workers", "shards", "kernel_threads"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 1):  # fmt: skip
+                raise ConfigError(f"fleet {name} must be an integer >= 1 (got {value!r})")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FleetReport:
+    """What a fleet build did: shards, workers, times (s) and bytes moved."""
+
+    shards: int
+    workers: int
+    readings: int
+    build_seconds: tuple[float, ...]  # per shard, on its worker
+    merge_seconds: tuple[float, ...]  # per merge task, on its worker
+    wall_seconds: float
+    state_bytes: tuple[int, ...] = field(default=())  # per partial state sent to a merge
+
+    def text(self) -> str:
+        """A few lines for the terminal."""
+        moved = sum(self.state_bytes) / 1e6
+        return "\n".join(
+            [
+                f"fleet      {self.readings} readings in {self.shards} shards on "
+                f"{self.workers} workers, {self.wall_seconds:.2f} s wall",
+                f"shards     build {sum(self.build_seconds):.2f} s in all "
+                f"(longest {max(self.build_seconds, default=0.0):.2f} s)",
+                f"merges     {len(self.merge_seconds)} in a tree, "
+                f"{sum(self.merge_seconds):.3f} s in all, {moved:.1f} MB of partial states",
+            ]
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Shard:
+    """A contiguous run of readings, compact for the network: arrays and model codes.
+
+    ``models`` holds each distinct sonar model once and ``codes[i]`` the index of reading
+    ``i``'s model (or ``codes`` is None: the recipe's model for all).
+    """
+
+    batch: ReadingBatch
+    models: tuple[SonarModel, ...] = ()
+    codes: NDArray[np.int32] | None = None
+
+    @classmethod
+    def of(cls, batch: ReadingBatch) -> Shard:
+        """Pack a batch: its per-reading model list becomes distinct models and codes."""
+        if batch.models is None:
+            return cls(batch=batch)
+        index: dict[SonarModel, int] = {}
+        codes = np.fromiter(
+            (index.setdefault(m, len(index)) for m in batch.models), np.int32, len(batch)
+        )
+        bare = ReadingBatch(x=batch.x, y=batch.y, theta=batch.theta, r=batch.r, t=batch.t)
+        return cls(batch=bare, models=tuple(index), codes=codes)
+
+    def unpack(self) -> ReadingBatch:
+        """The batch with its per-reading models restored."""
+        if self.codes is None:
+            return self.batch
+        models = [self.models[c] for c in self.codes.tolist()]
+        b = self.batch
+        return ReadingBatch(x=b.x, y=b.y, theta=b.theta, r=b.r, t=b.t, models=models)
+
+
+def shard_ranges(count: int, shards: int) -> list[tuple[int, int]]:
+    """``shards`` contiguous ``(begin, end)`` ranges of ``count`` readings, sizes within one.
+
+    Examples
+    --------
+    >>> shard_ranges(10, 3)
+    [(0, 3), (3, 7), (7, 10)]
+    """
+    if shards < 1:
+        raise ConfigError(f"shards must be >= 1 (got {shards})")
+    edges = np.linspace(0, count, min(shards, max(count, 1)) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
+
+
+def build_shard(
+    shard: Shard, recipe: GridRecipe, kernel_threads: int | None = None
+) -> PartialState:
+    """Build one shard's partial state (runs on a worker).
+
+    Returns
+    -------
+    tuple
+        ``(meta, arrays)`` of the partial grid (the state-file layout), plus the build time
+        in ``meta["fleet_seconds"]``.
+    """
+    if kernel_threads is not None:
+        import numba
+
+        numba.set_num_threads(
+            min(kernel_threads, int(getattr(numba.config, "NUMBA_NUM_THREADS", 1)))
+        )
+    start = time.perf_counter()
+    grid = recipe.make()
+    build_in_chunks(grid, shard.unpack())
+    meta, arrays = grid_to_state(grid)
+    meta["fleet_seconds"] = time.perf_counter() - start
+    return meta, arrays
+
+
+def _check_compatible(a: AnyGrid, b: AnyGrid) -> None:
+    same = (
+        type(a) is type(b) and a.method == b.method and a.directions == b.directions
+        and a.has_coverage == b.has_coverage and a.has_hits == b.has_hits
+    )  # fmt: skip
+    if same and isinstance(a, TiledGrid) and isinstance(b, TiledGrid):
+        same = a.compatible_with(b)
+    if same and isinstance(a, ResponseGrid) and isinstance(b, ResponseGrid):
+        same = a.spec == b.spec
+    if not same:
+        raise ConfigError(f"cannot merge {a!r} with {b!r}: grids, methods or layers differ")
+
+
+def _merge_fixed_into(a: ResponseGrid, b: ResponseGrid) -> None:
+    """``a <- a (+) b`` by the method's rule (see the module docstring)."""
+    la, lb = state_layers(a), state_layers(b)
+    if a.method == Method.BAYES:
+        prior = np.float32(bayes.prior_log_odds(a.directions))
+        la["log_odds"] += lb["log_odds"] - prior
+    elif a.method == Method.DEMPSTER_SHAFER:
+        la["w_response"] += lb["w_response"]
+        la["w_no_response"] += lb["w_no_response"]
+    else:
+        np.maximum(la["ev_response"], lb["ev_response"], out=la["ev_response"])
+        np.maximum(la["ev_no_response"], lb["ev_no_response"], out=la["ev_no_response"])
+    if a.has_coverage:
+        la["coverage_bits"] |= lb["coverage_bits"]
+    if a.has_hits:
+        la["hits"] += lb["hits"]
+    a._dirty = True  # the layers changed behind the grid's cache of occupancy
+
+
+def merge_grids(a: AnyGrid, b: AnyGrid) -> AnyGrid:
+    """Merge ``b`` into ``a`` (modified and returned): the evidence of both, exactly.
+
+    Raises
+    ------
+    ConfigError
+        The grids have different lattices or specs, methods, directions or layers.
+
+    Examples
+    --------
+    >>> a, b = TiledGrid(0.05, tile_cells=32), TiledGrid(0.05, tile_cells=32)
+    >>> a.update(0.0, 0.0, 0.0, 2.0); b.update(0.0, 0.0, 3.0, 2.0)
+    >>> merge_grids(a, b).used
+    2
+    """
+    _check_compatible(a, b)
+    if isinstance(a, TiledGrid) and isinstance(b, TiledGrid):
+        for key, tile in b.tiles.items():
+            mine = a.tiles.get(key)
+            if mine is None:
+                a._adopt(key, tile)
+            else:
+                _merge_fixed_into(mine, tile)
+        a._absorb_counts(b)
+    elif isinstance(a, ResponseGrid) and isinstance(b, ResponseGrid):
+        _merge_fixed_into(a, b)
+        a.used += b.used
+        a.skipped += b.skipped
+        a.clipped += b.clipped
+        if b.time is not None:
+            a.time = b.time if a.time is None else max(a.time, b.time)
+    return a
+
+
+def merge_states(a: PartialState, b: PartialState) -> PartialState:
+    """Merge two partial states (runs on a worker); records the merge time in the meta."""
+    start = time.perf_counter()
+    spent = [*a[0].get("fleet_merges", []), *b[0].get("fleet_merges", [])]
+    builds = [*a[0].get("fleet_builds", [a[0].get("fleet_seconds", 0.0)]),
+              *b[0].get("fleet_builds", [b[0].get("fleet_seconds", 0.0)])]  # fmt: skip
+    sizes = [*a[0].get("fleet_bytes", [_nbytes(a)]), *b[0].get("fleet_bytes", [_nbytes(b)])]
+    merged = merge_grids(grid_from_state(*a, "partial state"), grid_from_state(*b, "partial state"))
+    meta, arrays = grid_to_state(merged)
+    meta["fleet_merges"] = [*spent, time.perf_counter() - start]
+    meta["fleet_builds"] = builds
+    meta["fleet_bytes"] = sizes
+    return meta, arrays
+
+
+def _nbytes(state: PartialState) -> int:
+    return int(sum(a.nbytes for a in state[1].values()))
+
+
+def _client(options: FleetOptions) -> tuple[Any, Callable[[], None], int]:
+    """A Dask client, a function closing what was opened, and the number of workers."""
+    try:
+        import dask.distributed
+    except ImportError:
+        raise MissingDependencyError(
+            "fleet builds need dask.distributed: pip install 'respgrid[dask]'"
+        ) from None
+    dd: Any = dask.distributed  # untyped library
+    if options.scheduler is not None:
+        try:
+            client = dd.Client(options.scheduler, timeout="5s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(
+                f"cannot reach the Dask scheduler at {options.scheduler!r}: {exc}"
+            ) from None
+        workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+        return client, client.close, workers
+    workers = int(options.workers or 1)
+    cluster = dd.LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+        silence_logs=50,
+    )  # fmt: skip
+    client = dd.Client(cluster)
+
+    def close() -> None:
+        client.close()
+        cluster.close()
+
+    return client, close, workers
+
+
+def build_fleet(
+    batch: ReadingBatch, recipe: GridRecipe, options: FleetOptions, client: Any = None
+) -> tuple[AnyGrid, FleetReport]:
+    """Build ``batch`` on a Dask cluster; equal to the sequential build (see the module).
+
+    Parameters
+    ----------
+    batch : ReadingBatch
+        All readings, in log order.
+    recipe : GridRecipe
+        The grid every shard builds (tiled on the shared lattice, or fixed over bounds).
+    options : FleetOptions
+        The cluster (local or existing) and the number of shards.
+    client : dask.distributed.Client, optional
+        Use this client instead of the one ``options`` describe (tests, notebooks).
+
+    Returns
+    -------
+    grid, report
+        The merged grid (the recipe's kind) and what the build did.
+
+    Raises
+    ------
+    MissingDependencyError
+        dask.distributed is not installed.
+    ConfigError
+        The scheduler cannot be reached; an empty batch.
+    """
+    if not len(batch):
+        raise ConfigError("a fleet build needs at least one reading")
+    start = time.perf_counter()
+    close: Callable[[], None] = lambda: None  # noqa: E731 - a no-op for a caller's client
+    if client is None:
+        client, close, workers = _client(options)
+    else:
+        workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+    try:
+        shards = options.shards or 2 * workers
+        threads = options.kernel_threads
+        if threads is None and options.workers is not None:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+        futures = []
+        for begin, end in shard_ranges(len(batch), shards):
+            data = client.scatter(Shard.of(batch.part(begin, end)))
+            futures.append(client.submit(build_shard, data, recipe, threads, pure=False))
+        while len(futures) > 1:  # a balanced tree, neighbours first (log order kept)
+            level = [
+                client.submit(merge_states, futures[i], futures[i + 1], pure=False)
+                for i in range(0, len(futures) - 1, 2)
+            ]
+            if len(futures) % 2:
+                level.append(futures[-1])
+            futures = level
+        meta, arrays = futures[0].result()
+    finally:
+        close()
+    grid = grid_from_state(meta, arrays, "fleet result")
+    report = FleetReport(
+        shards=len(shard_ranges(len(batch), shards)), workers=workers, readings=len(batch),
+        build_seconds=tuple(meta.get("fleet_builds", [meta.get("fleet_seconds", 0.0)])),
+        merge_seconds=tuple(meta.get("fleet_merges", [])),
+        wall_seconds=time.perf_counter() - start,
+        state_bytes=tuple(meta.get("fleet_bytes", [])),
+    )  # fmt: skip
+    return grid, report
+
+
+def sequential_equivalent(batch: ReadingBatch, recipe: GridRecipe) -> AnyGrid:
+    """The sequential build a fleet build equals (for tests and benchmarks)."""
+    grid = recipe.make()
+    build_in_chunks(grid, batch)
+    return grid
+
+
+def tree_depth(shards: int) -> int:
+    """Levels of the merge tree for ``shards`` partial states: ``ceil(log2 shards)``."""
+    return math.ceil(math.log2(shards)) if shards > 1 else 0
