@@ -435,8 +435,16 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """``respgrid export STATE.npz --format map-server|png|rosbag --out PREFIX``."""
+    """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
     from respgrid.io.export import ExportOptions, export_state
+
+    if args.format == "diagnostics":
+        from respgrid.viz.diagnostics import write_diagnostic_pngs
+
+        grid = ResponseGrid.load(args.state)
+        for path in write_diagnostic_pngs(grid, args.out, pool=args.pool, overwrite=args.overwrite):
+            print(f"wrote      {path}")
+        return 0
 
     options = ExportOptions(
         occupied=args.occupied_thresh, free=args.free_thresh, coverage=args.coverage,
@@ -445,6 +453,86 @@ def cmd_export(args: argparse.Namespace) -> int:
     for path in export_state(args.state, args.format, args.out, options):
         print(f"wrote      {path}")
     return 0
+
+
+def _transform(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected X,Y,YAW_DEG (metres, degrees), got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    """``respgrid merge A.npz B.npz ... --out M.npz``: one map from maps of the same method, n
+    and sensor model (Bayes: log-odds added, minus the prior k - 1 times; Dempster-Shafer:
+    weights added; winner-take-all: maximum). ``--transform X,Y,YAW_DEG`` once per input
+    places each map's frame in the first's (0,0,0 for none)."""
+    from respgrid.merge import Transform2D, is_exact, merge
+
+    out = check_writable(args.out, overwrite=args.overwrite)
+    grids = [ResponseGrid.load(path) for path in args.states]
+    transforms = None
+    if args.transform:
+        if len(args.transform) != len(grids):
+            raise ConfigError(
+                f"--transform: got {len(args.transform)} for {len(grids)} maps "
+                "(give one per map, 0,0,0 for a map already in the first's frame)"
+            )
+        transforms = [Transform2D.from_degrees(*t) for t in args.transform]
+    merged = merge(*grids, transforms=transforms)
+    merged.save(out, overwrite=args.overwrite)
+    spec = merged.spec
+    for i, (path, grid) in enumerate(zip(args.states, grids, strict=True)):
+        note = ""
+        if transforms is not None and not transforms[i].is_identity:
+            exact = is_exact(grid.spec, grid.directions, transforms[i], spec)
+            note = "  (exact)" if exact else "  (resampled: nearest cell and bin)"
+        print(f"input      {path}: {grid.spec.rows} x {grid.spec.cols} cells, {grid.used} readings"
+              f"{note}")  # fmt: skip
+    print(
+        f"merged     {merged.method.value}, n = {merged.directions}, {spec.rows} x {spec.cols} "
+        f"cells of {spec.resolution} m, {merged.used} readings"
+    )
+    print(f"wrote      {out}")
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """``respgrid figures NAME --out DIR``: reproduce a figure of docs/beyond-the-paper.md
+    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json."""
+    import json
+
+    from respgrid.experiments.beyond import FIGURES, run_figure
+
+    names = FIGURES if args.name == "all" else (args.name,)
+    pyplot()  # fail before any work when the pictures cannot be drawn
+    for name in names:
+        numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+        print(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
+    print(f"wrote      {Path(args.out)}/")
+    return 0
+
+
+def _headline_numbers(name: str, numbers: dict[str, object]) -> object:
+    """The few numbers of a reproduction worth printing (the JSON file has them all)."""
+    if name == "forgetting":
+        runs = numbers["runs"]
+        assert isinstance(runs, dict)
+        return {
+            key: {k: run[k] for k in ("box_leaves_after_s", "box_cells_at_end",
+                                      "static_cells_kept")}
+            for key, run in runs.items()
+        }  # fmt: skip
+    if name == "transforms":
+        rows = numbers["transforms"]
+        assert isinstance(rows, list)
+        return [[r["x"], r["y"], r["yaw_deg"], r["mean_abs_dp"], r["occupied_disagree_1cell"]]
+                for r in rows]  # fmt: skip
+    return {k: v for k, v in numbers.items() if k not in ("cells",)}
 
 
 def cmd_rig_show(args: argparse.Namespace) -> int:
@@ -614,7 +702,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     export = sub.add_parser("export", help="export a saved map", description=cmd_export.__doc__)
     export.add_argument("state", help="a state file written by build (PREFIX.npz)")
-    export.add_argument("--format", required=True, choices=("map-server", "png", "rosbag"))
+    export.add_argument(
+        "--format", required=True, choices=("map-server", "png", "rosbag", "diagnostics")
+    )
     export.add_argument("--out", required=True, help="output prefix (rosbag: the bag folder)")
     export.add_argument(
         "--mode", choices=("trinary", "scale"), default="trinary",
@@ -627,7 +717,31 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--free-thresh", type=float, help="occupancy below (well measured): free")
     export.add_argument("--coverage", type=float, help="share of direction bins for well measured")
     export.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    export.add_argument(
+        "--pool", type=int, default=0, help="diagnostics: specularity over (2k+1)^2 cells (0)"
+    )
     export.set_defaults(func=cmd_export)
+
+    merge_cmd = sub.add_parser("merge", help="merge saved maps", description=cmd_merge.__doc__)
+    merge_cmd.add_argument("states", nargs="+", help="state files (.npz) to merge")
+    merge_cmd.add_argument("--out", required=True, help="the merged state file (.npz)")
+    merge_cmd.add_argument(
+        "--transform", type=_transform, action="append", default=[],
+        help="X,Y,YAW_DEG of a map's frame in the first map's frame, once per map",
+    )  # fmt: skip
+    merge_cmd.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    merge_cmd.set_defaults(func=cmd_merge)
+
+    figures = sub.add_parser(
+        "figures", help="reproduce the figures beyond the paper", description=cmd_figures.__doc__
+    )
+    figures.add_argument(
+        "name", choices=("diagnostics", "forgetting", "headline", "transforms", "all")
+    )
+    figures.add_argument("--out", required=True, help="output folder")
+    figures.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    figures.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    figures.set_defaults(func=cmd_figures)
 
     rig = sub.add_parser("rig", help="inspect rigs")
     rig_sub = rig.add_subparsers(dest="rig_command", required=True, metavar="COMMAND")
