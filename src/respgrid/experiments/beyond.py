@@ -96,7 +96,8 @@ def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: b
     run = simulate(world, "rotating", rng=seed)
     spec = default_spec(world)
     grid = _build(spec, run.readings, "dempster-shafer", 8, hits=True)
-    d = diagnose(grid)
+    d = diagnose(grid, pool=0)
+    pooled = diagnose(grid, pool=1)
     occupancy = grid.occupancy()
     wall_score = np.where(occupancy > 0.65, np.nan_to_num(d.specularity) + occupancy, 0.0)
     cells = {
@@ -106,7 +107,7 @@ def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: b
     }
     out.mkdir(parents=True, exist_ok=True)
     diagnostics_figure(
-        grid, out / "diagnostics.png", cells=cells, overwrite=overwrite,
+        grid, out / "diagnostics.png", cells=cells, overwrite=overwrite, pool=1,
         title=f"paper-lab, seed {seed}: what each cell tells",
     )  # fmt: skip
     responses = grid.responses()
@@ -120,10 +121,12 @@ def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: b
             "responses": [round(float(v), 4) for v in responses[:, row, col]],
             "measured_bins": [int(b) for b in np.flatnonzero(measured[:, row, col])],
             "specularity": _finite(d.specularity[row, col]),
+            "specularity_pool1": _finite(pooled.specularity[row, col]),
             "conflict": _finite(d.conflict[row, col]) if d.conflict is not None else None,
             "hits": int(d.hits[row, col]) if d.hits is not None else None,
         }
     numbers["median_specularity_of_occupied_cells"] = _finite(np.nanmedian(d.specularity))
+    numbers["median_specularity_pool1"] = _finite(np.nanmedian(pooled.specularity))
     _write(out, "diagnostics", numbers, overwrite)
     return numbers
 
@@ -307,6 +310,8 @@ def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool
     classic = score_variant(Variant(method="classic", directions=1), run)
     response = score_variant(Variant(method="bayes", directions=8), run)
     truth = run.truth.occupied & run.truth.seen
+    assert classic.top_k is not None and response.top_k is not None  # kept by default
+    assert classic.occupancy is not None and response.occupancy is not None
     found_classic = truth & dilate(classic.top_k, 1)
     found_response = truth & dilate(response.top_k, 1)
     erased = found_response & ~found_classic
@@ -315,12 +320,30 @@ def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool
         "classic": {"f1": round(classic.metrics.f1, 4), "found": int(found_classic.sum())},
         "response": {"f1": round(response.metrics.f1, 4), "found": int(found_response.sum())},
         "erased_by_classic": int(erased.sum()),
+        "specularity_pool1": _region_specularity(run, {
+            "south wall": (0.5, -0.1, 3.8, 0.1), "north wall": (3.1, 1.7, 5.4, 1.9),
+            "extinguisher": (4.05, 0.0, 4.35, 0.25),
+        }),
     }  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     _headline_figure(out / "headline.png", run, classic.occupancy, response.occupancy,
                      erased, numbers, overwrite)  # fmt: skip
     _write(out, "headline", numbers, overwrite)
     return numbers
+
+
+def _region_specularity(
+    run: Any, regions: dict[str, tuple[float, float, float, float]]
+) -> dict[str, float | None]:
+    """Median specularity (pool 1, Dempster-Shafer n = 8) of the occupied cells per box."""
+    spec = run.truth.spec
+    d = diagnose(_build(spec, run.sim.readings, "dempster-shafer", 8), pool=1)
+    out: dict[str, float | None] = {}
+    for name, (x0, y0, x1, y1) in regions.items():
+        (r0, c0), (r1, c1) = spec.to_cell(x0, y0), spec.to_cell(x1, y1)
+        values = d.specularity[r0 : r1 + 1, c0 : c1 + 1]
+        out[name] = _finite(np.nanmedian(values)) if np.isfinite(values).any() else None
+    return out
 
 
 def _headline_figure(

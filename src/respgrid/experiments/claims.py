@@ -55,7 +55,8 @@ def _jaccard(a: np.ndarray, b: np.ndarray) -> float:
 
 def c1(results: list[MapResult]) -> dict[str, Any]:
     bayes, ds = _pick(results, "bayes", 8), _pick(results, "dempster-shafer", 8)
-    jac = statistics.fmean(_jaccard(a.top_k, b.top_k) for a, b in zip(bayes, ds, strict=True))
+    pairs = [(a.top_k, b.top_k) for a, b in zip(bayes, ds, strict=True)]
+    jac = statistics.fmean(_jaccard(a, b) for a, b in pairs if a is not None and b is not None)
     f1_b, f1_d = _mean(results, "bayes", 8, "f1"), _mean(results, "dempster-shafer", 8, "f1")
     holds = jac >= 0.8 and abs(f1_b - f1_d) <= 0.03
     return _claim(
@@ -188,7 +189,7 @@ def c7(results: list[MapResult]) -> dict[str, Any]:
 def c8(results: list[MapResult]) -> dict[str, Any]:
     items = [r for r in results if r.variant.method == "bayes"]
     low = min(r.min_value for r in items)
-    share = statistics.fmean(float((r.occupancy < 0.5).mean()) for r in items)
+    share = statistics.fmean(r.share_below_half for r in items)
     return _claim(
         "C8",
         "Bayesian cell values always lie in [0.5, 1]",
@@ -203,14 +204,11 @@ def c8(results: list[MapResult]) -> dict[str, Any]:
 def c9(results: list[MapResult]) -> dict[str, Any]:
     parts = []
     items = [r for r in results if r.variant.directions == 8 and r.variant.method != "classic"]
-    hard_low = []
-    for r in items:
-        if r.variant.method != "bayes":
-            continue
-        truth = r.run.truth
-        occ = truth.occupied & truth.seen
-        if occ.any():
-            hard_low.append(float((r.occupancy[occ] < 0.5).mean()))
+    hard_low = [
+        r.occupied_below_half
+        for r in items
+        if r.variant.method == "bayes" and not math.isnan(r.occupied_below_half)
+    ]
     for method in ("dempster-shafer", "winner-take-all"):
         vals = [r.min_value for r in items if r.variant.method == method]
         parts.append(f"{method}: lowest value {min(vals):.3g} = its no-evidence value 0")

@@ -118,13 +118,13 @@ def _figures(config: DemoConfig, results: list[MapResult], runs: list[Run]) -> l
         maps = {
             (r.variant.method, r.variant.directions): r.occupancy
             for r in results
-            if r.run is run and r.variant.alpha == "per-metre" and r.variant.directions in FIGURE_N
+            if r.run is run
+            and r.variant.alpha == "per-metre"
+            and r.variant.directions in FIGURE_N
+            and r.occupancy is not None
         }
-        name = (
-            "figure2.png"
-            if world == PRIMARY or world == config.worlds[0]
-            else f"figure2-{world}.png"
-        )
+        primary = PRIMARY if PRIMARY in config.worlds else config.worlds[0]
+        name = "figure2.png" if world == primary else f"figure2-{world}.png"
         odom = run.sim.readings
         written.append(
             write_figure2(
@@ -365,6 +365,7 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
         runs.append(make_run(world, seed, margin_db=margin))
         bar.advance()
     bar.close()
+    primary = config.worlds[0] if PRIMARY not in config.worlds else PRIMARY
     results: list[MapResult] = []
     todo = sum(len(variants) if r.margin_db == 55.0 else 4 for r in runs)
     bar = Progress("mapping", todo)
@@ -376,11 +377,13 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
             + [Variant(method="classic", directions=1)]
         )
         for variant in chosen:
-            results.append(score_variant(variant, run))
+            keep = (run.seed == 0 and variant.directions in FIGURE_N) or (
+                run.world == primary and variant.directions == 8
+            )
+            results.append(score_variant(variant, run, keep_maps=keep and run.margin_db == 55.0))
             bar.advance()
     bar.close()
     rows = aggregate(results)
-    primary = config.worlds[0] if PRIMARY not in config.worlds else PRIMARY
     main = [
         r
         for r in results

@@ -18,7 +18,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -87,17 +87,23 @@ class Run:
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class MapResult:
-    """One map of one run: its values, metrics and cost."""
+    """One map of one run: its metrics and cost, and (when kept) its values.
+
+    ``occupancy`` and ``top_k`` are ``None`` unless the map was scored with
+    ``keep_maps=True``: a full study holds thousands of maps and keeps only the few that
+    its figures and claims draw.
+    """
 
     variant: Variant
     run: Run
-    occupancy: NDArray[np.float64]
     metrics: MapMetrics
     us_per_reading: float
     bytes_per_cell: int
-    top_k: NDArray[np.bool_]
     min_value: float
-    grid: ResponseGrid = field(repr=False)
+    share_below_half: float  # share of all cells with a value below 0.5
+    occupied_below_half: float  # share of the truly occupied seen cells below 0.5
+    occupancy: NDArray[np.float64] | None = None
+    top_k: NDArray[np.bool_] | None = None
 
 
 def classic_sonar(beam_width: float) -> SonarModel:
@@ -162,8 +168,8 @@ def build_map(
     return grid, 1e6 * statistics.median(times) / max(len(readings), 1)
 
 
-def score_variant(variant: Variant, run: Run) -> MapResult:
-    """Build and score one map."""
+def score_variant(variant: Variant, run: Run, *, keep_maps: bool = True) -> MapResult:
+    """Build and score one map; ``keep_maps`` keeps its values and top-K cells."""
     grid, us = build_map(variant, run)
     values = grid.occupancy()
     truth = run.truth
@@ -174,18 +180,19 @@ def score_variant(variant: Variant, run: Run) -> MapResult:
         seen=truth.seen,
         specular_hard=truth.specular_hard,
     )
-    k = int((truth.occupied & truth.seen).sum())
-    top = top_k_mask(values, truth.seen, k, no_evidence_value(variant.method))
+    occ_seen = truth.occupied & truth.seen
+    top = top_k_mask(values, truth.seen, int(occ_seen.sum()), no_evidence_value(variant.method))
     return MapResult(
         variant=variant,
         run=run,
-        occupancy=values,
         metrics=metrics,
         us_per_reading=us,
         bytes_per_cell=grid.state_bytes_per_cell,
-        top_k=top,
         min_value=float(values.min()),
-        grid=grid,
+        share_below_half=float((values < 0.5).mean()),
+        occupied_below_half=float((values[occ_seen] < 0.5).mean()) if occ_seen.any() else math.nan,
+        occupancy=values if keep_maps else None,
+        top_k=top if keep_maps else None,
     )
 
 
