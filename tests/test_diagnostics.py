@@ -112,7 +112,7 @@ def test_pooling_asks_about_the_object() -> None:
         GridSpec(resolution=1.0, shape=(3, 3)), SONAR, "dempster-shafer",
         {"w_response": w * (r > 0), "w_no_response": np.where(r > 0, 0, w).astype(np.float32)},
     )  # fmt: skip
-    assert diagnose(grid).specularity[1, 1] == pytest.approx(1.0)
+    assert diagnose(grid, pool=0).specularity[1, 1] == pytest.approx(1.0)
     assert diagnose(grid, pool=1).specularity[1, 1] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ConfigError, match=r"pool must be a whole number of cells >= 0 \(got -1\)"):
         diagnose(grid, pool=-1)

@@ -718,7 +718,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--coverage", type=float, help="share of direction bins for well measured")
     export.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     export.add_argument(
-        "--pool", type=int, default=0, help="diagnostics: specularity over (2k+1)^2 cells (0)"
+        "--pool", type=int, default=1, help="diagnostics: specularity over (2k+1)^2 cells (1)"
     )
     export.set_defaults(func=cmd_export)
 

@@ -22,9 +22,10 @@ layer is undefined. ``r_b`` is the response of bin ``b``: ``p(R_b)`` (Bayes), ``
   1 when exactly one measured direction answers (a smooth wall seen head-on and from
   elsewhere), 0 when every measured direction answers equally (a corner, a pole).
   ``diagnose(grid, pool=k)`` first takes, per bin, the maximum response and the union of
-  measured bins over the ``(2k + 1) x (2k + 1)`` cells around each cell: a small object
-  answers each direction in a slightly different cell (its front surface moves with the
-  viewing direction), and pooling asks about the object rather than the cell.
+  measured bins over the ``(2k + 1) x (2k + 1)`` cells around each cell (default ``k = 1``):
+  a small object answers each direction in a slightly different cell (its front surface
+  moves with the viewing direction), and pooling asks about the object rather than the
+  cell (``docs/beyond-the-paper.md`` has the measurements).
 - **conflict** (Dempster-Shafer only): ``kappa = (1 - e^-w_R)(1 - e^-w_N)`` of each bin
   (eq. 19, the conflict between all its evidence for and all against a response), and per
   cell its maximum over the bins.
@@ -218,11 +219,11 @@ def _age(grid: ResponseGrid) -> NDArray[np.float64] | None:
     return np.asarray(np.where(np.isfinite(age), age, np.nan), dtype=np.float64)
 
 
-def diagnose(grid: ResponseGrid, *, pool: int = 0) -> Diagnostics:
+def diagnose(grid: ResponseGrid, *, pool: int = 1) -> Diagnostics:
     """Every diagnostic layer of ``grid`` (see the module docstring).
 
-    ``pool`` (cells, >= 0) widens the neighbourhood specularity looks at; default 0, the
-    cell alone.
+    ``pool`` (cells, >= 0) is the neighbourhood specularity looks at: default 1, the 3 x 3
+    cells around each cell (the object rather than the cell; 0 for the cell alone).
 
     Raises
     ------

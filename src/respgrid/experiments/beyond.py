@@ -310,8 +310,11 @@ def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool
     classic = score_variant(Variant(method="classic", directions=1), run)
     response = score_variant(Variant(method="bayes", directions=8), run)
     truth = run.truth.occupied & run.truth.seen
-    assert classic.top_k is not None and response.top_k is not None  # kept by default
-    assert classic.occupancy is not None and response.occupancy is not None
+    # score_variant keeps the maps by default
+    assert classic.top_k is not None
+    assert response.top_k is not None
+    assert classic.occupancy is not None
+    assert response.occupancy is not None
     found_classic = truth & dilate(classic.top_k, 1)
     found_response = truth & dilate(response.top_k, 1)
     erased = found_response & ~found_classic

@@ -105,7 +105,7 @@ def diagnostic_outputs(grid: ResponseGrid, prefix: str | Path) -> list[Path]:
 
 
 def write_diagnostic_pngs(
-    grid: ResponseGrid, prefix: str | Path, *, pool: int = 0, overwrite: bool = False
+    grid: ResponseGrid, prefix: str | Path, *, pool: int = 1, overwrite: bool = False
 ) -> list[Path]:
     """Write each diagnostic layer of ``grid`` as ``PREFIX-<layer>.png`` (a pixel per cell).
 
@@ -164,7 +164,7 @@ def _polar(ax: Any, grid: ResponseGrid, name: str, xy: tuple[float, float]) -> N
 
 def diagnostics_figure(
     grid: ResponseGrid, path: str | Path, *, cells: Mapping[str, tuple[float, float]] | None = None,
-    title: str | None = None, pool: int = 0, overwrite: bool = False,
+    title: str | None = None, pool: int = 1, overwrite: bool = False,
 ) -> Path:  # fmt: skip
     """A figure of the occupancy and every diagnostic layer, plus polar plots of ``cells``.
 
