@@ -119,3 +119,10 @@ def test_world_without_path_needs_a_trajectory() -> None:
     world = World(name="w", polylines=(Polyline(name="a", points=[[0, 0], [1, 0]]),))
     with pytest.raises(ConfigError, match=r"world 'w' has no \[robot\] path; pass a trajectory"):
         simulate(world)
+
+
+def test_progress_is_reported_up_to_the_total() -> None:
+    calls: list[tuple[int, int]] = []
+    run = simulate("paper-lab", rng=0, progress=lambda done, total: calls.append((done, total)))
+    assert calls[-1] == (len(run), len(run))
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
