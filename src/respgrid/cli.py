@@ -404,9 +404,14 @@ def cmd_build(args: argparse.Namespace) -> int:
     occupancy = grid.occupancy()
     names = ", ".join(Path(name).name for name in args.input)
     title = f"{grid.method.value}, n = {grid.directions}: {names}"
+    paths = [log.path for log in logs if log.path is not None]
+    path_xy = (readings.x, readings.y)
+    if paths and len(paths) == len(args.input):  # draw the robot, not each sensor
+        robot = np.concatenate(paths)
+        path_xy = (robot[:, 0], robot[:, 1])
     write_map_png(
         outputs["picture"], occupancy, grid.spec, grid.method.value,
-        path_xy=(readings.x, readings.y), title=title, overwrite=args.overwrite,
+        path_xy=path_xy, title=title, overwrite=args.overwrite,
     )  # fmt: skip
     if log_input:
         from respgrid.io.export import ExportOptions, export_grid
@@ -522,11 +527,11 @@ def _headline_numbers(name: str, numbers: dict[str, object]) -> object:
     if name == "forgetting":
         runs = numbers["runs"]
         assert isinstance(runs, dict)
+        keys = ("box_leaves_after_s", "box_cells_at_end", "static_vs_no_forgetting")
         return {
-            key: {k: run[k] for k in ("box_leaves_after_s", "box_cells_at_end",
-                                      "static_cells_kept")}
-            for key, run in runs.items()
-        }  # fmt: skip
+            method: {h: {k: run[k] for k in keys} for h, run in per_method.items()}
+            for method, per_method in runs.items()
+        }
     if name == "transforms":
         rows = numbers["transforms"]
         assert isinstance(rows, list)

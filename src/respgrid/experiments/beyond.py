@@ -155,17 +155,18 @@ def _splice(first: Readings, second: Readings, t_switch: float) -> Readings:
 def forgetting_reproduction(
     out_dir: str | Path, *, seed: int = 0,
     half_lives: Sequence[float | None] = (None, 120.0, 60.0, 30.0),
-    method: str = "dempster-shafer", overwrite: bool = False,
+    methods: Sequence[str] = ("dempster-shafer", "winner-take-all"), overwrite: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
     """A box taken away halfway through a run: does it leave the map, do the walls stay?
 
     The robot drives the ``paper-lab`` path there and back twice (four legs, 60 sweeps); at
     half time box-2 is removed (the readings from then on come from the world without it;
     the same plan, odometry and noise). The map is read after every sweep; reported per
-    half-life: the number of occupied cells on or next to box-2 over time, when it drops to
-    zero for good ("leaves", seconds after the removal), and how many of the static
-    surfaces' seen cells have an occupied cell within one cell at the removal and at the
-    end ("kept" is their ratio). Writes ``forgetting.png`` and ``forgetting.json``.
+    method and half-life: the number of occupied cells on or next to box-2 over time, when
+    it drops to zero for good ("leaves", seconds after the removal), and how many of the
+    static surfaces' seen cells have an occupied cell within one cell at the removal and at
+    the end, and the latter as a share of the same count without forgetting. Writes
+    ``forgetting.png`` and ``forgetting.json``.
     """
     out = Path(out_dir)
     for name in ("forgetting.png", "forgetting.json"):
@@ -186,50 +187,61 @@ def forgetting_reproduction(
     spec = default_spec(world)
     occupied_all, _ = occupied_cells(world, spec)
     occupied_empty, _ = occupied_cells(empty, spec)
-    box_cells = dilate(occupied_all & ~occupied_empty, 1)
-    static = occupied_empty & run_empty.truth(spec).seen
-    threshold = FreeSpaceThresholds.for_method(method).occupied
-    sweep = 48
-    assert log.t is not None
-    ends = list(range(sweep, len(log) + 1, sweep))
+    masks = {
+        "box": dilate(occupied_all & ~occupied_empty, 1),
+        "static": occupied_empty & run_empty.truth(spec).seen,
+    }
     series: dict[str, Any] = {}
-    finals: dict[str, NDArray[np.float64]] = {}
-    for h in half_lives:
-        key = "none" if h is None else f"{h:g}"
-        grid = ResponseGrid(spec, _sonar(), method, 8, half_life=h)
-        times, box_counts = [], []
-        static_at_switch = 0
-        start = 0
-        for end in ends:
-            part = slice(start, end)
-            grid.update_many(log.x[part], log.y[part], log.theta[part], log.r[part], t=log.t[part])
-            start = end
-            occupied = grid.occupancy() > threshold
-            times.append(float(log.t[end - 1]))
-            box_counts.append(int((occupied & box_cells).sum()))
-            if not static_at_switch and log.t[end - 1] >= t_switch:
-                static_at_switch = int((static & dilate(occupied, 1)).sum())
-        final = grid.occupancy() > threshold
-        static_at_end = int((static & dilate(final, 1)).sum())
-        leaves = _leaves(times, box_counts, t_switch)
-        series[key] = {
-            "half_life_s": h, "times_s": times, "box_cells_occupied": box_counts,
-            "box_cells_at_removal": _at(times, box_counts, t_switch),
-            "box_leaves_after_s": leaves,
-            "box_cells_at_end": box_counts[-1],
-            "static_found_at_removal": static_at_switch, "static_found_at_end": static_at_end,
-            "static_cells_kept": round(static_at_end / max(static_at_switch, 1), 4),
-        }  # fmt: skip
-        finals[key] = grid.occupancy()
+    finals: dict[tuple[str, str], NDArray[np.float64]] = {}
+    for method in methods:
+        series[method] = {}
+        for h in half_lives:
+            key = "none" if h is None else f"{h:g}"
+            grid = ResponseGrid(spec, _sonar(), method, 8, half_life=h)
+            series[method][key] = _replay(grid, log, masks, t_switch)
+            finals[(method, key)] = grid.occupancy()
+        plain = series[method].get("none", {}).get("static_found_at_end")
+        for run in series[method].values():
+            run["static_vs_no_forgetting"] = (
+                None if not plain else round(run["static_found_at_end"] / plain, 4)
+            )
+    assert log.t is not None
     numbers = {
-        "world": "paper-lab", "seed": seed, "method": method, "directions": 8,
-        "removed": _REMOVED_BOX, "removed_at_s": round(t_switch, 2),
-        "end_s": round(float(log.t[-1]), 2), "runs": series,
+        "world": "paper-lab", "seed": seed, "directions": 8, "removed": _REMOVED_BOX,
+        "removed_at_s": round(t_switch, 2), "end_s": round(float(log.t[-1]), 2),
+        "runs": series,
     }  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
-    _forgetting_figure(out / "forgetting.png", numbers, finals, spec, method, overwrite)
+    _forgetting_figure(out / "forgetting.png", numbers, finals, spec, overwrite)
     _write(out, "forgetting", numbers, overwrite)
     return numbers
+
+
+def _replay(
+    grid: ResponseGrid, log: Readings, masks: dict[str, NDArray[np.bool_]], t_switch: float
+) -> dict[str, Any]:
+    """Feed ``log`` sweep by sweep (48 readings), counting box and static cells found."""
+    assert log.t is not None
+    threshold = FreeSpaceThresholds.for_method(grid.method.value).occupied
+    times: list[float] = []
+    box_counts: list[int] = []
+    static_at_switch = 0
+    for start in range(0, len(log), 48):
+        part = slice(start, start + 48)
+        grid.update_many(log.x[part], log.y[part], log.theta[part], log.r[part], t=log.t[part])
+        occupied = grid.occupancy() > threshold
+        times.append(float(log.t[part][-1]))
+        box_counts.append(int((occupied & masks["box"]).sum()))
+        if not static_at_switch and times[-1] >= t_switch:
+            static_at_switch = int((masks["static"] & dilate(occupied, 1)).sum())
+    final = grid.occupancy() > threshold
+    return {
+        "half_life_s": grid.half_life, "times_s": times, "box_cells_occupied": box_counts,
+        "box_cells_at_removal": _at(times, box_counts, t_switch),
+        "box_leaves_after_s": _leaves(times, box_counts, t_switch),
+        "box_cells_at_end": box_counts[-1], "static_found_at_removal": static_at_switch,
+        "static_found_at_end": int((masks["static"] & dilate(final, 1)).sum()),
+    }  # fmt: skip
 
 
 def _at(times: list[float], counts: list[int], t: float) -> int:
@@ -252,41 +264,48 @@ def _leaves(times: list[float], counts: list[int], t_switch: float) -> float | N
 
 
 def _forgetting_figure(
-    path: Path, numbers: dict[str, Any], finals: dict[str, NDArray[np.float64]], spec: GridSpec,
-    method: str, overwrite: bool,
+    path: Path, numbers: dict[str, Any], finals: dict[tuple[str, str], NDArray[np.float64]],
+    spec: GridSpec, overwrite: bool,
 ) -> None:  # fmt: skip
     plt = pyplot()
-    keys = list(finals)
+    methods = list(numbers["runs"])
+    keys = list(numbers["runs"][methods[0]])
     xmin, ymin, xmax, ymax = spec.bounds
     aspect = (ymax - ymin) / (xmax - xmin)
-    fig = plt.figure(figsize=(4.0 * len(keys), 4.0 * aspect + 3.4))
-    gs = fig.add_gridspec(2, len(keys), height_ratios=[aspect, 0.8])
+    fig = plt.figure(figsize=(3.6 * len(keys), len(methods) * (3.6 * aspect + 2.6) + 0.6))
+    gs = fig.add_gridspec(2 * len(methods), len(keys), height_ratios=[aspect, 0.7] * len(methods))
     box = next(p for p in load_world("paper-lab").polylines if p.name == _REMOVED_BOX)
-    for k, key in enumerate(keys):
-        ax = fig.add_subplot(gs[0, k])
-        draw_map(ax, finals[key], spec, method)
-        pts = np.vstack([box.points, box.points[:1]])
-        ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:red", linewidth=1.0)
-        run = numbers["runs"][key]
-        leaves = run["box_leaves_after_s"]
-        label = "no forgetting" if run["half_life_s"] is None else f"half-life {key} s"
-        gone = "still there" if leaves is None else f"gone {leaves:g} s after"
-        ax.set_title(f"{label}: box {gone}\nwalls kept {100 * run['static_cells_kept']:.0f} %",
-                     fontsize=9)  # fmt: skip
+    pts = np.vstack([box.points, box.points[:1]])
+    for m, method in enumerate(methods):
+        for k, key in enumerate(keys):
+            run = numbers["runs"][method][key]
+            ax = fig.add_subplot(gs[2 * m, k])
+            draw_map(ax, finals[(method, key)], spec, method)
+            ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:red", linewidth=1.0)
+            leaves = run["box_leaves_after_s"]
+            label = "no forgetting" if run["half_life_s"] is None else f"half-life {key} s"
+            left = run["box_cells_at_end"]
+            gone = (f"box: {left} cell{'s' if left != 1 else ''} left" if leaves is None
+                    else f"box gone {leaves:g} s after")  # fmt: skip
+            kept = run["static_vs_no_forgetting"]
+            walls = "" if kept is None else f", walls {100 * kept:.0f} %"
+            ax.set_title(f"{method}, {label}\n{gone}{walls}", fontsize=8)
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+        ax = fig.add_subplot(gs[2 * m + 1, :])
+        for key in keys:
+            run = numbers["runs"][method][key]
+            label = "no forgetting" if run["half_life_s"] is None else f"half-life {key} s"
+            ax.plot(run["times_s"], run["box_cells_occupied"], label=label)
+        ax.axvline(numbers["removed_at_s"], color="tab:red", linestyle=":", label="box removed")
+        ax.set_xlabel("log time (s)", fontsize=8)
+        ax.set_ylabel(f"{_REMOVED_BOX} cells\noccupied ({method})", fontsize=8)
         ax.tick_params(labelsize=7)
-        ax.set_xlabel("")
-        ax.set_ylabel("")
-    ax = fig.add_subplot(gs[1, :])
-    for key in keys:
-        run = numbers["runs"][key]
-        label = "no forgetting" if run["half_life_s"] is None else f"half-life {key} s"
-        ax.plot(run["times_s"], run["box_cells_occupied"], label=label)
-    ax.axvline(numbers["removed_at_s"], color="tab:red", linestyle=":", label="box removed")
-    ax.set_xlabel("log time (s)")
-    ax.set_ylabel(f"occupied cells of {_REMOVED_BOX}")
-    ax.legend(fontsize=8)
-    fig.suptitle(f"paper-lab there and back, {_REMOVED_BOX} (dashed) removed halfway; "
-                 f"{method}, n = 8, maps at the end", fontsize=10)  # fmt: skip
+        ax.legend(fontsize=7, ncol=len(keys) + 1)
+    fig.suptitle(f"paper-lab there and back twice, {_REMOVED_BOX} (dashed) removed halfway; "
+                 "n = 8, maps at the end; walls: static cells found, share of no forgetting",
+                 fontsize=9)  # fmt: skip
     fig.tight_layout()
     figure_to_png(fig, path, overwrite=overwrite, dpi=110)
 
