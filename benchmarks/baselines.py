@@ -1,0 +1,260 @@
+"""Baselines the benchmark measures respgrid against, in the same run. Not part of respgrid.
+
+- :func:`numpy_apply`: a vectorised numpy implementation, one reading at a time (each
+  cone's bounding box as arrays), the way one would write it without numba. It uses the
+  kernels' cell predicate, so its state equals the fast kernel's and the check proves it.
+- :func:`adds_only`: the practical ceiling. The cone of every reading is rasterised once,
+  outside the timing, into per-row intervals; the timed kernel only adds the fusion deltas
+  over them (no geometry at all), on one thread or with the kernels' row ownership.
+- :func:`mrpt_build` / :func:`mrpt_run`: MRPT 2.5's ``COccupancyGridMap2D`` sonar
+  insertion through the C++ driver in ``benchmarks/mrpt/``, compiled at benchmark time
+  into a temporary folder where ``libmrpt-maps-dev`` is installed.
+
+The reference implementation (``respgrid.fusion.reference``) is the fourth baseline; the
+benchmark runs it directly.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.cone import ROW_EMPTY, ROW_EXACT, cone_setup, row_interval, row_spans
+from respgrid.fusion import kernels
+
+HERE = Path(__file__).resolve().parent
+
+# -- the numpy baseline -------------------------------------------------------------------
+
+
+def numpy_apply(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state_a: NDArray[np.float32],
+    state_b: NDArray[np.float32],
+) -> None:
+    """Apply readings (rows of ``kernels.PARAM_COLUMNS``) with numpy, one cone at a time."""
+    ox, oy, res = grid
+    rows, cols = state_a.shape[1:]
+    for p in params:
+        sx, sy, theta, half, rmin, r_front, r_outer, incl, b, d_front, d_arc = p
+        b = int(b)
+        r0 = max(int(math.floor((sy - r_outer - oy) / res)) - 1, 0)
+        r1 = min(int(math.ceil((sy + r_outer - oy) / res)) + 1, rows - 1)
+        c0 = max(int(math.floor((sx - r_outer - ox) / res)) - 1, 0)
+        c1 = min(int(math.ceil((sx + r_outer - ox) / res)) + 1, cols - 1)
+        if r0 > r1 or c0 > c1:
+            continue
+        dy = (oy + (np.arange(r0, r1 + 1) + 0.5) * res - sy)[:, None]
+        dx = (ox + (np.arange(c0, c1 + 1) + 0.5) * res - sx)[None, :]
+        d2 = dx * dx + dy * dy
+        ca, sa = math.cos(theta + half), math.sin(theta + half)
+        cb, sb = math.cos(theta - half), math.sin(theta - half)
+        inside = (cb * dy - sb * dx >= 0.0) & (dx * sa - dy * ca >= 0.0) & (d2 <= r_outer**2)
+        inside &= ~(d2 < rmin * rmin)
+        rf = max(r_front, rmin)
+        front = (d2 < rf * rf) | ((incl > 0.5) & (rf == r_front) & (d2 == rf * rf))
+        arc = inside & ~front
+        front &= inside
+        a = state_a[b, r0 : r1 + 1, c0 : c1 + 1]
+        if method == kernels.BAYES:
+            a[front] += np.float32(d_front)
+            a[arc] += np.float32(d_arc)
+        elif method == kernels.DEMPSTER_SHAFER:
+            a[arc] += np.float32(d_arc)
+            state_b[b, r0 : r1 + 1, c0 : c1 + 1][front] += np.float32(d_front)
+        else:
+            ev = (np.float32(1.0) / np.sqrt(d2.astype(np.float32))).astype(np.float32)
+            a[arc] = np.maximum(a[arc], ev[arc])
+            bb = state_b[b, r0 : r1 + 1, c0 : c1 + 1]
+            bb[front] = np.maximum(bb[front], ev[front])
+
+
+# -- the adds-only ceiling ------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _row_intervals(
+    params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, cols: int
+) -> NDArray[np.int32]:
+    """Every reading's rows as ``(reading, row, lo, hi, front_lo, front_hi)``, in order."""
+    geom = np.empty(20, dtype=np.float64)
+    spans = np.empty((4, 4), dtype=np.int64)
+    cap = 1024
+    out = np.empty((cap, 6), dtype=np.int32)
+    n = 0
+    for i in range(params.shape[0]):
+        r0, r1 = cone_setup(params[i], grid, rows, geom)
+        for row in range(r0, r1 + 1):
+            status, lo, hi, f_lo, f_hi, _ = row_interval(row, geom, grid, cols)
+            if status == ROW_EMPTY:
+                continue
+            if status == ROW_EXACT:
+                # Rare rows (near the sensor, ends on a cell centre): take the exact spans'
+                # outer ends and front part; the ceiling needs the cell count, not the kinds.
+                k = row_spans(row, geom, grid, cols, spans, 0)
+                if k == 0:
+                    continue
+                lo, hi = spans[0, 1], spans[k - 1, 2]
+                f_lo, f_hi = hi + 1, hi
+            if n == cap:
+                bigger = np.empty((2 * cap, 6), dtype=np.int32)
+                bigger[:n] = out[:n]
+                out = bigger
+                cap *= 2
+            out[n, 0], out[n, 1], out[n, 2], out[n, 3] = i, row, lo, hi
+            out[n, 4], out[n, 5] = f_lo, f_hi
+            n += 1
+    return out[:n].copy()
+
+
+@numba.njit(cache=True, inline="always")
+def _adds(
+    ivals: NDArray[np.int32], begin: int, end: int, params: NDArray[np.float64],
+    state: NDArray[np.float32],
+) -> None:  # fmt: skip
+    for j in range(begin, end):
+        i, row, lo, hi, f_lo, f_hi = ivals[j]
+        b = int(params[i, 8])
+        d_front = np.float32(params[i, 9])
+        d_arc = np.float32(params[i, 10])
+        for c in range(lo, min(hi, f_lo - 1) + 1):
+            state[b, row, c] += d_arc
+        for c in range(f_lo, f_hi + 1):
+            state[b, row, c] += d_front
+        for c in range(max(lo, f_hi + 1), hi + 1):
+            state[b, row, c] += d_arc
+
+
+@numba.njit(cache=True, parallel=True)
+def _adds_parallel(
+    ivals: NDArray[np.int32], offsets: NDArray[np.int64], params: NDArray[np.float64],
+    state: NDArray[np.float32],
+) -> None:  # fmt: skip
+    for w in numba.prange(offsets.shape[0] - 1):
+        _adds(ivals, offsets[w], offsets[w + 1], params, state)
+
+
+@numba.njit(cache=True)
+def _adds_serial(
+    ivals: NDArray[np.int32], params: NDArray[np.float64], state: NDArray[np.float32]
+) -> None:
+    _adds(ivals, 0, ivals.shape[0], params, state)
+
+
+@dataclass(frozen=True, slots=True)
+class Intervals:
+    """Precomputed row intervals, whole and split among workers by row ownership."""
+
+    all: NDArray[np.int32]
+    by_worker: NDArray[np.int32]
+    offsets: NDArray[np.int64]
+
+    @property
+    def cells(self) -> int:
+        return int((self.all[:, 3] - self.all[:, 2] + 1).sum(dtype=np.int64))
+
+
+def precompute_intervals(
+    params: NDArray[np.float64], grid: NDArray[np.float64], shape: tuple[int, int],
+    workers: int, stripe: int,
+) -> Intervals:  # fmt: skip
+    """Rasterise every cone once (untimed) for :func:`adds_only`."""
+    ivals = _row_intervals(params, grid, shape[0], shape[1])
+    owner = (ivals[:, 1] // stripe) % workers
+    order = np.argsort(owner, kind="stable")  # each worker keeps the readings' order
+    counts = np.bincount(owner, minlength=workers)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return Intervals(ivals, np.ascontiguousarray(ivals[order]), offsets)
+
+
+def adds_only(
+    intervals: Intervals, params: NDArray[np.float64], state: NDArray[np.float32], parallel: bool
+) -> None:
+    """The Bayes adds alone over precomputed intervals (the practical ceiling)."""
+    if parallel:
+        _adds_parallel(intervals.by_worker, intervals.offsets, params, state)
+    else:
+        _adds_serial(intervals.all, params, state)
+
+
+# -- MRPT -----------------------------------------------------------------------------------
+
+MRPT_LIBS = (
+    "mrpt-maps", "mrpt-obs", "mrpt-poses", "mrpt-math", "mrpt-core", "mrpt-system",
+    "mrpt-serialization", "mrpt-containers", "mrpt-io", "mrpt-img", "mrpt-config",
+    "mrpt-random", "mrpt-bayes", "mrpt-opengl", "mrpt-tfest", "mrpt-rtti", "mrpt-typemeta",
+)  # fmt: skip
+
+
+def mrpt_build(workdir: Path) -> tuple[Path | None, str]:
+    """Compile the MRPT driver into ``workdir``; ``(binary, "")`` or ``(None, why not)``."""
+    header = Path("/usr/include/mrpt/maps/include/mrpt/maps/COccupancyGridMap2D.h")
+    if not header.is_file():
+        return None, "libmrpt-maps-dev is not installed (apt-get install libmrpt-maps-dev)"
+    compiler = shutil.which("g++") or shutil.which("c++")
+    if compiler is None:
+        return None, "no C++ compiler (g++) on PATH"
+    includes = [f"-I{d}" for d in sorted(Path("/usr/include/mrpt").glob("*/include"))]
+    libdir = Path("/usr/lib") / f"{_multiarch()}"
+    libs = [f"-l{name}" for name in MRPT_LIBS if list(libdir.glob(f"lib{name}.so"))]
+    binary = workdir / "sonar_insert"
+    cmd = [
+        compiler, "-O3", "-march=native", "-std=c++17", *includes, "-I/usr/include/mrpt",
+        "-I/usr/include/eigen3", str(HERE / "mrpt" / "sonar_insert.cpp"), "-o", str(binary),
+        *libs,
+    ]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        return None, "the MRPT driver did not compile: " + done.stderr.strip()[-300:]
+    return binary, ""
+
+
+def _multiarch() -> str:
+    try:
+        out = subprocess.run(["gcc", "-print-multiarch"], capture_output=True, text=True)
+        return out.stdout.strip() or "x86_64-linux-gnu"
+    except OSError:
+        return "x86_64-linux-gnu"
+
+
+@dataclass(frozen=True, slots=True)
+class MrptResult:
+    seconds: list[float]
+    probability: NDArray[np.float32]  # (rows, cols), row 0 = lowest y
+    origin: tuple[float, float]
+
+
+def mrpt_run(
+    binary: Path, readings: NDArray[np.float64], bounds: tuple[float, float, float, float],
+    resolution: float, beam_width: float, max_range: float, repeats: int,
+) -> MrptResult:  # fmt: skip
+    """Insert ``readings`` (N x 4: x, y, theta, r) into a fresh MRPT grid ``repeats`` times."""
+    with tempfile.TemporaryDirectory(prefix="respgrid-mrpt-") as tmp:
+        src = Path(tmp) / "readings.bin"
+        dst = Path(tmp) / "map.f32"
+        xmin, ymin, xmax, ymax = bounds
+        with open(src, "wb") as handle:
+            np.array([readings.shape[0]], dtype=np.int64).tofile(handle)
+            head = [xmin, xmax, ymin, ymax, resolution, beam_width, max_range]
+            np.array(head, dtype=np.float64).tofile(handle)
+            np.ascontiguousarray(readings, dtype=np.float64).tofile(handle)
+        done = subprocess.run(
+            [str(binary), str(src), str(repeats), str(dst)], capture_output=True, text=True,
+            check=True,
+        )  # fmt: skip
+        seconds = [float(line.split()[1]) for line in done.stdout.splitlines()]
+        raw = dst.read_bytes()
+        size_x, size_y = np.frombuffer(raw[:8], dtype=np.int32)
+        x0, y0 = np.frombuffer(raw[8:24], dtype=np.float64)
+        prob = np.frombuffer(raw[24:], dtype=np.float32).reshape(size_y, size_x)
+    return MrptResult(seconds, prob.copy(), (float(x0), float(y0)))
