@@ -83,6 +83,12 @@ def direction_bin(theta: float | NDArray[Any], directions: int) -> int | NDArray
     """
     if directions < 1:
         raise ConfigError(f"directions must be >= 1 (got {directions})")
+    if isinstance(theta, float) and math.isfinite(theta):
+        # Scalar path (one streaming update): the same float64 operations, without the
+        # ~8 us of numpy calls on a 0-d array; Python's float % is np.mod's floor modulo.
+        w = theta % TWO_PI
+        w = 0.0 if w >= TWO_PI else w
+        return int(math.floor(w * (directions / TWO_PI) + _BIN_EPSILON)) % directions
     wrapped = wrap_angle(theta)
     bins = np.floor(wrapped * (directions / TWO_PI) + _BIN_EPSILON).astype(np.int64) % directions
     if np.ndim(theta) == 0:

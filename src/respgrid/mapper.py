@@ -187,7 +187,10 @@ class ResponseGrid:
         self._decayed: tuple[float, NDArray[np.float32], NDArray[np.float32]] | None = None
         self._grid_params = np.array([spec.origin[0], spec.origin[1], spec.resolution])
         self._resolved_cache: dict[SonarModel, _Resolved] = {}
+        self._default_resolved = self._resolve(sonar)
         self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
+        # x, y, theta, half, r_outer: clipped_flags' inputs, as views made once.
+        self._one_columns = tuple(self._one[:, k] for k in (0, 1, 2, 3, 6))
         self._bounds = np.array(spec.bounds, dtype=np.float64)
         self.used = 0
         self.skipped = 0
@@ -304,8 +307,9 @@ class ResponseGrid:
         ReadingError
             Non-finite pose or time, or a range that is NaN, negative or below min_range.
         """
-        model = self._sonar if sonar is None else sonar
-        p = self._resolve(model)
+        # The default model skips _resolve's dict lookup: hashing a SonarModel costs more
+        # than the rest of a short update.
+        p = self._default_resolved if sonar is None else self._resolve(sonar)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
             raise ReadingError(f"reading pose must be finite (got x={x}, y={y}, theta={theta})")
         if math.isnan(r) or r < 0.0 or r < p.rmin:
@@ -342,8 +346,7 @@ class ResponseGrid:
         self._dirty = True
         self._decayed = None
         self.used += 1
-        if clipped_flags(self._one[:, 0], self._one[:, 1], self._one[:, 2], self._one[:, 3],
-                         self._one[:, 6], self._bounds)[0]:  # fmt: skip
+        if clipped_flags(*self._one_columns, self._bounds)[0]:
             self.clipped += 1
 
     def update_many(
