@@ -67,9 +67,9 @@ def test_sigkill_at_a_random_point_then_resume_equals_an_uninterrupted_build(
     assert main(["build", str(csv), "--out", str(tmp_path / "ref"), *common]) == 0
     prefix = tmp_path / "killed"
     checkpoint = tmp_path / "killed.checkpoint.npz"
-    args = ["build", str(csv), "--out", str(prefix), *common, "--checkpoint-every", "1000"]
+    args = ["build", str(csv), "--out", str(prefix), *common, "--checkpoint-every", "200"]
     seed = random.randrange(2**32)
-    delay = random.Random(seed).uniform(0.0, 1.0)
+    delay = random.Random(seed).uniform(0.0, 0.5)
     env = {**os.environ, "NUMBA_NUM_THREADS": "1"}  # slower, so the kill lands mid-build
     proc = subprocess.Popen(
         [sys.executable, "-m", "respgrid.cli", *args],
@@ -88,7 +88,8 @@ def test_sigkill_at_a_random_point_then_resume_equals_an_uninterrupted_build(
     done = load_checkpoint(checkpoint).done
     assert 0 < done < 20_000, f"seed {seed}"
     assert not (tmp_path / "killed.npz").exists()
-    assert main([*args, "--resume"]) == 0
+    # The policy is not part of the fingerprint: resume with rarer checkpoints.
+    assert main([*args, "--resume", "--checkpoint-every", "50000"]) == 0
     assert not checkpoint.exists()  # removed once the outputs are written
     _same_state(ResponseGrid.load(tmp_path / "ref.npz"), ResponseGrid.load(f"{prefix}.npz"))
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]

@@ -169,7 +169,9 @@ def test_helpers_and_refusals() -> None:
     with pytest.raises(ConfigError, match=r"needs at least one reading"):
         build_fleet(ReadingBatch.of([], [], [], []), recipe, FleetOptions(workers=1))
     a, b = TiledGrid(0.05, tile_cells=8), TiledGrid(0.05, tile_cells=16)
-    with pytest.raises(ConfigError, match=r"cannot merge .* grids, methods or layers differ"):
+    with pytest.raises(
+        ConfigError, match=r"cannot merge .* grids, methods, sensor models or layers differ"
+    ):
         merge_grids(a, b)
     fixed = ResponseGrid(GridSpec(resolution=0.05, shape=(2, 2)))
     with pytest.raises(ConfigError, match=r"cannot merge"):

@@ -186,3 +186,20 @@ def test_load_refuses_foreign_and_inconsistent_states(tmp_path) -> None:  # type
     write_state(tmp_path / "badext.npz", {**meta, "extent": [1, 2]}, arrays)
     with pytest.raises(StateFormatError, match=r"extent must hold 4 integers"):
         TiledGrid.load(tmp_path / "badext.npz")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_tiled_equals_fixed_with_forgetting(method: str) -> None:
+    x, y, theta, r = _readings(4, 600)
+    t = np.linspace(0.0, 60.0, x.size)
+    tiled = TiledGrid(0.05, SONAR, method=method, directions=8, tile_cells=40, half_life=20.0)
+    tiled.update_many(x, y, theta, r, t=t)
+    spec = tiled.extent()
+    fixed = ResponseGrid(spec, SONAR, method=method, directions=8, half_life=20.0)
+    fixed.update_many(x, y, theta, r, t=t)
+    # Tiles the late readings never reached still forget to the map's time.
+    np.testing.assert_array_equal(tiled.occupancy(), fixed.occupancy())
+    as_grid = tiled.to_grid()
+    for name, arr in fixed.layers().items():
+        np.testing.assert_array_equal(as_grid.layers()[name], arr, err_msg=name)
+    assert tiled.half_life == 20.0

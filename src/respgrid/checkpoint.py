@@ -49,7 +49,7 @@ from respgrid.grid import GridSpec
 from respgrid.mapper import ResponseGrid
 from respgrid.sonar import SonarModel
 from respgrid.state import read_state, write_state
-from respgrid.tiles import STATE_KIND, TiledGrid, state_layers
+from respgrid.tiles import STATE_KIND, TiledGrid, layers_from_state
 
 __all__ = [
     "BuildPlan",
@@ -225,6 +225,7 @@ def _fixed_meta(grid: ResponseGrid) -> dict[str, Any]:
         "time": grid.time,
         "coverage": grid.has_coverage,
         "hits": grid.has_hits,
+        "half_life": grid.half_life,
     }
 
 
@@ -232,7 +233,7 @@ def grid_to_state(grid: AnyGrid) -> tuple[dict[str, Any], dict[str, NDArray[Any]
     """A grid's ``(meta, arrays)`` in the state-file layout (fixed or tiled; no copies)."""
     if isinstance(grid, TiledGrid):
         return grid._meta(), grid.state_arrays()
-    return _fixed_meta(grid), dict(state_layers(grid))
+    return _fixed_meta(grid), grid.state_arrays()
 
 
 def grid_from_state(meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str) -> AnyGrid:
@@ -277,27 +278,24 @@ def save_checkpoint(path: str | Path, grid: AnyGrid, *, done: int, fingerprint: 
 def _fixed_from_state(
     meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str
 ) -> ResponseGrid:
-    grid = ResponseGrid(
-        GridSpec.from_dict(meta["grid"]), SonarModel.from_dict(meta["sonar"]),
+    spec = GridSpec.from_dict(meta["grid"])
+    sonar = SonarModel.from_dict(meta["sonar"])
+    half_life = None if meta.get("half_life") is None else float(meta["half_life"])
+    template = ResponseGrid(
+        GridSpec(resolution=spec.resolution, shape=(1, 1), origin=spec.origin), sonar,
         method=meta["method"], directions=int(meta["directions"]),
-        coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
+        coverage=bool(meta["coverage"]), hits=bool(meta["hits"]), half_life=half_life,
     )  # fmt: skip
-    layers = state_layers(grid)
-    for name, target in layers.items():
-        got = arrays.get(name)
-        if got is None or got.shape != target.shape or got.dtype != target.dtype:
-            shape = "missing" if got is None else f"{got.shape} {got.dtype}"
-            raise StateFormatError(
-                f"{source}: array {name!r} should be {target.shape} {target.dtype}, got {shape}"
-            )
-        target[...] = got
+    layers = layers_from_state(template, spec.shape, arrays, (source, ""))
     extra = sorted(set(arrays) - set(layers))
     if extra:
         raise StateFormatError(f"{source}: unexpected arrays {extra[:3]} in a checkpoint")
-    grid._dirty = True  # the layers were written behind the grid's back
+    time = None if meta.get("time") is None else float(meta["time"])
+    grid = ResponseGrid.from_layers(
+        spec, sonar, template.method, layers, time=time, half_life=half_life
+    )
     counts = meta["counts"]
     grid.used, grid.skipped, grid.clipped = (int(counts[k]) for k in ("used", "skipped", "clipped"))
-    grid.time = None if meta.get("time") is None else float(meta["time"])
     return grid
 
 

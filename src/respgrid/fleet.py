@@ -15,6 +15,9 @@ The merge is the exact combination of evidence of each method:
 - winner-take-all: the maximum of the evidences (eq. 31);
 - coverage bits are OR-ed, hit counts and reading counts add, the time is the latest.
 
+These are the rules of :func:`respgrid.merge.merge`, which does the work: fixed grids merge
+with it directly, tiled grids tile by tile.
+
 Winner-take-all, coverage and hits are bit-identical to a sequential build; Bayes and
 Dempster-Shafer sums are equal up to float32 rounding of the order of addition (the tests
 allow 1e-4 in log-odds and weights).
@@ -42,10 +45,10 @@ from numpy.typing import NDArray
 
 from respgrid.checkpoint import ReadingBatch, build_in_chunks, grid_from_state, grid_to_state
 from respgrid.errors import ConfigError, MissingDependencyError
-from respgrid.fusion import Method, bayes
 from respgrid.mapper import ResponseGrid
+from respgrid.merge import merge
 from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid, state_layers
+from respgrid.tiles import GridRecipe, TiledGrid
 
 __all__ = [
     "FleetOptions",
@@ -203,41 +206,29 @@ def _check_compatible(a: AnyGrid, b: AnyGrid) -> None:
     same = (
         type(a) is type(b) and a.method == b.method and a.directions == b.directions
         and a.has_coverage == b.has_coverage and a.has_hits == b.has_hits
+        and a.sonar == b.sonar and a.half_life == b.half_life
     )  # fmt: skip
     if same and isinstance(a, TiledGrid) and isinstance(b, TiledGrid):
         same = a.compatible_with(b)
     if same and isinstance(a, ResponseGrid) and isinstance(b, ResponseGrid):
         same = a.spec == b.spec
     if not same:
-        raise ConfigError(f"cannot merge {a!r} with {b!r}: grids, methods or layers differ")
-
-
-def _merge_fixed_into(a: ResponseGrid, b: ResponseGrid) -> None:
-    """``a <- a (+) b`` by the method's rule (see the module docstring)."""
-    la, lb = state_layers(a), state_layers(b)
-    if a.method == Method.BAYES:
-        prior = np.float32(bayes.prior_log_odds(a.directions))
-        la["log_odds"] += lb["log_odds"] - prior
-    elif a.method == Method.DEMPSTER_SHAFER:
-        la["w_response"] += lb["w_response"]
-        la["w_no_response"] += lb["w_no_response"]
-    else:
-        np.maximum(la["ev_response"], lb["ev_response"], out=la["ev_response"])
-        np.maximum(la["ev_no_response"], lb["ev_no_response"], out=la["ev_no_response"])
-    if a.has_coverage:
-        la["coverage_bits"] |= lb["coverage_bits"]
-    if a.has_hits:
-        la["hits"] += lb["hits"]
-    a._dirty = True  # the layers changed behind the grid's cache of occupancy
+        raise ConfigError(
+            f"cannot merge {a!r} with {b!r}: grids, methods, sensor models or layers differ"
+        )
 
 
 def merge_grids(a: AnyGrid, b: AnyGrid) -> AnyGrid:
-    """Merge ``b`` into ``a`` (modified and returned): the evidence of both, exactly.
+    """The merge of two partial builds of the same recipe: the evidence of both, exactly.
+
+    Fixed grids merge with :func:`respgrid.merge.merge`; tiled grids tile by tile with it
+    (a tile only one side has is taken as it is). ``a`` may be reused for the result.
 
     Raises
     ------
     ConfigError
-        The grids have different lattices or specs, methods, directions or layers.
+        The grids have different lattices or specs, methods, directions, sensor models,
+        forgetting or layers.
 
     Examples
     --------
@@ -250,19 +241,12 @@ def merge_grids(a: AnyGrid, b: AnyGrid) -> AnyGrid:
     if isinstance(a, TiledGrid) and isinstance(b, TiledGrid):
         for key, tile in b.tiles.items():
             mine = a.tiles.get(key)
-            if mine is None:
-                a._adopt(key, tile)
-            else:
-                _merge_fixed_into(mine, tile)
+            a._adopt(key, tile if mine is None else merge(mine, tile))
         a._absorb_counts(b)
-    elif isinstance(a, ResponseGrid) and isinstance(b, ResponseGrid):
-        _merge_fixed_into(a, b)
-        a.used += b.used
-        a.skipped += b.skipped
-        a.clipped += b.clipped
-        if b.time is not None:
-            a.time = b.time if a.time is None else max(a.time, b.time)
-    return a
+        return a
+    assert isinstance(a, ResponseGrid)
+    assert isinstance(b, ResponseGrid)
+    return merge(a, b)
 
 
 def merge_states(a: PartialState, b: PartialState) -> PartialState:

@@ -43,13 +43,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid._version import __version__
 from respgrid.errors import ConfigError, ReadingError, StateFormatError
-from respgrid.fusion import Method, get_rule
+from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.sonar import NoEchoPolicy, SonarModel
 from respgrid.state import read_state, write_state
 
-__all__ = ["GridRecipe", "TileKey", "TiledGrid", "cone_cell_bounds", "state_layers"]
+__all__ = ["GridRecipe", "TileKey", "TiledGrid", "cone_cell_bounds", "layers_from_state"]
 
 TileKey = tuple[int, int]
 STATE_KIND = "tiled"
@@ -126,6 +126,9 @@ class TiledGrid:
         The lattice origin ``(ox, oy)`` in metres; every grid of a fleet build shares it.
     coverage, hits : bool
         The optional layers, as in :class:`~respgrid.mapper.ResponseGrid`.
+    half_life : float or None
+        Forgetting, as in :class:`~respgrid.mapper.ResponseGrid` (every tile is read as of
+        the map's latest time, so the tiles forget together).
 
     Examples
     --------
@@ -146,6 +149,7 @@ class TiledGrid:
         origin: tuple[float, float] = (0.0, 0.0),
         coverage: bool = True,
         hits: bool = False,
+        half_life: float | None = None,
     ) -> None:
         if isinstance(tile_cells, bool) or not isinstance(tile_cells, int | np.integer):
             raise ConfigError(f"tile_cells must be an integer in 1..{_MAX_TILE_CELLS} "
@@ -157,6 +161,7 @@ class TiledGrid:
         self._template = ResponseGrid(
             GridSpec(resolution=resolution, shape=(1, 1), origin=origin), sonar,
             method=method, directions=directions, coverage=coverage, hits=hits,
+            half_life=half_life,
         )  # fmt: skip
         self._res = float(resolution)
         self._origin = (float(origin[0]), float(origin[1]))
@@ -211,6 +216,11 @@ class TiledGrid:
         return self._template.has_hits
 
     @property
+    def half_life(self) -> float | None:
+        """The forgetting half-life in seconds, or None."""
+        return self._template.half_life
+
+    @property
     def tiles(self) -> Mapping[TileKey, ResponseGrid]:
         """The allocated tiles by ``(ti, tj)``, a read-only mapping."""
         return MappingProxyType(self._tiles)
@@ -242,17 +252,19 @@ class TiledGrid:
             t = self._template
             tile = ResponseGrid(
                 self.tile_spec(key), t.sonar, method=t.method, directions=t.directions,
-                coverage=t.has_coverage, hits=t.has_hits,
+                coverage=t.has_coverage, hits=t.has_hits, half_life=t.half_life,
             )  # fmt: skip
             self._tiles[key] = tile
         return tile
 
     def compatible_with(self, other: TiledGrid) -> bool:
-        """Whether ``other`` has the same lattice, tiles, method, directions and layers."""
+        """Whether ``other`` has the same lattice, tiles, method, directions, sensor model,
+        forgetting and layers (what merging needs)."""
         return (
             self._res == other._res and self._origin == other._origin and self._t == other._t
             and self.method == other.method and self.directions == other.directions
             and self.has_coverage == other.has_coverage and self.has_hits == other.has_hits
+            and self.sonar == other.sonar and self.half_life == other.half_life
         )  # fmt: skip
 
     # -- updates -------------------------------------------------------------------------
@@ -297,19 +309,21 @@ class TiledGrid:
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
+        ts = None
         if t is not None:
             ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
-            finite_t = ts[np.isfinite(ts)]
-            if finite_t.size:
-                latest = float(finite_t.max())
-                self.time = latest if self.time is None else max(self.time, latest)
         models, codes = self._model_codes(sonar, count)
         keep, half, radius = self._cones(xs, ys, ths, rs, (models, codes))
         idx = np.flatnonzero(keep)
         if idx.size:
-            self._dispatch(idx, (xs, ys, ths, rs), (half[idx], radius[idx]), (models, codes))
+            self._dispatch(idx, (xs, ys, ths, rs), ts, (half[idx], radius[idx]), (models, codes))
+        if ts is not None:
+            finite_t = ts[np.isfinite(ts)]
+            if finite_t.size:
+                latest = float(finite_t.max())
+                self.time = latest if self.time is None else max(self.time, latest)
         used = int(idx.size)
         self.used += used
         self.skipped += count - used
@@ -357,6 +371,7 @@ class TiledGrid:
 
     def _dispatch(
         self, idx: NDArray[np.intp], readings: tuple[NDArray[np.float64], ...],
+        ts: NDArray[np.float64] | None,
         cones: tuple[NDArray[np.float64], NDArray[np.float64]],
         models: tuple[list[SonarModel], NDArray[np.intp]],
     ) -> None:  # fmt: skip
@@ -391,7 +406,8 @@ class TiledGrid:
             else:
                 sonar = [model_list[c] for c in sel_codes.tolist()]
             tile = self._tile((int(ti[begin]), int(tj[begin])))
-            tile.update_many(xs[sel], ys[sel], ths[sel], rs[sel], sonar=sonar)
+            tile.update_many(xs[sel], ys[sel], ths[sel], rs[sel],
+                             t=None if ts is None else ts[sel], sonar=sonar)  # fmt: skip
 
     def _grow_extent(self, *bounds: NDArray[np.int64]) -> None:
         row0, row1, col0, col1 = bounds
@@ -451,6 +467,12 @@ class TiledGrid:
                 in_spec = (slice(a0 - r0, a1 - r0), slice(b0 - c0, b1 - c0))
                 yield tile, in_tile, in_spec
 
+    def _synced(self) -> None:
+        """Every tile's clock at the map's time, so that forgetting decays all tiles alike."""
+        if self.time is not None:
+            for tile in self._tiles.values():
+                tile.advance_time(self.time)
+
     def occupancy(self, spec: GridSpec | None = None) -> NDArray[np.float64]:
         """Occupancy over ``spec`` (default :meth:`extent`), ``(rows, cols)`` float64.
 
@@ -458,6 +480,7 @@ class TiledGrid:
         ``spec`` must lie on the lattice (same resolution, origin a whole number of cells away).
         """
         spec = self.extent() if spec is None else spec
+        self._synced()
         out = np.full(spec.shape, self._template.occupancy()[0, 0], dtype=np.float64)
         for tile, in_tile, in_spec in self._overlaps(spec):
             out[in_spec] = tile.occupancy()[in_tile]
@@ -469,6 +492,7 @@ class TiledGrid:
         out = np.zeros(spec.shape, dtype=np.float64)
         if not self.has_coverage:
             self._template.coverage()  # raises the ConfigError of a grid without the layer
+        self._synced()
         for tile, in_tile, in_spec in self._overlaps(spec):
             out[in_spec] = tile.coverage()[in_tile]
         return out
@@ -481,14 +505,17 @@ class TiledGrid:
         """
         spec = self.extent() if spec is None else spec
         t = self._template
-        grid = ResponseGrid(
-            spec, t.sonar, method=t.method, directions=t.directions,
-            coverage=t.has_coverage, hits=t.has_hits,
-        )  # fmt: skip
+        full = {
+            name: np.broadcast_to(arr, (*arr.shape[:-2], *spec.shape)).copy()
+            for name, arr in t.state_arrays().items()  # a 1 x 1 grid: the initial values
+        }
         for tile, in_tile, in_spec in self._overlaps(spec):
-            _copy_state(tile, grid, in_tile, in_spec)
-        grid._dirty = True
-        grid.used, grid.skipped, grid.clipped, grid.time = self.used, self.skipped, 0, self.time
+            for name, arr in tile.state_arrays().items():
+                full[name][(..., *in_spec)] = arr[(..., *in_tile)]
+        grid = ResponseGrid.from_layers(
+            spec, t.sonar, t.method, full, time=self.time, half_life=t.half_life
+        )
+        grid.used, grid.skipped, grid.clipped = self.used, self.skipped, 0
         return grid
 
     # -- merging support -----------------------------------------------------------------
@@ -524,6 +551,7 @@ class TiledGrid:
             "time": self.time,
             "coverage": self.has_coverage,
             "hits": self.has_hits,
+            "half_life": self.half_life,
             "extent": self._extent,
             "tiles": [list(k) for k in sorted(self._tiles)],
         }
@@ -532,7 +560,7 @@ class TiledGrid:
         """The tiles' arrays, named ``tile_<ti>_<tj>/<layer>`` (the members of :meth:`save`)."""
         arrays: dict[str, NDArray[Any]] = {}
         for (ti, tj), tile in sorted(self._tiles.items()):
-            for name, arr in state_layers(tile).items():
+            for name, arr in tile.state_arrays().items():
                 arrays[f"tile_{ti}_{tj}/{name}"] = arr
         return arrays
 
@@ -568,6 +596,7 @@ class TiledGrid:
                 tile_cells=int(meta["tile_cells"]),
                 origin=(float(meta["origin"][0]), float(meta["origin"][1])),
                 coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
+                half_life=None if meta.get("half_life") is None else float(meta["half_life"]),
             )  # fmt: skip
             keys = [(int(k[0]), int(k[1])) for k in meta["tiles"]]
             counts = meta["counts"]
@@ -582,49 +611,51 @@ class TiledGrid:
         if grid._extent is not None and len(grid._extent) != 4:
             raise StateFormatError(f"{source}: extent must hold 4 integers (got {extent!r})")
         expected: set[str] = set()
+        t = grid._template
         for key in keys:
-            tile = grid._tile(key)
-            layers = {f"tile_{key[0]}_{key[1]}/{n}": a for n, a in state_layers(tile).items()}
-            for name, target in layers.items():
-                got = arrays.get(name)
-                if got is None or got.shape != target.shape or got.dtype != target.dtype:
-                    shape = "missing" if got is None else f"{got.shape} {got.dtype}"
-                    raise StateFormatError(
-                        f"{source}: array {name!r} should be {target.shape} {target.dtype}, "
-                        f"got {shape}"
-                    )
-                target[...] = got
-            tile._dirty = True
-            expected.update(layers)
+            prefix = f"tile_{key[0]}_{key[1]}/"
+            layers = layers_from_state(t, (grid._t, grid._t), arrays, (source, prefix))
+            try:
+                tile = ResponseGrid.from_layers(
+                    grid.tile_spec(key), t.sonar, t.method, layers, time=grid.time,
+                    half_life=t.half_life,
+                )  # fmt: skip
+            except ConfigError as exc:
+                raise StateFormatError(f"{source}: tile {key}: {exc}") from None
+            grid._adopt(key, tile)
+            expected.update(prefix + name for name in layers)
         extra = sorted(set(arrays) - expected)
         if extra:
             raise StateFormatError(f"{source}: unexpected arrays {extra[:3]} in a tiled state")
         return grid
 
 
-def state_layers(grid: ResponseGrid) -> dict[str, NDArray[Any]]:
-    """The writable arrays of a grid's state (fusion layers and optional layers)."""
-    # tiles.py is the mapper's own layer and owns the tiles it builds, so it reaches in.
-    rule = get_rule(grid.method)
-    out: dict[str, NDArray[Any]] = {rule.stored[0]: grid._a}
-    if len(rule.stored) == 2:
-        out[rule.stored[1]] = grid._b
-    if grid.has_coverage:
-        out["coverage_bits"] = grid._coverage
-    if grid.has_hits:
-        out["hits"] = grid._hits
+def layers_from_state(
+    template: ResponseGrid, shape: tuple[int, int], arrays: Mapping[str, NDArray[Any]],
+    where: tuple[str, str],
+) -> dict[str, NDArray[Any]]:  # fmt: skip
+    """The state arrays a grid like ``template`` of ``shape`` cells needs, checked.
+
+    ``where`` is ``(source, prefix)``: the file named in messages and the prefix of the
+    array names. Every layer must be present with the grid's dtype and shape.
+
+    Raises
+    ------
+    StateFormatError
+        A layer is missing or has another shape or dtype.
+    """
+    source, prefix = where
+    out: dict[str, NDArray[Any]] = {}
+    for name, like in template.state_arrays().items():
+        want = (*like.shape[:-2], *shape)
+        got = arrays.get(prefix + name)
+        if got is None or got.shape != want or got.dtype != like.dtype:
+            found = "missing" if got is None else f"{got.shape} {got.dtype}"
+            raise StateFormatError(
+                f"{source}: array {prefix + name!r} should be {want} {like.dtype}, got {found}"
+            )
+        out[name] = got
     return out
-
-
-def _copy_state(
-    src: ResponseGrid, dst: ResponseGrid, in_src: tuple[slice, slice], in_dst: tuple[slice, slice]
-) -> None:
-    a, b = state_layers(src), state_layers(dst)
-    for name, arr in a.items():
-        b[name][(slice(None), *in_dst) if arr.ndim == 3 else in_dst] = (
-            arr[(slice(None), *in_src)] if arr.ndim == 3 else arr[in_src]
-        )
-    dst._dirty = True
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -650,6 +681,8 @@ class GridRecipe:
         a tiled, unbounded grid when None.
     coverage, hits : bool
         The optional layers.
+    half_life : float or None
+        Forgetting half-life in seconds, or None.
 
     Examples
     --------
@@ -666,6 +699,7 @@ class GridRecipe:
     bounds: GridSpec | None = None
     coverage: bool = True
     hits: bool = False
+    half_life: float | None = None
 
     def __post_init__(self) -> None:
         self._tiled()  # validates every parameter with the grid's own messages (no tile made)
@@ -679,6 +713,7 @@ class GridRecipe:
         return TiledGrid(
             self.resolution, self.sonar, method=self.method, directions=self.directions,
             tile_cells=self.tile_cells, origin=self.origin, coverage=self.coverage, hits=self.hits,
+            half_life=self.half_life,
         )  # fmt: skip
 
     def make(self) -> ResponseGrid | TiledGrid:
@@ -687,7 +722,7 @@ class GridRecipe:
             return self._tiled()
         return ResponseGrid(
             self.bounds, self.sonar, method=self.method, directions=self.directions,
-            coverage=self.coverage, hits=self.hits,
+            coverage=self.coverage, hits=self.hits, half_life=self.half_life,
         )  # fmt: skip
 
     def describe(self) -> dict[str, Any]:
@@ -697,5 +732,5 @@ class GridRecipe:
             "method": Method(self.method).value, "directions": self.directions,
             "tile_cells": self.tile_cells, "origin": list(self.origin),
             "bounds": None if self.bounds is None else self.bounds.to_dict(),
-            "coverage": self.coverage, "hits": self.hits,
+            "coverage": self.coverage, "hits": self.hits, "half_life": self.half_life,
         }  # fmt: skip
