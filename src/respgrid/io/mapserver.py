@@ -15,7 +15,9 @@ Pixel to cell, as map_server's ``image_loader`` computes it: the colour channels
 (255 - v) / 255`` (``p = v / 255`` when ``negate``), occupied if ``p > occupied_thresh``, free if
 ``p < free_thresh``, unknown otherwise; in scale mode a fully transparent pixel is unknown and a
 pixel in between gets the OccupancyGrid value ``1 + 98 * ratio`` (ROS 1). For greyscale images
-nav2's loader gives the same classes.
+nav2's loader gives the same classes (for colour ones it uses luminance, not the average). One
+ROS 1 quirk is not copied: in scale mode it takes an RGB image's blue channel as alpha; here,
+as in nav2, an image without an alpha channel is opaque.
 
 What respgrid writes: trinary maps as 8-bit PGM (254 free, 0 occupied, 205 unknown), scale maps
 as an 8-bit grey+alpha PNG (alpha 0 marks unknown, since a PGM has no alpha). The thresholds
