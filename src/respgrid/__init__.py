@@ -1,6 +1,7 @@
 """respgrid: response-grid sonar mapping for mobile robots in specular environments."""
 
 from respgrid._version import __version__
+from respgrid.diagnostics import Diagnostics, diagnose
 from respgrid.errors import (
     ConfigError,
     BagFormatError,
@@ -23,6 +24,7 @@ from respgrid.sonar import SonarModel
 __all__ = [
     "BagFormatError",
     "ConfigError",
+    "Diagnostics",
     "GridSpec",
     "LogFormatError",
     "MapFormatError",
@@ -40,6 +42,7 @@ __all__ = [
     "WorldFormatError",
     "__version__",
     "bin_centres",
+    "diagnose",
     "direction_bin",
     "merge",
     "transform_grid",

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import bayes
-from respgrid.fusion.forgetting import decay_factor, decayed
+from respgrid.fusion.forgetting import FORGETTING_COLUMNS, decay_factor, decayed
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.grid import GridSpec, direction_bin
 from respgrid.mapper import ResponseGrid
@@ -237,3 +237,12 @@ def test_advance_time_needs_a_finite_time() -> None:
     grid.advance_time(5.0)
     grid.advance_time(1.0)
     assert grid.time == 5.0
+
+
+def test_parameter_layout_the_kernel_reads() -> None:
+    # apply_forgetting reads these columns by position; a change of the mapper's layout
+    # must change the kernel too.
+    assert FORGETTING_COLUMNS == (
+        "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
+        "bin", "d_front", "d_arc", "t",
+    )  # fmt: skip
