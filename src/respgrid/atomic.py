@@ -30,6 +30,12 @@ def check_writable(path: str | Path, *, overwrite: bool) -> Path:
     return target
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path, *, overwrite: bool = False) -> Iterator[IO[bytes]]:
     """Open a temporary file beside ``path``; on success rename it over ``path``.
@@ -50,6 +56,8 @@ def atomic_output(path: str | Path, *, overwrite: bool = False) -> Iterator[IO[b
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
+        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as handle:
             yield handle
             handle.flush()

@@ -7,7 +7,9 @@ exit with status 1; anything else is a bug and shows its traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -831,6 +833,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RespgridError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:
+        # The reader of our output went away (respgrid ... | head): not an error of ours.
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - let interpreter exit flush quietly
+        return 0
 
 
 if __name__ == "__main__":

@@ -104,3 +104,13 @@ def test_select_and_length_check() -> None:
     assert readings.select(readings.x > 1).x.tolist() == [2.0, 3.0]
     with pytest.raises(LogFormatError, match="readings: y has 3 values, x has 4"):
         Readings(x=np.arange(4.0), y=np.zeros(3), theta=np.zeros(4), r=np.ones(4))
+
+
+def test_written_files_get_the_ordinary_mode(tmp_path: Path) -> None:
+    import os
+
+    readings = Readings(x=np.zeros(1), y=np.zeros(1), theta=np.zeros(1), r=np.ones(1))
+    path = write_readings_csv(tmp_path / "r.csv", readings)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
