@@ -346,7 +346,8 @@ class ResponseGrid:
         self._dirty = True
         self._decayed = None
         self.used += 1
-        if clipped_flags(*self._one_columns, self._bounds)[0]:
+        xs, ys, ths, halves, radii = self._one_columns
+        if clipped_flags(xs, ys, ths, halves, radii, self._bounds)[0]:
             self.clipped += 1
 
     def update_many(

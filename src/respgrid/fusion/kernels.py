@@ -19,8 +19,6 @@ Per-reading parameters are rows of a float64 array (see :data:`PARAM_COLUMNS`).
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -87,7 +85,7 @@ def _update_span(
 def _evidence(s2: float) -> np.float32:
     # eq. 24-25: 1/s, in float32 (the stored precision; float32 sqrt and division are
     # correctly rounded, so this is within one float32 ulp of 1/s).
-    return np.float32(1.0) / np.sqrt(np.float32(s2))
+    return np.float32(np.float32(1.0) / np.sqrt(np.float32(s2)))
 
 
 @numba.njit(cache=True)
