@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import respgrid
 from respgrid.errors import ConfigError
@@ -406,3 +408,17 @@ def test_from_layers_checks_its_layers() -> None:
 def test_merge_is_public() -> None:
     assert respgrid.merge is merge
     assert respgrid.Transform2D is Transform2D
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(seed=st.integers(0, 10_000), parts=st.integers(2, 4))
+def test_any_random_split_in_any_order_merges_to_the_whole(
+    method: str, seed: int, parts: int
+) -> None:
+    data = _readings(60, seed)
+    rng = np.random.default_rng(seed)
+    label = rng.integers(0, parts, 60)
+    whole = _build(SPEC, method, 4, data)
+    shards = [_build(SPEC, method, 4, _part(data, label == k)) for k in range(parts)]
+    order = rng.permutation(parts)
+    _assert_same(merge(*(shards[k] for k in order)), whole)

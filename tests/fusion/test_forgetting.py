@@ -246,3 +246,28 @@ def test_parameter_layout_the_kernel_reads() -> None:
         "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
         "bin", "d_front", "d_arc", "t",
     )  # fmt: skip
+
+
+@pytest.mark.parametrize("half_life", [None, 5.0])
+def test_a_removed_box_leaves_after_the_predicted_time_and_the_wall_stays(
+    half_life: float | None,
+) -> None:
+    # Seconds 0-9: the box at x = 1.55 seen from 0.5 m (Ev(R) = 2 /m). Then it is gone: every
+    # second a reading from 1.25 m away passes its cell (Ev(not R) = 0.8 /m) and answers from
+    # the wall at x = 2.55. Winner-take-all keeps the box forever without forgetting; with it
+    # the box's evidence 2 * 2^(-age / h) loses to the fresh 0.8 /m once
+    # age > h log2(2 / 0.8) = 6.6 s.
+    grid = ResponseGrid(SPEC, SONAR, "winner-take-all", 4, half_life=half_life)
+    box, wall = _cell(1.55, 1.55), _cell(2.55, 1.55)
+    for t in range(10):
+        grid.update(1.05, 1.55, 0.0, 0.5, t=float(t))
+    gone_at = None
+    for t in range(10, 40):
+        grid.update(0.30, 1.55, 0.0, 2.25, t=float(t))
+        if gone_at is None and grid.occupancy()[box] == 0.0:
+            gone_at = t
+        assert grid.occupancy()[wall] > 0.0
+    if half_life is None:
+        assert gone_at is None
+    else:
+        assert gone_at == 9 + 7  # last seen at 9 s, gone at the first reading after 6.6 s
