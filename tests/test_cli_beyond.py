@@ -95,3 +95,21 @@ def test_unknown_figure_name() -> None:
 
     with pytest.raises(ConfigError, match=r"unknown figure 'nope'; valid: diagnostics, forgetting"):
         run_figure("nope", "/nonexistent")
+
+
+def test_build_with_a_half_life(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    timed = tmp_path / "timed.csv"
+    timed.write_text("t,x,y,theta,range\n0.0,0.5,1.5,0.0,1.0\n1.0,0.5,1.5,0.3,1.2\n")
+    prefix = tmp_path / "map"
+    args = ["build", str(timed), "--half-life", "30", "--bounds=0,0,3,3", "--out", str(prefix)]
+    assert main(args) == 0
+    grid = ResponseGrid.load(tmp_path / "map.npz")
+    assert grid.half_life == 30.0
+    assert grid.time == 1.0
+    untimed = tmp_path / "untimed.csv"
+    untimed.write_text("x,y,theta,range\n0.5,1.5,0.0,1.0\n")
+    capsys.readouterr()
+    args = ["build", str(untimed), "--half-life", "30", "--bounds=0,0,3,3", "--out",
+            str(tmp_path / "u")]  # fmt: skip
+    assert main(args) == 1
+    assert "forgetting (half_life) needs times" in capsys.readouterr().err

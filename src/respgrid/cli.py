@@ -106,6 +106,10 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
         "--tol", type=float, default=None, help="arc half-width in metres (default half a cell)"
     )
     parser.add_argument(
+        "--half-life", type=float, default=None, metavar="SECONDS",
+        help="forget evidence with this half-life in log seconds (default: never, the paper's)",
+    )  # fmt: skip
+    parser.add_argument(
         "--no-echo",
         choices=("free", "ignore"),
         default="free",
@@ -248,6 +252,7 @@ def _recipe(args: argparse.Namespace, sonar: SonarModel) -> GridRecipe:
     return GridRecipe(
         resolution=args.resolution, sonar=sonar, method=args.method,
         directions=args.directions, tile_cells=args.tile_cells, bounds=bounds,
+        half_life=args.half_life,
     )  # fmt: skip
 
 
