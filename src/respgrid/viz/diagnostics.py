@@ -7,7 +7,8 @@ Two kinds:
   writes): ``coverage`` (viridis, 0..1), ``direction`` (hue = direction of the strongest
   response counter-clockwise from +x, red = +x, saturation = its strength; white where no
   bin answers), ``specularity`` (plasma, 0 = answers from every measured direction, 1 = from
-  one; grey where undefined), ``conflict`` (Dempster-Shafer: magma reversed, 0..max),
+  one; grey where undefined), ``conflict`` (Dempster-Shafer: the weight of conflict
+  ``-ln(1 - kappa)``, magma reversed, 0..max),
   ``hits`` (viridis on a log scale) and ``age`` (forgetting: cividis, 0..max seconds).
 - :func:`diagnostics_figure`: the layers as panels with colour bars, and polar plots of the
   per-direction responses of chosen cells.
@@ -83,8 +84,11 @@ def diagnostic_images(d: Diagnostics) -> dict[str, NDArray[np.uint8]]:
         "specularity": _colormap("plasma", d.specularity, 1.0),
     }
     if d.conflict is not None:
-        top = float(d.conflict.max())
-        out["conflict"] = _colormap("magma_r", d.conflict, top if top > 0 else 1.0)
+        # kappa saturates near 1 wherever a bin has evidence both ways; its weight
+        # -ln(1 - kappa) (about min(w_R, w_N) when both are large) keeps the differences.
+        weight = -np.log1p(-np.minimum(d.conflict, 1.0 - 1e-12))
+        top = float(weight.max())
+        out["conflict"] = _colormap("magma_r", weight, top if top > 0 else 1.0)
     if d.hits is not None:
         counts = np.log1p(d.hits.astype(np.float64))
         out["hits"] = _colormap("viridis", counts, max(float(counts.max()), 1e-9))
@@ -189,7 +193,7 @@ def diagnostics_figure(
         "coverage": "coverage (share of bins measured)",
         "direction": "strongest direction (hue) and strength",
         "specularity": "specularity (1 = answers one way)",
-        "conflict": "Dempster-Shafer conflict (max over bins)",
+        "conflict": "conflict weight -ln(1 - kappa), max over bins",
         "hits": "readings touching the cell (log)",
         "age": "seconds since last update",
     }
