@@ -112,6 +112,14 @@ def measured_bins(grid: ResponseGrid) -> NDArray[np.bool_]:
 
     From the coverage bits; a grid without them counts a bin as measured when its stored
     state differs from the initial one.
+
+    Examples
+    --------
+    >>> from respgrid.grid import GridSpec
+    >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), directions=4)
+    >>> grid.update(0.55, 1.55, 0.0, 1.0)
+    >>> measured_bins(grid)[:, 15, 15].tolist()
+    [True, False, False, False]
     """
     if grid.has_coverage:
         return grid.coverage_bits()
@@ -185,6 +193,16 @@ def conflict(grid: ResponseGrid, *, per_direction: bool = False) -> NDArray[np.f
     ------
     ConfigError
         The grid's method is not Dempster-Shafer (only its masses have a conflict).
+
+    Examples
+    --------
+    >>> from respgrid.grid import GridSpec
+    >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), method="dempster-shafer")
+    >>> grid.update(0.55, 1.55, 0.0, 1.0)  # an echo at 1 m ...
+    >>> grid.update(0.55, 1.55, 0.0, 2.0)  # ... then a pass through the same cell
+    >>> row, col = grid.spec.to_cell(1.55, 1.55)
+    >>> round(float(conflict(grid)[row, col]), 4)  # 0.95 for times 0.95 against
+    0.9025
     """
     if grid.method != Method.DEMPSTER_SHAFER:
         raise ConfigError(
@@ -229,6 +247,15 @@ def diagnose(grid: ResponseGrid, *, pool: int = 1) -> Diagnostics:
     ------
     ConfigError
         ``pool`` is not a whole number of cells >= 0.
+
+    Examples
+    --------
+    >>> from respgrid.grid import GridSpec
+    >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), directions=8)
+    >>> grid.update(0.55, 1.55, 0.0, 1.0)
+    >>> d = diagnose(grid)
+    >>> float(d.coverage[15, 15]), d.conflict is None
+    (0.125, True)
     """
     if isinstance(pool, bool) or not isinstance(pool, int) or pool < 0:
         raise ConfigError(f"diagnose: pool must be a whole number of cells >= 0 (got {pool!r})")

@@ -388,6 +388,20 @@ def merge(
     ConfigError
         No grids; mismatched method, ``n``, sensor model or half-life; grids (or ``spec``)
         not on a shared lattice; a transforms list of the wrong length.
+
+    Examples
+    --------
+    Two robots' maps, robot b's frame a quarter turn from a's and 1 m along its x axis:
+
+    >>> from respgrid.grid import GridSpec
+    >>> spec = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.1)
+    >>> a = ResponseGrid(spec, method="winner-take-all", directions=8)
+    >>> b = ResponseGrid(spec, method="winner-take-all", directions=8)
+    >>> a.update(0.55, 1.05, 0.0, 1.0)
+    >>> b.update(1.05, 0.55, math.pi / 2, 1.0)
+    >>> both = merge(a, b, transforms=[None, Transform2D.from_degrees(1.0, 0.0, 90.0)])
+    >>> both.spec.shape, both.used
+    ((30, 40), 2)
     """
     if not grids:
         raise ConfigError("merge: no grids given")
