@@ -3,8 +3,8 @@
 from respgrid._version import __version__
 from respgrid.diagnostics import Diagnostics, diagnose
 from respgrid.errors import (
-    ConfigError,
     BagFormatError,
+    ConfigError,
     LogFormatError,
     MapFormatError,
     MissingDependencyError,
