@@ -48,10 +48,10 @@ def numpy_apply(
     for p in params:
         sx, sy, theta, half, rmin, r_front, r_outer, incl, b, d_front, d_arc = p
         b = int(b)
-        r0 = max(int(math.floor((sy - r_outer - oy) / res)) - 1, 0)
-        r1 = min(int(math.ceil((sy + r_outer - oy) / res)) + 1, rows - 1)
-        c0 = max(int(math.floor((sx - r_outer - ox) / res)) - 1, 0)
-        c1 = min(int(math.ceil((sx + r_outer - ox) / res)) + 1, cols - 1)
+        r0 = max(math.floor((sy - r_outer - oy) / res) - 1, 0)
+        r1 = min(math.ceil((sy + r_outer - oy) / res) + 1, rows - 1)
+        c0 = max(math.floor((sx - r_outer - ox) / res) - 1, 0)
+        c1 = min(math.ceil((sx + r_outer - ox) / res) + 1, cols - 1)
         if r0 > r1 or c0 > c1:
             continue
         dy = (oy + (np.arange(r0, r1 + 1) + 0.5) * res - sy)[:, None]
@@ -93,7 +93,7 @@ def _row_intervals(
     out = np.empty((cap, 6), dtype=np.int32)
     n = 0
     for i in range(params.shape[0]):
-        r0, r1 = cone_setup(params[i], grid, rows, geom)
+        r0, r1 = cone_setup(params, i, grid, rows, geom)
         for row in range(r0, r1 + 1):
             status, lo, hi, f_lo, f_hi, _ = row_interval(row, geom, grid, cols)
             if status == ROW_EMPTY:

@@ -43,9 +43,10 @@ def _compare(params: np.ndarray, grid: np.ndarray, rows: int, cols: int) -> tupl
     """(rows on the fast path, rows sent to the exact path); asserts equal cells and kinds."""
     geom = np.zeros(GEOM_SIZE)
     fast_rows = exact_rows = 0
-    for p in params:
-        r0, r1 = cone_setup(p, grid, rows, geom)
-        assert 0 <= r0 and r1 <= rows - 1
+    for i, p in enumerate(params):
+        r0, r1 = cone_setup(params, i, grid, rows, geom)
+        assert r0 >= 0
+        assert r1 <= rows - 1
         for row in range(rows):
             exact = _exact_cells(row, geom, grid, cols)
             if not r0 <= row <= r1:
@@ -61,7 +62,9 @@ def _compare(params: np.ndarray, grid: np.ndarray, rows: int, cols: int) -> tupl
 
 
 def _params(x, y, theta, half, rmin, r_front, r_outer, inclusive):  # type: ignore[no-untyped-def]
-    return np.column_stack(np.broadcast_arrays(x, y, theta, half, rmin, r_front, r_outer, inclusive))
+    return np.column_stack(
+        np.broadcast_arrays(x, y, theta, half, rmin, r_front, r_outer, inclusive)
+    )
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -95,4 +98,5 @@ def test_fast_spans_equal_exact_spans_at_ties() -> None:
                         rows.append((sx, sy, theta, half, 0.1, r - res / 2, r + res / 2, 0.0))
                 rows.append((sx, sy, theta, math.radians(10), 0.1, 1.0, 1.0, 1.0))
     fast_rows, exact_rows = _compare(np.array(rows), grid, 60, 60)
-    assert fast_rows > 0 and exact_rows > 0
+    assert fast_rows > 0
+    assert exact_rows > 0

@@ -39,11 +39,11 @@ __all__ = [
     "FRONT",
     "GEOM_SIZE",
     "MAX_SPANS_PER_ROW",
-    "clipped_flags",
-    "cone_row_range",
     "ROW_EMPTY",
     "ROW_EXACT",
     "ROW_INTERVAL",
+    "clipped_flags",
+    "cone_row_range",
     "cone_setup",
     "row_interval",
     "row_spans",
@@ -250,15 +250,20 @@ def row_spans(
 
 @numba.njit(cache=True, inline="always")
 def cone_setup(
-    params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, geom: NDArray[np.float64]
-) -> tuple[int, int]:
-    """Fill ``geom`` (shape ``(GEOM_SIZE,)``) for one reading; return its row range.
+    params: NDArray[np.float64], i: int, grid: NDArray[np.float64], rows: int,
+    geom: NDArray[np.float64],
+) -> tuple[int, int]:  # fmt: skip
+    """Fill ``geom`` (shape ``(GEOM_SIZE,)``) for reading ``i``; return its row range.
 
     Parameters
     ----------
-    params : array, shape (8,) or more
-        ``x, y, theta, half, rmin, r_front, r_outer, front_inclusive`` (metres, radians;
-        the first columns of ``respgrid.fusion.kernels.PARAM_COLUMNS``).
+    params : array, shape (N, 8) or more columns
+        Per reading ``x, y, theta, half, rmin, r_front, r_outer, front_inclusive`` (metres,
+        radians; the first columns of ``respgrid.fusion.kernels.PARAM_COLUMNS``). Indexed
+        here rather than passed as a row: a row view would cost every reading a reference
+        count update, an atomic shared by all threads.
+    i : int
+        The reading.
     grid : array, shape (3,)
         ``ox, oy, resolution``.
     rows : int
@@ -272,15 +277,15 @@ def cone_setup(
     (int, int)
         First and last grid row (clipped, inclusive) that may hold cells of the cone.
     """
-    sx, sy, theta, half = params[0], params[1], params[2], params[3]
-    rmin, r_front, r_outer = params[4], params[5], params[6]
+    sx, sy, theta, half = params[i, 0], params[i, 1], params[i, 2], params[i, 3]
+    rmin, r_front, r_outer = params[i, 4], params[i, 5], params[i, 6]
     ox, oy, res = grid[0], grid[1], grid[2]
     ca = math.cos(theta + half)
     sa = math.sin(theta + half)
     cb = math.cos(theta - half)
     sb = math.sin(theta - half)
     geom[0], geom[1], geom[2], geom[3], geom[4], geom[5] = sx, sy, ca, sa, cb, sb
-    geom[6], geom[7], geom[8], geom[9] = rmin, r_front, r_outer, params[7]
+    geom[6], geom[7], geom[8], geom[9] = rmin, r_front, r_outer, params[i, 7]
     ir = 1.0 / res
     geom[_G_U] = (sx - ox) * ir - 0.5
     geom[_G_IR] = ir

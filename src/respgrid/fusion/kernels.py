@@ -105,6 +105,9 @@ def _apply_rows(
 ) -> None:
     rows = state_a.shape[1]
     cols = state_a.shape[2]
+    # Arrays handed to calls are this worker's own: passing a shared array costs an atomic
+    # reference count update on a cache line every thread writes.
+    grid = grid.copy()
     ox, res = grid[0], grid[2]
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
@@ -115,7 +118,7 @@ def _apply_rows(
         d_arc = params[i, 10]
         f_front = np.float32(d_front)
         f_arc = np.float32(d_arc)
-        r0, r1 = cone_setup(params[i], grid, rows, geom)
+        r0, r1 = cone_setup(params, i, grid, rows, geom)
         byte = b >> 3
         bit = np.uint8(1 << (b & 7))
         # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1).
