@@ -41,12 +41,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import baselines  # noqa: E402  (benchmarks/ is not a package)
-
-from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel  # noqa: E402
-from respgrid.fusion import get_rule, kernels  # noqa: E402
-from respgrid.fusion.reference import ReferenceGrid  # noqa: E402
-from respgrid.io.readings import Readings, write_readings_csv  # noqa: E402
+import baselines
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
+from respgrid.fusion import get_rule
+from respgrid.fusion.reference import ReferenceGrid
+from respgrid.io.readings import Readings, write_readings_csv
 
 METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 DIRECTIONS = (1, 8, 16)
@@ -113,7 +112,9 @@ def w3_readings(count: int) -> tuple[Arrays, str, float | None]:
 # -- measuring --------------------------------------------------------------------------------
 
 
-def median_time(fn: Callable[[], Any], repeats: int, setup: Callable[[], Any] | None = None) -> float:
+def median_time(
+    fn: Callable[[], Any], repeats: int, setup: Callable[[], Any] | None = None
+) -> float:
     times = []
     for _ in range(repeats):
         arg = setup() if setup is not None else None
@@ -121,6 +122,24 @@ def median_time(fn: Callable[[], Any], repeats: int, setup: Callable[[], Any] | 
         fn() if arg is None else fn(arg)  # type: ignore[call-arg]
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def interleaved(
+    contenders: dict[str, tuple[Callable[[], Any], Callable[[Any], Any]]], repeats: int
+) -> dict[str, float]:
+    """Median seconds of each ``fn(setup())``, the contenders taking turns in every round.
+
+    On a shared machine the load changes from second to second; taking turns puts every
+    contender under the same load, so their ratios hold even when absolute figures do not.
+    """
+    times: dict[str, list[float]] = {name: [] for name in contenders}
+    for _ in range(repeats):
+        for name, (setup, fn) in contenders.items():
+            arg = setup()
+            start = time.perf_counter()
+            fn(arg)
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in times.items()}
 
 
 def cells_touched(spec: GridSpec, readings: Arrays) -> int:
@@ -187,7 +206,8 @@ def numpy_rate(spec: GridSpec, method: str, n: int, readings: Arrays, count: int
     start = time.perf_counter()
     baselines.numpy_apply(code, params, fast._grid_params, a, b)
     seconds = time.perf_counter() - start
-    assert np.array_equal(a, fast._a) and np.array_equal(b, fast._b), f"numpy {method} differs"
+    assert np.array_equal(a, fast._a), f"numpy {method} differs"
+    assert np.array_equal(b, fast._b), f"numpy {method} differs"
     return count / seconds
 
 
@@ -236,16 +256,21 @@ def mrpt_compare(readings: Arrays, repeats: int, tmp: Path) -> dict[str, Any]:
     if binary is None:
         return {"skipped": why}
     # Bounds holding every cone, so MRPT never grows its grid and both maps are the same.
-    x, y, th, r = readings
+    x, y, _th, r = readings
     reach = float(np.max(r)) + RES
     bounds = (float(x.min() - reach), float(y.min() - reach),
               float(x.max() + reach), float(y.max() + reach))  # fmt: skip
     spec = GridSpec.from_bounds(*bounds, resolution=RES)
-    result = baselines.mrpt_run(
-        binary, np.column_stack(readings), bounds, RES, SONAR.beam_width, SONAR.max_range, repeats
-    )
-    ours = build_time(spec, "bayes", 8, readings, repeats)
-    ours_one = build_time(spec, "bayes", 1, readings, repeats)
+    # MRPT and respgrid alternate, so a change of load on a shared machine hits both.
+    theirs_s, ours_s, ours_one_s = [], [], []
+    for _ in range(repeats):
+        result = baselines.mrpt_run(
+            binary, np.column_stack(readings), bounds, RES, SONAR.beam_width, SONAR.max_range, 1
+        )
+        theirs_s += result.seconds
+        ours_s.append(build_time(spec, "bayes", 8, readings, 1))
+        ours_one_s.append(build_time(spec, "bayes", 1, readings, 1))
+    ours, ours_one = statistics.median(ours_s), statistics.median(ours_one_s)
     grid = ResponseGrid(spec, SONAR, "bayes", 8, coverage=True)
     grid.update_many(*readings)
     mine = grid.coverage() > 0
@@ -259,7 +284,7 @@ def mrpt_compare(readings: Arrays, repeats: int, tmp: Path) -> dict[str, Any]:
     theirs[np.ix_(ok_r, ok_c)] = np.abs(prob[np.ix_(rows[ok_r], cols[ok_c])] - 0.5) > 1e-3
     jaccard = float((mine & theirs).sum() / max((mine | theirs).sum(), 1))
     return {
-        "seconds": statistics.median(result.seconds), "ours_bayes8": ours, "ours_bayes1": ours_one,
+        "seconds": statistics.median(theirs_s), "ours_bayes8": ours, "ours_bayes1": ours_one,
         "cells": cells_touched(spec, readings), "jaccard": jaccard, "grid": list(spec.shape),
     }  # fmt: skip
 
@@ -339,8 +364,9 @@ def main() -> None:
             ResponseGrid(small, SONAR, method, n, coverage=False).update_many(*w2)
 
     cells = {name: cells_touched(spec, rd) for name, (spec, rd) in workloads.items()}
-    header = (f"{'method':16} {'n':>2} {'load':4} {'readings/s':>12} {'Gcells/s':>8} "
-              f"{'cells/rd':>8} {'peak MB':>8} {'B/cell':>6} {'stream med':>10} {'p99 us':>7}")  # fmt: skip
+    header = (f"{'method':16} {'n':>2} {'work':4} {'readings/s':>12} {'Gcells/s':>8} "
+              f"{'cells/rd':>8} {'peak MB':>8} {'B/cell':>6} {'stream med':>10} "
+              f"{'p99 us':>7}")  # fmt: skip
     print("\n" + header + "\n" + "-" * len(header))
     rates: dict[tuple[str, int, str], float] = {}
     for method in METHODS:
@@ -348,7 +374,9 @@ def main() -> None:
             med, p99 = streaming(small, method, n, 3000 if args.quick else 20000)
             for name, (spec, rd) in workloads.items():
                 count = len(rd[0])
-                repeats = max(reps, 15) if name == "W1" else (max(2, reps // 2) if name == "W3" else reps)
+                repeats = (
+                    max(reps, 15) if name == "W1" else (max(2, reps // 2) if name == "W3" else reps)
+                )
                 try:
                     seconds = build_time(spec, method, n, rd, repeats)
                 except ConfigError as exc:  # memory taken by other processes
@@ -361,7 +389,8 @@ def main() -> None:
                 rates[(method, n, name)] = cells[name] / seconds
                 stream = f"{med * 1e6:8.1f}us {p99 * 1e6:7.1f}" if name == "W2" else ""
                 peak_txt = f"{peak / 2**20:8.1f}" if peak else f"{'-':>8}"
-                print(f"{method:16} {n:>2} {name:4} {rate:>12,.0f} {cells[name] / seconds / 1e9:>8.3f} "
+                gcells = cells[name] / seconds / 1e9
+                print(f"{method:16} {n:>2} {name:4} {rate:>12,.0f} {gcells:>8.3f} "
                       f"{cells[name] / count:>8.0f} {peak_txt} {bpc:>6} {stream}")  # fmt: skip
                 results["rows"].append({
                     "method": method, "n": n, "workload": name, "readings": count,
@@ -373,32 +402,71 @@ def main() -> None:
                     "stream_p99_s": p99 if name == "W2" else None,
                 })  # fmt: skip
 
-    # Optional layers and threads, Bayes n = 8 on W2.
-    b8 = rates[("bayes", 8, "W2")]
-    t_cov = build_time(small, "bayes", 8, w2, reps, coverage=True)
-    numba.set_num_threads(1)
-    t_one = build_time(small, "bayes", 8, w2, reps)
+    # The ratios the targets use: contenders taking turns on W2 (see interleaved()).
+    params = ResponseGrid(small, SONAR, "bayes", 8)._batch_params(*w2, None)
+    ivals = baselines.precompute_intervals(
+        params, np.array([0.0, 0.0, RES]), small.shape, info["numba_threads"], 4
+    )
+    assert ivals.cells == cells["W2"], (ivals.cells, cells["W2"])
+    ceiling_state = ResponseGrid(small, SONAR, "bayes", 8, coverage=False)._a
+    for parallel in (False, True):  # compile outside the timing
+        baselines.adds_only(ivals, params, ceiling_state, parallel)
+
+    def grid_of(spec: GridSpec, method: str, coverage: bool = False) -> Callable[[], Any]:
+        return lambda: ResponseGrid(spec, SONAR, method, 8, coverage=coverage)
+
+    def one_thread(grid: ResponseGrid) -> None:
+        numba.set_num_threads(1)
+        try:
+            grid.update_many(*w2)
+        finally:
+            numba.set_num_threads(info["numba_threads"])
+
+    def build(grid: ResponseGrid) -> None:
+        grid.update_many(*w2)
+
+    def ceiling(parallel: bool) -> Callable[[Any], None]:
+        return lambda _: baselines.adds_only(ivals, params, ceiling_state, parallel)
+
+    duel = interleaved(
+        {
+            "bayes": (grid_of(small, "bayes"), build),
+            "dempster-shafer": (grid_of(small, "dempster-shafer"), build),
+            "winner-take-all": (grid_of(small, "winner-take-all"), build),
+            "bayes, coverage layer": (grid_of(small, "bayes", True), build),
+            "bayes, one thread": (grid_of(small, "bayes"), one_thread),
+            "bayes, 100 x 100 m grid": (grid_of(big, "bayes"), build),
+            "adds only, one thread": (lambda: None, ceiling(False)),
+            f"adds only, {info['numba_threads']} threads": (lambda: None, ceiling(True)),
+        },
+        max(reps, 7),
+    )
+    t_b8 = duel["bayes"]
+    b8 = cells["W2"] / t_b8
+    ceil1 = cells["W2"] / duel["adds only, one thread"]
+    ceil2 = cells["W2"] / duel[f"adds only, {info['numba_threads']} threads"]
+    print("\nW2, n = 8, taking turns (the targets' ratios):")
+    for name, seconds in duel.items():
+        gcells = cells["W2"] / seconds / 1e9
+        print(f"  {name:28} {gcells:7.3f} Gcells/s  x{t_b8 / seconds:5.2f} bayes")
     one = ResponseGrid(small, SONAR, "bayes", 8, coverage=True, hits=True)
-    one.update_many(*w2)
-    numba.set_num_threads(info["numba_threads"])
+    one_thread(one)
     two = ResponseGrid(small, SONAR, "bayes", 8, coverage=True, hits=True)
     two.update_many(*w2)
-    same = all(np.array_equal(u, v) for u, v in
-               ((one._a, two._a), (one._coverage, two._coverage), (one._hits, two._hits)))  # fmt: skip
+    pairs = ((one._a, two._a), (one._coverage, two._coverage), (one._hits, two._hits))
+    same = all(np.array_equal(u, v) for u, v in pairs)
     assert same, "the threads change the result"
-    t_big = build_time(big, "bayes", 8, w2, reps)
-    print(f"\nbayes n=8 W2: with the coverage layer (default; +1 B/cell) {cells['W2'] / t_cov / 1e9:.3f} "
-          f"Gcells/s; one thread {cells['W2'] / t_one / 1e9:.3f} Gcells/s "
-          f"({t_one * b8 / cells['W2']:.2f}x slower than {info['numba_threads']}; results identical)")  # fmt: skip
-    print(f"bayes n=8 W2 on a 100 x 100 m grid: {cells['W2'] / t_big / 1e9:.3f} Gcells/s, "
-          f"{t_big * b8 / cells['W2']:.2f}x the time on 10 x 10 m")
+    print(f"  {info['numba_threads']} threads give the same state as one, bit for bit")
     peak, held = peak_memory(big, "bayes", 8, w2)
     transient = peak - held
-    print(f"bayes n=8 W2 on 100 x 100 m: grid arrays {held / 2**20:.0f} MB, transient while "
-          f"updating {transient / 2**20:.1f} MB ({transient / len(w2[0]):.0f} B per reading)")
-    results["threads"] = {"one_thread_s": t_one, "coverage_s": t_cov, "identical": same}
-    results["scaling"] = {"big_grid_s": t_big, "small_grid_cells_per_s": b8,
-                          "transient_bytes": transient, "grid_bytes": held}  # fmt: skip
+    print(
+        f"  100 x 100 m grid: arrays {held / 2**20:.0f} MB; transient while updating "
+        f"{transient / 2**20:.1f} MB ({transient / len(w2[0]):.0f} B per reading, none per cell)"
+    )
+    t_big = duel["bayes, 100 x 100 m grid"]
+    results["interleaved_s"] = duel
+    results["threads"] = {"identical": same}
+    results["scaling"] = {"transient_bytes": transient, "grid_bytes": held}
 
     # Baselines, measured now, on W2's readings.
     print("\nbaselines on W2 (same readings; ratios are respgrid / baseline):")
@@ -407,24 +475,17 @@ def main() -> None:
     for method in METHODS:
         ref = reference_rate(small, method, 8, w2, ref_n)
         num = numpy_rate(small, method, 8, w2, 1000 if args.quick else 3000)
-        ours = 100_000 * rates[(method, 8, "W2")] / cells["W2"]
+        ours = 100_000 / duel[method]
         base[method] = {"reference_readings_per_s": ref, "numpy_readings_per_s": num}
-        print(f"  {method:16} n=8: reference {ref:9.2f} readings/s (x{ours / ref:,.0f}), "
-              f"numpy {num:9,.0f} readings/s (x{ours / num:,.1f})")
-    params = ResponseGrid(small, SONAR, "bayes", 8)._batch_params(*w2, None)
-    ivals = baselines.precompute_intervals(
-        params, np.array([0.0, 0.0, RES]), small.shape, info["numba_threads"], 4
-    )
-    assert ivals.cells == cells["W2"], (ivals.cells, cells["W2"])
-    state = ResponseGrid(small, SONAR, "bayes", 8, coverage=False)._a
-    for parallel in (False, True):
-        baselines.adds_only(ivals, params, state, parallel)
-    t_add1 = median_time(lambda: baselines.adds_only(ivals, params, state, False), reps)
-    t_add2 = median_time(lambda: baselines.adds_only(ivals, params, state, True), reps)
-    ceil1, ceil2 = cells["W2"] / t_add1, cells["W2"] / t_add2
+        print(
+            f"  {method:16} n=8: reference {ref:9.2f} readings/s (x{ours / ref:,.0f}), "
+            f"numpy {num:9,.0f} readings/s (x{ours / num:,.1f})"
+        )
     base["adds_only"] = {"one_thread_cells_per_s": ceil1, "all_threads_cells_per_s": ceil2}
-    print(f"  adds over precomputed intervals (ceiling): {ceil1 / 1e9:.3f} Gcells/s on one thread, "
-          f"{ceil2 / 1e9:.3f} on {info['numba_threads']}; bayes n=8 reaches {b8 / ceil2:.0%} of it")
+    print(
+        f"  adds over precomputed intervals (ceiling): {ceil1 / 1e9:.3f} Gcells/s on one thread, "
+        f"{ceil2 / 1e9:.3f} on {info['numba_threads']}; bayes n=8 reaches {b8 / ceil2:.0%} of it"
+    )
     mrpt = {"skipped": "--no-mrpt"} if args.no_mrpt else None
     if mrpt is None:
         with tempfile.TemporaryDirectory(prefix="respgrid-bench-") as tmp:
@@ -436,18 +497,23 @@ def main() -> None:
     else:
         mc = mrpt["cells"]
         mrpt_ratio = mrpt["seconds"] / mrpt["ours_bayes8"]
-        print(f"  MRPT COccupancyGridMap2D (one int8 layer, one core) on a {mrpt['grid'][0]} x "
-              f"{mrpt['grid'][1]} grid holding every cone: {1e5 / mrpt['seconds']:,.0f} readings/s, "
-              f"{mc / mrpt['seconds'] / 1e9:.3f} Gcells/s (our cone's cells); respgrid bayes n=8 "
-              f"x{mrpt_ratio:.2f}, n=1 x{mrpt['seconds'] / mrpt['ours_bayes1']:.2f}; cells updated "
-              f"by both / by either: {mrpt['jaccard']:.2f}")
+        print(
+            f"  MRPT COccupancyGridMap2D (one int8 layer, one core) on a {mrpt['grid'][0]} x "
+            f"{mrpt['grid'][1]} grid holding every cone: {1e5 / mrpt['seconds']:,.0f} readings/s, "
+            f"{mc / mrpt['seconds'] / 1e9:.3f} Gcells/s (our cone's cells); respgrid bayes n=8 "
+            f"x{mrpt_ratio:.2f}, n=1 x{mrpt['seconds'] / mrpt['ours_bayes1']:.2f}; cells updated "
+            f"by both / by either: {mrpt['jaccard']:.2f}"
+        )
 
     with tempfile.TemporaryDirectory(prefix="respgrid-e2e-") as tmp:
         e2e = end_to_end(w1, Path(tmp))
     results["end_to_end"] = e2e
-    print(f"\nW1 end to end (respgrid build: read CSV, build, write PNG and state), new processes: "
-          f"cold cache {e2e['cold']:.2f} s, warm {e2e['warm']:.2f} s / {e2e['warm2']:.2f} s "
-          f"(compile ~{e2e['cold'] - e2e['warm']:.1f} s; `import respgrid.cli` alone {e2e['import']:.2f} s)")
+    print(
+        f"\nW1 end to end (respgrid build: read CSV, build, write PNG and state), new processes: "
+        f"cold cache {e2e['cold']:.2f} s, warm {e2e['warm']:.2f} s / {e2e['warm2']:.2f} s "
+        f"(compile ~{e2e['cold'] - e2e['warm']:.1f} s; `import respgrid.cli` alone "
+        f"{e2e['import']:.2f} s)"
+    )
     if w1_sim is not None:
         print(f"simulator: paper-lab's {len(w1[0]):,} readings in {w1_sim:.3f} s", end="")
     if w3_sim is not None:
@@ -456,32 +522,33 @@ def main() -> None:
     results["simulator"] = {"w1_s": w1_sim, "w3_s": w3_sim, "w3_source": w3_src}
 
     # Targets of issue 6, each as a ratio from this run.
-    med8, p99_8 = next((r["stream_median_s"], r["stream_p99_s"]) for r in results["rows"]
-                       if r["method"] == "bayes" and r["n"] == 8 and r["workload"] == "W2")  # fmt: skip
+    p99_8 = next(
+        r["stream_p99_s"] for r in results["rows"]
+        if (r["method"], r["n"], r["workload"]) == ("bayes", 8, "W2")
+    )  # fmt: skip
     ref8 = base["bayes"]["reference_readings_per_s"] * cells["W2"] / 1e5
     num8 = base["bayes"]["numpy_readings_per_s"] * cells["W2"] / 1e5
     targets = [
         ("bayes n=8 W2 >= 1.0 Gcells/s", b8 / 1e9, 1.0),
         ("bayes n=8 W2 >= MRPT (ratio)", mrpt_ratio, 1.0),
         ("bayes n=8 W2 >= 70% of adds-only ceiling", b8 / ceil2, 0.70),
-        ("winner-take-all n=8 >= 0.9x bayes", rates[("winner-take-all", 8, "W2")] / b8, 0.9),
-        ("dempster-shafer n=8 >= 0.4x bayes", rates[("dempster-shafer", 8, "W2")] / b8, 0.4),
+        ("winner-take-all n=8 >= 0.9x bayes", t_b8 / duel["winner-take-all"], 0.9),
+        ("dempster-shafer n=8 >= 0.4x bayes", t_b8 / duel["dempster-shafer"], 0.4),
         ("bayes n=8 >= 500x reference", b8 / ref8, 500.0),
         ("bayes n=8 >= 30x numpy", b8 / num8, 30.0),
         ("streaming p99 at r = 5 m < 30 us (30 us / p99)", 30e-6 / p99_8, 1.0),
-        ("W2 100 x 100 m within 1.3x of 10 x 10 m (1.3 / ratio)", 1.3 / (t_big * b8 / cells["W2"]), 1.0),
+        ("W2 100 x 100 m within 1.3x of 10 x 10 m (1.3 / ratio)", 1.3 / (t_big / t_b8), 1.0),
         ("W1 end to end warm < 2 s (2 s / time)", 2.0 / e2e["warm"], 1.0),
         ("fusion state 4(n+1) / 4(2n+1) B per cell (measured / formula)", state_ratio(), 1.0),
     ]  # fmt: skip
-    del med8
-    print("\ntargets (value / goal; pass when >= 1):")
+    print("\ntargets (pass when value >= goal):")
     for label, value, goal in targets:
         if value is None:
-            print(f"  {label:58} skipped")
+            print(f"  {label:64} skipped")
             results["targets"].append({"target": label, "value": None, "pass": None})
             continue
         ok = value >= goal
-        print(f"  {label:58} {value:10.3f}  {'pass' if ok else 'FAIL'}")
+        print(f"  {label:64} {value:10.3f} >= {goal:<6g} {'pass' if ok else 'FAIL'}")
         results["targets"].append({"target": label, "value": value, "goal": goal, "pass": ok})
     Path(args.json).write_text(json.dumps(results, indent=1, default=float))
     print(f"\nwrote {args.json}")
