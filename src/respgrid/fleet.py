@@ -256,11 +256,38 @@ def merge_states(a: PartialState, b: PartialState) -> PartialState:
     builds = [*a[0].get("fleet_builds", [a[0].get("fleet_seconds", 0.0)]),
               *b[0].get("fleet_builds", [b[0].get("fleet_seconds", 0.0)])]  # fmt: skip
     sizes = [*a[0].get("fleet_bytes", [_nbytes(a)]), *b[0].get("fleet_bytes", [_nbytes(b)])]
-    merged = merge_grids(grid_from_state(*a, "partial state"), grid_from_state(*b, "partial state"))
-    meta, arrays = grid_to_state(merged)
+    meta, arrays = _merge_partial(a, b)
     meta["fleet_merges"] = [*spent, time.perf_counter() - start]
     meta["fleet_builds"] = builds
     meta["fleet_bytes"] = sizes
+    return meta, arrays
+
+
+def _merge_partial(a: PartialState, b: PartialState) -> PartialState:
+    """The merged state; tiles only one side holds pass through without being copied."""
+    if a[0].get("kind") != "tiled" or b[0].get("kind") != "tiled":
+        return grid_to_state(
+            merge_grids(grid_from_state(*a, "partial state"), grid_from_state(*b, "partial state"))
+        )
+    keys_a = {tuple(k) for k in a[0].get("tiles", [])}
+    keys_b = {tuple(k) for k in b[0].get("tiles", [])}
+    shared = keys_a & keys_b
+    merged_meta, merged = grid_to_state(
+        merge_grids(
+            grid_from_state(*_restrict(a, shared), "partial state"),
+            grid_from_state(*_restrict(b, shared), "partial state"),
+        )
+    )
+    arrays = {**_restrict(a, keys_a - shared)[1], **_restrict(b, keys_b - shared)[1], **merged}
+    merged_meta["tiles"] = [list(k) for k in sorted(keys_a | keys_b)]
+    return merged_meta, arrays
+
+
+def _restrict(state: PartialState, keys: set[tuple[Any, ...]]) -> PartialState:
+    """A tiled state holding only the tiles ``keys`` (the counts and extent of the whole)."""
+    prefixes = tuple(f"tile_{k[0]}_{k[1]}/" for k in keys)
+    meta = {**state[0], "tiles": [list(k) for k in sorted(keys)]}
+    arrays = {n: v for n, v in state[1].items() if prefixes and n.startswith(prefixes)}
     return meta, arrays
 
 

@@ -18,7 +18,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 from typing import IO, Any
 
@@ -127,7 +129,16 @@ def read_state(path: str | Path) -> tuple[dict[str, Any], dict[str, NDArray[Any]
                 meta_array = array
             else:
                 arrays[name] = array
-    except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
+    except (
+        zipfile.BadZipFile,
+        OSError,
+        EOFError,
+        NotImplementedError,
+        RuntimeError,
+        ValueError,
+        zlib.error,
+        struct.error,
+    ) as exc:  # a corrupt directory seeks before the start (ValueError), bad deflate data
         raise StateFormatError(f"{source}: corrupt archive: {exc}") from None
     if meta_array is None:
         raise StateFormatError(f"{source}: not a respgrid state file (no {_META} member)")

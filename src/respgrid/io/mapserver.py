@@ -34,6 +34,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -293,10 +294,13 @@ def _read_pgm(data: bytes, source: str) -> NDArray[np.uint8] | None:
 def _read_image(path: Path) -> NDArray[np.uint8]:
     """Pixels as (height, width, channels) uint8, channels 1 (grey) to 4 (RGBA)."""
     try:
+        # Only a regular file is read: a YAML may name any path (/dev/zero, a FIFO).
+        if path.exists() and not path.is_file():
+            raise MapFormatError(f"{path}: map image is not a regular file")
         data = path.read_bytes()
     except FileNotFoundError:
         raise MapFormatError(f"{path}: map image not found") from None
-    except OSError as exc:
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the YAML's image name
         raise MapFormatError(f"{path}: cannot read map image: {exc}") from None
     pgm = _read_pgm(data, str(path))
     if pgm is not None:
@@ -308,8 +312,12 @@ def _read_image(path: Path) -> NDArray[np.uint8]:
             f"{path}: reading non-PGM images needs Pillow (pip install 'respgrid[viz]')"
         ) from None
     try:
-        with Image.open(io.BytesIO(data)) as opened:
+        with warnings.catch_warnings():
+            # A header may declare billions of pixels: refuse rather than allocate them.
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            opened = Image.open(io.BytesIO(data))
             opened.load()
+        with opened:
             img: Image.Image = opened
             if img.mode == "P":
                 img = img.convert("RGBA" if "transparency" in img.info else "RGB")
@@ -321,6 +329,8 @@ def _read_image(path: Path) -> NDArray[np.uint8]:
                     f"got mode {img.mode}"
                 )
             pixels = np.asarray(img, dtype=np.uint8)
+    except (Image.DecompressionBombWarning, Image.DecompressionBombError) as exc:
+        raise MapFormatError(f"{path}: image too large to read: {exc}") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise MapFormatError(f"{path}: not a readable image: {exc}") from None
     return pixels if pixels.ndim == 3 else pixels[:, :, None]

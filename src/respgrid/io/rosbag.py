@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import BagFormatError, ConfigError, RigFormatError
+from respgrid.io.mcapcheck import check_mcap_sizes
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
 from respgrid.io.robotlog import RobotLog, interpolate_poses, summarise
 
@@ -176,6 +177,10 @@ def open_bag(path: Path) -> Iterator[Any]:
         raise ConfigError("reading ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
     errors = _read_errors()
     bag = _bag_path(path)
+    for mcap in (
+        [bag] if bag.suffix == ".mcap" else sorted(bag.glob("*.mcap")) if bag.is_dir() else []
+    ):
+        check_mcap_sizes(mcap)  # rosbags would trust the sizes the file declares
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
