@@ -422,3 +422,18 @@ def test_any_random_split_in_any_order_merges_to_the_whole(
     shards = [_build(SPEC, method, 4, _part(data, label == k)) for k in range(parts)]
     order = rng.permutation(parts)
     _assert_same(merge(*(shards[k] for k in order)), whole)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(
+    quarter=st.integers(0, 3), dx=st.integers(-20, 20), dy=st.integers(-20, 20),
+    seed=st.integers(0, 1000),
+)  # fmt: skip
+def test_exact_transform_and_back_is_the_identity(
+    method: str, quarter: int, dx: int, dy: int, seed: int
+) -> None:
+    grid = _build(SPEC, method, 8, _readings(30, seed), half_life=20.0)
+    t = Transform2D.from_degrees(dx * 0.05, dy * 0.05, 90.0 * quarter)
+    back = transform_grid(transform_grid(grid, t), t.inverse(), spec=SPEC)
+    for name, value in grid.state_arrays().items():
+        np.testing.assert_array_equal(back.state_arrays()[name], value)
