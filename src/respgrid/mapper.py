@@ -469,11 +469,20 @@ class ResponseGrid:
 
     def _forget(self, params: NDArray[np.float64]) -> None:
         assert self._half_life is not None
-        forgetting.apply_forgetting(
+        args = (
             self._rule.code, params, self._grid_params, (self._a, self._b, self._t_last),
             self._coverage, self._hits, (self._has_coverage, self._has_hits),
             (self._prior32(), self._half_life),
         )  # fmt: skip
+        workers = numba.get_num_threads()
+        if (
+            workers > 1
+            and params.shape[0] >= _PARALLEL_MIN_READINGS
+            and self._spec.rows > _STRIPE_ROWS
+        ):
+            forgetting.apply_forgetting_parallel(*args, workers, _STRIPE_ROWS)
+        else:
+            forgetting.apply_forgetting(*args)
 
     def _prior32(self) -> float:
         """The value ``state_a`` is initialised with (float32), that forgetting decays toward."""

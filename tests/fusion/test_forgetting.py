@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from respgrid.errors import ConfigError, ReadingError
-from respgrid.fusion import bayes
+from respgrid.fusion import bayes, forgetting
 from respgrid.fusion.forgetting import FORGETTING_COLUMNS, decay_factor, decayed
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.grid import GridSpec, direction_bin
@@ -271,3 +271,29 @@ def test_a_removed_box_leaves_after_the_predicted_time_and_the_wall_stays(
         assert gone_at is None
     else:
         assert gone_at == 9 + 7  # last seen at 9 s, gone at the first reading after 6.6 s
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_parallel_kernel_equals_the_serial_one_bit_for_bit(method: str) -> None:
+    rng = np.random.default_rng(11)
+    count = 300
+    data = (
+        rng.uniform(0.5, 2.5, count), rng.uniform(0.5, 2.5, count),
+        rng.uniform(-math.pi, math.pi, count), rng.uniform(0.3, 2.0, count),
+        rng.permutation(np.linspace(0.0, 30.0, count)),  # out of order too
+    )  # fmt: skip
+    serial = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
+    params = serial._batch_params(*data[:4], None, data[4])
+    twin = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
+    flags = (True, True)
+    forgetting.apply_forgetting(
+        serial._rule.code, params, serial._grid_params, (serial._a, serial._b, serial._t_last),
+        serial._coverage, serial._hits, flags, (serial._prior32(), 4.0),
+    )  # fmt: skip
+    state = (twin._a, twin._b, twin._t_last)
+    forgetting.apply_forgetting_parallel(
+        twin._rule.code, params, twin._grid_params, state, twin._coverage, twin._hits, flags,
+        (twin._prior32(), 4.0), 3, 2,
+    )  # fmt: skip
+    for name, value in serial.state_arrays().items():
+        np.testing.assert_array_equal(twin.state_arrays()[name], value)

@@ -25,7 +25,8 @@ decayed to a common time combine exactly (see ``docs/beyond-the-paper.md``).
 
 Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns of
 :data:`respgrid.fusion.kernels.PARAM_COLUMNS` and the reading's time in seconds.
-The kernel walks the cone with :func:`respgrid.cone.row_spans` (the exact path), on one thread.
+The kernel walks the cone with :func:`respgrid.cone.row_spans` (the exact path); the parallel
+variant splits the rows among threads as the update kernels do, with the same result.
 """
 
 from __future__ import annotations
@@ -39,7 +40,13 @@ from numpy.typing import NDArray
 from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox
 from respgrid.fusion import kernels
 
-__all__ = ["FORGETTING_COLUMNS", "apply_forgetting", "decay_factor", "decayed"]
+__all__ = [
+    "FORGETTING_COLUMNS",
+    "apply_forgetting",
+    "apply_forgetting_parallel",
+    "decay_factor",
+    "decayed",
+]
 
 FORGETTING_COLUMNS = (*kernels.PARAM_COLUMNS, "t")
 _T = len(kernels.PARAM_COLUMNS)
@@ -76,7 +83,30 @@ def apply_forgetting(
     flags: tuple[bool, bool],
     decay: tuple[float, float],
 ) -> None:
+    """Apply the readings of ``params`` in order on the calling thread, decaying every
+    touched bin first (parameters as for :func:`apply_forgetting_parallel`)."""
+    rows = max(state[0].shape[1], 1)
+    _forget_rows(0, 1, rows, method, params, grid, state, coverage, hits, flags, decay)
+
+
+@numba.njit(cache=True, parallel=True)
+def apply_forgetting_parallel(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
+    coverage: NDArray[np.uint8],
+    hits: NDArray[np.uint32],
+    flags: tuple[bool, bool],
+    decay: tuple[float, float],
+    workers: int,
+    stripe: int,
+) -> None:
     """Apply the readings of ``params`` in order, decaying every touched bin first.
+
+    Worker ``j`` of ``workers`` owns the rows whose stripe ``row // stripe`` is ``j mod
+    workers`` and walks every reading, so each cell sees the readings in order and the
+    result equals :func:`apply_forgetting`'s bit for bit (as in ``kernels.apply_parallel``).
 
     Parameters
     ----------
@@ -96,7 +126,29 @@ def apply_forgetting(
         The value a bin of ``state_a`` decays toward (pass the float32 value the layer is
         initialised with, so that a bin holding the prior keeps it exactly; ``state_b``
         decays toward 0) and the half-life in seconds.
+    workers, stripe : int
+        Threads, and rows per stripe.
     """
+    for worker in numba.prange(workers):
+        _forget_rows(
+            worker, workers, stripe, method, params, grid, state, coverage, hits, flags, decay
+        )
+
+
+@numba.njit(cache=True)
+def _forget_rows(
+    worker: int,
+    workers: int,
+    stripe: int,
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
+    coverage: NDArray[np.uint8],
+    hits: NDArray[np.uint32],
+    flags: tuple[bool, bool],
+    decay: tuple[float, float],
+) -> None:
     state_a, state_b, t_last = state
     use_coverage, use_hits = flags
     prior, half_life = decay
@@ -120,6 +172,8 @@ def apply_forgetting(
         _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
         r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
         for row in range(r0, r1 + 1):
+            if (row // stripe) % workers != worker:
+                continue
             k = row_spans(row, geom, grid, cols, spans, 0)
             dy = oy + (row + 0.5) * res - sy
             line_a = state_a[b, row]
