@@ -92,18 +92,31 @@ def c2(results: list[MapResult]) -> dict[str, Any]:
     )
 
 
-def c3(results: list[MapResult]) -> dict[str, Any]:
+def _collapse(results: list[MapResult]) -> tuple[bool, list[str]]:
     parts, holds = [], True
     for m in ("bayes", "dempster-shafer", "winner-take-all"):
         f1_1, f1_8 = _mean(results, m, 1, "f1"), _mean(results, m, 8, "f1")
         holds &= f1_1 <= 0.7 * f1_8
         parts.append(f"{m} F1 n=1 {f1_1:.3f} vs n=8 {f1_8:.3f}")
+    return holds, parts
+
+
+def c3(results: list[MapResult], others: list[MapResult]) -> dict[str, Any]:
+    holds, parts = _collapse(results)
+    angle = results[0].run.critical_angle_deg if results else math.nan
+    evidence = f"at the preset's critical angle ({angle:.0f} deg): " + "; ".join(parts)
+    for other in sorted({r.run.critical_angle_deg for r in others}):
+        at = [r for r in others if r.run.critical_angle_deg == other]
+        other_holds, other_parts = _collapse(at)
+        verdict = "holds" if other_holds else "does not hold"
+        evidence += f". At {other:.0f} deg it {verdict}: " + "; ".join(other_parts)
     return _claim(
         "C3",
         "Quality falls sharply as n shrinks; n = 1 (the classic occupancy grid) collapses",
-        "for every method, top-K F1 at n = 1 is at most 0.7 x F1 at n = 8",
+        "for every method, top-K F1 at n = 1 is at most 0.7 x F1 at n = 8 (verdict at the "
+        "preset's critical angle; other angles reported)",
         holds,
-        "; ".join(parts),
+        evidence,
     )
 
 
@@ -234,7 +247,7 @@ def c9(results: list[MapResult]) -> dict[str, Any]:
     )
 
 
-CHECKS: tuple[Callable[[list[MapResult]], dict[str, Any]], ...] = (
+CHECKS: tuple[Callable[..., dict[str, Any]], ...] = (
     c1,
     c2,
     c3,
@@ -247,6 +260,13 @@ CHECKS: tuple[Callable[[list[MapResult]], dict[str, Any]], ...] = (
 )
 
 
-def check_claims(results: list[MapResult]) -> list[dict[str, Any]]:
-    """Every claim, in order C1..C9."""
-    return [check(results) for check in CHECKS]
+def check_claims(
+    results: list[MapResult], other_angles: list[MapResult] | None = None
+) -> list[dict[str, Any]]:
+    """Every claim, in order C1..C9.
+
+    ``results`` are the primary world's maps at the preset critical angle; ``other_angles``
+    the same world at other critical angles, which C3 reports beside its verdict.
+    """
+    others = other_angles or []
+    return [c3(results, others) if check is c3 else check(results) for check in CHECKS]

@@ -367,13 +367,13 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
     bar.close()
     primary = config.worlds[0] if PRIMARY not in config.worlds else PRIMARY
     results: list[MapResult] = []
-    todo = sum(len(variants) if r.margin_db == 55.0 else 4 for r in runs)
+    todo = sum(len(variants) if r.margin_db == 55.0 else 7 for r in runs)
     bar = Progress("mapping", todo)
     for run in runs:
         chosen = (
             variants
             if run.margin_db == 55.0
-            else [Variant(method=m, directions=8) for m in METHODS]
+            else [Variant(method=m, directions=n) for m in METHODS for n in (1, 8)]
             + [Variant(method="classic", directions=1)]
         )
         for variant in chosen:
@@ -389,7 +389,12 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
         for r in results
         if r.run.world == primary and r.run.margin_db == 55.0 and r.variant.alpha == "per-metre"
     ]
-    claims = check_claims(main)
+    other_angles = [
+        r
+        for r in results
+        if r.run.world == primary and r.run.margin_db != 55.0 and r.variant.alpha == "per-metre"
+    ]
+    claims = check_claims(main, other_angles)
     written = _figures(config, results, runs)
     seconds = time.perf_counter() - start
     metrics = {
