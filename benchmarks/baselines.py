@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import ROW_EMPTY, ROW_EXACT, cone_setup, row_interval, row_spans
+from respgrid.cone import GEOM_SIZE, ROW_EMPTY, ROW_EXACT, cone_setup, row_interval, row_spans
 from respgrid.fusion import kernels
 
 HERE = Path(__file__).resolve().parent
@@ -86,33 +86,38 @@ def numpy_apply(
 def _row_intervals(
     params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, cols: int
 ) -> NDArray[np.int32]:
-    """Every reading's rows as ``(reading, row, lo, hi, front_lo, front_hi)``, in order."""
-    geom = np.empty(20, dtype=np.float64)
+    """Every reading's rows as ``(reading, row, lo, hi, f_lo, f_hi, m_lo, m_hi)``, in order
+    (the intervals of ``respgrid.cone.row_interval``: cone, front part, unseen part)."""
+    geom = np.empty(GEOM_SIZE, dtype=np.float64)
     spans = np.empty((4, 4), dtype=np.int64)
     cap = 1024
-    out = np.empty((cap, 6), dtype=np.int32)
+    out = np.empty((cap, 8), dtype=np.int32)
     n = 0
     for i in range(params.shape[0]):
         r0, r1 = cone_setup(params, i, grid, rows, geom)
         for row in range(r0, r1 + 1):
-            status, lo, hi, f_lo, f_hi, _ = row_interval(row, geom, grid, cols)
+            status, lo, hi, f_lo, f_hi, m_lo, m_hi, _ = row_interval(row, geom, grid, cols)
             if status == ROW_EMPTY:
                 continue
             if status == ROW_EXACT:
-                # Rare rows (near the sensor, ends on a cell centre): take the exact spans'
-                # outer ends and front part; the ceiling needs the cell count, not the kinds.
+                # Rare rows (ends on a cell centre): the exact spans' outer ends; the ceiling
+                # needs the cell count, not the kinds, and spans here have no hole.
                 k = row_spans(row, geom, grid, cols, spans, 0)
                 if k == 0:
                     continue
                 lo, hi = spans[0, 1], spans[k - 1, 2]
-                f_lo, f_hi = hi + 1, hi
+                f_lo, f_hi, m_lo, m_hi = hi + 1, hi, hi + 1, hi
+                for m in range(1, k):
+                    if spans[m, 1] != spans[m - 1, 2] + 1:  # a hole: the unseen cells
+                        f_lo, f_hi = lo, hi
+                        m_lo, m_hi = spans[m - 1, 2] + 1, spans[m, 1] - 1
             if n == cap:
-                bigger = np.empty((2 * cap, 6), dtype=np.int32)
+                bigger = np.empty((2 * cap, 8), dtype=np.int32)
                 bigger[:n] = out[:n]
                 out = bigger
                 cap *= 2
             out[n, 0], out[n, 1], out[n, 2], out[n, 3] = i, row, lo, hi
-            out[n, 4], out[n, 5] = f_lo, f_hi
+            out[n, 4], out[n, 5], out[n, 6], out[n, 7] = f_lo, f_hi, m_lo, m_hi
             n += 1
     return out[:n].copy()
 
@@ -123,13 +128,15 @@ def _adds(
     state: NDArray[np.float32],
 ) -> None:  # fmt: skip
     for j in range(begin, end):
-        i, row, lo, hi, f_lo, f_hi = ivals[j]
+        i, row, lo, hi, f_lo, f_hi, m_lo, m_hi = ivals[j]
         b = int(params[i, 8])
         d_front = np.float32(params[i, 9])
         d_arc = np.float32(params[i, 10])
         for c in range(lo, min(hi, f_lo - 1) + 1):
             state[b, row, c] += d_arc
-        for c in range(f_lo, f_hi + 1):
+        for c in range(f_lo, min(f_hi, m_lo - 1) + 1):
+            state[b, row, c] += d_front
+        for c in range(max(f_lo, m_hi + 1), f_hi + 1):
             state[b, row, c] += d_front
         for c in range(max(lo, f_hi + 1), hi + 1):
             state[b, row, c] += d_arc
@@ -161,7 +168,9 @@ class Intervals:
 
     @property
     def cells(self) -> int:
-        return int((self.all[:, 3] - self.all[:, 2] + 1).sum(dtype=np.int64))
+        whole = (self.all[:, 3] - self.all[:, 2] + 1).sum(dtype=np.int64)
+        holes = np.maximum(self.all[:, 7] - self.all[:, 6] + 1, 0).sum(dtype=np.int64)
+        return int(whole - holes)
 
 
 def precompute_intervals(

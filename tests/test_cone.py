@@ -29,14 +29,17 @@ def _exact_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dic
 
 
 def _fast_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dict[int, int] | None:
-    status, lo, hi, f_lo, f_hi, _ = row_interval(row, geom, grid, cols)
+    status, lo, hi, f_lo, f_hi, m_lo, m_hi, _ = row_interval(row, geom, grid, cols)
     if status == ROW_EXACT:
         return None
     if status == ROW_EMPTY:
         return {}
     assert status == ROW_INTERVAL
     assert f_lo > f_hi or lo <= f_lo <= f_hi <= hi
-    return {c: FRONT if f_lo <= c <= f_hi else ARC for c in range(lo, hi + 1)}
+    assert (m_lo, m_hi) == (hi + 1, hi) or f_lo <= m_lo <= m_hi <= f_hi
+    return {
+        c: FRONT if f_lo <= c <= f_hi else ARC for c in range(lo, hi + 1) if not m_lo <= c <= m_hi
+    }
 
 
 def _compare(params: np.ndarray, grid: np.ndarray, rows: int, cols: int) -> tuple[int, int]:
@@ -81,7 +84,7 @@ def test_fast_spans_equal_exact_spans_on_random_cones(seed: int) -> None:
     )  # fmt: skip
     grid = np.array([-0.3, -0.2, 0.05])
     fast_rows, exact_rows = _compare(params, grid, 90, 110)
-    assert fast_rows > 3 * exact_rows
+    assert fast_rows > 20 * exact_rows
 
 
 def test_fast_spans_equal_exact_spans_at_ties() -> None:

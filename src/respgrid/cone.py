@@ -19,7 +19,7 @@ and its front part from per-reading constants (:func:`cone_setup`), with no divi
 no fix-up loop, and trusts ``ceil``/``floor`` when every end lies more than
 :data:`END_MARGIN` of a column from a cell centre: the rounding of the geometry is below
 1e-9 columns, so no centre can change sides. Other rows (an end within the margin, a
-nearly tangent disc, the unseen disc near the sensor) go to :func:`row_spans`.
+nearly tangent disc, a horizontal cone edge) go to :func:`row_spans`.
 
 Span records are ``(row, first_col, last_col, kind)`` with ``kind`` :data:`FRONT` or
 :data:`ARC`; columns are inclusive and already clipped to the grid.
@@ -330,8 +330,8 @@ def _chord(t: float, u: float, ir: float) -> tuple[bool, float, float]:
 @numba.njit(cache=True, inline="always")
 def row_interval(
     row: int, geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int
-) -> tuple[int, int, int, int, int, float]:
-    """The cone's cells of one row as an interval and its front part, where that is exact.
+) -> tuple[int, int, int, int, int, int, int, float]:
+    """The cone's cells of one row as an interval, its front part and its unseen part.
 
     Parameters
     ----------
@@ -346,23 +346,24 @@ def row_interval(
 
     Returns
     -------
-    (status, first, last, front_first, front_last, dy2)
+    (status, first, last, front_first, front_last, unseen_first, unseen_last, dy2)
         ``ROW_EMPTY``: no cell of the row is in the cone. ``ROW_INTERVAL``: columns
-        ``first..last`` (clipped, inclusive) are exactly the row's cells of the cone, none
-        nearer than ``rmin``; those in ``front_first..front_last`` (a sub-interval, empty
-        when ``front_first > front_last``) are in front, the others on the arc. ``dy2`` is
-        the squared y offset of the row's centres from the sensor. ``ROW_EXACT``: use
-        :func:`row_spans` (an end within :data:`END_MARGIN` of a cell centre, a nearly
-        tangent disc, a horizontal cone edge, or the row meets the unseen disc ``s < rmin``).
+        ``first..last`` (clipped, inclusive) hold exactly the row's cells of the cone and
+        the unseen cells ``unseen_first..unseen_last`` (``s < rmin``, not updated; empty as
+        ``last + 1..last``); cells in ``front_first..front_last`` (a sub-interval, empty
+        when ``front_first > front_last``, holding the unseen part) are in front, the
+        others on the arc. ``dy2`` is the squared y offset of the row's centres from the
+        sensor. ``ROW_EXACT``: use :func:`row_spans` (an end within :data:`END_MARGIN` of a
+        cell centre, a nearly tangent disc, or a horizontal cone edge).
     """
     dy = grid[1] + (row + 0.5) * grid[2] - geom[1]
     dy2 = dy * dy
     tiny = geom[_G_TINY]
     t = geom[_G_R2] - dy2
     if t < -tiny:
-        return ROW_EMPTY, 1, 0, 1, 0, dy2
-    if t <= tiny or geom[_G_FAST] < 0.5 or geom[_G_RM2] - dy2 >= -tiny:
-        return ROW_EXACT, 1, 0, 1, 0, dy2
+        return ROW_EMPTY, 1, 0, 1, 0, 1, 0, dy2
+    if t <= tiny or geom[_G_FAST] < 0.5:
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
     u = geom[_G_U]
     ir = geom[_G_IR]
     h = math.sqrt(t) * ir
@@ -386,24 +387,37 @@ def row_interval(
     if not (
         da > END_MARGIN and da < 1.0 - END_MARGIN and db > END_MARGIN and db < 1.0 - END_MARGIN
     ):
-        return ROW_EXACT, 1, 0, 1, 0, dy2
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
     lo = max(int(lo_c), 0)
     hi = min(int(hi_c), cols - 1)
     if lo > hi:
-        return ROW_EMPTY, 1, 0, 1, 0, dy2
+        return ROW_EMPTY, 1, 0, 1, 0, 1, 0, dy2
     t = geom[_G_RF2] - dy2
     if t < -tiny:
-        return ROW_INTERVAL, lo, hi, hi + 1, hi, dy2
+        return ROW_INTERVAL, lo, hi, hi + 1, hi, hi + 1, hi, dy2
     if t <= tiny:
-        return ROW_EXACT, 1, 0, 1, 0, dy2
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
     clear, f_lo, f_hi = _chord(t, u, ir)
     if not clear:
-        return ROW_EXACT, 1, 0, 1, 0, dy2
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
     front_lo = max(int(f_lo), lo)
     front_hi = min(int(f_hi), hi)
     if front_lo > front_hi:
-        return ROW_INTERVAL, lo, hi, hi + 1, hi, dy2
-    return ROW_INTERVAL, lo, hi, front_lo, front_hi, dy2
+        return ROW_INTERVAL, lo, hi, hi + 1, hi, hi + 1, hi, dy2
+    # The unseen disc lies inside the front disc: its cells split the front in two.
+    t = geom[_G_RM2] - dy2
+    if t < -tiny:
+        return ROW_INTERVAL, lo, hi, front_lo, front_hi, hi + 1, hi, dy2
+    if t <= tiny:
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
+    clear, m_lo, m_hi = _chord(t, u, ir)
+    if not clear:
+        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
+    unseen_lo = max(int(m_lo), front_lo)
+    unseen_hi = min(int(m_hi), front_hi)
+    if unseen_lo > unseen_hi:
+        return ROW_INTERVAL, lo, hi, front_lo, front_hi, hi + 1, hi, dy2
+    return ROW_INTERVAL, lo, hi, front_lo, front_hi, unseen_lo, unseen_hi, dy2
 
 
 @numba.njit(cache=True)

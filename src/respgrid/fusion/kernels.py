@@ -126,7 +126,7 @@ def _apply_rows(
         first = s0 + (worker - s0) % workers
         for s in range(first, r1 // stripe + 1, workers):
             for row in range(max(r0, s * stripe), min(r1, s * stripe + stripe - 1) + 1):
-                status, lo, hi, f_lo, f_hi, dy2 = row_interval(row, geom, grid, cols)
+                status, lo, hi, f_lo, f_hi, m_lo, m_hi, dy2 = row_interval(row, geom, grid, cols)
                 if status == ROW_EMPTY:
                     continue
                 if status == ROW_EXACT:
@@ -144,20 +144,27 @@ def _apply_rows(
                             for c in range(c0, c1 + 1):
                                 hits[row, c] += np.uint32(1)
                     continue
-                # Arc left of the front, front, arc right of it: each cell updated once.
+                # Arc, front (split by the unseen cells near the sensor, most rows have
+                # none: m_lo = hi + 1, m_hi = hi), arc: each cell updated once.
                 arc_end = min(hi, f_lo - 1)
                 arc_start = max(lo, f_hi + 1)
+                front_end = min(f_hi, m_lo - 1)
+                front_start = max(f_lo, m_hi + 1)
                 if method == BAYES:
                     for c in range(lo, arc_end + 1):
                         state_a[b, row, c] += f_arc
-                    for c in range(f_lo, f_hi + 1):
+                    for c in range(f_lo, front_end + 1):
+                        state_a[b, row, c] += f_front
+                    for c in range(front_start, f_hi + 1):
                         state_a[b, row, c] += f_front
                     for c in range(arc_start, hi + 1):
                         state_a[b, row, c] += f_arc
                 elif method == DEMPSTER_SHAFER:
                     for c in range(lo, arc_end + 1):
                         state_a[b, row, c] += f_arc
-                    for c in range(f_lo, f_hi + 1):
+                    for c in range(f_lo, front_end + 1):
+                        state_b[b, row, c] += f_front
+                    for c in range(front_start, f_hi + 1):
                         state_b[b, row, c] += f_front
                     for c in range(arc_start, hi + 1):
                         state_a[b, row, c] += f_arc
@@ -165,17 +172,24 @@ def _apply_rows(
                     for c in range(lo, arc_end + 1):
                         dx = ox + (c + 0.5) * res - sx
                         state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
-                    for c in range(f_lo, f_hi + 1):
+                    for c in range(f_lo, front_end + 1):
+                        dx = ox + (c + 0.5) * res - sx
+                        state_b[b, row, c] = max(state_b[b, row, c], _evidence(dx * dx + dy2))
+                    for c in range(front_start, f_hi + 1):
                         dx = ox + (c + 0.5) * res - sx
                         state_b[b, row, c] = max(state_b[b, row, c], _evidence(dx * dx + dy2))
                     for c in range(arc_start, hi + 1):
                         dx = ox + (c + 0.5) * res - sx
                         state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
                 if use_coverage:
-                    for c in range(lo, hi + 1):
+                    for c in range(lo, m_lo):
+                        coverage[byte, row, c] |= bit
+                    for c in range(m_hi + 1, hi + 1):
                         coverage[byte, row, c] |= bit
                 if use_hits:
-                    for c in range(lo, hi + 1):
+                    for c in range(lo, m_lo):
+                        hits[row, c] += np.uint32(1)
+                    for c in range(m_hi + 1, hi + 1):
                         hits[row, c] += np.uint32(1)
 
 
