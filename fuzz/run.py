@@ -61,11 +61,13 @@ def _run_one(name: str, seconds: int, corpus: Path, args: argparse.Namespace) ->
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE, check=False,
                           timeout=seconds + 5 * args.timeout + 120)  # fmt: skip
     runs = _RUNS.findall(proc.stderr)
+    found = proc.stderr.find("Uncaught Python exception")
+    log = proc.stderr[found - 200 : found + 4000] if found >= 0 else proc.stderr[-3000:]
     cov = _COV.findall(proc.stderr)
     return {
         "target": name, "ok": proc.returncode == 0, "seconds": time.monotonic() - start,
         "runs": int(runs[-1][0]) if runs else 0, "coverage": int(cov[-1]) if cov else 0,
-        "corpus": len(list(folder.iterdir())), "log": proc.stderr[-3000:],
+        "corpus": len(list(folder.iterdir())), "log": log,
     }  # fmt: skip
 
 

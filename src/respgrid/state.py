@@ -113,7 +113,14 @@ def read_state(path: str | Path) -> tuple[dict[str, Any], dict[str, NDArray[Any]
     try:
         archive = zipfile.ZipFile(io.BytesIO(blob))
         infos = archive.infolist()
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except (
+        zipfile.BadZipFile,
+        ValueError,
+        OSError,
+        EOFError,
+        NotImplementedError,
+        struct.error,
+    ) as exc:  # NotImplementedError: a directory declaring a zip version from the future
         raise StateFormatError(
             f"{source}: not a respgrid state file (not an .npz archive: {exc})"
         ) from None

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import BagFormatError, ConfigError, RigFormatError
-from respgrid.io.mcapcheck import check_mcap_sizes
+from respgrid.io.bagcheck import check_mcap_sizes, check_ros1_sizes
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
 from respgrid.io.robotlog import RobotLog, interpolate_poses, summarise
 
@@ -177,10 +177,12 @@ def open_bag(path: Path) -> Iterator[Any]:
         raise ConfigError("reading ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
     errors = _read_errors()
     bag = _bag_path(path)
-    for mcap in (
-        [bag] if bag.suffix == ".mcap" else sorted(bag.glob("*.mcap")) if bag.is_dir() else []
-    ):
-        check_mcap_sizes(mcap)  # rosbags would trust the sizes the file declares
+    # rosbags would trust the sizes the files declare: check them against the files first.
+    if bag.is_dir():
+        for mcap in sorted(bag.glob("*.mcap")):
+            check_mcap_sizes(mcap)
+    else:
+        check_ros1_sizes(bag)
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()

@@ -1,11 +1,12 @@
-"""Check an MCAP file's declared sizes against the file before ``rosbags`` trusts them.
+"""Check a bag's declared sizes against the file before ``rosbags`` trusts them.
 
-``rosbags`` reads an MCAP record's 64-bit length (and a chunk's compressed and uncompressed
-sizes) and then asks the file for that many bytes: a corrupt or hostile length makes it
-allocate gigabytes, or raise :class:`MemoryError`, on a file of a few kilobytes. This walk
-reads only the 9-byte record heads and the fixed fields of chunk, chunk index and footer
-records, and refuses any size that does not fit in the file (or a chunk that would expand
-beyond :data:`MAX_CHUNK_BYTES`), so every later read is bounded by the file's own size.
+MCAP (ROS 2) and ROS 1 bags. ``rosbags`` reads an MCAP record's 64-bit length (and a
+chunk's compressed and uncompressed sizes), or a ROS 1 record's 32-bit lengths, and then
+asks the file for that many bytes: a corrupt or hostile length makes it allocate gigabytes,
+or raise :class:`MemoryError`, on a file of a few kilobytes. These walks read only the
+record heads and the fixed fields of the records that hold sizes or positions, and refuse
+any size that does not fit in the file (or an MCAP chunk that would expand beyond
+:data:`MAX_CHUNK_BYTES`), so every later read is bounded by the file's own size.
 
 Format: https://mcap.dev/spec (magic, then records ``opcode u8 | length u64 | content``).
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from respgrid.errors import BagFormatError
 
-__all__ = ["MAX_CHUNK_BYTES", "check_mcap_sizes"]
+__all__ = ["MAX_CHUNK_BYTES", "check_mcap_sizes", "check_ros1_sizes"]
 
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 1 << 30  # a chunk that decompresses beyond 1 GiB is refused
@@ -117,3 +118,72 @@ def _chunk_sizes(head: bytes, length: int, where: str) -> None:
             f"{where}: chunk declares {uncompressed} uncompressed bytes (at most "
             f"{MAX_CHUNK_BYTES}, and its stored size when not compressed)"
         )
+
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_OP_BAG_HEADER, _OP_CHUNK_INFO = 0x03, 0x06
+
+
+def _ros1_header(raw: bytes, where: str) -> dict[bytes, bytes]:
+    """The ``name=value`` fields of a ROS 1 record header (each prefixed by its u32 length)."""
+    fields: dict[bytes, bytes] = {}
+    pos = 0
+    while pos < len(raw):
+        if pos + 4 > len(raw):
+            raise BagFormatError(f"{where}: truncated header field")
+        (n,) = struct.unpack_from("<I", raw, pos)
+        if n > len(raw) - pos - 4:
+            raise BagFormatError(f"{where}: header field of {n} bytes overruns its header")
+        name, _, value = raw[pos + 4 : pos + 4 + n].partition(b"=")
+        fields[name] = value
+        pos += 4 + n
+    return fields
+
+
+def check_ros1_sizes(path: str | Path) -> None:
+    """Refuse a ROS 1 bag whose records declare sizes that do not fit in it.
+
+    ``rosbags`` reads a record's 32-bit header and data lengths and asks the file for that
+    many bytes (up to 4 GiB each); this walk reads only the record heads and headers, checks
+    every length against the bytes left, and that the index position and chunk positions the
+    bag declares are record starts. A file without the ROS 1 magic is left alone.
+
+    Raises
+    ------
+    BagFormatError
+        A length beyond the end of the file, or an index or chunk position between records.
+    """
+    source = Path(path)
+    try:
+        size = source.stat().st_size
+        handle = source.open("rb")
+    except OSError as exc:
+        raise BagFormatError(f"{source}: cannot read bag: {exc}") from None
+    with handle:
+        if handle.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
+            return
+        pos, starts = len(ROS1_MAGIC), set[int]()
+        positions: list[tuple[str, int]] = []
+        while pos < size:
+            where = f"{source}: record at byte {pos}"
+            handle.seek(pos)
+            head = handle.read(4)
+            (header_len,) = struct.unpack("<I", head) if len(head) == 4 else (size,)
+            if header_len > size - pos - 8:
+                raise BagFormatError(f"{where} declares a {header_len}-byte header, past the end")
+            header = _ros1_header(handle.read(header_len), where)
+            (data_len,) = struct.unpack("<I", handle.read(4))
+            if data_len > size - pos - 8 - header_len:
+                raise BagFormatError(f"{where} declares {data_len} bytes of data, past the end")
+            op = header.get(b"op", b"")
+            for key in (b"index_pos", b"chunk_pos"):
+                value = header.get(key)
+                if value is not None and len(value) == 8 and op[:1] in (
+                    bytes([_OP_BAG_HEADER]), bytes([_OP_CHUNK_INFO]),
+                ):  # fmt: skip
+                    positions.append((where, struct.unpack("<Q", value)[0]))
+            starts.add(pos)
+            pos += 8 + header_len + data_len
+    for where, target in positions:
+        if target not in starts and target not in (0, size):
+            raise BagFormatError(f"{where} points at byte {target}, not a record of the bag")
