@@ -20,11 +20,13 @@ from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.merge import Transform2D, merge, transform_grid
 from respgrid.sonar import SonarModel
+from respgrid.tiles import GridRecipe, TiledGrid
 
 __all__ = [
     "BagFormatError",
     "ConfigError",
     "Diagnostics",
+    "GridRecipe",
     "GridSpec",
     "LogFormatError",
     "MapFormatError",
@@ -37,6 +39,7 @@ __all__ = [
     "RigFormatError",
     "SonarModel",
     "StateFormatError",
+    "TiledGrid",
     "Transform2D",
     "UpdateSummary",
     "WorldFormatError",
