@@ -66,7 +66,7 @@ def write_figure2(
     fig, axes = plt.subplots(
         len(methods),
         len(directions),
-        figsize=(cell_w * len(directions), cell_w * aspect * len(methods) + 1.0),
+        figsize=(cell_w * len(directions), (max(cell_w * aspect, 1.2) + 0.55) * len(methods) + 0.6),
         squeeze=False,
     )
     for i, method in enumerate(methods):
