@@ -203,3 +203,11 @@ def test_tiled_equals_fixed_with_forgetting(method: str) -> None:
     for name, arr in fixed.layers().items():
         np.testing.assert_array_equal(as_grid.layers()[name], arr, err_msg=name)
     assert tiled.half_life == 20.0
+
+
+def test_a_map_that_would_not_fit_in_memory_is_refused_before_allocating() -> None:
+    tiled = TiledGrid(1e-5, SONAR, tile_cells=256)  # 10 micrometre cells: a cone is 1e11 cells
+    with pytest.raises(ConfigError, match=r"would grow by \d+ tiles .* needs .* GB, more than"):
+        tiled.update(0.0, 0.0, 0.0, 2.0)
+    assert len(tiled.tiles) == 0
+    assert tiled.used == 0

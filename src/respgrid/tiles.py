@@ -45,7 +45,7 @@ from respgrid._version import __version__
 from respgrid.errors import ConfigError, ReadingError, StateFormatError
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid, UpdateSummary
+from respgrid.mapper import ResponseGrid, UpdateSummary, _available_memory
 from respgrid.sonar import NoEchoPolicy, SonarModel
 from respgrid.state import read_state, write_state
 
@@ -388,6 +388,7 @@ class TiledGrid:
         ti0, ti1, tj0, tj1 = row0 // t, row1 // t, col0 // t, col1 // t
         ncols = tj1 - tj0 + 1
         per = (ti1 - ti0 + 1) * ncols
+        self._check_memory(int(per.max()), int(per.sum()))
         which = np.repeat(np.arange(idx.size), per)
         within = np.arange(which.size) - np.repeat(np.cumsum(per) - per, per)
         ti = ti0[which] + within // ncols[which]
@@ -397,6 +398,10 @@ class TiledGrid:
         starts = np.flatnonzero(np.r_[True, (ti[1:] != ti[:-1]) | (tj[1:] != tj[:-1])])
         ends = np.r_[starts[1:], which.size]
         model_list, codes = models
+        fresh = sum(
+            (int(a), int(b)) not in self._tiles for a, b in zip(ti[starts], tj[starts], strict=True)
+        )
+        self._check_memory(fresh, 0)
         for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
             sel = idx[which[begin:end]]
             sel_codes = codes[sel]
@@ -408,6 +413,20 @@ class TiledGrid:
             tile = self._tile((int(ti[begin]), int(tj[begin])))
             tile.update_many(xs[sel], ys[sel], ths[sel], rs[sel],
                              t=None if ts is None else ts[sel], sonar=sonar)  # fmt: skip
+
+    def _check_memory(self, new_tiles: int, pairs: int) -> None:
+        """Refuse, before allocating, a batch whose new tiles (or tile lists) would not fit."""
+        t = self._template
+        per_tile = self._t * self._t * (t.state_bytes_per_cell + t.extra_bytes_per_cell)
+        needed = new_tiles * per_tile + 40 * pairs  # the (reading, tile) lists: 5 int64 each
+        available = _available_memory()
+        if available is not None and needed > available:
+            raise ConfigError(
+                f"the map would grow by {new_tiles} tiles of {self._t} x {self._t} cells "
+                f"({self._res} m) with {t.method.value}, n = {t.directions}: it needs "
+                f"{needed / 1e9:.2f} GB, more than the {available / 1e9:.2f} GB of memory "
+                "available; use coarser cells or smaller bounds"
+            )
 
     def _grow_extent(self, *bounds: NDArray[np.int64]) -> None:
         row0, row1, col0, col1 = bounds

@@ -8,6 +8,8 @@ record heads and the fixed fields of the records that hold sizes or positions, a
 any size that does not fit in the file (or an MCAP chunk that would expand beyond
 :data:`MAX_CHUNK_BYTES`), so every later read is bounded by the file's own size.
 
+Messages name the place in the file; :func:`respgrid.io.rosbag.open_bag` adds the bag's name.
+
 Format: https://mcap.dev/spec (magic, then records ``opcode u8 | length u64 | content``).
 """
 
@@ -68,7 +70,7 @@ def check_mcap_sizes(path: str | Path) -> None:
         size = source.stat().st_size
         handle = source.open("rb")
     except OSError as exc:
-        raise BagFormatError(f"{source}: cannot read bag: {exc}") from None
+        raise BagFormatError(f"cannot open: {exc}") from None
     with handle:
         if handle.read(8) != MAGIC:
             return
@@ -79,15 +81,15 @@ def check_mcap_sizes(path: str | Path) -> None:
             handle.seek(pos)
             head = handle.read(9)
             if len(head) < 9:
-                raise BagFormatError(f"{source}: truncated record head at byte {pos}")
+                raise BagFormatError(f"truncated record head at byte {pos}")
             opcode, (length,) = head[0], _U64.unpack_from(head, 1)
             if length > size - 8 - pos - 9:
                 raise BagFormatError(
-                    f"{source}: record at byte {pos} declares {length} bytes, only "
+                    f"record at byte {pos} declares {length} bytes, only "
                     f"{max(size - 8 - pos - 9, 0)} remain before the end magic"
                 )
             starts.add(pos)
-            where = f"{source}: record at byte {pos}"
+            where = f"record at byte {pos}"
             if opcode == _CHUNK:  # only the fields before the data are read
                 _chunk_sizes(handle.read(min(length, 4096)), length, where)
             elif opcode == _CHUNK_INDEX:
@@ -96,11 +98,11 @@ def check_mcap_sizes(path: str | Path) -> None:
                 footer = _fields(handle.read(length), "<QQ", where)
             pos += 9 + length
         if pos != size - 8:
-            raise BagFormatError(f"{source}: records end at byte {pos}, not at the end magic")
+            raise BagFormatError(f"records end at byte {pos}, not at the end magic")
     for content, where in indexes:
         _chunk_index(content, where, size, starts)
     if footer is not None and any(v and v not in starts for v in footer):
-        raise BagFormatError(f"{source}: footer points at bytes {footer}, between records")
+        raise BagFormatError(f"footer points at bytes {footer}, between records")
 
 
 def _chunk_sizes(head: bytes, length: int, where: str) -> None:
@@ -158,14 +160,14 @@ def check_ros1_sizes(path: str | Path) -> None:
         size = source.stat().st_size
         handle = source.open("rb")
     except OSError as exc:
-        raise BagFormatError(f"{source}: cannot read bag: {exc}") from None
+        raise BagFormatError(f"cannot open: {exc}") from None
     with handle:
         if handle.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
             return
         pos, starts = len(ROS1_MAGIC), set[int]()
         positions: list[tuple[str, int]] = []
         while pos < size:
-            where = f"{source}: record at byte {pos}"
+            where = f"record at byte {pos}"
             handle.seek(pos)
             head = handle.read(4)
             (header_len,) = struct.unpack("<I", head) if len(head) == 4 else (size,)

@@ -178,11 +178,13 @@ def open_bag(path: Path) -> Iterator[Any]:
     errors = _read_errors()
     bag = _bag_path(path)
     # rosbags would trust the sizes the files declare: check them against the files first.
-    if bag.is_dir():
-        for mcap in sorted(bag.glob("*.mcap")):
+    try:
+        for mcap in sorted(bag.glob("*.mcap")) if bag.is_dir() else []:
             check_mcap_sizes(mcap)
-    else:
-        check_ros1_sizes(bag)
+        if not bag.is_dir():
+            check_ros1_sizes(bag)
+    except BagFormatError as exc:
+        raise BagFormatError(f"{path}: cannot read bag (truncated or corrupt?): {exc}") from None
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
