@@ -131,5 +131,6 @@ def test_missing_matplotlib_is_a_clear_error(
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     csv = _readings(tmp_path)
     assert main(["build", str(csv), "--out", str(tmp_path / "m")]) == 1
-    assert "error: drawing pictures needs matplotlib: pip install 'respgrid[viz]'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "error: drawing pictures needs matplotlib: pip install 'respgrid[viz]'" in err
     assert not list(tmp_path.glob("m.*")), "nothing is written when the picture cannot be drawn"
