@@ -303,7 +303,15 @@ def cone_setup(
     # A disc whose half chord is under 1e-3 columns is nearly tangent: exact path.
     geom[_G_TINY] = 1e-6 * res * res
     geom[_G_FAST] = 1.0 if fast else 0.0
-    _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
+    # The sector's y extent from the edges' sines (no more trigonometry): the arc reaches
+    # sy +- r_outer where the wedge holds the +-y direction. Rounding here moves an end by
+    # ~1e-15 m, well inside the row of margin cone_row_range adds on each side.
+    ymin = min(sy, sy + r_outer * sa, sy + r_outer * sb)
+    ymax = max(sy, sy + r_outer * sa, sy + r_outer * sb)
+    if cb >= 0.0 and ca <= 0.0:  # +y lies between the edges (a = theta + half is left)
+        ymax = sy + r_outer
+    if cb <= 0.0 and ca >= 0.0:
+        ymin = sy - r_outer
     return cone_row_range(sy, ymin, ymax, oy, res, rows)
 
 
