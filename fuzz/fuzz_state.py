@@ -1,4 +1,4 @@
-"""Fuzz state files and checkpoints (ResponseGrid.load, TiledGrid.load, load_checkpoint) with atheris.
+"""Fuzz state files and checkpoints (ResponseGrid/TiledGrid.load, load_checkpoint) with atheris.
 
     python fuzz/fuzz_state.py -max_total_time=60 -timeout=10 -rss_limit_mb=2048 CORPUS_DIR
 

@@ -9,6 +9,7 @@ and ``-rss_limit_mb`` / ``-malloc_limit_mb`` (a memory blow-up).
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Sequence
 
@@ -24,21 +25,15 @@ def main(name: str, argv: Sequence[str]) -> None:
         "respgrid.sim.rays", "respgrid.sim.physics", "respgrid.sim.truth",
         "respgrid.sim.kernel",
     ]  # fmt: skip
+    readers = [
+        "rosbags.highlevel", "rosbags.rosbag1", "rosbags.rosbag2", "respgrid.checkpoint",
+        "respgrid.io.logspec", "respgrid.io.mapserver", "respgrid.io.readings",
+        "respgrid.io.rigs", "respgrid.io.rosbag", "respgrid.io.textlog", "respgrid.mapper",
+        "respgrid.sim.world", "respgrid.state", "respgrid.tiles",
+    ]  # fmt: skip
     with atheris.instrument_imports(include=["respgrid", "rosbags"], exclude=jitted):
-        import respgrid.checkpoint
-        import respgrid.io.logspec
-        import respgrid.io.mapserver
-        import respgrid.io.readings
-        import respgrid.io.rigs
-        import respgrid.io.rosbag
-        import respgrid.io.textlog
-        import respgrid.mapper
-        import respgrid.sim.world
-        import respgrid.state
-        import respgrid.tiles
-        import rosbags.highlevel
-        import rosbags.rosbag1
-        import rosbags.rosbag2
+        for name in readers:
+            importlib.import_module(name)
 
     from targets import TARGETS, run_target
 

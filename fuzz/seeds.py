@@ -12,7 +12,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from targets import SEPARATOR
 
 __all__ = ["seeds"]
@@ -55,7 +54,9 @@ yaw_deg = 30.0
 """
     poses = b"".join(f"{100 * i} {10 * i} {5 * i} {30 * i}\n".encode() for i in range(10))
     ranges = b"".join(f"{100 * i + 20} {800 + i} {5110}\n".encode() for i in range(10))
-    one_file = b'rig = "p3dx"\n[poses]\nfile = "poses.txt"\ncolumns = { t = 1, x = 2, y = 3, yaw = 4 }\n'
+    one_file = (
+        b'rig = "p3dx"\n[poses]\nfile = "poses.txt"\ncolumns = { t = 1, x = 2, y = 3, yaw = 4 }\n'
+    )
     return [_join(spec, poses, ranges), _join(one_file, b"t,x,y,yaw\n0,0,0,0\n1,1,0,0\n", b"")]
 
 
@@ -95,7 +96,9 @@ def _state() -> list[bytes]:
         tiled = TiledGrid(0.1, directions=2, tile_cells=3)
         tiled.update(0.0, 0.0, 1.0, 0.4)
         out.append(tiled.save(Path(tmp) / "b.npz").read_bytes())
-        out.append(save_checkpoint(Path(tmp) / "c.npz", tiled, done=1, fingerprint="f").read_bytes())
+        out.append(
+            save_checkpoint(Path(tmp) / "c.npz", tiled, done=1, fingerprint="f").read_bytes()
+        )
     return out
 
 

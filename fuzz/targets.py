@@ -23,12 +23,12 @@ from pathlib import Path
 
 from respgrid.errors import RespgridError
 
-__all__ = ["SEPARATOR", "TARGETS", "Finding", "Target", "run_target", "split"]
+__all__ = ["SEPARATOR", "TARGETS", "FindingError", "Target", "run_target", "split"]
 
 SEPARATOR = b"\n%%respgrid-file%%\n"
 
 
-class Finding(AssertionError):
+class FindingError(AssertionError):
     """A reader broke the rule: an undocumented exception or a file written."""
 
 
@@ -131,7 +131,7 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, int]]:
 
 
 def run_target(target: Target, data: bytes) -> object:
-    """Feed ``data`` to ``target`` in a fresh folder; raise :class:`Finding` on a broken rule.
+    """Feed ``data`` to ``target`` in a fresh folder; raise :class:`FindingError` on a broken rule.
 
     Returns what the reader returned, or the :class:`RespgridError` it raised.
     """
@@ -145,13 +145,15 @@ def run_target(target: Target, data: bytes) -> object:
         except RespgridError as exc:
             result = exc
         except (MemoryError, RecursionError) as exc:
-            raise Finding(f"{target.name}: {type(exc).__name__} on a {len(data)}-byte input") from exc
+            raise FindingError(
+                f"{target.name}: {type(exc).__name__} on a {len(data)}-byte input"
+            ) from exc
         except Exception as exc:  # the point of the harness: anything else is a finding
-            raise Finding(f"{target.name}: undocumented {type(exc).__name__}: {exc}") from exc
+            raise FindingError(f"{target.name}: undocumented {type(exc).__name__}: {exc}") from exc
         after, cwd_after = _snapshot(folder), sorted(os.listdir("."))
         if after != before:
             changed = sorted(set(after.items()) ^ set(before.items()))
-            raise Finding(f"{target.name}: the reader wrote files: {changed[:3]}")
+            raise FindingError(f"{target.name}: the reader wrote files: {changed[:3]}")
         if cwd_after != cwd_before:
-            raise Finding(f"{target.name}: the reader changed the working directory's files")
+            raise FindingError(f"{target.name}: the reader changed the working directory's files")
         return result
