@@ -32,8 +32,8 @@ def main(name: str, argv: Sequence[str]) -> None:
         "respgrid.sim.world", "respgrid.state", "respgrid.tiles",
     ]  # fmt: skip
     with atheris.instrument_imports(include=["respgrid", "rosbags"], exclude=jitted):
-        for name in readers:
-            importlib.import_module(name)
+        for module in readers:
+            importlib.import_module(module)
 
     from targets import TARGETS, run_target
 
