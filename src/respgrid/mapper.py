@@ -49,6 +49,10 @@ __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
 _STRIPE_ROWS = 4
+# Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
+# stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
+# W2 and W1 both faster than with 4; 64 starves one thread on W1).
+_UPDATE_STRIPE_ROWS = 16
 _MAX_DIRECTIONS = 1024
 
 
@@ -530,11 +534,11 @@ class ResponseGrid:
         if (
             workers > 1
             and params.shape[0] >= _PARALLEL_MIN_READINGS
-            and self._spec.rows > _STRIPE_ROWS
+            and self._spec.rows > _UPDATE_STRIPE_ROWS
         ):
             kernels.apply_parallel(
                 self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
-                self._hits, self._has_coverage, self._has_hits, workers, _STRIPE_ROWS,
+                self._hits, self._has_coverage, self._has_hits, workers, _UPDATE_STRIPE_ROWS,
             )  # fmt: skip
         else:
             kernels.apply_serial(
