@@ -280,3 +280,15 @@ def test_state_declaring_a_future_zip_version_is_refused(tmp_path: Path) -> None
 
     with pytest.raises(StateFormatError, match=r"not an \.npz archive: zip file version 16\.1"):
         ResponseGrid.load(tmp_path / "v.npz")
+
+
+@pytest.mark.parametrize("size", [2**63 - 1, 2**64 - 1])
+def test_mcap_sizes_inside_a_chunk_beyond_a_seek_are_refused(size: int) -> None:
+    meta, mcap = SEEDS["mcap"][0].split(b"\n%%respgrid-file%%\n")
+    blob = bytearray(mcap)
+    chunk = next(p for p in _record_offsets(bytes(blob)) if blob[p] == 0x06)
+    (name_len,) = struct.unpack_from("<I", blob, chunk + 9 + 28)
+    first = chunk + 9 + 32 + name_len + 8  # the chunk's first inner record
+    blob[first + 1 : first + 9] = struct.pack("<Q", size)
+    result = _checked(TARGETS["mcap"], meta + b"\n%%respgrid-file%%\n" + bytes(blob))
+    assert isinstance(result, BagFormatError)  # rosbags' OverflowError, caught

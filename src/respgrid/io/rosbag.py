@@ -163,6 +163,7 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     return (
         AnyReaderError, Reader1Error, Reader2Error, SerdeError, OSError, EOFError,
         struct.error, ValueError, KeyError, IndexError, AssertionError,
+        OverflowError,  # a size inside an mcap chunk beyond what a seek can take
     )  # fmt: skip
 
 
