@@ -292,3 +292,12 @@ def test_mcap_sizes_inside_a_chunk_beyond_a_seek_are_refused(size: int) -> None:
     blob[first + 1 : first + 9] = struct.pack("<Q", size)
     result = _checked(TARGETS["mcap"], meta + b"\n%%respgrid-file%%\n" + bytes(blob))
     assert isinstance(result, BagFormatError)  # rosbags' OverflowError, caught
+
+
+def test_bag_metadata_with_values_of_the_wrong_type_is_refused() -> None:
+    meta, mcap = SEEDS["mcap"][0].split(b"\n%%respgrid-file%%\n")
+    bad = meta.replace(b"duration:\n    nanoseconds: 1500000000", b"duration:\n    nanoseconds: x")
+    assert bad != meta
+    result = _checked(TARGETS["mcap"], bad + b"\n%%respgrid-file%%\n" + mcap)
+    assert isinstance(result, BagFormatError)
+    assert "cannot read bag" in str(result)

@@ -177,6 +177,7 @@ def open_bag(path: Path) -> Iterator[Any]:
     except ImportError:
         raise ConfigError("reading ROS bags needs rosbags (pip install 'respgrid[ros]')") from None
     errors = _read_errors()
+    opening: tuple[type[BaseException], ...] = (*errors, TypeError, AttributeError)
     bag = _bag_path(path)
     # rosbags would trust the sizes the files declare: check them against the files first.
     try:
@@ -189,7 +190,9 @@ def open_bag(path: Path) -> Iterator[Any]:
     try:
         reader = AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
-    except errors as exc:
+    except opening as exc:
+        # TypeError, AttributeError: a metadata.yaml whose values have the wrong types (a
+        # string duration) reaches rosbags' arithmetic; only opening is guarded this widely.
         raise BagFormatError(f"{path}: cannot read bag: {exc}") from None
     try:
         yield reader
