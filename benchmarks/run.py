@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import baselines
 from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
+from respgrid import mapper as respgrid_mapper
 from respgrid.fusion import get_rule
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.io.readings import Readings, write_readings_csv
@@ -405,7 +406,11 @@ def main() -> None:
     # The ratios the targets use: contenders taking turns on W2 (see interleaved()).
     params = ResponseGrid(small, SONAR, "bayes", 8)._batch_params(*w2, None)
     ivals = baselines.precompute_intervals(
-        params, np.array([0.0, 0.0, RES]), small.shape, info["numba_threads"], 4
+        params,
+        np.array([0.0, 0.0, RES]),
+        small.shape,
+        info["numba_threads"],
+        respgrid_mapper._UPDATE_STRIPE_ROWS,  # the kernels' row ownership
     )
     assert ivals.cells == cells["W2"], (ivals.cells, cells["W2"])
     ceiling_state = ResponseGrid(small, SONAR, "bayes", 8, coverage=False)._a
