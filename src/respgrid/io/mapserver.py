@@ -296,7 +296,7 @@ def _read_image(path: Path) -> NDArray[np.uint8]:
     try:
         # Only a regular file is read: a YAML may name any path (/dev/zero, a FIFO).
         if path.exists() and not path.is_file():
-            raise MapFormatError(f"{path}: map image is not a regular file")
+            raise MapFormatError(f"{path}: cannot read map image: not a regular file")
         data = path.read_bytes()
     except FileNotFoundError:
         raise MapFormatError(f"{path}: map image not found") from None
