@@ -67,9 +67,9 @@ def test_sigkill_at_a_random_point_then_resume_equals_an_uninterrupted_build(
     assert main(["build", str(csv), "--out", str(tmp_path / "ref"), *common]) == 0
     prefix = tmp_path / "killed"
     checkpoint = tmp_path / "killed.checkpoint.npz"
-    args = ["build", str(csv), "--out", str(prefix), *common, "--checkpoint-every", "200"]
+    args = ["build", str(csv), "--out", str(prefix), *common, "--checkpoint-every", "50"]
     seed = random.randrange(2**32)
-    delay = random.Random(seed).uniform(0.0, 0.5)
+    delay = random.Random(seed).uniform(0.0, 2.0)
     env = {**os.environ, "NUMBA_NUM_THREADS": "1"}  # slower, so the kill lands mid-build
     proc = subprocess.Popen(
         [sys.executable, "-m", "respgrid.cli", *args],
