@@ -88,7 +88,7 @@ def direction_bin(theta: float | NDArray[Any], directions: int) -> int | NDArray
         # ~8 us of numpy calls on a 0-d array; Python's float % is np.mod's floor modulo.
         w = theta % TWO_PI
         w = 0.0 if w >= TWO_PI else w
-        return int(math.floor(w * (directions / TWO_PI) + _BIN_EPSILON)) % directions
+        return math.floor(w * (directions / TWO_PI) + _BIN_EPSILON) % directions
     wrapped = wrap_angle(theta)
     bins = np.floor(wrapped * (directions / TWO_PI) + _BIN_EPSILON).astype(np.int64) % directions
     if np.ndim(theta) == 0:

@@ -1,0 +1,196 @@
+"""The other subcommands: export, merge, figures, rig show, demo, simulate, world show."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from respgrid.atomic import check_writable
+from respgrid.errors import ConfigError
+from respgrid.mapper import ResponseGrid
+from respgrid.progress import Progress
+from respgrid.viz import pyplot
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
+    from respgrid.io.export import ExportOptions, export_state
+
+    if args.format == "diagnostics":
+        from respgrid.viz.diagnostics import write_diagnostic_pngs
+
+        grid = ResponseGrid.load(args.state)
+        for path in write_diagnostic_pngs(grid, args.out, pool=args.pool, overwrite=args.overwrite):
+            print(f"wrote      {path}")
+        return 0
+
+    options = ExportOptions(
+        occupied=args.occupied_thresh, free=args.free_thresh, coverage=args.coverage,
+        mode=args.mode, storage=args.storage, overwrite=args.overwrite,
+    )  # fmt: skip
+    for path in export_state(args.state, args.format, args.out, options):
+        print(f"wrote      {path}")
+    return 0
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    """``respgrid merge A.npz B.npz ... --out M.npz``: one map from maps of the same method, n
+    and sensor model (Bayes: log-odds added, minus the prior k - 1 times; Dempster-Shafer:
+    weights added; winner-take-all: maximum). ``--transform X,Y,YAW_DEG`` once per input
+    places each map's frame in the first's (0,0,0 for none)."""
+    from respgrid.merge import Transform2D, is_exact, merge
+
+    out = check_writable(args.out, overwrite=args.overwrite)
+    grids = [ResponseGrid.load(path) for path in args.states]
+    transforms = None
+    if args.transform:
+        if len(args.transform) != len(grids):
+            raise ConfigError(
+                f"--transform: got {len(args.transform)} for {len(grids)} maps "
+                "(give one per map, 0,0,0 for a map already in the first's frame)"
+            )
+        transforms = [Transform2D.from_degrees(*t) for t in args.transform]
+    merged = merge(*grids, transforms=transforms)
+    merged.save(out, overwrite=args.overwrite)
+    spec = merged.spec
+    for i, (path, grid) in enumerate(zip(args.states, grids, strict=True)):
+        note = ""
+        if transforms is not None and not transforms[i].is_identity:
+            exact = is_exact(grid.spec, grid.directions, transforms[i], spec)
+            note = "  (exact)" if exact else "  (resampled: nearest cell and bin)"
+        print(f"input      {path}: {grid.spec.rows} x {grid.spec.cols} cells, {grid.used} readings"
+              f"{note}")  # fmt: skip
+    print(
+        f"merged     {merged.method.value}, n = {merged.directions}, {spec.rows} x {spec.cols} "
+        f"cells of {spec.resolution} m, {merged.used} readings"
+    )
+    print(f"wrote      {out}")
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """``respgrid figures NAME --out DIR``: reproduce a figure of docs/beyond-the-paper.md
+    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json."""
+    import json
+
+    from respgrid.experiments.beyond import FIGURES, run_figure
+
+    names = FIGURES if args.name == "all" else (args.name,)
+    pyplot()  # fail before any work when the pictures cannot be drawn
+    for name in names:
+        numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+        print(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
+    print(f"wrote      {Path(args.out)}/")
+    return 0
+
+
+def _headline_numbers(name: str, numbers: dict[str, object]) -> object:
+    """The few numbers of a reproduction worth printing (the JSON file has them all)."""
+    if name == "forgetting":
+        runs = numbers["runs"]
+        assert isinstance(runs, dict)
+        keys = ("box_leaves_after_s", "box_cells_at_end", "static_vs_no_forgetting")
+        return {
+            method: {h: {k: run[k] for k in keys} for h, run in per_method.items()}
+            for method, per_method in runs.items()
+        }
+    if name == "transforms":
+        rows = numbers["transforms"]
+        assert isinstance(rows, list)
+        return [[r["x"], r["y"], r["yaw_deg"], r["mean_abs_dp"], r["occupied_disagree_1cell"]]
+                for r in rows]  # fmt: skip
+    return {k: v for k, v in numbers.items() if k not in ("cells",)}
+
+
+def cmd_rig_show(args: argparse.Namespace) -> int:
+    """``respgrid rig show RIG --out rig.png``: draw a rig seen from above."""
+    from respgrid.io.rigs import load_rig
+    from respgrid.viz.rigs import draw_rig
+
+    rig = load_rig(args.rig)
+    path = draw_rig(rig, args.out, overwrite=args.overwrite)
+    for i, s in enumerate(rig.sensors):
+        yaw = math.degrees(s.yaw)
+        print(
+            f"{i:3d} {s.name:>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
+            f"  beam {math.degrees(s.beam_width):g} deg  {s.min_range:g}..{s.max_range:g} m"
+            + (f"  rotating, {s.steps} steps" if s.rotating else "")
+        )
+    print(f"wrote      {path}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """``respgrid demo``: simulate the paper's experiment and reproduce its Figure 2."""
+    from respgrid.experiments.demo import DemoConfig, run_demo
+
+    config = DemoConfig(
+        out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
+    )
+    run_demo(config)
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """``respgrid simulate WORLD --out DIR``: simulate sonar readings and their ground truth.
+
+    Writes DIR/readings.csv (for ``respgrid build``), DIR/truth.npz, DIR/truth.png and
+    DIR/summary.json, and prints the readings per cause.
+    """
+    from respgrid.sim import EchoModel, OdometryModel, Trajectory, load_world, simulate
+    from respgrid.sim.output import format_summary, write_run
+    from respgrid.sim.truth import default_spec
+
+    world = load_world(args.world)
+    order = 0 if args.no_multipath else args.multipath_order
+    echo = EchoModel.paper().replace(multipath_order=order)
+    if args.margin_db is not None:
+        echo = echo.replace(margin_db=args.margin_db)
+    trajectory = None
+    if args.path is not None:
+        trajectory = Trajectory(waypoints=args.path, sweeps=args.sweeps)
+    elif args.sweeps is not None:
+        if world.path is None:
+            raise ConfigError(f"world {world.name!r} has no [robot] path to sweep along")
+        trajectory = Trajectory.from_path(world.path, sweeps=args.sweeps)
+    odometry = OdometryModel.perfect() if args.perfect_odometry else OdometryModel()
+    bar = Progress("simulating", 1)
+
+    def advance(done: int, total: int) -> None:
+        bar.total = max(total, 1)
+        bar.advance(done - bar.done)
+
+    run = simulate(
+        world,
+        args.rig,
+        trajectory=trajectory,
+        echo=echo,
+        odometry=odometry,
+        rng=args.seed,
+        progress=advance,
+    )
+    bar.close()
+    spec = default_spec(world, args.resolution)
+    write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
+    print(format_summary(run))
+    print(
+        f"wrote      {Path(args.out)}/ (readings.csv, truth.npz, summary.json"
+        f"{'' if args.no_picture else ', truth.png'})"
+    )
+    return 0
+
+
+def cmd_world_show(args: argparse.Namespace) -> int:
+    """``respgrid world show WORLD --out world.png``: draw a world and its robot path."""
+    from respgrid.sim import load_world
+    from respgrid.viz.worlds import save_world_png
+
+    world = load_world(args.world)
+    path = save_world_png(world, args.out, overwrite=args.overwrite)
+    g = world.geometry
+    print(
+        f"world {world.name}: {len(g.seg)} walls, {int((g.pt_kind == 0).sum())} corners, "
+        f"{int((g.pt_kind == 1).sum())} edges, {len(world.circles)} poles; wrote {path}"
+    )
+    return 0
