@@ -42,6 +42,9 @@ def _parse(argv: list[str]) -> argparse.Namespace:
                         help="where findings are written (default ./fuzz-artifacts)")  # fmt: skip
     parser.add_argument("--timeout", type=int, default=10, help="seconds per input (default 10)")
     parser.add_argument("--rss-limit-mb", type=int, default=2048, help="memory limit (2048)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="libFuzzer's random seed; 0 (default) picks one, a fixed seed "
+                        "makes a run repeatable (the CI run uses 1)")  # fmt: skip
     return parser.parse_args(argv)
 
 
@@ -55,7 +58,7 @@ def _run_one(name: str, seconds: int, corpus: Path, args: argparse.Namespace) ->
         sys.executable, str(HERE / f"fuzz_{name}.py"), f"-max_total_time={seconds}",
         f"-timeout={args.timeout}", f"-rss_limit_mb={args.rss_limit_mb}",
         f"-malloc_limit_mb={args.rss_limit_mb}", f"-artifact_prefix={args.artifacts}/{name}-",
-        "-print_final_stats=1", str(folder),
+        "-print_final_stats=1", f"-seed={args.seed}", str(folder),
     ]  # fmt: skip
     start = time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE, check=False,
