@@ -286,3 +286,21 @@ def test_load_refuses_bad_files(tmp_path: Path) -> None:
     corrupt.write_bytes(bytes(flipped))
     with pytest.raises(StateFormatError, match="checksum mismatch|corrupt"):
         ResponseGrid.load(corrupt)
+
+
+def test_load_refuses_an_unparsable_array_header(tmp_path: Path) -> None:
+    # Found by the fuzzer: numpy tokenizes the .npy header, and an unclosed tuple raised
+    # tokenize.TokenError, not one of our errors.
+    import io
+    import zipfile
+
+    header = b"{'descr': '<f4', 'fortran_order': False, 'shape': (3,"
+    header += b" " * (63 - len(header)) + b"\n"
+    member = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + bytes(12)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("__meta__.npy", member)
+    path = tmp_path / "hostile.npz"
+    path.write_bytes(buffer.getvalue())
+    with pytest.raises(StateFormatError, match=r"member '__meta__.npy' is not a valid array"):
+        ResponseGrid.load(path)

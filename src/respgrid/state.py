@@ -80,7 +80,9 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, source: str) -
                 shape, fortran, dtype = npy_format.read_array_header_2_0(raw)
             else:
                 raise ValueError(f"unsupported .npy version {version}")
-        except (ValueError, OSError, EOFError, SyntaxError) as exc:
+        except Exception as exc:  # numpy parses the header with ast and tokenize:
+            # a hostile header raises ValueError, SyntaxError, tokenize.TokenError, ...: all
+            # of them mean the same thing here.
             raise StateFormatError(
                 f"{source}: member {name!r} is not a valid array: {exc}"
             ) from None
