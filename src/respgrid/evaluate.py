@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from respgrid.errors import ConfigError
 from respgrid.freespace import FreeSpaceThresholds
+from respgrid.fusion import winner_take_all as wta
 
 __all__ = [
     "MapMetrics",
@@ -144,10 +145,8 @@ def top_k_mask(
 def _as_probability(values: NDArray[np.float64], method: str) -> NDArray[np.float64]:
     if method in ("bayes", "classic"):
         return np.clip(values, 0.0, 1.0)
-    positive = values[values > 0]
-    scale = float(np.percentile(positive, 99.5)) if positive.size else 1.0
-    scale = scale if method == "winner-take-all" else 1.0
-    return 0.5 + 0.5 * np.clip(values / scale, 0.0, 1.0)
+    scaled = wta.normalised(values) if method == "winner-take-all" else np.clip(values, 0.0, 1.0)
+    return 0.5 + 0.5 * scaled
 
 
 def map_score(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["belief", "occupancy"]
+__all__ = ["belief", "evidence_scale", "normalised", "occupancy"]
 
 
 def belief(
@@ -28,3 +28,23 @@ def occupancy(
 ) -> NDArray[np.float64]:
     """Eq. 21: ``Bel(O) = max_phi Bel(R_phi)`` in 1/m, shape ``(rows, cols)``."""
     return np.asarray(belief(ev_response, ev_no_response).max(axis=0), dtype=np.float64)
+
+
+def evidence_scale(values: NDArray[np.float64] | NDArray[np.float32]) -> float:
+    """The value that pictures and scores treat as "fully occupied": the 99.5th percentile of
+    the positive evidence (1/m), so that a few cells very near the sensor do not wash out the
+    rest; 1.0 when nothing is positive.
+
+    Examples
+    --------
+    >>> evidence_scale(np.array([0.0, 0.0]))
+    1.0
+    """
+    array = np.asarray(values, dtype=np.float64)
+    positive = array[array > 0]
+    return float(np.percentile(positive, 99.5)) if positive.size else 1.0
+
+
+def normalised(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Evidence divided by :func:`evidence_scale` and clipped to [0, 1]."""
+    return np.asarray(np.clip(values / evidence_scale(values), 0.0, 1.0), dtype=np.float64)

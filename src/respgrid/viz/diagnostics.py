@@ -31,6 +31,7 @@ from respgrid.atomic import atomic_write_bytes, check_writable
 from respgrid.diagnostics import Diagnostics, diagnose
 from respgrid.errors import MissingDependencyError
 from respgrid.fusion import Method
+from respgrid.fusion import winner_take_all as wta
 from respgrid.grid import bin_centres
 from respgrid.mapper import ResponseGrid
 from respgrid.viz import pyplot
@@ -60,8 +61,7 @@ def _colormap(name: str, values: NDArray[np.float64], vmax: float) -> NDArray[np
 def _strength_scale(d: Diagnostics) -> float:
     if d.method != Method.WINNER_TAKE_ALL:
         return 1.0
-    positive = d.strength[d.strength > 0]
-    return float(np.percentile(positive, 99.5)) if positive.size else 1.0
+    return wta.evidence_scale(d.strength)
 
 
 def _direction_rgb(d: Diagnostics) -> NDArray[np.float64]:

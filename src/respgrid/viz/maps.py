@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.atomic import atomic_write_bytes
+from respgrid.fusion import winner_take_all as wta
 from respgrid.grid import GridSpec
 from respgrid.viz import pyplot
 
@@ -31,9 +32,7 @@ __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
 def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.float64]:
     """Occupancy mapped to [0, 1] for display (1 = occupied), by the rules above."""
     if method == "winner-take-all":
-        positive = occupancy[occupancy > 0]
-        scale = float(np.percentile(positive, 99.5)) if positive.size else 1.0
-        return np.clip(occupancy / scale, 0.0, 1.0)
+        return wta.normalised(occupancy)
     return np.clip(occupancy, 0.0, 1.0)
 
 
