@@ -5,7 +5,9 @@
   kernels' cell predicate, so its state equals the fast kernel's and the check proves it.
 - :func:`adds_only`: the practical ceiling. The cone of every reading is rasterised once,
   outside the timing, into per-row intervals; the timed kernel only adds the fusion deltas
-  over them (no geometry at all), on one thread or with the kernels' row ownership.
+  over them (no geometry at all) with the kernels' own row loop
+  (``respgrid.fusion.kernels.update_row``), on one thread or with the kernels' row
+  ownership.
 - :func:`mrpt_build` / :func:`mrpt_run`: MRPT 2.5's ``COccupancyGridMap2D`` sonar
   insertion through the C++ driver in ``benchmarks/mrpt/``, compiled at benchmark time
   into a temporary folder where ``libmrpt-maps-dev`` is installed.
@@ -27,7 +29,16 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import GEOM_SIZE, ROW_EMPTY, ROW_EXACT, cone_setup, row_interval, row_spans
+from respgrid.cone import (
+    BLOCK_ROWS,
+    GEOM_SIZE,
+    ROW_EMPTY,
+    ROW_EXACT,
+    ROW_FIELDS,
+    cone_setup,
+    row_block,
+    row_spans,
+)
 from respgrid.fusion import kernels
 
 HERE = Path(__file__).resolve().parent
@@ -46,7 +57,7 @@ def numpy_apply(
     ox, oy, res = grid
     rows, cols = state_a.shape[1:]
     for p in params:
-        sx, sy, theta, half, rmin, r_front, r_outer, incl, b, d_front, d_arc = p
+        sx, sy, theta, half, rmin, r_front, r_outer, incl, b, d_front, d_arc = p[:11]
         b = int(b)
         r0 = max(math.floor((sy - r_outer - oy) / res) - 1, 0)
         r1 = min(math.ceil((sy + r_outer - oy) / res) + 1, rows - 1)
@@ -87,62 +98,65 @@ def _row_intervals(
     params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, cols: int
 ) -> NDArray[np.int32]:
     """Every reading's rows as ``(reading, row, lo, hi, f_lo, f_hi, m_lo, m_hi)``, in order
-    (the intervals of ``respgrid.cone.row_interval``: cone, front part, unseen part)."""
+    (the intervals of ``respgrid.cone.row_block``: cone, front part, unseen part)."""
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
     spans = np.empty((4, 4), dtype=np.int64)
+    blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
     cap = 1024
     out = np.empty((cap, 8), dtype=np.int32)
     n = 0
     for i in range(params.shape[0]):
         r0, r1 = cone_setup(params, i, grid, rows, geom)
-        for row in range(r0, r1 + 1):
-            status, lo, hi, f_lo, f_hi, m_lo, m_hi, _ = row_interval(row, geom, grid, cols)
-            if status == ROW_EMPTY:
-                continue
-            if status == ROW_EXACT:
-                # Rare rows (ends on a cell centre): the exact spans' outer ends; the ceiling
-                # needs the cell count, not the kinds, and spans here have no hole.
-                k = row_spans(row, geom, grid, cols, spans, 0)
-                if k == 0:
+        for q in range(r0, r1 + 1, BLOCK_ROWS):
+            row_block(geom, grid, cols, q, blk)
+            for k in range(min(BLOCK_ROWS, r1 - q + 1)):
+                row = q + k
+                status, lo, hi, f_lo, f_hi, m_lo, m_hi = blk[:, k]
+                if status == ROW_EMPTY:
                     continue
-                lo, hi = spans[0, 1], spans[k - 1, 2]
-                f_lo, f_hi, m_lo, m_hi = hi + 1, hi, hi + 1, hi
-                for m in range(1, k):
-                    if spans[m, 1] != spans[m - 1, 2] + 1:  # a hole: the unseen cells
-                        f_lo, f_hi = lo, hi
-                        m_lo, m_hi = spans[m - 1, 2] + 1, spans[m, 1] - 1
-            if n == cap:
-                bigger = np.empty((2 * cap, 8), dtype=np.int32)
-                bigger[:n] = out[:n]
-                out = bigger
-                cap *= 2
-            out[n, 0], out[n, 1], out[n, 2], out[n, 3] = i, row, lo, hi
-            out[n, 4], out[n, 5], out[n, 6], out[n, 7] = f_lo, f_hi, m_lo, m_hi
-            n += 1
+                if status == ROW_EXACT:
+                    # Rare rows (ends on a cell centre): the exact spans' outer ends; the
+                    # ceiling needs the cell count, not the kinds, and spans here have no hole.
+                    n_spans = row_spans(row, geom, grid, cols, spans, 0)
+                    if n_spans == 0:
+                        continue
+                    lo, hi = spans[0, 1], spans[n_spans - 1, 2]
+                    f_lo, f_hi, m_lo, m_hi = hi + 1, hi, hi + 1, hi
+                    for m in range(1, n_spans):
+                        if spans[m, 1] != spans[m - 1, 2] + 1:  # a hole: the unseen cells
+                            f_lo, f_hi = lo, hi
+                            m_lo, m_hi = spans[m - 1, 2] + 1, spans[m, 1] - 1
+                if n == cap:
+                    bigger = np.empty((2 * cap, 8), dtype=np.int32)
+                    bigger[:n] = out[:n]
+                    out = bigger
+                    cap *= 2
+                out[n, 0], out[n, 1], out[n, 2], out[n, 3] = i, row, lo, hi
+                out[n, 4], out[n, 5], out[n, 6], out[n, 7] = f_lo, f_hi, m_lo, m_hi
+                n += 1
     return out[:n].copy()
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _adds(
     ivals: NDArray[np.int32], begin: int, end: int, params: NDArray[np.float64],
     state: NDArray[np.float32],
 ) -> None:  # fmt: skip
+    rows = state.shape[1]
+    cols = state.shape[2]
+    flat = state.reshape(state.size)
     for j in range(begin, end):
-        i, row, lo, hi, f_lo, f_hi, m_lo, m_hi = ivals[j]
+        i, row = int(ivals[j, 0]), int(ivals[j, 1])
         b = int(params[i, 8])
-        d_front = np.float32(params[i, 9])
-        d_arc = np.float32(params[i, 10])
-        for c in range(lo, min(hi, f_lo - 1) + 1):
-            state[b, row, c] += d_arc
-        for c in range(f_lo, min(f_hi, m_lo - 1) + 1):
-            state[b, row, c] += d_front
-        for c in range(max(f_lo, m_hi + 1), f_hi + 1):
-            state[b, row, c] += d_front
-        for c in range(max(lo, f_hi + 1), hi + 1):
-            state[b, row, c] += d_arc
+        base = np.uint64((b * rows + row) * cols)
+        kernels.bayes_row(
+            flat, base, int(ivals[j, 2]), int(ivals[j, 3]), int(ivals[j, 4]), int(ivals[j, 5]),
+            int(ivals[j, 6]), int(ivals[j, 7]),
+            (np.float32(params[i, 9]), np.float32(params[i, 10])), cols,
+        )  # fmt: skip
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def _adds_parallel(
     ivals: NDArray[np.int32], offsets: NDArray[np.int64], params: NDArray[np.float64],
     state: NDArray[np.float32],
@@ -151,7 +165,7 @@ def _adds_parallel(
         _adds(ivals, offsets[w], offsets[w + 1], params, state)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _adds_serial(
     ivals: NDArray[np.int32], params: NDArray[np.float64], state: NDArray[np.float32]
 ) -> None:

@@ -1,5 +1,6 @@
-"""The kernels' fast row path (one interval, front by predicate) gives exactly the cells and
-kinds of the exact span path."""
+"""The kernels' fast row path (blocks of rows, each one interval with its front and unseen
+parts) gives exactly the cells and kinds of the exact span path, wherever a row sits in its
+block."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from respgrid.cone import (
     ARC,
+    BLOCK_ROWS,
     FRONT,
     GEOM_SIZE,
     MAX_SPANS_PER_ROW,
@@ -17,7 +19,8 @@ from respgrid.cone import (
     ROW_EXACT,
     ROW_INTERVAL,
     cone_setup,
-    row_interval,
+    new_row_block,
+    row_block,
     row_spans,
 )
 
@@ -28,14 +31,26 @@ def _exact_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dic
     return {c: int(kind) for _, c0, c1, kind in out[:k] for c in range(c0, c1 + 1)}
 
 
+def _block_row(
+    row: int, offset: int, geom: np.ndarray, grid: np.ndarray, cols: int
+) -> tuple[int, ...]:
+    blk = new_row_block()
+    row_block(geom, grid, cols, row - offset, blk)
+    return tuple(int(v) for v in blk[:, offset])
+
+
 def _fast_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dict[int, int] | None:
-    status, lo, hi, f_lo, f_hi, m_lo, m_hi, _ = row_interval(row, geom, grid, cols)
+    # The row first, middle and last in its block: the block decides whether to look at the
+    # unseen disc, so every position must give the same row.
+    results = {_block_row(row, off, geom, grid, cols) for off in (0, 3, BLOCK_ROWS - 1)}
+    assert len(results) == 1, results
+    status, lo, hi, f_lo, f_hi, m_lo, m_hi = results.pop()
     if status == ROW_EXACT:
         return None
     if status == ROW_EMPTY:
         return {}
     assert status == ROW_INTERVAL
-    assert f_lo > f_hi or lo <= f_lo <= f_hi <= hi
+    assert (f_lo, f_hi) == (hi + 1, hi) or lo <= f_lo <= f_hi <= hi
     assert (m_lo, m_hi) == (hi + 1, hi) or f_lo <= m_lo <= m_hi <= f_hi
     return {
         c: FRONT if f_lo <= c <= f_hi else ARC for c in range(lo, hi + 1) if not m_lo <= c <= m_hi

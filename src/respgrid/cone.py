@@ -14,12 +14,13 @@ centre is outside the cone and never misses one inside it. The cost of a reading
 proportional to the rows and cells it touches, never to the size of the map.
 
 Two paths give the same cells. :func:`row_spans` checks every end against the predicate.
-:func:`row_interval` (the kernels' path) computes the row's one interval in column units
-and its front part from per-reading constants (:func:`cone_setup`), with no division and
-no fix-up loop, and trusts ``ceil``/``floor`` when every end lies more than
-:data:`END_MARGIN` of a column from a cell centre: the rounding of the geometry is below
-1e-9 columns, so no centre can change sides. Other rows (an end within the margin, a
-nearly tangent disc, a horizontal cone edge) go to :func:`row_spans`.
+:func:`row_block` (the kernels' path) computes sixteen rows at a time, each as one interval
+of columns with its front and unseen parts, from per-reading constants
+(:func:`cone_setup`): straight-line code with no division and no fix-up loop, which the
+compiler turns into vector instructions. It trusts ``ceil``/``floor`` when every end lies
+more than :data:`END_MARGIN` of a column from a cell centre: the rounding of the geometry
+is below 1e-9 columns, so no centre can change sides. Other rows (an end within the margin,
+a nearly tangent disc, a horizontal cone edge) are marked for :func:`row_spans`.
 
 Span records are ``(row, first_col, last_col, kind)`` with ``kind`` :data:`FRONT` or
 :data:`ARC`; columns are inclusive and already clipped to the grid.
@@ -35,19 +36,24 @@ from numpy.typing import NDArray
 
 __all__ = [
     "ARC",
+    "BLOCK_ROWS",
     "END_MARGIN",
     "FRONT",
     "GEOM_SIZE",
     "MAX_SPANS_PER_ROW",
     "ROW_EMPTY",
     "ROW_EXACT",
+    "ROW_FIELDS",
     "ROW_INTERVAL",
     "clipped_flags",
     "cone_row_range",
     "cone_setup",
-    "row_interval",
+    "cone_setup_edges",
+    "new_row_block",
+    "row_block",
     "row_spans",
     "sector_bbox",
+    "sector_bbox_edges",
 ]
 
 FRONT = 0
@@ -58,6 +64,9 @@ MAX_SPANS_PER_ROW = 4
 END_MARGIN = 1e-6
 # geom: the 10 values of row_spans, then the fast path's per-reading constants.
 GEOM_SIZE = 20
+ROW_EMPTY = 0
+ROW_INTERVAL = 1
+ROW_EXACT = 2
 _G_U, _G_IR, _G_KA, _G_KB, _G_WEDGE, _G_R2, _G_RF2, _G_RM2, _G_TINY, _G_FAST = range(10, 20)
 
 
@@ -107,29 +116,45 @@ def _disc_cols(
     return a, b
 
 
+# cos and sin of the four axis directions k * pi/2, as sector_bbox once computed them.
+_AXES = tuple((math.cos(k * 0.5 * math.pi), math.sin(k * 0.5 * math.pi)) for k in range(4))
+
+
 @numba.njit(cache=True)
 def sector_bbox(
     sx: float, sy: float, theta: float, half: float, radius: float
 ) -> tuple[float, float, float, float]:
     """Tight ``(xmin, ymin, xmax, ymax)`` of the circular sector of a cone."""
-    xmin = xmax = sx
-    ymin = ymax = sy
-    for ang in (theta - half, theta + half):
-        px = sx + radius * math.cos(ang)
-        py = sy + radius * math.sin(ang)
-        xmin = min(xmin, px)
-        xmax = max(xmax, px)
-        ymin = min(ymin, py)
-        ymax = max(ymax, py)
+    return sector_bbox_edges(
+        sx, sy, theta, half, radius,
+        (math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
+         math.sin(theta - half)),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def sector_bbox_edges(
+    sx: float, sy: float, theta: float, half: float, radius: float,
+    edges: tuple[float, float, float, float],
+) -> tuple[float, float, float, float]:  # fmt: skip
+    """:func:`sector_bbox` given ``edges = (cos a, sin a, cos b, sin b)`` of the cone's edge
+    directions ``a = theta + half`` and ``b = theta - half``."""
+    ca, sa, cb, sb = edges
+    xmin = min(sx, sx + radius * cb, sx + radius * ca)
+    xmax = max(sx, sx + radius * cb, sx + radius * ca)
+    ymin = min(sy, sy + radius * sb, sy + radius * sa)
+    ymax = max(sy, sy + radius * sb, sy + radius * sa)
     # The arc reaches an axis-aligned extreme where it contains angle k * pi/2.
     for k in range(4):
         ang = k * 0.5 * math.pi
         diff = (ang - theta + math.pi) % (2.0 * math.pi) - math.pi
         if abs(diff) <= half:
-            xmin = min(xmin, sx + radius * math.cos(ang))
-            xmax = max(xmax, sx + radius * math.cos(ang))
-            ymin = min(ymin, sy + radius * math.sin(ang))
-            ymax = max(ymax, sy + radius * math.sin(ang))
+            px = sx + radius * _AXES[k][0]
+            py = sy + radius * _AXES[k][1]
+            xmin = min(xmin, px)
+            xmax = max(xmax, px)
+            ymin = min(ymin, py)
+            ymax = max(ymax, py)
     return xmin, ymin, xmax, ymax
 
 
@@ -270,20 +295,33 @@ def cone_setup(
         Number of grid rows.
     geom : array, shape (GEOM_SIZE,)
         Output: the 10 values :func:`row_spans` takes, then the constants of
-        :func:`row_spans_fast`.
+        :func:`row_block`.
 
     Returns
     -------
     (int, int)
         First and last grid row (clipped, inclusive) that may hold cells of the cone.
     """
-    sx, sy, theta, half = params[i, 0], params[i, 1], params[i, 2], params[i, 3]
+    theta, half = params[i, 2], params[i, 3]
+    return cone_setup_edges(
+        params, i, grid, rows, geom,
+        (math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
+         math.sin(theta - half)),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def cone_setup_edges(
+    params: NDArray[np.float64], i: int, grid: NDArray[np.float64], rows: int,
+    geom: NDArray[np.float64], edges: tuple[float, float, float, float],
+) -> tuple[int, int]:  # fmt: skip
+    """:func:`cone_setup` given ``edges = (cos a, sin a, cos b, sin b)`` of the edge
+    directions ``a = theta + half`` and ``b = theta - half`` (the kernels compute them once
+    per reading, outside the workers)."""
+    sx, sy = params[i, 0], params[i, 1]
     rmin, r_front, r_outer = params[i, 4], params[i, 5], params[i, 6]
     ox, oy, res = grid[0], grid[1], grid[2]
-    ca = math.cos(theta + half)
-    sa = math.sin(theta + half)
-    cb = math.cos(theta - half)
-    sb = math.sin(theta - half)
+    ca, sa, cb, sb = edges
     geom[0], geom[1], geom[2], geom[3], geom[4], geom[5] = sx, sy, ca, sa, cb, sb
     geom[6], geom[7], geom[8], geom[9] = rmin, r_front, r_outer, params[i, 7]
     ir = 1.0 / res
@@ -315,117 +353,133 @@ def cone_setup(
     return cone_row_range(sy, ymin, ymax, oy, res, rows)
 
 
-ROW_EMPTY = 0
-ROW_INTERVAL = 1
-ROW_EXACT = 2
+BLOCK_ROWS = 16
+ROW_FIELDS = 7
+_BLOCK_DTYPE = np.int32
 
 
-@numba.njit(cache=True, inline="always")
-def _chord(t: float, u: float, ir: float) -> tuple[bool, float, float]:
-    """``(clear, first, last)``: columns whose centres lie strictly within a half chord
-    ``sqrt(t)`` of the sensor column ``u``; ``clear`` when no end is within the margin."""
-    h = math.sqrt(t) * ir
-    lo_f = u - h
-    hi_f = u + h
-    lo_c = math.ceil(lo_f)
-    hi_c = math.floor(hi_f)
+def new_row_block() -> NDArray[np.int32]:
+    """An output array for :func:`row_block`: ``(ROW_FIELDS, BLOCK_ROWS)`` int32."""
+    return np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=_BLOCK_DTYPE)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _margin_bad(lo_f: float, hi_f: float, lo_c: float, hi_c: float) -> bool:
     da = lo_c - lo_f
     db = hi_f - hi_c
-    clear = da > END_MARGIN and da < 1.0 - END_MARGIN and db > END_MARGIN and db < 1.0 - END_MARGIN
-    return clear, lo_c, hi_c
+    return (da <= END_MARGIN) | (da >= 1.0 - END_MARGIN) | (db <= END_MARGIN) | (
+        db >= 1.0 - END_MARGIN
+    )
 
 
-@numba.njit(cache=True, inline="always")
-def row_interval(
-    row: int, geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int
-) -> tuple[int, int, int, int, int, int, int, float]:
-    """The cone's cells of one row as an interval, its front part and its unseen part.
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _block(
+    geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int, row0: int,
+    out: NDArray[np.int32], unseen: bool,
+) -> None:  # fmt: skip
+    # One straight-line body per row (selects, no branches), so the compiler turns the
+    # loop of BLOCK_ROWS rows into vector instructions; ``unseen`` is a constant at each
+    # call, and False drops the third disc where it cannot reach the block.
+    oy, res = grid[1], grid[2]
+    sy, u, ir = geom[1], geom[_G_U], geom[_G_IR]
+    ka, kb = geom[_G_KA], geom[_G_KB]
+    wedge = int(geom[_G_WEDGE])
+    a_lower = (wedge & 1) != 0
+    b_lower = (wedge & 4) != 0
+    r2, rf2, rm2, tiny = geom[_G_R2], geom[_G_RF2], geom[_G_RM2], geom[_G_TINY]
+    slow = geom[_G_FAST] < 0.5
+    cmax = float(cols - 1)
+    for k in range(BLOCK_ROWS):
+        dy = oy + ((row0 + k) + 0.5) * res - sy
+        dy2 = dy * dy
+        # The outer disc and the wedge: the row's one interval.
+        t = r2 - dy2
+        h = math.sqrt(max(t, 0.0)) * ir
+        lo_f = u - h
+        hi_f = u + h
+        wa = u + dy * ka
+        wb = u + dy * kb
+        lo_f = max(lo_f, wa) if a_lower else lo_f
+        hi_f = hi_f if a_lower else min(hi_f, wa)
+        lo_f = max(lo_f, wb) if b_lower else lo_f
+        hi_f = hi_f if b_lower else min(hi_f, wb)
+        lo_c = math.ceil(lo_f)
+        hi_c = math.floor(hi_f)
+        bad = (t <= tiny) | slow | _margin_bad(lo_f, hi_f, lo_c, hi_c)
+        empty = t < -tiny
+        lo = int(max(lo_c, 0.0))
+        hi = int(min(hi_c, cmax))
+        # The front disc: a sub-interval.
+        tf = rf2 - dy2
+        hf = math.sqrt(max(tf, 0.0)) * ir
+        flo_c = math.ceil(u - hf)
+        fhi_c = math.floor(u + hf)
+        f_absent = tf < -tiny
+        f_bad = (not f_absent) & ((tf <= tiny) | _margin_bad(u - hf, u + hf, flo_c, fhi_c))
+        flo = max(int(max(flo_c, -1.0)), lo)
+        fhi = min(int(min(fhi_c, cmax + 1.0)), hi)
+        f_empty = f_absent | (flo > fhi)
+        # The unseen disc (s < rmin) inside the front.
+        m_bad = False
+        m_empty = True
+        mlo = mhi = 0
+        if unseen:
+            tm = rm2 - dy2
+            hm = math.sqrt(max(tm, 0.0)) * ir
+            mlo_c = math.ceil(u - hm)
+            mhi_c = math.floor(u + hm)
+            m_absent = f_empty | (tm < -tiny)
+            m_bad = (not m_absent) & ((tm <= tiny) | _margin_bad(u - hm, u + hm, mlo_c, mhi_c))
+            mlo = max(int(max(mlo_c, -1.0)), flo)
+            mhi = min(int(min(mhi_c, cmax + 1.0)), fhi)
+            m_empty = m_absent | (mlo > mhi)
+        exact = (not empty) & (bad | ((lo <= hi) & (f_bad | m_bad)))
+        none = empty | ((not bad) & (lo > hi))
+        out[0, k] = ROW_EXACT if exact else (ROW_EMPTY if none else ROW_INTERVAL)
+        out[1, k] = lo
+        out[2, k] = hi
+        out[3, k] = hi + 1 if f_empty else flo
+        out[4, k] = hi if f_empty else fhi
+        out[5, k] = hi + 1 if m_empty else mlo
+        out[6, k] = hi if m_empty else mhi
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def row_block(
+    geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int, row0: int,
+    out: NDArray[np.int32],
+) -> None:  # fmt: skip
+    """The cone's cells of rows ``row0 .. row0 + BLOCK_ROWS - 1``: intervals, by row.
 
     Parameters
     ----------
-    row : int
-        Grid row.
     geom : array, shape (GEOM_SIZE,)
         Filled by :func:`cone_setup`.
     grid : array, shape (3,)
         ``ox, oy, resolution``.
     cols : int
         Number of grid columns.
-
-    Returns
-    -------
-    (status, first, last, front_first, front_last, unseen_first, unseen_last, dy2)
-        ``ROW_EMPTY``: no cell of the row is in the cone. ``ROW_INTERVAL``: columns
-        ``first..last`` (clipped, inclusive) hold exactly the row's cells of the cone and
-        the unseen cells ``unseen_first..unseen_last`` (``s < rmin``, not updated; empty as
-        ``last + 1..last``); cells in ``front_first..front_last`` (a sub-interval, empty
-        when ``front_first > front_last``, holding the unseen part) are in front, the
-        others on the arc. ``dy2`` is the squared y offset of the row's centres from the
-        sensor. ``ROW_EXACT``: use :func:`row_spans` (an end within :data:`END_MARGIN` of a
-        cell centre, a nearly tangent disc, or a horizontal cone edge).
+    row0 : int
+        First row of the block; rows past the grid are computed and mean nothing.
+    out : array of int32, shape (ROW_FIELDS, BLOCK_ROWS)
+        Column ``k`` describes row ``row0 + k``: ``status, first, last, front_first,
+        front_last, unseen_first, unseen_last``. ``ROW_EMPTY``: no cell of the row is in
+        the cone. ``ROW_INTERVAL``: columns ``first..last`` (clipped, inclusive) hold
+        exactly the row's cells of the cone; the unseen cells ``unseen_first..unseen_last``
+        (``s < rmin``, not updated; empty as ``last + 1..last``) lie inside the front
+        cells ``front_first..front_last`` (empty as ``last + 1..last``), the others are on
+        the arc. ``ROW_EXACT``: use :func:`row_spans` (an end within :data:`END_MARGIN` of
+        a cell centre, a nearly tangent disc, or a horizontal cone edge).
     """
-    dy = grid[1] + (row + 0.5) * grid[2] - geom[1]
-    dy2 = dy * dy
-    tiny = geom[_G_TINY]
-    t = geom[_G_R2] - dy2
-    if t < -tiny:
-        return ROW_EMPTY, 1, 0, 1, 0, 1, 0, dy2
-    if t <= tiny or geom[_G_FAST] < 0.5:
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    u = geom[_G_U]
-    ir = geom[_G_IR]
-    h = math.sqrt(t) * ir
-    lo_f = u - h
-    hi_f = u + h
-    wedge = int(geom[_G_WEDGE])
-    wa = u + dy * geom[_G_KA]
-    wb = u + dy * geom[_G_KB]
-    if wedge & 1:
-        lo_f = max(lo_f, wa)
+    # The unseen disc reaches rows with |dy| <= rmin; a block wholly beyond that (with a
+    # margin far above rounding) skips it.
+    dy_first = grid[1] + (row0 + 0.5) * grid[2] - geom[1]
+    dy_last = dy_first + (BLOCK_ROWS - 1) * grid[2]
+    reach = geom[6] + 1e-3 * grid[2]
+    if dy_first > reach or dy_last < -reach:
+        _block(geom, grid, cols, row0, out, False)
     else:
-        hi_f = min(hi_f, wa)
-    if wedge & 4:
-        lo_f = max(lo_f, wb)
-    else:
-        hi_f = min(hi_f, wb)
-    lo_c = math.ceil(lo_f)
-    hi_c = math.floor(hi_f)
-    da = lo_c - lo_f
-    db = hi_f - hi_c
-    if not (
-        da > END_MARGIN and da < 1.0 - END_MARGIN and db > END_MARGIN and db < 1.0 - END_MARGIN
-    ):
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    lo = max(int(lo_c), 0)
-    hi = min(int(hi_c), cols - 1)
-    if lo > hi:
-        return ROW_EMPTY, 1, 0, 1, 0, 1, 0, dy2
-    t = geom[_G_RF2] - dy2
-    if t < -tiny:
-        return ROW_INTERVAL, lo, hi, hi + 1, hi, hi + 1, hi, dy2
-    if t <= tiny:
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    clear, f_lo, f_hi = _chord(t, u, ir)
-    if not clear:
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    front_lo = max(int(f_lo), lo)
-    front_hi = min(int(f_hi), hi)
-    if front_lo > front_hi:
-        return ROW_INTERVAL, lo, hi, hi + 1, hi, hi + 1, hi, dy2
-    # The unseen disc lies inside the front disc: its cells split the front in two.
-    t = geom[_G_RM2] - dy2
-    if t < -tiny:
-        return ROW_INTERVAL, lo, hi, front_lo, front_hi, hi + 1, hi, dy2
-    if t <= tiny:
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    clear, m_lo, m_hi = _chord(t, u, ir)
-    if not clear:
-        return ROW_EXACT, 1, 0, 1, 0, 1, 0, dy2
-    unseen_lo = max(int(m_lo), front_lo)
-    unseen_hi = min(int(m_hi), front_hi)
-    if unseen_lo > unseen_hi:
-        return ROW_INTERVAL, lo, hi, front_lo, front_hi, hi + 1, hi, dy2
-    return ROW_INTERVAL, lo, hi, front_lo, front_hi, unseen_lo, unseen_hi, dy2
+        _block(geom, grid, cols, row0, out, True)
 
 
 @numba.njit(cache=True)

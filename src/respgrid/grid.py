@@ -35,7 +35,7 @@ __all__ = ["GridSpec", "bin_centres", "direction_bin", "wrap_angle"]
 TWO_PI = 2.0 * math.pi
 # A rotating head's 7.5 degree steps land exactly on bin edges (7.5 * k = 360 / n * j);
 # without this nudge, rounding in theta * n / 2pi would put some of them one bin low.
-_BIN_EPSILON = 1e-9
+BIN_EPSILON = 1e-9
 
 
 def wrap_angle(theta: ArrayLike) -> NDArray[np.float64]:
@@ -88,9 +88,9 @@ def direction_bin(theta: float | NDArray[Any], directions: int) -> int | NDArray
         # ~8 us of numpy calls on a 0-d array; Python's float % is np.mod's floor modulo.
         w = theta % TWO_PI
         w = 0.0 if w >= TWO_PI else w
-        return math.floor(w * (directions / TWO_PI) + _BIN_EPSILON) % directions
+        return math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
     wrapped = wrap_angle(theta)
-    bins = np.floor(wrapped * (directions / TWO_PI) + _BIN_EPSILON).astype(np.int64) % directions
+    bins = np.floor(wrapped * (directions / TWO_PI) + BIN_EPSILON).astype(np.int64) % directions
     if np.ndim(theta) == 0:
         return int(bins)
     return bins

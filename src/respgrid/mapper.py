@@ -46,6 +46,8 @@ from respgrid.sonar import NoEchoPolicy, SonarModel
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
+# Below this a batch's parameters are filled on one thread (chunks of 4096 in parallel).
+_PARALLEL_FILL_MIN_READINGS = 16384
 _STRIPE_ROWS = 4
 # Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
 # stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
@@ -337,6 +339,8 @@ class ResponseGrid(GridPersistence):
             row[10] = float(self._arc_delta(np.array(min(p.alpha / r, p.cap)))) if r > 0 else 0.0
         row[8] = direction_bin(theta, self._n)
         row[9] = p.d_front
+        row[11], row[12] = math.cos(theta + p.half), math.sin(theta + p.half)
+        row[13], row[14] = math.cos(theta - p.half), math.sin(theta - p.half)
         if self._half_life is not None:
             assert t is not None  # checked above
             self._forget(np.append(self._one[0], t)[None, :])
@@ -368,17 +372,17 @@ class ResponseGrid(GridPersistence):
         UpdateSummary
             ``(used, skipped, clipped)`` for this batch.
         """
-        xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
-        ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
-        ths = np.atleast_1d(np.asarray(theta, dtype=np.float64))
-        rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+        xs = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)))
+        ys = np.ascontiguousarray(np.atleast_1d(np.asarray(y, dtype=np.float64)))
+        ths = np.ascontiguousarray(np.atleast_1d(np.asarray(theta, dtype=np.float64)))
+        rs = np.ascontiguousarray(np.atleast_1d(np.asarray(r, dtype=np.float64)))
         count = xs.shape[0]
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
         ts = None
         if t is not None:
-            ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            ts = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=np.float64)))
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
             finite_t = ts[np.isfinite(ts)]
@@ -387,15 +391,9 @@ class ResponseGrid(GridPersistence):
                 self.time = latest if self.time is None else max(self.time, latest)
         elif self._half_life is not None:
             raise ConfigError("update_many: a grid with forgetting (half_life) needs times t")
-        used_params = self._batch_params(xs, ys, ths, rs, sonar, ts)
+        used_params, clipped = self._batch(xs, ys, ths, rs, sonar, ts)
         if used_params.shape[0]:
             self._apply(used_params)
-            clipped = int(
-                clipped_flags(used_params[:, 0], used_params[:, 1], used_params[:, 2],
-                              used_params[:, 3], used_params[:, 6], self._bounds).sum()
-            )  # fmt: skip
-        else:
-            clipped = 0
         used = int(used_params.shape[0])
         summary = UpdateSummary(used=used, skipped=count - used, clipped=clipped)
         self.used += summary.used
@@ -408,7 +406,16 @@ class ResponseGrid(GridPersistence):
         rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
         ts: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:  # fmt: skip
-        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply.
+        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply."""
+        return self._batch(xs, ys, ths, rs, sonar, ts)[0]
+
+    def _batch(
+        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
+        rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
+        ts: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray[np.float64], int]:  # fmt: skip
+        """``(params, clipped)``: the kernel parameters of the readings to apply and how
+        many of their cones reach beyond the grid.
 
         With forgetting, a last column holds each reading's time
         (``forgetting.FORGETTING_COLUMNS``) and readings without a finite time are dropped.
@@ -416,39 +423,33 @@ class ResponseGrid(GridPersistence):
         count = xs.shape[0]
         forget = self._half_life is not None and ts is not None
         width = len(forgetting.FORGETTING_COLUMNS) if forget else len(kernels.PARAM_COLUMNS)
-        params = np.empty((count, width), dtype=np.float64)
-        keep = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
-        if forget:
-            assert ts is not None
-            keep &= np.isfinite(ts)
-            params[:, -1] = ts
-        models = self._models_for(sonar, count)
-        for model, idx in models:
+        groups = self._models_for(sonar, count)
+        models = np.empty((len(groups), len(kernels.MODEL_COLUMNS)), dtype=np.float64)
+        model_of = np.empty(0 if len(groups) == 1 else count, dtype=np.int64)
+        arc = np.empty(count, dtype=np.float64)
+        for m, (model, idx) in enumerate(groups):
             p = self._resolve(model)
+            models[m] = (p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo))
+            if model_of.shape[0]:
+                model_of[idx] = m
+            # The arc delta in numpy (the rule's own function, as update() computes it);
+            # readings without an echo or not kept ignore it.
             rr = rs[idx]
-            valid = ~np.isnan(rr) & (rr >= 0.0) & (rr >= p.rmin)
-            no_echo = valid & (rr >= p.rmax)
-            if p.ignore_no_echo:
-                valid &= ~no_echo
-            keep[idx] &= valid
-            echo = ~no_echo
-            safe_r = np.where(echo & valid & (rr > 0), rr, 1.0)
-            params[idx, 3] = p.half
-            params[idx, 4] = p.rmin
-            params[idx, 5] = np.where(no_echo, p.rmax, rr - p.tol)
-            params[idx, 6] = np.where(no_echo, p.rmax, rr + p.tol)
-            params[idx, 7] = no_echo.astype(np.float64)
-            params[idx, 9] = p.d_front
+            echo = (rr > 0.0) & (rr < p.rmax)
+            safe_r = np.where(echo, rr, 1.0)
             with np.errstate(invalid="ignore"):
-                params[idx, 10] = np.where(
-                    no_echo, 0.0, self._arc_delta(np.minimum(p.alpha / safe_r, p.cap))
-                )
-        params[:, 0] = xs
-        params[:, 1] = ys
-        params[:, 2] = ths
-        used = np.ascontiguousarray(params[keep])
-        used[:, 8] = direction_bin(used[:, 2], self._n)
-        return used
+                arc[idx] = self._arc_delta(np.minimum(p.alpha / safe_r, p.cap))
+        params = np.empty((count, width), dtype=np.float64)
+        times = ts if forget and ts is not None else np.empty(0, dtype=np.float64)
+        fill = (
+            kernels.fill_params_parallel
+            if count >= _PARALLEL_FILL_MIN_READINGS and numba.get_num_threads() > 1
+            else kernels.fill_params
+        )
+        kept, clipped = fill(
+            (xs, ys, ths, rs, times), arc, models, model_of, self._n, self._bounds, params
+        )  # fmt: skip
+        return params[:kept], clipped
 
     def _models_for(
         self, sonar: SonarModel | Sequence[SonarModel] | None, count: int

@@ -244,7 +244,7 @@ def test_parameter_layout_the_kernel_reads() -> None:
     # must change the kernel too.
     assert FORGETTING_COLUMNS == (
         "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
-        "bin", "d_front", "d_arc", "t",
+        "bin", "d_front", "d_arc", "cos_a", "sin_a", "cos_b", "sin_b", "t",
     )  # fmt: skip
 
 

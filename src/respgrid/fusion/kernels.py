@@ -19,29 +19,41 @@ Per-reading parameters are rows of a float64 array (see :data:`PARAM_COLUMNS`).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.cone import (
     ARC,
+    BLOCK_ROWS,
     GEOM_SIZE,
     MAX_SPANS_PER_ROW,
     ROW_EMPTY,
     ROW_EXACT,
-    cone_setup,
-    row_interval,
+    ROW_FIELDS,
+    cone_setup_edges,
+    row_block,
     row_spans,
+    sector_bbox_edges,
 )
+from respgrid.grid import BIN_EPSILON, TWO_PI
 
 __all__ = [
     "BAYES",
     "DEMPSTER_SHAFER",
+    "MODEL_COLUMNS",
     "PARAM_COLUMNS",
     "WINNER_TAKE_ALL",
     "apply_parallel",
     "apply_serial",
+    "bayes_row",
+    "fill_params",
+    "fill_params_parallel",
 ]
+
+_NEG_ZERO = np.float32(-0.0)
 
 BAYES = 0
 DEMPSTER_SHAFER = 1
@@ -49,18 +61,20 @@ WINNER_TAKE_ALL = 2
 
 PARAM_COLUMNS = (
     "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
-    "bin", "d_front", "d_arc",
+    "bin", "d_front", "d_arc", "cos_a", "sin_a", "cos_b", "sin_b",
 )  # fmt: skip
+_EDGES = 11  # cos and sin of the edge directions a = theta + half, b = theta - half
+MODEL_COLUMNS = ("half", "rmin", "rmax", "tol", "d_front", "ignore_no_echo")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _update_span(
     method: int, b: int, row: int, c0: int, c1: int, arc: bool, d_front: float, d_arc: float,
-    dy2: float, xs: tuple[float, float, float], state_a: NDArray[np.float32],
+    ev_col: tuple[int, np.float32, np.float32], dyc2: np.float32, state_a: NDArray[np.float32],
     state_b: NDArray[np.float32],
 ) -> None:  # fmt: skip
-    """One span of one kind: the exact path's update (rows :func:`row_interval` leaves)."""
-    ox, res, sx = xs
+    """One span of one kind: the exact path's update (the rows :func:`respgrid.cone.row_block`
+    leaves to it). ``ev_col`` and ``dyc2``: see :func:`_evidence`."""
     if method == BAYES:
         delta = np.float32(d_arc if arc else d_front)
         for c in range(c0, c1 + 1):
@@ -75,20 +89,100 @@ def _update_span(
     else:
         target = state_a if arc else state_b
         for c in range(c0, c1 + 1):
-            dx = ox + (c + 0.5) * res - sx
-            ev = _evidence(dx * dx + dy2)
+            ev = _evidence(c, ev_col, dyc2)
             if ev > target[b, row, c]:
                 target[b, row, c] = ev
 
 
-@numba.njit(cache=True, inline="always")
-def _evidence(s2: float) -> np.float32:
-    # eq. 24-25: 1/s, in float32 (the stored precision; float32 sqrt and division are
-    # correctly rounded, so this is within one float32 ulp of 1/s).
-    return np.float32(np.float32(1.0) / np.sqrt(np.float32(s2)))
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float32) -> np.float32:
+    """Eq. 24-25: ``1 / s`` (1/m) for the cell of column ``c``, in float32.
+
+    Computed in column units, all in float32 so that eight cells go through one vector
+    instruction: ``ev_col = (ui, fu, 1/res)`` with ``u = ui + fu`` the sensor's column
+    coordinate (``ui`` an integer, ``0 <= fu < 1``), so ``c - u = (c - ui) - fu`` loses
+    nothing to cancellation however large the map; ``dyc2`` is the row's squared offset in
+    columns. Every operation is correctly rounded: within about 3e-7 of ``1 / s``, relative.
+    Both paths call this, so a cell's evidence does not depend on the path.
+    """
+    ui, fu, ir = ev_col
+    dxc = np.float32(c - ui) - fu
+    return np.float32(ir / np.sqrt(dxc * dxc + dyc2))
 
 
-@numba.njit(cache=True)
+# The fast path's row updates. ``fa``/``fb`` are the flat layers, ``base`` the index of the
+# row's column 0 in them, ``lo..hi`` the row's cells, ``f_lo..f_hi`` the front cells and
+# ``m_lo..m_hi`` the unseen ones (see respgrid.cone.row_block), ``cols`` the row's length.
+#
+# The compiler vectorises each loop: a body of 32 cells, then 4 at a time, then one at a
+# time. A loop exit costs more than a few cells (it is mispredicted: rows differ in
+# length), so the main loops run to a multiple of 8 cells past their start, where the row
+# allows, and the cells past the end are masked: they get -0.0 added or keep their value
+# (x + -0.0 == x bit for bit, signed zeros and NaNs included). Those cells belong to the
+# same row, which one worker owns, so no other thread can write them meanwhile. Unseen cells
+# are masked the same way. Selects, not branches; unsigned indices, so that the compiler
+# knows they never wrap around; scalar arguments, which stay in registers.
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _padded_end(first: int, last: int, cols: int) -> int:
+    """The last column a loop over ``first..last`` runs to: a multiple of 8 cells in all."""
+    top = first + ((last - first) | 7)
+    return top if top < cols else last
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def bayes_row(
+    fa: NDArray[np.float32], base: np.uint64, lo: int, hi: int, f_lo: int, f_hi: int,
+    m_lo: int, m_hi: int, deltas: tuple[np.float32, np.float32], cols: int,
+) -> None:  # fmt: skip
+    """Bayes: ``log_odds += delta`` of the cell's kind; ``deltas = (front, arc)``."""
+    f_front, f_arc = deltas
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        d = f_front if (c >= f_lo and c <= f_hi) else f_arc
+        fa[base + np.uint64(c)] += _NEG_ZERO if ((c >= m_lo and c <= m_hi) or c > hi) else d
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _ds_row(
+    fa: NDArray[np.float32], fb: NDArray[np.float32], base: np.uint64, lo: int, hi: int,
+    f_lo: int, f_hi: int, m_lo: int, m_hi: int, deltas: tuple[np.float32, np.float32],
+    cols: int,
+) -> None:  # fmt: skip
+    f_front, f_arc = deltas
+    for c in range(lo, min(hi, f_lo - 1) + 1):
+        fa[base + np.uint64(c)] += f_arc
+    for c in range(max(lo, f_hi + 1), hi + 1):
+        fa[base + np.uint64(c)] += f_arc
+    for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
+        masked = (c >= m_lo and c <= m_hi) or c > f_hi
+        fb[base + np.uint64(c)] += _NEG_ZERO if masked else f_front
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _wta_row(
+    fa: NDArray[np.float32], fb: NDArray[np.float32], base: np.uint64, lo: int, hi: int,
+    f_lo: int, f_hi: int, m_lo: int, m_hi: int, ev_col: tuple[int, np.float32, np.float32],
+    dyc2: np.float32, cols: int,
+) -> None:  # fmt: skip
+    for c in range(lo, min(hi, f_lo - 1) + 1):
+        ev = _evidence(c, ev_col, dyc2)
+        j = base + np.uint64(c)
+        v = fa[j]
+        fa[j] = ev if ev > v else v
+    for c in range(max(lo, f_hi + 1), hi + 1):
+        ev = _evidence(c, ev_col, dyc2)
+        j = base + np.uint64(c)
+        v = fa[j]
+        fa[j] = ev if ev > v else v
+    for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
+        ev = _evidence(c, ev_col, dyc2)
+        j = base + np.uint64(c)
+        v = fb[j]
+        fb[j] = ev if ((c < m_lo or c > m_hi) and c <= f_hi and ev > v) else v
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _apply_rows(
     worker: int,
     workers: int,
@@ -106,94 +200,90 @@ def _apply_rows(
     rows = state_a.shape[1]
     cols = state_a.shape[2]
     # Arrays handed to calls are this worker's own: passing a shared array costs an atomic
-    # reference count update on a cache line every thread writes.
+    # reference count update on a cache line every thread writes. The flat views are made
+    # once per call.
     grid = grid.copy()
-    ox, res = grid[0], grid[2]
+    fa = state_a.reshape(state_a.size)
+    fb = state_b.reshape(state_b.size)
+    fcov = coverage.reshape(coverage.size)
+    fhits = hits.reshape(hits.size)
+    ox, oy, res = grid[0], grid[1], grid[2]
+    ir = 1.0 / res
+    ir32 = np.float32(ir)
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
+    blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
     for i in range(params.shape[0]):
         sx = params[i, 0]
         b = int(params[i, 8])
         d_front = params[i, 9]
         d_arc = params[i, 10]
-        f_front = np.float32(d_front)
-        f_arc = np.float32(d_arc)
-        r0, r1 = cone_setup(params, i, grid, rows, geom)
+        deltas = (np.float32(d_front), np.float32(d_arc))
+        u = (sx - ox) * ir - 0.5  # the sensor's column coordinate (cell c's centre at c)
+        ui = math.floor(u)
+        ev_col = (ui, np.float32(u - ui), ir32)
+        e = _EDGES
+        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
+        r0, r1 = cone_setup_edges(params, i, grid, rows, geom, edges)
         byte = b >> 3
         bit = np.uint8(1 << (b & 7))
         # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1).
         s0 = r0 // stripe
         first = s0 + (worker - s0) % workers
         for s in range(first, r1 // stripe + 1, workers):
-            for row in range(max(r0, s * stripe), min(r1, s * stripe + stripe - 1) + 1):
-                status, lo, hi, f_lo, f_hi, m_lo, m_hi, dy2 = row_interval(row, geom, grid, cols)
-                if status == ROW_EMPTY:
-                    continue
-                if status == ROW_EXACT:
-                    k = row_spans(row, geom, grid, cols, spans, 0)
-                    for m in range(k):
-                        c0, c1 = spans[m, 1], spans[m, 2]
-                        _update_span(
-                            method, b, row, c0, c1, spans[m, 3] == ARC, d_front, d_arc, dy2,
-                            (ox, res, sx), state_a, state_b,
-                        )  # fmt: skip
-                        if use_coverage:
-                            for c in range(c0, c1 + 1):
-                                coverage[byte, row, c] |= bit
-                        if use_hits:
-                            for c in range(c0, c1 + 1):
-                                hits[row, c] += np.uint32(1)
-                    continue
-                # Arc, front (split by the unseen cells near the sensor, most rows have
-                # none: m_lo = hi + 1, m_hi = hi), arc: each cell updated once.
-                arc_end = min(hi, f_lo - 1)
-                arc_start = max(lo, f_hi + 1)
-                front_end = min(f_hi, m_lo - 1)
-                front_start = max(f_lo, m_hi + 1)
-                if method == BAYES:
-                    for c in range(lo, arc_end + 1):
-                        state_a[b, row, c] += f_arc
-                    for c in range(f_lo, front_end + 1):
-                        state_a[b, row, c] += f_front
-                    for c in range(front_start, f_hi + 1):
-                        state_a[b, row, c] += f_front
-                    for c in range(arc_start, hi + 1):
-                        state_a[b, row, c] += f_arc
-                elif method == DEMPSTER_SHAFER:
-                    for c in range(lo, arc_end + 1):
-                        state_a[b, row, c] += f_arc
-                    for c in range(f_lo, front_end + 1):
-                        state_b[b, row, c] += f_front
-                    for c in range(front_start, f_hi + 1):
-                        state_b[b, row, c] += f_front
-                    for c in range(arc_start, hi + 1):
-                        state_a[b, row, c] += f_arc
-                else:
-                    for c in range(lo, arc_end + 1):
-                        dx = ox + (c + 0.5) * res - sx
-                        state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
-                    for c in range(f_lo, front_end + 1):
-                        dx = ox + (c + 0.5) * res - sx
-                        state_b[b, row, c] = max(state_b[b, row, c], _evidence(dx * dx + dy2))
-                    for c in range(front_start, f_hi + 1):
-                        dx = ox + (c + 0.5) * res - sx
-                        state_b[b, row, c] = max(state_b[b, row, c], _evidence(dx * dx + dy2))
-                    for c in range(arc_start, hi + 1):
-                        dx = ox + (c + 0.5) * res - sx
-                        state_a[b, row, c] = max(state_a[b, row, c], _evidence(dx * dx + dy2))
-                if use_coverage:
-                    for c in range(lo, m_lo):
-                        coverage[byte, row, c] |= bit
-                    for c in range(m_hi + 1, hi + 1):
-                        coverage[byte, row, c] |= bit
-                if use_hits:
-                    for c in range(lo, m_lo):
-                        hits[row, c] += np.uint32(1)
-                    for c in range(m_hi + 1, hi + 1):
-                        hits[row, c] += np.uint32(1)
+            ra = max(r0, s * stripe)
+            rb = min(r1, s * stripe + stripe - 1)
+            for q in range(ra, rb + 1, BLOCK_ROWS):
+                row_block(geom, grid, cols, q, blk)
+                for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                    status = blk[0, k]
+                    if status == ROW_EMPTY:
+                        continue
+                    row = q + k
+                    dyc = (oy + (row + 0.5) * res - geom[1]) * ir
+                    dyc2 = np.float32(dyc * dyc)
+                    if status == ROW_EXACT:
+                        n_spans = row_spans(row, geom, grid, cols, spans, 0)
+                        for m in range(n_spans):
+                            c0, c1 = spans[m, 1], spans[m, 2]
+                            _update_span(
+                                method, b, row, c0, c1, spans[m, 3] == ARC, d_front, d_arc,
+                                ev_col, dyc2, state_a, state_b,
+                            )  # fmt: skip
+                            if use_coverage:
+                                for c in range(c0, c1 + 1):
+                                    coverage[byte, row, c] |= bit
+                            if use_hits:
+                                for c in range(c0, c1 + 1):
+                                    hits[row, c] += np.uint32(1)
+                        continue
+                    lo, hi = int(blk[1, k]), int(blk[2, k])
+                    f_lo, f_hi = int(blk[3, k]), int(blk[4, k])
+                    m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
+                    base = np.uint64((b * rows + row) * cols)
+                    if method == BAYES:
+                        bayes_row(fa, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
+                    elif method == DEMPSTER_SHAFER:
+                        _ds_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
+                    else:
+                        _wta_row(
+                            fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols
+                        )
+                    if use_coverage:
+                        cb = np.uint64((byte * rows + row) * cols)
+                        for c in range(lo, hi + 1):
+                            fcov[cb + np.uint64(c)] |= (
+                                np.uint8(0) if (c >= m_lo and c <= m_hi) else bit
+                            )
+                    if use_hits:
+                        hb = np.uint64(row * cols)
+                        for c in range(lo, hi + 1):
+                            fhits[hb + np.uint64(c)] += (
+                                np.uint32(0) if (c >= m_lo and c <= m_hi) else np.uint32(1)
+                            )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def apply_serial(
     method: int,
     params: NDArray[np.float64],
@@ -206,14 +296,14 @@ def apply_serial(
     use_hits: bool,
 ) -> None:
     """Apply all readings in ``params`` on the calling thread."""
-    stripe = max(state_a.shape[1], 1)
+    # One worker owning every stripe.
     _apply_rows(
-        0, 1, stripe, method, params, grid, state_a, state_b, coverage, hits, use_coverage,
+        0, 1, BLOCK_ROWS, method, params, grid, state_a, state_b, coverage, hits, use_coverage,
         use_hits,
     )  # fmt: skip
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def apply_parallel(
     method: int,
     params: NDArray[np.float64],
@@ -233,3 +323,126 @@ def apply_parallel(
             worker, workers, stripe, method, params, grid, state_a, state_b,
             coverage, hits, use_coverage, use_hits,
         )  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _fill_range(
+    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                    NDArray[np.float64], NDArray[np.float64]],
+    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
+    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+    span: tuple[int, int],
+) -> tuple[int, int]:  # fmt: skip
+    # Readings span[0]..span[1] - 1 into out's rows from span[0] on; (kept, clipped).
+    xs, ys, ths, rs, ts = readings
+    forget = ts.shape[0] > 0
+    one_model = model_of.shape[0] == 0
+    start, stop = span
+    k = start
+    clipped = 0
+    for i in range(start, stop):
+        x, y, th, r = xs[i], ys[i], ths[i], rs[i]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
+            continue
+        if forget and not math.isfinite(ts[i]):
+            continue
+        m = 0 if one_model else model_of[i]
+        half, rmin, rmax, tol = models[m, 0], models[m, 1], models[m, 2], models[m, 3]
+        if math.isnan(r) or r < 0.0 or r < rmin:
+            continue
+        no_echo = r >= rmax
+        if no_echo and models[m, 5] > 0.5:
+            continue
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = x, y, th, half, rmin
+        if no_echo:
+            out[k, 5], out[k, 6], out[k, 7], out[k, 10] = rmax, rmax, 1.0, 0.0
+        else:
+            out[k, 5], out[k, 6], out[k, 7], out[k, 10] = r - tol, r + tol, 0.0, arc[i]
+        # grid.direction_bin's float64 operations (Python's % is np.mod's floor modulo).
+        w = th % TWO_PI
+        w = 0.0 if w >= TWO_PI else w
+        out[k, 8] = math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
+        out[k, 9] = models[m, 4]
+        edges = (
+            math.cos(th + half), math.sin(th + half), math.cos(th - half), math.sin(th - half)
+        )  # fmt: skip
+        out[k, _EDGES], out[k, _EDGES + 1] = edges[0], edges[1]
+        out[k, _EDGES + 2], out[k, _EDGES + 3] = edges[2], edges[3]
+        if forget:
+            out[k, len(PARAM_COLUMNS)] = ts[i]
+        xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, th, half, out[k, 6], edges)
+        if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
+            clipped += 1
+        k += 1
+    return k - start, clipped
+
+
+_FILL_CHUNK = 4096
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fill_params(
+    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                    NDArray[np.float64], NDArray[np.float64]],
+    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
+    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+) -> tuple[int, int]:  # fmt: skip
+    """:func:`fill_params_parallel` on the calling thread (for small batches)."""
+    span = (0, readings[0].shape[0])
+    return _fill_range(readings, arc, models, model_of, directions, bounds, out, span)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def fill_params_parallel(
+    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                    NDArray[np.float64], NDArray[np.float64]],
+    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
+    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+) -> tuple[int, int]:  # fmt: skip
+    """Fill ``out`` with the parameters of the readings to apply, in order.
+
+    Parameters
+    ----------
+    readings : tuple of arrays
+        ``x, y, theta, r, t`` (``t`` empty without forgetting).
+    arc : array
+        Each reading's arc delta (the rule's value of the echo probability; ignored for
+        no-echo and skipped readings).
+    models : array, shape (M, len(MODEL_COLUMNS))
+        The sonar models' resolved constants; ``model_of[i]`` picks reading ``i``'s
+        (``model_of`` empty: model 0 for all).
+    directions : int
+        Number of direction bins.
+    bounds : array, shape (4,)
+        The grid's ``xmin, ymin, xmax, ymax``.
+    out : array, shape (N, len(PARAM_COLUMNS)) or one more column for ``t``
+        Output rows.
+
+    Returns
+    -------
+    (int, int)
+        Readings kept (the first rows of ``out``), and how many of them reach beyond
+        ``bounds``. Skipped: a non-finite pose, a range that is NaN, negative or below
+        min_range, a no-echo reading under ``no_echo="ignore"`` and, with ``t``, a
+        non-finite time.
+
+    Chunks of readings are filled in parallel, each into its own rows, then moved down
+    over the rows of skipped readings (nothing moves when every reading is kept).
+    """
+    count = readings[0].shape[0]
+    chunks = (count + _FILL_CHUNK - 1) // _FILL_CHUNK
+    kept = np.zeros(chunks, dtype=np.int64)
+    clipped = np.zeros(chunks, dtype=np.int64)
+    for j in numba.prange(chunks):
+        span = (j * _FILL_CHUNK, min(count, (j + 1) * _FILL_CHUNK))
+        kept[j], clipped[j] = _fill_range(
+            readings, arc, models, model_of, directions, bounds, out, span
+        )  # fmt: skip
+    at = 0
+    for j in range(chunks):
+        src = j * _FILL_CHUNK
+        if at != src:
+            for k in range(kept[j]):  # at < src: moving rows down in order is safe
+                out[at + k, :] = out[src + k, :]
+        at += kept[j]
+    return at, int(clipped.sum())

@@ -1,0 +1,81 @@
+"""The kernels' per-reading parameters: one pass in numba, serial or by chunks in parallel,
+equal to what the column formulas give."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from respgrid import GridSpec, ResponseGrid, SonarModel, direction_bin
+from respgrid.cone import clipped_flags
+from respgrid.fusion import kernels
+
+SPEC = GridSpec.from_bounds(0.0, 0.0, 6.0, 5.0, resolution=0.05)
+
+
+def _hostile_batch(count: int, seed: int) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.0, 7.0, count)
+    y = rng.uniform(-1.0, 6.0, count)
+    theta = rng.uniform(-10.0, 10.0, count)
+    r = rng.uniform(0.0, 12.0, count)
+    pick = rng.random(count)
+    r[pick < 0.03] = np.nan
+    r[(pick >= 0.03) & (pick < 0.05)] = -1.0
+    r[(pick >= 0.05) & (pick < 0.08)] = np.inf
+    x[(pick >= 0.08) & (pick < 0.09)] = np.nan
+    theta[(pick >= 0.09) & (pick < 0.10)] = np.inf
+    return x, y, theta, r
+
+
+@pytest.mark.parametrize("no_echo", ["free", "ignore"])
+@pytest.mark.parametrize("method", ["bayes", "dempster-shafer", "winner-take-all"])
+def test_parallel_fill_equals_serial_fill_across_chunks(method: str, no_echo: str) -> None:
+    count = 3 * 4096 + 77  # chunks with skipped readings in each, and a short last one
+    x, y, theta, r = _hostile_batch(count, seed=5)
+    grid = ResponseGrid(SPEC, SonarModel(no_echo=no_echo), method, 8)
+    groups = grid._models_for(None, count)
+    p = grid._resolve(groups[0][0])
+    models = np.array([[p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo)]])
+    arc = np.linspace(0.1, 0.9, count)
+    out = []
+    for fill in (kernels.fill_params, kernels.fill_params_parallel):
+        params = np.full((count, len(kernels.PARAM_COLUMNS)), np.nan)
+        kept, clipped = fill(
+            (x, y, theta, r, np.empty(0)), arc, models, np.empty(0, dtype=np.int64), 8,
+            np.array(SPEC.bounds), params,
+        )  # fmt: skip
+        out.append((kept, clipped, params[:kept].copy()))
+    (k1, c1, p1), (k2, c2, p2) = out
+    assert (k1, c1) == (k2, c2)
+    assert 0 < k1 < count
+    np.testing.assert_array_equal(p1, p2)
+
+
+def test_batch_parameters_match_their_definitions() -> None:
+    count = 5000
+    x, y, theta, r = _hostile_batch(count, seed=8)
+    sonar = SonarModel()
+    grid = ResponseGrid(SPEC, sonar, "bayes", 16)
+    params, clipped = grid._batch(x, y, theta, r, None)
+    keep = (
+        np.isfinite(x) & np.isfinite(y) & np.isfinite(theta) & ~np.isnan(r) & (r >= 0.0)
+        & (r >= sonar.min_range)
+    )  # fmt: skip
+    assert params.shape == (int(keep.sum()), len(kernels.PARAM_COLUMNS))
+    kx, ky, kt, kr = x[keep], y[keep], theta[keep], r[keep]
+    half = 0.5 * sonar.beam_width
+    col = {name: params[:, k] for k, name in enumerate(kernels.PARAM_COLUMNS)}
+    np.testing.assert_array_equal(col["x"], kx)
+    np.testing.assert_array_equal(col["theta"], kt)
+    np.testing.assert_array_equal(col["bin"], direction_bin(kt, 16))
+    no_echo = kr >= sonar.max_range
+    np.testing.assert_array_equal(col["front_inclusive"], no_echo.astype(float))
+    np.testing.assert_array_equal(col["cos_a"], [math.cos(t + half) for t in kt])
+    np.testing.assert_array_equal(col["sin_b"], [math.sin(t - half) for t in kt])
+    flags = clipped_flags(kx, ky, kt, np.full(kx.shape, half), col["r_outer"],
+                          np.array(SPEC.bounds))  # fmt: skip
+    assert clipped == int(flags.sum())
+    assert 0 < clipped < kx.size
