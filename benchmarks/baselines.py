@@ -57,7 +57,7 @@ def numpy_apply(
     ox, oy, res = grid
     rows, cols = state_a.shape[1:]
     for p in params:
-        sx, sy, theta, half, rmin, r_front, r_outer, incl, b, d_front, d_arc = p[:11]
+        sx, sy, _, _, rmin, r_front, r_outer, incl, b, d_front, d_arc = p[:11]
         b = int(b)
         r0 = max(math.floor((sy - r_outer - oy) / res) - 1, 0)
         r1 = min(math.ceil((sy + r_outer - oy) / res) + 1, rows - 1)
@@ -68,8 +68,7 @@ def numpy_apply(
         dy = (oy + (np.arange(r0, r1 + 1) + 0.5) * res - sy)[:, None]
         dx = (ox + (np.arange(c0, c1 + 1) + 0.5) * res - sx)[None, :]
         d2 = dx * dx + dy * dy
-        ca, sa = math.cos(theta + half), math.sin(theta + half)
-        cb, sb = math.cos(theta - half), math.sin(theta - half)
+        ca, sa, cb, sb = p[11:15]  # the edges' cos and sin, as the kernels take them
         inside = (cb * dy - sb * dx >= 0.0) & (dx * sa - dy * ca >= 0.0) & (d2 <= r_outer**2)
         inside &= ~(d2 < rmin * rmin)
         rf = max(r_front, rmin)
@@ -84,7 +83,15 @@ def numpy_apply(
             a[arc] += np.float32(d_arc)
             state_b[b, r0 : r1 + 1, c0 : c1 + 1][front] += np.float32(d_front)
         else:
-            ev = (np.float32(1.0) / np.sqrt(d2.astype(np.float32))).astype(np.float32)
+            # The kernels' evidence (fusion.kernels._evidence): float32, in column units.
+            ir = 1.0 / res
+            u = (sx - ox) * ir - 0.5
+            ui = math.floor(u)
+            dxc = (np.arange(c0, c1 + 1) - ui).astype(np.float32) - np.float32(u - ui)
+            dyc = (oy + (np.arange(r0, r1 + 1) + 0.5) * res - sy) * ir
+            dyc2 = (dyc * dyc).astype(np.float32)
+            s2c = dxc[None, :] * dxc[None, :] + dyc2[:, None]
+            ev = np.float32(ir) / np.sqrt(s2c)
             a[arc] = np.maximum(a[arc], ev[arc])
             bb = state_b[b, r0 : r1 + 1, c0 : c1 + 1]
             bb[front] = np.maximum(bb[front], ev[front])

@@ -132,14 +132,22 @@ def interleaved(
 
     On a shared machine the load changes from second to second; taking turns puts every
     contender under the same load, so their ratios hold even when absolute figures do not.
+    The order is shuffled in every round (seeded): a contender runs slower after some
+    others (after the 100 x 100 m grid, whose 215 MB are freed just before, by about 15 %
+    here), and a fixed order would charge that to whoever comes next.
     """
     times: dict[str, list[float]] = {name: [] for name in contenders}
+    order = np.random.default_rng(0)
+    names = list(contenders)
     for _ in range(repeats):
-        for name, (setup, fn) in contenders.items():
+        for k in order.permutation(len(names)):
+            name = names[k]
+            setup, fn = contenders[name]
             arg = setup()
             start = time.perf_counter()
             fn(arg)
             times[name].append(time.perf_counter() - start)
+            del arg
     return {name: statistics.median(values) for name, values in times.items()}
 
 

@@ -38,7 +38,10 @@ def test_parallel_fill_equals_serial_fill_across_chunks(method: str, no_echo: st
     grid = ResponseGrid(SPEC, SonarModel(no_echo=no_echo), method, 8)
     groups = grid._models_for(None, count)
     p = grid._resolve(groups[0][0])
-    models = np.array([[p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo)]])
+    models = np.array([[
+        p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo), math.cos(p.half),
+        math.sin(p.half),
+    ]])  # fmt: skip
     arc = np.linspace(0.1, 0.9, count)
     out = []
     for fill in (kernels.fill_params, kernels.fill_params_parallel):
@@ -73,8 +76,10 @@ def test_batch_parameters_match_their_definitions() -> None:
     np.testing.assert_array_equal(col["bin"], direction_bin(kt, 16))
     no_echo = kr >= sonar.max_range
     np.testing.assert_array_equal(col["front_inclusive"], no_echo.astype(float))
-    np.testing.assert_array_equal(col["cos_a"], [math.cos(t + half) for t in kt])
-    np.testing.assert_array_equal(col["sin_b"], [math.sin(t - half) for t in kt])
+    np.testing.assert_allclose(col["cos_a"], np.cos(kt + half), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(col["sin_a"], np.sin(kt + half), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(col["cos_b"], np.cos(kt - half), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(col["sin_b"], np.sin(kt - half), rtol=0, atol=1e-15)
     flags = clipped_flags(kx, ky, kt, np.full(kx.shape, half), col["r_outer"],
                           np.array(SPEC.bounds))  # fmt: skip
     assert clipped == int(flags.sum())

@@ -367,8 +367,11 @@ def new_row_block() -> NDArray[np.int32]:
 def _margin_bad(lo_f: float, hi_f: float, lo_c: float, hi_c: float) -> bool:
     da = lo_c - lo_f
     db = hi_f - hi_c
-    return (da <= END_MARGIN) | (da >= 1.0 - END_MARGIN) | (db <= END_MARGIN) | (
-        db >= 1.0 - END_MARGIN
+    return (
+        (da <= END_MARGIN)
+        | (da >= 1.0 - END_MARGIN)
+        | (db <= END_MARGIN)
+        | (db >= 1.0 - END_MARGIN)
     )
 
 

@@ -27,7 +27,6 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from respgrid.cone import clipped_flags
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
     FusionRule,
@@ -193,8 +192,6 @@ class ResponseGrid(GridPersistence):
         self._resolved_cache: dict[SonarModel, _Resolved] = {}
         self._default_resolved = self._resolve(sonar)
         self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
-        # x, y, theta, half, r_outer: clipped_flags' inputs, as views made once.
-        self._one_columns = tuple(self._one[:, k] for k in (0, 1, 2, 3, 6))
         self._bounds = np.array(spec.bounds, dtype=np.float64)
         self.used = 0
         self.skipped = 0
@@ -339,8 +336,10 @@ class ResponseGrid(GridPersistence):
             row[10] = float(self._arc_delta(np.array(min(p.alpha / r, p.cap)))) if r > 0 else 0.0
         row[8] = direction_bin(theta, self._n)
         row[9] = p.d_front
-        row[11], row[12] = math.cos(theta + p.half), math.sin(theta + p.half)
-        row[13], row[14] = math.cos(theta - p.half), math.sin(theta - p.half)
+        # The batch's edge directions (kernels.edge_directions), in the same float64 steps.
+        c, s, ch, sh = math.cos(theta), math.sin(theta), math.cos(p.half), math.sin(p.half)
+        row[11], row[12] = c * ch - s * sh, s * ch + c * sh
+        row[13], row[14] = c * ch + s * sh, s * ch - c * sh
         if self._half_life is not None:
             assert t is not None  # checked above
             self._forget(np.append(self._one[0], t)[None, :])
@@ -352,9 +351,7 @@ class ResponseGrid(GridPersistence):
         self._dirty = True
         self._decayed = None
         self.used += 1
-        xs, ys, ths, halves, radii = self._one_columns
-        if clipped_flags(xs, ys, ths, halves, radii, self._bounds)[0]:
-            self.clipped += 1
+        self.clipped += kernels.clipped_count(self._one, self._bounds)
 
     def update_many(
         self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
@@ -429,7 +426,10 @@ class ResponseGrid(GridPersistence):
         arc = np.empty(count, dtype=np.float64)
         for m, (model, idx) in enumerate(groups):
             p = self._resolve(model)
-            models[m] = (p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo))
+            models[m] = (
+                p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo),
+                math.cos(p.half), math.sin(p.half),
+            )  # fmt: skip
             if model_of.shape[0]:
                 model_of[idx] = m
             # The arc delta in numpy (the rule's own function, as update() computes it);

@@ -37,7 +37,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox
+from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox_edges
 from respgrid.fusion import kernels
 
 __all__ = [
@@ -50,6 +50,7 @@ __all__ = [
 
 FORGETTING_COLUMNS = (*kernels.PARAM_COLUMNS, "t")
 _T = len(kernels.PARAM_COLUMNS)
+_EDGES = kernels.PARAM_COLUMNS.index("cos_a")
 
 
 def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[np.float64]:
@@ -166,10 +167,12 @@ def _forget_rows(
         d_arc = params[i, 10]
         t = params[i, _T]
         geom[0], geom[1] = sx, sy
-        geom[2], geom[3] = math.cos(theta + half), math.sin(theta + half)
-        geom[4], geom[5] = math.cos(theta - half), math.sin(theta - half)
+        # The edges' cos and sin as the batch computed them (kernels.fill_params).
+        e = _EDGES
+        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
+        geom[2], geom[3], geom[4], geom[5] = edges
         geom[6], geom[7], geom[8], geom[9] = params[i, 4], params[i, 5], r_outer, params[i, 7]
-        _, ymin, _, ymax = sector_bbox(sx, sy, theta, half, r_outer)
+        _, ymin, _, ymax = sector_bbox_edges(sx, sy, theta, half, r_outer, edges)
         r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
         for row in range(r0, r1 + 1):
             if (row // stripe) % workers != worker:

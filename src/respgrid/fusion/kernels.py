@@ -49,6 +49,8 @@ __all__ = [
     "apply_parallel",
     "apply_serial",
     "bayes_row",
+    "clipped_count",
+    "edge_directions",
     "fill_params",
     "fill_params_parallel",
 ]
@@ -64,7 +66,9 @@ PARAM_COLUMNS = (
     "bin", "d_front", "d_arc", "cos_a", "sin_a", "cos_b", "sin_b",
 )  # fmt: skip
 _EDGES = 11  # cos and sin of the edge directions a = theta + half, b = theta - half
-MODEL_COLUMNS = ("half", "rmin", "rmax", "tol", "d_front", "ignore_no_echo")
+MODEL_COLUMNS = (
+    "half", "rmin", "rmax", "tol", "d_front", "ignore_no_echo", "cos_half", "sin_half",
+)  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -213,6 +217,11 @@ def _apply_rows(
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
     blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+    shift = 0  # stripes of 1 << shift rows: stripe rounded up to a power of two
+    while (1 << shift) < stripe:
+        shift += 1
+    step = 1 << shift
+    wmask = workers - 1 if workers & (workers - 1) == 0 else -1
     for i in range(params.shape[0]):
         sx = params[i, 0]
         b = int(params[i, 8])
@@ -227,12 +236,14 @@ def _apply_rows(
         r0, r1 = cone_setup_edges(params, i, grid, rows, geom, edges)
         byte = b >> 3
         bit = np.uint8(1 << (b & 7))
-        # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1).
-        s0 = r0 // stripe
-        first = s0 + (worker - s0) % workers
-        for s in range(first, r1 // stripe + 1, workers):
-            ra = max(r0, s * stripe)
-            rb = min(r1, s * stripe + stripe - 1)
+        # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1);
+        # shifts and masks, not divisions, which would cost more than a row.
+        s0 = r0 >> shift
+        lag = worker - s0
+        first = s0 + (lag & wmask if wmask >= 0 else lag % workers)
+        for s in range(first, (r1 >> shift) + 1, workers):
+            ra = max(r0, s << shift)
+            rb = min(r1, (s << shift) + step - 1)
             for q in range(ra, rb + 1, BLOCK_ROWS):
                 row_block(geom, grid, cols, q, blk)
                 for k in range(min(BLOCK_ROWS, rb - q + 1)):
@@ -266,9 +277,7 @@ def _apply_rows(
                     elif method == DEMPSTER_SHAFER:
                         _ds_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
                     else:
-                        _wta_row(
-                            fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols
-                        )
+                        _wta_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols)
                     if use_coverage:
                         cb = np.uint64((byte * rows + row) * cols)
                         for c in range(lo, hi + 1):
@@ -317,7 +326,8 @@ def apply_parallel(
     workers: int,
     stripe: int,
 ) -> None:
-    """Apply all readings with ``workers`` threads, each owning interleaved row stripes."""
+    """Apply all readings with ``workers`` threads, each owning interleaved row stripes of
+    ``stripe`` rows (rounded up to a power of two)."""
     for worker in numba.prange(workers):
         _apply_rows(
             worker, workers, stripe, method, params, grid, state_a, state_b,
@@ -363,9 +373,7 @@ def _fill_range(
         w = 0.0 if w >= TWO_PI else w
         out[k, 8] = math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
         out[k, 9] = models[m, 4]
-        edges = (
-            math.cos(th + half), math.sin(th + half), math.cos(th - half), math.sin(th - half)
-        )  # fmt: skip
+        edges = edge_directions(math.cos(th), math.sin(th), models[m, 6], models[m, 7])
         out[k, _EDGES], out[k, _EDGES + 1] = edges[0], edges[1]
         out[k, _EDGES + 2], out[k, _EDGES + 3] = edges[2], edges[3]
         if forget:
@@ -378,6 +386,15 @@ def _fill_range(
 
 
 _FILL_CHUNK = 4096
+
+
+@numba.njit(cache=True, inline="always")
+def edge_directions(c: float, s: float, ch: float, sh: float) -> tuple[float, float, float, float]:
+    """``(cos a, sin a, cos b, sin b)`` of the edges ``a = theta + half``, ``b = theta - half``
+    from ``cos``/``sin`` of ``theta`` and of ``half``: two trigonometric calls per reading
+    instead of four. Within a few ulp of the direct values; every path (fast, exact,
+    forgetting, the single update) uses these, so they agree on every cell."""
+    return c * ch - s * sh, s * ch + c * sh, c * ch + s * sh, s * ch - c * sh
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -446,3 +463,19 @@ def fill_params_parallel(
                 out[at + k, :] = out[src + k, :]
         at += kept[j]
     return at, int(clipped.sum())
+
+
+@numba.njit(cache=True)
+def clipped_count(params: NDArray[np.float64], bounds: NDArray[np.float64]) -> int:
+    """How many readings of ``params`` have a sector reaching beyond ``bounds``, from the
+    edge directions the kernels use (as :func:`fill_params` counts them)."""
+    count = 0
+    for i in range(params.shape[0]):
+        e = _EDGES
+        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
+        xmin, ymin, xmax, ymax = sector_bbox_edges(
+            params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 6], edges
+        )  # fmt: skip
+        if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
+            count += 1
+    return count
