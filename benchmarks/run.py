@@ -151,6 +151,20 @@ def interleaved(
     return {name: statistics.median(values) for name, values in times.items()}
 
 
+def prefault(grid: ResponseGrid) -> ResponseGrid:
+    """Map every page of a fresh grid's arrays (a map in use), untimed, values unchanged.
+
+    A new grid's arrays are zero pages the kernel maps on first write; on a 100 x 100 m grid
+    (215 MB, 2 MB huge pages) the first W2 build spends several milliseconds having the
+    kernel clear pages, which is allocation, not mapping. The taking-turns block measures
+    grids whose pages are mapped (and reports the first-touch figure beside them).
+    """
+    for arr in (grid._a, grid._b, grid._coverage, grid._hits):
+        raw = arr.reshape(-1).view(np.uint8)
+        raw[::4096] = raw[::4096].copy()
+    return grid
+
+
 def cells_touched(spec: GridSpec, readings: Arrays) -> int:
     grid = ResponseGrid(spec, SONAR, "bayes", 1, coverage=False, hits=True)
     grid.update_many(*readings)
@@ -425,8 +439,14 @@ def main() -> None:
     for parallel in (False, True):  # compile outside the timing
         baselines.adds_only(ivals, params, ceiling_state, parallel)
 
-    def grid_of(spec: GridSpec, method: str, coverage: bool = False) -> Callable[[], Any]:
-        return lambda: ResponseGrid(spec, SONAR, method, 8, coverage=coverage)
+    def grid_of(
+        spec: GridSpec, method: str, coverage: bool = False, warm: bool = True
+    ) -> Callable[[], Any]:
+        def setup() -> ResponseGrid:
+            grid = ResponseGrid(spec, SONAR, method, 8, coverage=coverage)
+            return prefault(grid) if warm else grid
+
+        return setup
 
     def one_thread(grid: ResponseGrid) -> None:
         numba.set_num_threads(1)
@@ -449,6 +469,7 @@ def main() -> None:
             "bayes, coverage layer": (grid_of(small, "bayes", True), build),
             "bayes, one thread": (grid_of(small, "bayes"), one_thread),
             "bayes, 100 x 100 m grid": (grid_of(big, "bayes"), build),
+            "bayes, 100 x 100 m, first touch": (grid_of(big, "bayes", warm=False), build),
             "adds only, one thread": (lambda: None, ceiling(False)),
             f"adds only, {info['numba_threads']} threads": (lambda: None, ceiling(True)),
         },

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from respgrid import GridSpec, ResponseGrid, SonarModel, direction_bin
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, direction_bin, mapper
 from respgrid.cone import clipped_flags
 from respgrid.fusion import kernels
 
@@ -62,7 +62,7 @@ def test_batch_parameters_match_their_definitions() -> None:
     x, y, theta, r = _hostile_batch(count, seed=8)
     sonar = SonarModel()
     grid = ResponseGrid(SPEC, sonar, "bayes", 16)
-    params, clipped = grid._batch(x, y, theta, r, None)
+    params, clipped = grid._batch(x, y, theta, r, None, None, None)
     keep = (
         np.isfinite(x) & np.isfinite(y) & np.isfinite(theta) & ~np.isnan(r) & (r >= 0.0)
         & (r >= sonar.min_range)
@@ -84,3 +84,35 @@ def test_batch_parameters_match_their_definitions() -> None:
                           np.array(SPEC.bounds))  # fmt: skip
     assert clipped == int(flags.sum())
     assert 0 < clipped < kx.size
+
+
+@pytest.mark.parametrize("method", ["bayes", "winner-take-all"])
+def test_a_batch_in_pieces_equals_the_same_readings_in_small_batches(method: str) -> None:
+    # update_many works in pieces of _BATCH_READINGS through a reused buffer: one call
+    # over several pieces, with per-reading models, equals many small calls bit for bit.
+    count = 2 * mapper._BATCH_READINGS + 999
+    x, y, theta, r = _hostile_batch(count, seed=3)
+    narrow, wide = SonarModel(beam_width=math.radians(15)), SonarModel()
+    models = [narrow if k % 3 else wide for k in range(count)]
+    whole = ResponseGrid(SPEC, wide, method, 8, hits=True)
+    summary = whole.update_many(x, y, theta, r, sonar=models)
+    parts = ResponseGrid(SPEC, wide, method, 8, hits=True)
+    used = skipped = clipped = 0
+    for start in range(0, count, 5000):
+        part = slice(start, start + 5000)
+        s = parts.update_many(x[part], y[part], theta[part], r[part], sonar=models[part])
+        used, skipped, clipped = used + s.used, skipped + s.skipped, clipped + s.clipped
+    assert (summary.used, summary.skipped, summary.clipped) == (used, skipped, clipped)
+    for name, layer in whole.layers().items():
+        np.testing.assert_array_equal(layer, parts.layers()[name], err_msg=name)
+    np.testing.assert_array_equal(whole.hits(), parts.hits())
+
+
+def test_a_wrong_number_of_sonar_models_is_refused_before_anything_changes() -> None:
+    grid = ResponseGrid(SPEC, SonarModel(), "bayes", 8)
+    x, y, theta, r = _hostile_batch(mapper._BATCH_READINGS + 10, seed=4)
+    with pytest.raises(ConfigError, match="got 3 sonar models for 16394 readings"):
+        grid.update_many(x, y, theta, r, sonar=[SonarModel()] * 3)
+    assert grid.used == 0
+    fresh = ResponseGrid(SPEC, SonarModel(), "bayes", 8)
+    np.testing.assert_array_equal(grid.layers()["log_odds"], fresh.layers()["log_odds"])

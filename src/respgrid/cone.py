@@ -116,10 +116,6 @@ def _disc_cols(
     return a, b
 
 
-# cos and sin of the four axis directions k * pi/2, as sector_bbox once computed them.
-_AXES = tuple((math.cos(k * 0.5 * math.pi), math.sin(k * 0.5 * math.pi)) for k in range(4))
-
-
 @numba.njit(cache=True)
 def sector_bbox(
     sx: float, sy: float, theta: float, half: float, radius: float
@@ -144,17 +140,16 @@ def sector_bbox_edges(
     xmax = max(sx, sx + radius * cb, sx + radius * ca)
     ymin = min(sy, sy + radius * sb, sy + radius * sa)
     ymax = max(sy, sy + radius * sb, sy + radius * sa)
-    # The arc reaches an axis-aligned extreme where it contains angle k * pi/2.
-    for k in range(4):
-        ang = k * 0.5 * math.pi
-        diff = (ang - theta + math.pi) % (2.0 * math.pi) - math.pi
-        if abs(diff) <= half:
-            px = sx + radius * _AXES[k][0]
-            py = sy + radius * _AXES[k][1]
-            xmin = min(xmin, px)
-            xmax = max(xmax, px)
-            ymin = min(ymin, py)
-            ymax = max(ymax, py)
+    # The arc reaches an axis-aligned extreme where the wedge holds that axis direction d:
+    # cross(b, d) >= 0 and cross(d, a) >= 0 (the wedge is narrower than pi).
+    if sb <= 0.0 <= sa:  # +x
+        xmax = sx + radius
+    if ca <= 0.0 <= cb:  # +y
+        ymax = sy + radius
+    if sa <= 0.0 <= sb:  # -x
+        xmin = sx - radius
+    if cb <= 0.0 <= ca:  # -y
+        ymin = sy - radius
     return xmin, ymin, xmax, ymax
 
 

@@ -20,6 +20,7 @@ A no-echo reading (``r = inf`` or ``r >= max_range``) is in front over the whole
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -46,7 +47,7 @@ __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
 # Below this a batch's parameters are filled on one thread (chunks of 4096 in parallel).
-_PARALLEL_FILL_MIN_READINGS = 16384
+_PARALLEL_FILL_MIN_READINGS = 8192
 _STRIPE_ROWS = 4
 # Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
 # stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
@@ -62,6 +63,20 @@ class UpdateSummary(NamedTuple):
     # invalid readings (NaN, negative or below min_range; non-finite pose), ignored no-echo ones
     skipped: int
     clipped: int  # applied readings whose cone reaches beyond the grid (partly or wholly off it)
+
+
+# update_many works in pieces of this many readings (see there).
+_BATCH_READINGS = 16384
+_THREAD = threading.local()
+
+
+def _scratch(width: int) -> NDArray[np.float64]:
+    """This thread's flat parameter buffer for one piece of a batch (2 MB, made once)."""
+    buffer: NDArray[np.float64] | None = getattr(_THREAD, "params", None)
+    if buffer is None or buffer.shape[0] < _BATCH_READINGS * width:
+        buffer = np.empty(_BATCH_READINGS * width, dtype=np.float64)
+        _THREAD.params = buffer
+    return buffer
 
 
 class _Resolved(NamedTuple):
@@ -388,10 +403,28 @@ class ResponseGrid(GridPersistence):
                 self.time = latest if self.time is None else max(self.time, latest)
         elif self._half_life is not None:
             raise ConfigError("update_many: a grid with forgetting (half_life) needs times t")
-        used_params, clipped = self._batch(xs, ys, ths, rs, sonar, ts)
-        if used_params.shape[0]:
-            self._apply(used_params)
-        used = int(used_params.shape[0])
+        if sonar is not None and not isinstance(sonar, SonarModel):
+            sonar = list(sonar)
+            if len(sonar) != count:
+                raise ConfigError(
+                    f"update_many: got {len(sonar)} sonar models for {count} readings"
+                )
+        # In pieces of _BATCH_READINGS, in order (the same result as one piece): the
+        # parameters of a piece fit in a reused per-thread buffer that stays in cache, so
+        # a batch allocates nothing in proportion to its size.
+        used = clipped = 0
+        scratch = _scratch(len(forgetting.FORGETTING_COLUMNS))
+        for start in range(0, count, _BATCH_READINGS):
+            part = slice(start, start + _BATCH_READINGS)
+            params, clip = self._batch(
+                xs[part], ys[part], ths[part], rs[part],
+                sonar[part] if isinstance(sonar, list) else sonar,
+                None if ts is None else ts[part], scratch,
+            )  # fmt: skip
+            if params.shape[0]:
+                self._apply(params)
+            used += int(params.shape[0])
+            clipped += clip
         summary = UpdateSummary(used=used, skipped=count - used, clipped=clipped)
         self.used += summary.used
         self.skipped += summary.skipped
@@ -404,18 +437,20 @@ class ResponseGrid(GridPersistence):
         ts: NDArray[np.float64] | None = None,
     ) -> NDArray[np.float64]:  # fmt: skip
         """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply."""
-        return self._batch(xs, ys, ths, rs, sonar, ts)[0]
+        return self._batch(xs, ys, ths, rs, sonar, ts, None)[0]
 
     def _batch(
         self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
         rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
-        ts: NDArray[np.float64] | None = None,
+        ts: NDArray[np.float64] | None, scratch: NDArray[np.float64] | None,
     ) -> tuple[NDArray[np.float64], int]:  # fmt: skip
         """``(params, clipped)``: the kernel parameters of the readings to apply and how
         many of their cones reach beyond the grid.
 
         With forgetting, a last column holds each reading's time
         (``forgetting.FORGETTING_COLUMNS``) and readings without a finite time are dropped.
+        ``params`` live in the flat ``scratch`` when it is large enough
+        (they are overwritten by the next batch), else a new array.
         """
         count = xs.shape[0]
         forget = self._half_life is not None and ts is not None
@@ -439,7 +474,10 @@ class ResponseGrid(GridPersistence):
             safe_r = np.where(echo, rr, 1.0)
             with np.errstate(invalid="ignore"):
                 arc[idx] = self._arc_delta(np.minimum(p.alpha / safe_r, p.cap))
-        params = np.empty((count, width), dtype=np.float64)
+        if scratch is not None and scratch.shape[0] >= count * width:
+            params = scratch[: count * width].reshape(count, width)  # C-contiguous
+        else:
+            params = np.empty((count, width), dtype=np.float64)
         times = ts if forget and ts is not None else np.empty(0, dtype=np.float64)
         fill = (
             kernels.fill_params_parallel

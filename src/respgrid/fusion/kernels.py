@@ -278,18 +278,18 @@ def _apply_rows(
                         _ds_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
                     else:
                         _wta_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols)
+                    # The optional layers, padded and masked as the fusion rows are.
+                    top = _padded_end(lo, hi, cols)
                     if use_coverage:
                         cb = np.uint64((byte * rows + row) * cols)
-                        for c in range(lo, hi + 1):
-                            fcov[cb + np.uint64(c)] |= (
-                                np.uint8(0) if (c >= m_lo and c <= m_hi) else bit
-                            )
+                        for c in range(lo, top + 1):
+                            skip = (c >= m_lo and c <= m_hi) or c > hi
+                            fcov[cb + np.uint64(c)] |= np.uint8(0) if skip else bit
                     if use_hits:
                         hb = np.uint64(row * cols)
-                        for c in range(lo, hi + 1):
-                            fhits[hb + np.uint64(c)] += (
-                                np.uint32(0) if (c >= m_lo and c <= m_hi) else np.uint32(1)
-                            )
+                        for c in range(lo, top + 1):
+                            skip = (c >= m_lo and c <= m_hi) or c > hi
+                            fhits[hb + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -459,10 +459,16 @@ def fill_params_parallel(
     for j in range(chunks):
         src = j * _FILL_CHUNK
         if at != src:
-            for k in range(kept[j]):  # at < src: moving rows down in order is safe
-                out[at + k, :] = out[src + k, :]
+            # at < src: moving rows down in order is safe. Element by element: a slice
+            # assignment here would become a parallel loop of its own, launched per row.
+            for k in range(kept[j]):
+                for c in range(out.shape[1]):
+                    out[at + k, c] = out[src + k, c]
         at += kept[j]
-    return at, int(clipped.sum())
+    total = 0
+    for j in range(chunks):
+        total += clipped[j]
+    return at, total
 
 
 @numba.njit(cache=True)
