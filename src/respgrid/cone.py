@@ -121,18 +121,22 @@ def sector_bbox(
     sx: float, sy: float, theta: float, half: float, radius: float
 ) -> tuple[float, float, float, float]:
     """Tight ``(xmin, ymin, xmax, ymax)`` of the circular sector of a cone."""
-    return sector_bbox_edges(
-        sx, sy, theta, half, radius,
-        (math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
-         math.sin(theta - half)),
+    return sector_bbox_edges(sx, sy, radius, _edges(theta, half))
+
+
+@numba.njit(cache=True, inline="always")
+def _edges(theta: float, half: float) -> tuple[float, float, float, float]:
+    # cos and sin of the edge directions theta + half and theta - half, directly.
+    return (
+        math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
+        math.sin(theta - half),
     )  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always")
 def sector_bbox_edges(
-    sx: float, sy: float, theta: float, half: float, radius: float,
-    edges: tuple[float, float, float, float],
-) -> tuple[float, float, float, float]:  # fmt: skip
+    sx: float, sy: float, radius: float, edges: tuple[float, float, float, float]
+) -> tuple[float, float, float, float]:
     """:func:`sector_bbox` given ``edges = (cos a, sin a, cos b, sin b)`` of the cone's edge
     directions ``a = theta + half`` and ``b = theta - half``."""
     ca, sa, cb, sb = edges
@@ -297,12 +301,7 @@ def cone_setup(
     (int, int)
         First and last grid row (clipped, inclusive) that may hold cells of the cone.
     """
-    theta, half = params[i, 2], params[i, 3]
-    return cone_setup_edges(
-        params, i, grid, rows, geom,
-        (math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
-         math.sin(theta - half)),
-    )  # fmt: skip
+    return cone_setup_edges(params, i, grid, rows, geom, _edges(params[i, 2], params[i, 3]))
 
 
 @numba.njit(cache=True, inline="always")

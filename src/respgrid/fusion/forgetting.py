@@ -160,7 +160,7 @@ def _forget_rows(
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(10, dtype=np.float64)
     for i in range(params.shape[0]):
-        sx, sy, theta, half = params[i, 0], params[i, 1], params[i, 2], params[i, 3]
+        sx, sy = params[i, 0], params[i, 1]
         r_outer = params[i, 6]
         b = int(params[i, 8])
         d_front = params[i, 9]
@@ -172,7 +172,7 @@ def _forget_rows(
         edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
         geom[2], geom[3], geom[4], geom[5] = edges
         geom[6], geom[7], geom[8], geom[9] = params[i, 4], params[i, 5], r_outer, params[i, 7]
-        _, ymin, _, ymax = sector_bbox_edges(sx, sy, theta, half, r_outer, edges)
+        _, ymin, _, ymax = sector_bbox_edges(sx, sy, r_outer, edges)
         r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
         for row in range(r0, r1 + 1):
             if (row // stripe) % workers != worker:

@@ -378,7 +378,7 @@ def _fill_range(
         out[k, _EDGES + 2], out[k, _EDGES + 3] = edges[2], edges[3]
         if forget:
             out[k, len(PARAM_COLUMNS)] = ts[i]
-        xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, th, half, out[k, 6], edges)
+        xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, out[k, 6], edges)
         if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
             clipped += 1
         k += 1
@@ -479,9 +479,7 @@ def clipped_count(params: NDArray[np.float64], bounds: NDArray[np.float64]) -> i
     for i in range(params.shape[0]):
         e = _EDGES
         edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
-        xmin, ymin, xmax, ymax = sector_bbox_edges(
-            params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 6], edges
-        )  # fmt: skip
+        xmin, ymin, xmax, ymax = sector_bbox_edges(params[i, 0], params[i, 1], params[i, 6], edges)
         if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
             count += 1
     return count
