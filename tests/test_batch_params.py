@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, direction_bin, mapper
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, batching, direction_bin
 from respgrid.cone import clipped_flags
 from respgrid.fusion import kernels
 
@@ -88,9 +88,9 @@ def test_batch_parameters_match_their_definitions() -> None:
 
 @pytest.mark.parametrize("method", ["bayes", "winner-take-all"])
 def test_a_batch_in_pieces_equals_the_same_readings_in_small_batches(method: str) -> None:
-    # update_many works in pieces of _BATCH_READINGS through a reused buffer: one call
+    # update_many works in pieces of BATCH_READINGS through a reused buffer: one call
     # over several pieces, with per-reading models, equals many small calls bit for bit.
-    count = 2 * mapper._BATCH_READINGS + 999
+    count = 2 * batching.BATCH_READINGS + 999
     x, y, theta, r = _hostile_batch(count, seed=3)
     narrow, wide = SonarModel(beam_width=math.radians(15)), SonarModel()
     models = [narrow if k % 3 else wide for k in range(count)]
@@ -110,7 +110,7 @@ def test_a_batch_in_pieces_equals_the_same_readings_in_small_batches(method: str
 
 def test_a_wrong_number_of_sonar_models_is_refused_before_anything_changes() -> None:
     grid = ResponseGrid(SPEC, SonarModel(), "bayes", 8)
-    x, y, theta, r = _hostile_batch(mapper._BATCH_READINGS + 10, seed=4)
+    x, y, theta, r = _hostile_batch(batching.BATCH_READINGS + 10, seed=4)
     with pytest.raises(ConfigError, match="got 3 sonar models for 16394 readings"):
         grid.update_many(x, y, theta, r, sonar=[SonarModel()] * 3)
     assert grid.used == 0

@@ -20,7 +20,6 @@ A no-echo reading (``r = inf`` or ``r >= max_range``) is in front over the whole
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -28,6 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
     FusionRule,
@@ -41,13 +41,11 @@ from respgrid.fusion import (
 from respgrid.fusion import winner_take_all as wta
 from respgrid.grid import GridSpec, direction_bin
 from respgrid.persistence import GridPersistence
-from respgrid.sonar import NoEchoPolicy, SonarModel
+from respgrid.sonar import SonarModel
 
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
-# Below this a batch's parameters are filled on one thread (chunks of 4096 in parallel).
-_PARALLEL_FILL_MIN_READINGS = 8192
 _STRIPE_ROWS = 4
 # Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
 # stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
@@ -65,31 +63,6 @@ class UpdateSummary(NamedTuple):
     clipped: int  # applied readings whose cone reaches beyond the grid (partly or wholly off it)
 
 
-# update_many works in pieces of this many readings (see there).
-_BATCH_READINGS = 16384
-_THREAD = threading.local()
-
-
-def _scratch(width: int) -> NDArray[np.float64]:
-    """This thread's flat parameter buffer for one piece of a batch (2 MB, made once)."""
-    buffer: NDArray[np.float64] | None = getattr(_THREAD, "params", None)
-    if buffer is None or buffer.shape[0] < _BATCH_READINGS * width:
-        buffer = np.empty(_BATCH_READINGS * width, dtype=np.float64)
-        _THREAD.params = buffer
-    return buffer
-
-
-class _Resolved(NamedTuple):
-    half: float
-    rmin: float
-    rmax: float
-    tol: float
-    alpha: float
-    cap: float
-    d_front: float
-    ignore_no_echo: bool
-
-
 def _available_memory() -> int | None:
     try:
         with open("/proc/meminfo", encoding="ascii") as handle:
@@ -101,7 +74,7 @@ def _available_memory() -> int | None:
     return None
 
 
-class ResponseGrid(GridPersistence):
+class ResponseGrid(GridPersistence, ReadingParameters):
     """A response grid (section 2.2) with one of the paper's three fusion methods.
 
     Parameters
@@ -204,7 +177,7 @@ class ResponseGrid(GridPersistence):
         # next update or clock change.
         self._decayed: tuple[float, NDArray[np.float32], NDArray[np.float32]] | None = None
         self._grid_params = np.array([spec.origin[0], spec.origin[1], spec.resolution])
-        self._resolved_cache: dict[SonarModel, _Resolved] = {}
+        self._resolved_cache: dict[SonarModel, Resolved] = {}
         self._default_resolved = self._resolve(sonar)
         self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
         self._bounds = np.array(spec.bounds, dtype=np.float64)
@@ -282,32 +255,6 @@ class ResponseGrid(GridPersistence):
         return direction_bin(float(theta), self._n)
 
     # -- updates -------------------------------------------------------------------------
-
-    def _resolve(self, sonar: SonarModel) -> _Resolved:
-        cached = self._resolved_cache.get(sonar)
-        if cached is not None:
-            return cached
-        res = self._spec.resolution
-        if self._rule.method == Method.BAYES:
-            d_front = float(bayes.logit(sonar.p_front))
-        elif self._rule.method == Method.DEMPSTER_SHAFER:
-            d_front = float(dempster_shafer.weight(sonar.m_front))
-        else:
-            d_front = 0.0
-        resolved = _Resolved(
-            half=0.5 * sonar.beam_width, rmin=sonar.min_range, rmax=sonar.max_range,
-            tol=sonar.tol_for(res), alpha=sonar.alpha_for(res), cap=sonar.echo_cap,
-            d_front=d_front, ignore_no_echo=sonar.no_echo == NoEchoPolicy.IGNORE.value,
-        )  # fmt: skip
-        self._resolved_cache[sonar] = resolved
-        return resolved
-
-    def _arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self._rule.method == Method.BAYES:
-            return bayes.logit(p_echo)  # eq. 27 in log-odds form
-        if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.weight(p_echo)  # eq. 20 as a weight of evidence
-        return np.zeros_like(p_echo)
 
     def update(
         self, x: float, y: float, theta: float, r: float, t: float | None = None,
@@ -409,13 +356,13 @@ class ResponseGrid(GridPersistence):
                 raise ConfigError(
                     f"update_many: got {len(sonar)} sonar models for {count} readings"
                 )
-        # In pieces of _BATCH_READINGS, in order (the same result as one piece): the
+        # In pieces of BATCH_READINGS, in order (the same result as one piece): the
         # parameters of a piece fit in a reused per-thread buffer that stays in cache, so
         # a batch allocates nothing in proportion to its size.
         used = clipped = 0
-        scratch = _scratch(len(forgetting.FORGETTING_COLUMNS))
-        for start in range(0, count, _BATCH_READINGS):
-            part = slice(start, start + _BATCH_READINGS)
+        scratch = scratch_buffer(len(forgetting.FORGETTING_COLUMNS))
+        for start in range(0, count, BATCH_READINGS):
+            part = slice(start, start + BATCH_READINGS)
             params, clip = self._batch(
                 xs[part], ys[part], ths[part], rs[part],
                 sonar[part] if isinstance(sonar, list) else sonar,
@@ -430,83 +377,6 @@ class ResponseGrid(GridPersistence):
         self.skipped += summary.skipped
         self.clipped += summary.clipped
         return summary
-
-    def _batch_params(
-        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
-        rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
-        ts: NDArray[np.float64] | None = None,
-    ) -> NDArray[np.float64]:  # fmt: skip
-        """Kernel parameters (see ``kernels.PARAM_COLUMNS``) of the readings to apply."""
-        return self._batch(xs, ys, ths, rs, sonar, ts, None)[0]
-
-    def _batch(
-        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
-        rs: NDArray[np.float64], sonar: SonarModel | Sequence[SonarModel] | None,
-        ts: NDArray[np.float64] | None, scratch: NDArray[np.float64] | None,
-    ) -> tuple[NDArray[np.float64], int]:  # fmt: skip
-        """``(params, clipped)``: the kernel parameters of the readings to apply and how
-        many of their cones reach beyond the grid.
-
-        With forgetting, a last column holds each reading's time
-        (``forgetting.FORGETTING_COLUMNS``) and readings without a finite time are dropped.
-        ``params`` live in the flat ``scratch`` when it is large enough
-        (they are overwritten by the next batch), else a new array.
-        """
-        count = xs.shape[0]
-        forget = self._half_life is not None and ts is not None
-        width = len(forgetting.FORGETTING_COLUMNS) if forget else len(kernels.PARAM_COLUMNS)
-        groups = self._models_for(sonar, count)
-        models = np.empty((len(groups), len(kernels.MODEL_COLUMNS)), dtype=np.float64)
-        model_of = np.empty(0 if len(groups) == 1 else count, dtype=np.int64)
-        arc = np.empty(count, dtype=np.float64)
-        for m, (model, idx) in enumerate(groups):
-            p = self._resolve(model)
-            models[m] = (
-                p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo),
-                math.cos(p.half), math.sin(p.half),
-            )  # fmt: skip
-            if model_of.shape[0]:
-                model_of[idx] = m
-            # The arc delta in numpy (the rule's own function, as update() computes it);
-            # readings without an echo or not kept ignore it.
-            rr = rs[idx]
-            echo = (rr > 0.0) & (rr < p.rmax)
-            safe_r = np.where(echo, rr, 1.0)
-            with np.errstate(invalid="ignore"):
-                arc[idx] = self._arc_delta(np.minimum(p.alpha / safe_r, p.cap))
-        if scratch is not None and scratch.shape[0] >= count * width:
-            params = scratch[: count * width].reshape(count, width)  # C-contiguous
-        else:
-            params = np.empty((count, width), dtype=np.float64)
-        times = ts if forget and ts is not None else np.empty(0, dtype=np.float64)
-        fill = (
-            kernels.fill_params_parallel
-            if count >= _PARALLEL_FILL_MIN_READINGS and numba.get_num_threads() > 1
-            else kernels.fill_params
-        )
-        kept, clipped = fill(
-            (xs, ys, ths, rs, times), arc, models, model_of, self._n, self._bounds, params
-        )  # fmt: skip
-        return params[:kept], clipped
-
-    def _models_for(
-        self, sonar: SonarModel | Sequence[SonarModel] | None, count: int
-    ) -> list[tuple[SonarModel, NDArray[np.intp] | slice]]:
-        if sonar is None:
-            return [(self._sonar, slice(None))]
-        if isinstance(sonar, SonarModel):
-            return [(sonar, slice(None))]
-        models = list(sonar)
-        if len(models) != count:
-            raise ConfigError(f"update_many: got {len(models)} sonar models for {count} readings")
-        groups: dict[SonarModel, list[int]] = {}
-        for i, model in enumerate(models):
-            if not isinstance(model, SonarModel):
-                raise ConfigError(
-                    f"update_many: sonar[{i}] is not a SonarModel ({type(model).__name__})"
-                )
-            groups.setdefault(model, []).append(i)
-        return [(m, np.asarray(ix, dtype=np.intp)) for m, ix in groups.items()]
 
     def _forget(self, params: NDArray[np.float64]) -> None:
         assert self._half_life is not None
