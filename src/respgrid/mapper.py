@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
+from respgrid.cone import BLOCK_ROWS
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
     FusionRule,
@@ -49,8 +50,9 @@ _PARALLEL_MIN_READINGS = 256
 _STRIPE_ROWS = 4
 # Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
 # stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
-# W2 and W1 both faster than with 4; 64 starves one thread on W1).
-_UPDATE_STRIPE_ROWS = 16
+# W2 and W1 both faster than with 4; 64 starves one thread on W1). One stripe is one block
+# of cone.row_block, so a worker computes no rows it does not own.
+_UPDATE_STRIPE_ROWS = BLOCK_ROWS
 _MAX_DIRECTIONS = 1024
 
 
