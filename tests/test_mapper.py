@@ -216,20 +216,56 @@ def test_parallel_kernel_independent_of_worker_count() -> None:
             kernels.WINNER_TAKE_ALL,
             params,
             grid._grid_params,
-            a,
-            b,
-            cov,
-            hits,
-            True,
-            True,
-            workers,
-            4,
+            (a, b),
+            (cov, hits),
+            (True, True),
+            (workers, 4),
         )
         results.append((a, b, cov, hits))
     for other in results[1:]:
         for u, v in zip(results[0], other, strict=True):
             np.testing.assert_array_equal(u, v)
     assert results[0][3].sum() > 0
+
+
+@pytest.mark.parametrize("code", [kernels.BAYES, kernels.DEMPSTER_SHAFER, kernels.WINNER_TAKE_ALL])
+def test_every_compiled_variant_gives_the_same_state(code: int) -> None:
+    # Each (method, layers, threads) is its own compiled kernel: the optional layers must
+    # not change the fusion state, and each layer must not depend on the other.
+    x, y, theta, r = _random_readings(400, seed=13)
+    method = {kernels.BAYES: "bayes", kernels.DEMPSTER_SHAFER: "dempster-shafer"}.get(
+        code, "winner-take-all"
+    )
+    params = ResponseGrid(SPEC, None, method, 8)._batch_params(x, y, theta, r, None)
+    grid = ResponseGrid(SPEC, None, method, 8)._grid_params
+    results = {}
+    for use in ((False, False), (True, False), (False, True), (True, True)):
+        for parallel in (False, True):
+            a = np.zeros((8, *SPEC.shape), dtype=np.float32)
+            b = np.zeros_like(a)
+            cov = np.zeros((1, *SPEC.shape), dtype=np.uint8)
+            hits = np.zeros(SPEC.shape, dtype=np.uint32)
+            if parallel:
+                kernels.apply_parallel(code, params, grid, (a, b), (cov, hits), use, (2, 4))
+            else:
+                kernels.apply_serial(code, params, grid, (a, b), (cov, hits), use)
+            results[use, parallel] = (a, b, cov, hits)
+    full = results[(True, True), False]
+    assert full[2].any()
+    assert full[3].sum() > 0
+    for (use, _), (a, b, cov, hits) in results.items():
+        np.testing.assert_array_equal(a, full[0])
+        np.testing.assert_array_equal(b, full[1])
+        np.testing.assert_array_equal(cov, full[2] if use[0] else 0)
+        np.testing.assert_array_equal(hits, full[3] if use[1] else 0)
+
+
+def test_kernel_refuses_an_unknown_method_code() -> None:
+    params = np.zeros((0, len(kernels.PARAM_COLUMNS)))
+    a = np.zeros((1, 2, 2), dtype=np.float32)
+    layers = (np.zeros((1, 2, 2), dtype=np.uint8), np.zeros((2, 2), dtype=np.uint32))
+    with pytest.raises(ValueError, match="unknown method code 7"):
+        kernels.apply_serial(7, params, np.array([0.0, 0.0, 1.0]), (a, a), layers, (True, True))
 
 
 @pytest.mark.parametrize("method", METHODS)

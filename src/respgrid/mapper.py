@@ -309,8 +309,8 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             self._forget(np.append(self._one[0], t)[None, :])
         else:
             kernels.apply_serial(
-                self._rule.code, self._one, self._grid_params, self._a, self._b,
-                self._coverage, self._hits, self._has_coverage, self._has_hits,
+                self._rule.code, self._one, self._grid_params, (self._a, self._b),
+                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
             )  # fmt: skip
         self._dirty = True
         self._decayed = None
@@ -446,13 +446,14 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             and self._spec.rows > _UPDATE_STRIPE_ROWS
         ):
             kernels.apply_parallel(
-                self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
-                self._hits, self._has_coverage, self._has_hits, workers, _UPDATE_STRIPE_ROWS,
+                self._rule.code, params, self._grid_params, (self._a, self._b),
+                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
+                (workers, _UPDATE_STRIPE_ROWS),
             )  # fmt: skip
         else:
             kernels.apply_serial(
-                self._rule.code, params, self._grid_params, self._a, self._b, self._coverage,
-                self._hits, self._has_coverage, self._has_hits,
+                self._rule.code, params, self._grid_params, (self._a, self._b),
+                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
             )  # fmt: skip
         self._dirty = True
 

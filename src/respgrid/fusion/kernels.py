@@ -1,7 +1,8 @@
 """The update kernels: walk each reading's cone spans and apply one fusion rule.
 
-One kernel serves the three methods; the method code selects the rule outside the
-innermost loop:
+One kernel body serves the three methods, compiled once per method and set of optional
+layers (:func:`apply_serial`, :func:`apply_parallel`; each variant on first use), so a
+compiled kernel holds one rule:
 
 - :data:`BAYES`: ``log_odds[bin] += delta`` (eq. 27 in log-odds form: the odds are
   multiplied by ``v / (1 - v)``);
@@ -20,9 +21,11 @@ Per-reading parameters are rows of a float64 array (see :data:`PARAM_COLUMNS`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
+from numba.misc.special import literally
 from numpy.typing import NDArray
 
 from respgrid.cone import (
@@ -186,21 +189,55 @@ def _wta_row(
         fb[j] = ev if ((c < m_lo or c > m_hi) and c <= f_hi and ev > v) else v
 
 
+# The optional layers' row updates, padded and masked as the fusion rows are. Not inlined
+# on purpose: inside the row loop the compiler vectorised the byte loop into per-lane
+# stores (W2 with coverage, Bayes n = 8: 97 ms inlined, 69 ms as a call).
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _apply_rows(
-    worker: int,
-    workers: int,
-    stripe: int,
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state_a: NDArray[np.float32],
-    state_b: NDArray[np.float32],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    use_coverage: bool,
-    use_hits: bool,
+def _coverage_row(
+    f: NDArray[np.uint8], base: np.uint64, cells: tuple[int, int, int, int, int], bit: np.uint8
 ) -> None:
+    """``f[base + c] |= bit`` on the row's seen cells; ``cells = (lo, hi, m_lo, m_hi, top)``
+    with ``top`` the padded end (:func:`_padded_end`)."""
+    lo, hi, m_lo, m_hi, top = cells
+    for c in range(lo, top + 1):
+        skip = (c >= m_lo and c <= m_hi) or c > hi
+        j = base + np.uint64(c)
+        v = f[j]
+        f[j] = v if skip else v | bit
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _hits_row(
+    f: NDArray[np.uint32], base: np.uint64, cells: tuple[int, int, int, int, int]
+) -> None:
+    """``f[base + c] += 1`` on the row's seen cells (``cells`` as for :func:`_coverage_row`)."""
+    lo, hi, m_lo, m_hi, top = cells
+    for c in range(lo, top + 1):
+        skip = (c >= m_lo and c <= m_hi) or c > hi
+        f[base + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _worker(
+    variant: int, job: tuple[int, int, int], params: NDArray[np.float64],
+    grid: NDArray[np.float64], state: tuple[NDArray[np.float32], NDArray[np.float32]],
+    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
+) -> None:  # fmt: skip
+    """Worker ``job = (worker, workers, stripe)``'s rows of every reading in ``params``.
+
+    ``variant`` (:func:`_variant`) names the method and the optional layers written. It is
+    compiled as a constant, one machine code per value: the compiler keeps one rule's row
+    loop and no dead branches (see :func:`_entry`).
+    """
+    literally(variant)
+    method = variant >> 2
+    use_coverage = (variant & 2) != 0
+    use_hits = (variant & 1) != 0
+    worker, workers, stripe = job
+    state_a, state_b = state
+    coverage, hits = layers
     rows = state_a.shape[1]
     cols = state_a.shape[2]
     # Arrays handed to calls are this worker's own: passing a shared array costs an atomic
@@ -278,61 +315,99 @@ def _apply_rows(
                         _ds_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
                     else:
                         _wta_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols)
-                    # The optional layers, padded and masked as the fusion rows are.
-                    top = _padded_end(lo, hi, cols)
+                    cells = (lo, hi, m_lo, m_hi, _padded_end(lo, hi, cols))
                     if use_coverage:
-                        cb = np.uint64((byte * rows + row) * cols)
-                        for c in range(lo, top + 1):
-                            skip = (c >= m_lo and c <= m_hi) or c > hi
-                            fcov[cb + np.uint64(c)] |= np.uint8(0) if skip else bit
+                        _coverage_row(fcov, np.uint64((byte * rows + row) * cols), cells, bit)
                     if use_hits:
-                        hb = np.uint64(row * cols)
-                        for c in range(lo, top + 1):
-                            skip = (c >= m_lo and c <= m_hi) or c > hi
-                            fhits[hb + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
+                        _hits_row(fhits, np.uint64(row * cols), cells)
 
 
-@numba.njit(cache=True, error_model="numpy")
+# One compiled worker per (method, layers), made on first use and shared by the serial and
+# the parallel entry. Measured on W2 (Bayes n = 8, two threads): one kernel for every
+# variant took 57 ms, the specialised one 47 ms; the other rules' code and the flag tests
+# cost registers in the row loop (bookkeeping spilled to the stack), not just branches.
+_ENTRIES: dict[tuple[int, bool], Callable[..., None]] = {}
+
+
+def _variant(method: int, use_coverage: bool, use_hits: bool) -> int:
+    if method not in (BAYES, DEMPSTER_SHAFER, WINNER_TAKE_ALL):
+        raise ValueError(f"unknown method code {method}")
+    return (method << 2) | (int(use_coverage) << 1) | int(use_hits)
+
+
+def _entry(variant: int, parallel: bool) -> Callable[..., None]:
+    found = _ENTRIES.get((variant, parallel))
+    if found is not None:
+        return found
+    # Called from Python, a function compiled per constant would be typed anew at every
+    # call (milliseconds); these entries hold the constant in their closure instead, which
+    # numba freezes at compile time (and its cache keys each entry by it).
+    compiled: Callable[..., None]
+    if parallel:
+
+        def run_parallel(
+            params: NDArray[np.float64], grid: NDArray[np.float64],
+            state: tuple[NDArray[np.float32], NDArray[np.float32]],
+            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], workers: int, stripe: int,
+        ) -> None:  # fmt: skip
+            for worker in numba.prange(workers):
+                # int64, as the serial entry's job: one machine code for both.
+                job = (int(np.int64(worker)), workers, stripe)
+                _worker(variant, job, params, grid, state, layers)
+
+        compiled = numba.njit(cache=True, parallel=True, error_model="numpy")(run_parallel)
+    else:
+
+        def run_serial(
+            job: tuple[int, int, int], params: NDArray[np.float64], grid: NDArray[np.float64],
+            state: tuple[NDArray[np.float32], NDArray[np.float32]],
+            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
+        ) -> None:  # fmt: skip
+            _worker(variant, job, params, grid, state, layers)
+
+        compiled = numba.njit(cache=True, error_model="numpy")(run_serial)
+    _ENTRIES[variant, parallel] = compiled
+    return compiled
+
+
 def apply_serial(
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state_a: NDArray[np.float32],
-    state_b: NDArray[np.float32],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    use_coverage: bool,
-    use_hits: bool,
-) -> None:
-    """Apply all readings in ``params`` on the calling thread."""
-    # One worker owning every stripe.
-    _apply_rows(
-        0, 1, BLOCK_ROWS, method, params, grid, state_a, state_b, coverage, hits, use_coverage,
-        use_hits,
-    )  # fmt: skip
+    method: int, params: NDArray[np.float64], grid: NDArray[np.float64],
+    state: tuple[NDArray[np.float32], NDArray[np.float32]],
+    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], use: tuple[bool, bool],
+) -> None:  # fmt: skip
+    """Apply all readings in ``params`` on the calling thread.
+
+    Parameters
+    ----------
+    method : int
+        :data:`BAYES`, :data:`DEMPSTER_SHAFER` or :data:`WINNER_TAKE_ALL`.
+    params : array, shape (N, len(PARAM_COLUMNS))
+        The readings (:func:`fill_params`).
+    grid : array, shape (3,)
+        ``ox, oy, resolution``.
+    state : (array, array)
+        The fusion layers, float32 ``(directions, rows, cols)`` each (the second is unused
+        by Bayes).
+    layers : (array, array)
+        The coverage bits, uint8 ``(ceil(directions / 8), rows, cols)``, and the hit
+        counts, uint32 ``(rows, cols)``.
+    use : (bool, bool)
+        Whether to write the coverage bits and the hit counts.
+    """
+    # One worker owning every stripe, with the job's numbers as arguments (not constants),
+    # so the machine code is the parallel workers'.
+    _entry(_variant(method, *use), False)((0, 1, BLOCK_ROWS), params, grid, state, layers)
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
 def apply_parallel(
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state_a: NDArray[np.float32],
-    state_b: NDArray[np.float32],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    use_coverage: bool,
-    use_hits: bool,
-    workers: int,
-    stripe: int,
-) -> None:
-    """Apply all readings with ``workers`` threads, each owning interleaved row stripes of
-    ``stripe`` rows (rounded up to a power of two)."""
-    for worker in numba.prange(workers):
-        _apply_rows(
-            worker, workers, stripe, method, params, grid, state_a, state_b,
-            coverage, hits, use_coverage, use_hits,
-        )  # fmt: skip
+    method: int, params: NDArray[np.float64], grid: NDArray[np.float64],
+    state: tuple[NDArray[np.float32], NDArray[np.float32]],
+    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], use: tuple[bool, bool],
+    threads: tuple[int, int],
+) -> None:  # fmt: skip
+    """:func:`apply_serial` with ``threads = (workers, stripe)``: ``workers`` threads, each
+    owning interleaved row stripes of ``stripe`` rows (rounded up to a power of two)."""
+    _entry(_variant(method, *use), True)(params, grid, state, layers, *threads)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
