@@ -152,15 +152,17 @@ def _adds(
     rows = state.shape[1]
     cols = state.shape[2]
     flat = state.reshape(state.size)
+    cov = (np.zeros(1, dtype=np.uint8), np.uint64(0), np.uint8(0))  # no coverage layer
     for j in range(begin, end):
         i, row = int(ivals[j, 0]), int(ivals[j, 1])
         b = int(params[i, 8])
         base = np.uint64((b * rows + row) * cols)
-        kernels.bayes_row(
-            flat, base, int(ivals[j, 2]), int(ivals[j, 3]), int(ivals[j, 4]), int(ivals[j, 5]),
-            int(ivals[j, 6]), int(ivals[j, 7]),
-            (np.float32(params[i, 9]), np.float32(params[i, 10])), cols,
+        cells = (
+            int(ivals[j, 2]), int(ivals[j, 3]), int(ivals[j, 4]), int(ivals[j, 5]),
+            int(ivals[j, 6]), int(ivals[j, 7]), cols,
         )  # fmt: skip
+        deltas = (np.float32(params[i, 9]), np.float32(params[i, 10]))
+        kernels.bayes_row(flat, base, cells, deltas, cov, False)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")

@@ -118,8 +118,10 @@ def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float
 
 
 # The fast path's row updates. ``fa``/``fb`` are the flat layers, ``base`` the index of the
-# row's column 0 in them, ``lo..hi`` the row's cells, ``f_lo..f_hi`` the front cells and
-# ``m_lo..m_hi`` the unseen ones (see respgrid.cone.row_block), ``cols`` the row's length.
+# row's column 0 in them, ``cells = (lo, hi, f_lo, f_hi, m_lo, m_hi, cols)``: ``lo..hi``
+# the row's cells, ``f_lo..f_hi`` the front cells and ``m_lo..m_hi`` the unseen ones (see
+# respgrid.cone.row_block), ``cols`` the row's length. ``cov = (bits, cbase, bit)``: the
+# coverage layer's row, ``bits[cbase + c] |= bit`` on every cell updated.
 #
 # The compiler vectorises each loop: a body of 32 cells, then 4 at a time, then one at a
 # time. A loop exit costs more than a few cells (it is mispredicted: rows differ in
@@ -129,6 +131,13 @@ def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float
 # same row, which one worker owns, so no other thread can write them meanwhile. Unseen cells
 # are masked the same way. Selects, not branches; unsigned indices, so that the compiler
 # knows they never wrap around; scalar arguments, which stay in registers.
+#
+# The coverage bits are written in a call: inlined into the worker, or after other loops
+# in one function, the compiler turned the byte loop into one store per lane. Measured on
+# W2 with coverage, two threads, n = 8: Bayes 97 ms with the loop inlined, 69 ms with it
+# in a call of its own, 54 ms in the rule's loop, in a call (``_bayes_cov_row``); for
+# Dempster-Shafer and winner-take-all, whose rows are three loops, a call of its own
+# (``_cover_row``: 71 and 74 ms, against 89 and 85 ms in their loops).
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -139,23 +148,37 @@ def _padded_end(first: int, last: int, cols: int) -> int:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
+def _mark(cov: tuple[NDArray[np.uint8], np.uint64, np.uint8], c: int, skip: bool) -> None:
+    bits, cbase, bit = cov
+    j = cbase + np.uint64(c)
+    v = bits[j]
+    bits[j] = v if skip else v | bit
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def bayes_row(
-    fa: NDArray[np.float32], base: np.uint64, lo: int, hi: int, f_lo: int, f_hi: int,
-    m_lo: int, m_hi: int, deltas: tuple[np.float32, np.float32], cols: int,
+    fa: NDArray[np.float32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int],
+    deltas: tuple[np.float32, np.float32], cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
+    use_cov: bool,
 ) -> None:  # fmt: skip
     """Bayes: ``log_odds += delta`` of the cell's kind; ``deltas = (front, arc)``."""
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
     for c in range(lo, _padded_end(lo, hi, cols) + 1):
         d = f_front if (c >= f_lo and c <= f_hi) else f_arc
-        fa[base + np.uint64(c)] += _NEG_ZERO if ((c >= m_lo and c <= m_hi) or c > hi) else d
+        skip = (c >= m_lo and c <= m_hi) or c > hi
+        fa[base + np.uint64(c)] += _NEG_ZERO if skip else d
+        if use_cov:
+            _mark(cov, c, skip)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _ds_row(
-    fa: NDArray[np.float32], fb: NDArray[np.float32], base: np.uint64, lo: int, hi: int,
-    f_lo: int, f_hi: int, m_lo: int, m_hi: int, deltas: tuple[np.float32, np.float32],
-    cols: int,
+    flat: tuple[NDArray[np.float32], NDArray[np.float32]], base: np.uint64,
+    cells: tuple[int, int, int, int, int, int, int], deltas: tuple[np.float32, np.float32],
 ) -> None:  # fmt: skip
+    fa, fb = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
     for c in range(lo, min(hi, f_lo - 1) + 1):
         fa[base + np.uint64(c)] += f_arc
@@ -168,53 +191,59 @@ def _ds_row(
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _wta_row(
-    fa: NDArray[np.float32], fb: NDArray[np.float32], base: np.uint64, lo: int, hi: int,
-    f_lo: int, f_hi: int, m_lo: int, m_hi: int, ev_col: tuple[int, np.float32, np.float32],
-    dyc2: np.float32, cols: int,
+    flat: tuple[NDArray[np.float32], NDArray[np.float32]], base: np.uint64,
+    cells: tuple[int, int, int, int, int, int, int],
+    ev: tuple[tuple[int, np.float32, np.float32], np.float32],
 ) -> None:  # fmt: skip
+    """``ev = (ev_col, dyc2)``: see :func:`_evidence`."""
+    fa, fb = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    ev_col, dyc2 = ev
     for c in range(lo, min(hi, f_lo - 1) + 1):
-        ev = _evidence(c, ev_col, dyc2)
+        e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = ev if ev > v else v
+        fa[j] = e if e > v else v
     for c in range(max(lo, f_hi + 1), hi + 1):
-        ev = _evidence(c, ev_col, dyc2)
+        e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = ev if ev > v else v
+        fa[j] = e if e > v else v
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
-        ev = _evidence(c, ev_col, dyc2)
+        e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fb[j]
-        fb[j] = ev if ((c < m_lo or c > m_hi) and c <= f_hi and ev > v) else v
-
-
-# The optional layers' row updates, padded and masked as the fusion rows are. Not inlined
-# on purpose: inside the row loop the compiler vectorised the byte loop into per-lane
-# stores (W2 with coverage, Bayes n = 8: 97 ms inlined, 69 ms as a call).
+        masked = (c >= m_lo and c <= m_hi) or c > f_hi
+        fb[j] = e if (not masked and e > v) else v
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _coverage_row(
-    f: NDArray[np.uint8], base: np.uint64, cells: tuple[int, int, int, int, int], bit: np.uint8
-) -> None:
-    """``f[base + c] |= bit`` on the row's seen cells; ``cells = (lo, hi, m_lo, m_hi, top)``
-    with ``top`` the padded end (:func:`_padded_end`)."""
-    lo, hi, m_lo, m_hi, top = cells
-    for c in range(lo, top + 1):
-        skip = (c >= m_lo and c <= m_hi) or c > hi
-        j = base + np.uint64(c)
-        v = f[j]
-        f[j] = v if skip else v | bit
+def _bayes_cov_row(
+    fa: NDArray[np.float32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int],
+    deltas: tuple[np.float32, np.float32], cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
+) -> None:  # fmt: skip
+    bayes_row(fa, base, cells, deltas, cov, True)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cover_row(
+    cells: tuple[int, int, int, int, int, int, int],
+    cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
+) -> None:  # fmt: skip
+    """The coverage bits of a row's cells but the unseen ones, in a loop of its own."""
+    lo, hi, _, _, m_lo, m_hi, cols = cells
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        _mark(cov, c, (c >= m_lo and c <= m_hi) or c > hi)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _hits_row(
-    f: NDArray[np.uint32], base: np.uint64, cells: tuple[int, int, int, int, int]
+    f: NDArray[np.uint32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int]
 ) -> None:
-    """``f[base + c] += 1`` on the row's seen cells (``cells`` as for :func:`_coverage_row`)."""
-    lo, hi, m_lo, m_hi, top = cells
-    for c in range(lo, top + 1):
+    """``f[base + c] += 1`` on the row's cells but the unseen ones (a call, as the
+    coverage rows are)."""
+    lo, hi, _, _, m_lo, m_hi, cols = cells
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
         skip = (c >= m_lo and c <= m_hi) or c > hi
         f[base + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
 
@@ -309,15 +338,18 @@ def _worker(
                     f_lo, f_hi = int(blk[3, k]), int(blk[4, k])
                     m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
                     base = np.uint64((b * rows + row) * cols)
-                    if method == BAYES:
-                        bayes_row(fa, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
+                    cells = (lo, hi, f_lo, f_hi, m_lo, m_hi, cols)
+                    cov = (fcov, np.uint64((byte * rows + row) * cols), bit)
+                    if method == BAYES and use_coverage:
+                        _bayes_cov_row(fa, base, cells, deltas, cov)
+                    elif method == BAYES:
+                        bayes_row(fa, base, cells, deltas, cov, False)
                     elif method == DEMPSTER_SHAFER:
-                        _ds_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, deltas, cols)
+                        _ds_row((fa, fb), base, cells, deltas)
                     else:
-                        _wta_row(fa, fb, base, lo, hi, f_lo, f_hi, m_lo, m_hi, ev_col, dyc2, cols)
-                    cells = (lo, hi, m_lo, m_hi, _padded_end(lo, hi, cols))
-                    if use_coverage:
-                        _coverage_row(fcov, np.uint64((byte * rows + row) * cols), cells, bit)
+                        _wta_row((fa, fb), base, cells, (ev_col, dyc2))
+                    if use_coverage and method != BAYES:
+                        _cover_row(cells, cov)
                     if use_hits:
                         _hits_row(fhits, np.uint64(row * cols), cells)
 
