@@ -473,7 +473,9 @@ def main() -> None:
             "adds only, one thread": (lambda: None, ceiling(False)),
             f"adds only, {info['numba_threads']} threads": (lambda: None, ceiling(True)),
         },
-        max(reps, 7),
+        # A round takes about a second. With 7 rounds, the ratio of two contenders' medians
+        # moved by +-3 % between runs here; a median's spread shrinks with more rounds.
+        max(3 * reps, 15),
     )
     t_b8 = duel["bayes"]
     b8 = cells["W2"] / t_b8
