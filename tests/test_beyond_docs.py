@@ -15,6 +15,9 @@ MODULES = (
     "respgrid.diagnostics",
     "respgrid.fusion.forgetting",
     "respgrid.mapper",
+    "respgrid.tiles",
+    "respgrid.tiles.grid",
+    "respgrid.tiles.recipe",
 )
 
 

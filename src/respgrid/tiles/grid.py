@@ -1,58 +1,24 @@
-"""Unbounded maps: a response grid made of fixed-size tiles allocated as readings arrive.
-
-The map frame carries one global lattice of cells: cell ``(row, col)`` covers
-``[ox + col*res, ox + (col+1)*res) x [oy + row*res, oy + (row+1)*res)`` for *any* integers
-``row`` and ``col`` (negative ones too), with ``(ox, oy)`` the lattice origin. Tile
-``(ti, tj)`` holds the ``T x T`` cells with ``row // T == ti`` and ``col // T == tj``
-(``T = tile_cells``, floor division), and is an ordinary :class:`~respgrid.mapper.ResponseGrid`
-over those cells, so the kernels are the same.
-
-A reading goes, in order, to every tile its cone's bounding box overlaps; the kernel clips
-the cone to the tile, so each tile receives exactly its cells of the cone and each cell sees
-the same updates in the same order as in one fixed grid over the same area. Memory is
-proportional to the tiles touched (the explored area), not to a bounding box.
-
-Cell centres inside a tile are computed from the tile's own corner, which differs from the
-lattice origin by ``tj * T * res``; the two float64 roundings of a centre differ by at most
-an ulp (about 1e-15 m), so a cell could change sides only if the cone's edge passed within
-1e-15 m of its centre. The tests compare tiled and fixed grids cell for cell, all methods.
-
-Examples
---------
->>> tiled = TiledGrid(0.05, method="bayes", directions=8, tile_cells=32)
->>> tiled.update(0.0, 0.0, 0.0, 2.0)
->>> sorted(tiled.tiles)
-[(-1, 0), (-1, 1), (0, 0), (0, 1)]
->>> spec = tiled.extent()
->>> occupancy = tiled.occupancy()
->>> occupancy.shape == spec.shape
-True
-"""
+"""The tiled grid: tiles on one global lattice, made as cones reach them (see
+:mod:`respgrid.tiles` for the lattice and why a tiled map equals a fixed one)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from types import MappingProxyType
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from respgrid._version import __version__
-from respgrid.errors import ConfigError, ReadingError, StateFormatError
+from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.mapper import ResponseGrid, UpdateSummary, _available_memory
 from respgrid.sonar import NoEchoPolicy, SonarModel
-from respgrid.state import read_state, write_state
+from respgrid.tiles.persistence import TiledPersistence, TileKey
 
-__all__ = ["GridRecipe", "TileKey", "TiledGrid", "cone_cell_bounds", "layers_from_state"]
+__all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
 
-TileKey = tuple[int, int]
-STATE_KIND = "tiled"
 _MAX_TILE_CELLS = 4096
 # Widen each cone's bounding box by this many cells: more than the float64 rounding of the
 # box (1e-12 cells for maps within 1e5 m), so no cell of the cone is ever left out; a tile
@@ -107,7 +73,7 @@ def cone_cell_bounds(
     return row0, row1, col0, col1
 
 
-class TiledGrid:
+class TiledGrid(TiledPersistence):
     """An unbounded response grid: tiles of ``tile_cells x tile_cells`` cells made on demand.
 
     Parameters
@@ -553,203 +519,3 @@ class TiledGrid:
         if other._extent is not None:
             e = other._extent
             self._grow_extent(*(np.array([v]) for v in e))
-
-    # -- persistence ---------------------------------------------------------------------
-
-    def _meta(self) -> dict[str, Any]:
-        return {
-            "kind": STATE_KIND,
-            "respgrid_version": __version__,
-            "method": self.method.value,
-            "directions": self.directions,
-            "resolution": self._res,
-            "origin": list(self._origin),
-            "tile_cells": self._t,
-            "sonar": self.sonar.to_dict(),
-            "counts": {"used": self.used, "skipped": self.skipped, "clipped": 0},
-            "time": self.time,
-            "coverage": self.has_coverage,
-            "hits": self.has_hits,
-            "half_life": self.half_life,
-            "extent": self._extent,
-            "tiles": [list(k) for k in sorted(self._tiles)],
-        }
-
-    def state_arrays(self) -> dict[str, NDArray[Any]]:
-        """The tiles' arrays, named ``tile_<ti>_<tj>/<layer>`` (the members of :meth:`save`)."""
-        arrays: dict[str, NDArray[Any]] = {}
-        for (ti, tj), tile in sorted(self._tiles.items()):
-            for name, arr in tile.state_arrays().items():
-                arrays[f"tile_{ti}_{tj}/{name}"] = arr
-        return arrays
-
-    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
-        """Write every tile and the metadata to one versioned, checksummed state file."""
-        return write_state(path, self._meta(), self.state_arrays(), overwrite=overwrite)
-
-    @classmethod
-    def load(cls, path: str | Path) -> TiledGrid:
-        """Read a tiled state written by :meth:`save`.
-
-        Raises
-        ------
-        StateFormatError
-            Not a tiled state, corrupt, or with arrays that do not match the metadata.
-        """
-        meta, arrays = read_state(path)
-        return cls.from_state(meta, arrays, str(path))
-
-    @classmethod
-    def from_state(
-        cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str
-    ) -> TiledGrid:
-        """Rebuild from the ``(meta, arrays)`` of :func:`respgrid.state.read_state`."""
-        if meta.get("kind") != STATE_KIND:
-            raise StateFormatError(
-                f"{source}: not a tiled state (kind {meta.get('kind')!r}, expected {STATE_KIND!r})"
-            )
-        try:
-            grid = cls(
-                float(meta["resolution"]), SonarModel.from_dict(meta["sonar"]),
-                method=meta["method"], directions=int(meta["directions"]),
-                tile_cells=int(meta["tile_cells"]),
-                origin=(float(meta["origin"][0]), float(meta["origin"][1])),
-                coverage=bool(meta["coverage"]), hits=bool(meta["hits"]),
-                half_life=None if meta.get("half_life") is None else float(meta["half_life"]),
-            )  # fmt: skip
-            keys = [(int(k[0]), int(k[1])) for k in meta["tiles"]]
-            counts = meta["counts"]
-            grid.used, grid.skipped = int(counts["used"]), int(counts["skipped"])
-            grid.time = None if meta.get("time") is None else float(meta["time"])
-            extent = meta.get("extent")
-            grid._extent = None if extent is None else [int(v) for v in extent][:4]
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise StateFormatError(f"{source}: incomplete or invalid metadata: {exc}") from None
-        except ConfigError as exc:
-            raise StateFormatError(f"{source}: invalid metadata: {exc}") from None
-        if grid._extent is not None and len(grid._extent) != 4:
-            raise StateFormatError(f"{source}: extent must hold 4 integers (got {extent!r})")
-        expected: set[str] = set()
-        t = grid._template
-        for key in keys:
-            prefix = f"tile_{key[0]}_{key[1]}/"
-            layers = layers_from_state(t, (grid._t, grid._t), arrays, (source, prefix))
-            try:
-                tile = ResponseGrid.from_layers(
-                    grid.tile_spec(key), t.sonar, t.method, layers, time=grid.time,
-                    half_life=t.half_life,
-                )  # fmt: skip
-            except ConfigError as exc:
-                raise StateFormatError(f"{source}: tile {key}: {exc}") from None
-            grid._adopt(key, tile)
-            expected.update(prefix + name for name in layers)
-        extra = sorted(set(arrays) - expected)
-        if extra:
-            raise StateFormatError(f"{source}: unexpected arrays {extra[:3]} in a tiled state")
-        return grid
-
-
-def layers_from_state(
-    template: ResponseGrid, shape: tuple[int, int], arrays: Mapping[str, NDArray[Any]],
-    where: tuple[str, str],
-) -> dict[str, NDArray[Any]]:  # fmt: skip
-    """The state arrays a grid like ``template`` of ``shape`` cells needs, checked.
-
-    ``where`` is ``(source, prefix)``: the file named in messages and the prefix of the
-    array names. Every layer must be present with the grid's dtype and shape.
-
-    Raises
-    ------
-    StateFormatError
-        A layer is missing or has another shape or dtype.
-    """
-    source, prefix = where
-    out: dict[str, NDArray[Any]] = {}
-    for name, like in template.state_arrays().items():
-        want = (*like.shape[:-2], *shape)
-        got = arrays.get(prefix + name)
-        if got is None or got.shape != want or got.dtype != like.dtype:
-            found = "missing" if got is None else f"{got.shape} {got.dtype}"
-            raise StateFormatError(
-                f"{source}: array {prefix + name!r} should be {want} {like.dtype}, got {found}"
-            )
-        out[name] = got
-    return out
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class GridRecipe:
-    """Everything needed to make an empty grid, fixed or tiled, anywhere (a worker, a resume).
-
-    Parameters
-    ----------
-    resolution : float
-        Cell side in metres.
-    sonar : SonarModel
-        The default sensor model.
-    method : str
-        The fusion method's name.
-    directions : int
-        Direction bins per cell.
-    tile_cells : int
-        Tile side in cells (tiled grids).
-    origin : tuple of float
-        The lattice origin of tiled grids, metres.
-    bounds : GridSpec or None
-        A fixed grid over these cells when given (its resolution must be ``resolution``);
-        a tiled, unbounded grid when None.
-    coverage, hits : bool
-        The optional layers.
-    half_life : float or None
-        Forgetting half-life in seconds, or None.
-
-    Examples
-    --------
-    >>> GridRecipe(resolution=0.05, tile_cells=64).make()
-    TiledGrid(0 tiles of 64 x 64 cells of 0.05 m, method='bayes', directions=8, used=0)
-    """
-
-    resolution: float
-    sonar: SonarModel = field(default_factory=SonarModel)
-    method: str = "bayes"
-    directions: int = 8
-    tile_cells: int = 256
-    origin: tuple[float, float] = (0.0, 0.0)
-    bounds: GridSpec | None = None
-    coverage: bool = True
-    hits: bool = False
-    half_life: float | None = None
-
-    def __post_init__(self) -> None:
-        self._tiled()  # validates every parameter with the grid's own messages (no tile made)
-        if self.bounds is not None and self.bounds.resolution != self.resolution:
-            raise ConfigError(
-                f"recipe bounds have {self.bounds.resolution} m cells, "
-                f"resolution is {self.resolution} m"
-            )
-
-    def _tiled(self) -> TiledGrid:
-        return TiledGrid(
-            self.resolution, self.sonar, method=self.method, directions=self.directions,
-            tile_cells=self.tile_cells, origin=self.origin, coverage=self.coverage, hits=self.hits,
-            half_life=self.half_life,
-        )  # fmt: skip
-
-    def make(self) -> ResponseGrid | TiledGrid:
-        """An empty grid: fixed over ``bounds`` if given, else tiled."""
-        if self.bounds is None:
-            return self._tiled()
-        return ResponseGrid(
-            self.bounds, self.sonar, method=self.method, directions=self.directions,
-            coverage=self.coverage, hits=self.hits, half_life=self.half_life,
-        )  # fmt: skip
-
-    def describe(self) -> dict[str, Any]:
-        """A JSON-ready description (part of a build's fingerprint)."""
-        return {
-            "resolution": self.resolution, "sonar": self.sonar.to_dict(),
-            "method": Method(self.method).value, "directions": self.directions,
-            "tile_cells": self.tile_cells, "origin": list(self.origin),
-            "bounds": None if self.bounds is None else self.bounds.to_dict(),
-            "coverage": self.coverage, "hits": self.hits, "half_life": self.half_life,
-        }  # fmt: skip
