@@ -64,13 +64,15 @@ def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[
     return np.asarray(np.exp2(-np.asarray(age, dtype=np.float64) / half_life))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _decay_cell(
-    a: NDArray[np.float32], b: NDArray[np.float32], two: bool, c: int, prior: float, f: float
-) -> None:
-    a[c] = np.float32(prior + (np.float64(a[c]) - prior) * f)
+    a: NDArray[np.float32], b: NDArray[np.float32], two: bool, j: tuple[int, int],
+    prior: float, f: float,
+) -> None:  # fmt: skip
+    # ``j``: the bin's index in ``a`` and in ``b``.
+    a[j[0]] = np.float32(prior + (np.float64(a[j[0]]) - prior) * f)
     if two:
-        b[c] = np.float32(np.float64(b[c]) * f)
+        b[j[1]] = np.float32(np.float64(b[j[1]]) * f)
 
 
 @numba.njit(cache=True)
@@ -157,8 +159,21 @@ def _forget_rows(
     rows = state_a.shape[1]
     cols = state_a.shape[2]
     ox, oy, res = grid[0], grid[1], grid[2]
+    # Flat views made once: a row view per row costs atomic reference-count updates on a
+    # cache line both threads write (as in kernels._worker).
+    fa = state_a.reshape(state_a.size)
+    fb = state_b.reshape(state_b.size)
+    ft = t_last.reshape(t_last.size)
+    fcov = coverage.reshape(coverage.size)
+    fhits = hits.reshape(hits.size)
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(10, dtype=np.float64)
+    # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
+    # rather than a division per row. Ownership only decides who computes a row, so the
+    # result is the same for any stripe.
+    shift = 0
+    while (1 << shift) < stripe:
+        shift += 1
     for i in range(params.shape[0]):
         sx, sy = params[i, 0], params[i, 1]
         r_outer = params[i, 6]
@@ -174,50 +189,50 @@ def _forget_rows(
         geom[6], geom[7], geom[8], geom[9] = params[i, 4], params[i, 5], r_outer, params[i, 7]
         _, ymin, _, ymax = sector_bbox_edges(sx, sy, r_outer, edges)
         r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
-        for row in range(r0, r1 + 1):
-            if (row // stripe) % workers != worker:
-                continue
-            k = row_spans(row, geom, grid, cols, spans, 0)
-            dy = oy + (row + 0.5) * res - sy
-            line_a = state_a[b, row]
-            line_b = state_b[b, row] if two else state_b[0, 0]
-            line_t = t_last[b, row]
-            for m in range(k):
-                arc = spans[m, 3] == ARC
-                for c in range(spans[m, 1], spans[m, 2] + 1):
-                    tl = line_t[c]
-                    scale = 1.0
-                    if t >= tl:
-                        if t > tl:
-                            f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
-                            _decay_cell(line_a, line_b, two, c, prior, f)
-                            line_t[c] = t
-                    else:
-                        # An older reading: its evidence, discounted to the bin's time.
-                        scale = 2.0 ** (-(tl - t) / half_life)
-                    if method == kernels.BAYES:
-                        line_a[c] += np.float32(scale * (d_arc if arc else d_front))
-                    elif method == kernels.DEMPSTER_SHAFER:
-                        if arc:
-                            line_a[c] += np.float32(scale * d_arc)
-                        else:
-                            line_b[c] += np.float32(scale * d_front)
-                    else:
-                        dx = ox + (c + 0.5) * res - sx
-                        ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
-                        if arc:
-                            line_a[c] = max(line_a[c], ev)
-                        else:
-                            line_b[c] = max(line_b[c], ev)
-                if use_coverage:
-                    line_c = coverage[b >> 3, row]
-                    bit = np.uint8(1 << (b & 7))
+        bit = np.uint8(1 << (b & 7))
+        s0 = r0 >> shift
+        first = s0 + (worker - s0) % workers
+        for st in range(first, (r1 >> shift) + 1, workers):
+            for row in range(max(r0, st << shift), min(r1, ((st + 1) << shift) - 1) + 1):
+                k = row_spans(row, geom, grid, cols, spans, 0)
+                dy = oy + (row + 0.5) * res - sy
+                base = (b * rows + row) * cols  # the row's column 0 in state_a and t_last
+                base_b = base if two else 0
+                for m in range(k):
+                    arc = spans[m, 3] == ARC
                     for c in range(spans[m, 1], spans[m, 2] + 1):
-                        line_c[c] |= bit
-                if use_hits:
-                    line_h = hits[row]
-                    for c in range(spans[m, 1], spans[m, 2] + 1):
-                        line_h[c] += np.uint32(1)
+                        j = base + c
+                        tl = ft[j]
+                        scale = 1.0
+                        if t >= tl:
+                            if t > tl:
+                                f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
+                                _decay_cell(fa, fb, two, (j, base_b + c), prior, f)
+                                ft[j] = t
+                        else:
+                            # An older reading: its evidence, discounted to the bin's time.
+                            scale = 2.0 ** (-(tl - t) / half_life)
+                        if method == kernels.BAYES:
+                            fa[j] += np.float32(scale * (d_arc if arc else d_front))
+                        elif method == kernels.DEMPSTER_SHAFER:
+                            if arc:
+                                fa[j] += np.float32(scale * d_arc)
+                            else:
+                                fb[base_b + c] += np.float32(scale * d_front)
+                        else:
+                            dx = ox + (c + 0.5) * res - sx
+                            ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
+                            if arc:
+                                fa[j] = max(fa[j], ev)
+                            else:
+                                fb[base_b + c] = max(fb[base_b + c], ev)
+                    if use_coverage:
+                        cbase = ((b >> 3) * rows + row) * cols
+                        for c in range(spans[m, 1], spans[m, 2] + 1):
+                            fcov[cbase + c] |= bit
+                    if use_hits:
+                        for c in range(spans[m, 1], spans[m, 2] + 1):
+                            fhits[row * cols + c] += np.uint32(1)
 
 
 def decayed(
