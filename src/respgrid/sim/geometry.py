@@ -87,6 +87,32 @@ class Geometry:
     seg_cells: NDArray[np.int64]
     pt_cells: NDArray[np.int64]
 
+    # The groups the numba kernels take (one argument each, in this order).
+
+    def walls(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                             NDArray[np.int64], NDArray[np.int64]]:  # fmt: skip
+        """``(seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind)``."""
+        return self.seg, self.seg_reflect, self.seg_rough, self.seg_pair, self.seg_pair_kind
+
+    def points(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+                              NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+        """``(pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge)``."""
+        return self.pt_xy, self.pt_kind, self.pt_radius, self.pt_reflect, self.pt_wedge
+
+    def hashed(self) -> tuple[
+        tuple[NDArray[np.float64], float, int, int],
+        tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
+        tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
+    ]:  # fmt: skip
+        """The spatial hash: ``(lattice, walls' index, points' index)`` with ``lattice =
+        (origin, cell, ny, nx)`` and each index ``(start, items, cells)``."""
+        ny, nx = self.hash_shape
+        return (
+            (self.hash_origin, float(self.cell), int(ny), int(nx)),
+            (self.seg_start, self.seg_items, self.seg_cells),
+            (self.pt_start, self.pt_items, self.pt_cells),
+        )
+
 
 def point_in_polygon(
     x: NDArray[np.float64], y: NDArray[np.float64], poly: NDArray[np.float64]

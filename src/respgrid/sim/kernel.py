@@ -53,36 +53,40 @@ _NODES = 3  # nodes per path besides the sensor (three-wall paths, mirrored poin
 _DIFFUSE_RAYS = 9
 
 
+# Argument groups of the kernels (numba tuples): ``reading = (sx, sy, theta, blank, rmax)``;
+# ``walls`` and ``points`` as Geometry.walls() and Geometry.points(); ``hashed`` as
+# Geometry.hashed(); ``cand = (ev, ev_int, nodes, node_id)``, the candidate echoes;
+# ``blockers = (near_seg, n_near, poles, n_pole)`` and ``solids = (seg, pt_xy, pt_radius)``,
+# what may block a leg.
+_Walls = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+               NDArray[np.int64], NDArray[np.int64]]  # fmt: skip
+_Points = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+                NDArray[np.float64], NDArray[np.float64]]  # fmt: skip
+_Cand = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]
+_Blockers = tuple[NDArray[np.int64], int, NDArray[np.int64], int]
+_Solids = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+_Reading = tuple[float, float, float, float, float]
+_Index = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
+_Hashed = tuple[tuple[NDArray[np.float64], float, int, int], _Index, _Index]
+
+
 @numba.njit(cache=True, nogil=True)
 def _collect(
-    sx: float,
-    sy: float,
-    theta: float,
-    blank: float,
-    rmax: float,
-    p: NDArray[np.float64],
-    seg: NDArray[np.float64],
-    seg_reflect: NDArray[np.float64],
-    seg_rough: NDArray[np.float64],
-    seg_pair: NDArray[np.int64],
-    seg_pair_kind: NDArray[np.int64],
-    pt_xy: NDArray[np.float64],
-    pt_kind: NDArray[np.int64],
-    pt_radius: NDArray[np.float64],
-    pt_reflect: NDArray[np.float64],
-    pt_wedge: NDArray[np.float64],
-    near_seg: NDArray[np.int64],
-    n_near: int,
-    cone_seg: NDArray[np.int64],
-    near_pt: NDArray[np.int64],
-    n_npt: int,
-    poles: NDArray[np.int64],
-    ev: NDArray[np.float64],
-    ev_int: NDArray[np.int64],
-    nodes: NDArray[np.float64],
-    node_id: NDArray[np.int64],
-) -> tuple[int, int]:
-    """Fill the candidate arrays for one reading; return ``(candidates, poles near)``."""
+    reading: _Reading, p: NDArray[np.float64], walls: _Walls, points: _Points,
+    near: tuple[NDArray[np.int64], int, NDArray[np.int64], NDArray[np.int64], int,
+                NDArray[np.int64]],
+    cand: _Cand,
+) -> tuple[int, int]:  # fmt: skip
+    """Fill the candidate arrays for one reading; return ``(candidates, poles near)``.
+
+    ``near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)``: the walls and points the
+    hash gave (``cone_seg`` and ``poles`` are filled here).
+    """
+    sx, sy, theta, blank, rmax = reading
+    seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind = walls
+    pt_xy, pt_kind, pt_radius, _, _ = points
+    near_seg, n_near, cone_seg, near_pt, n_npt, poles = near
+    ev, ev_int, nodes, node_id = cand
     cone = p[P_CONE]
     order = int(p[P_ORDER])
     k_wave = p[P_K]
@@ -147,7 +151,7 @@ def _collect(
         b = _beam(_off_axis(cx - sx, cy - sy, theta), p)
         if b <= 0.0:
             continue
-        amp = _point_amp(kind, k, sx, sy, r, False, pt_xy, pt_reflect, pt_radius, pt_wedge, p)
+        amp = _point_amp((kind, k), (sx, sy), r, False, points, p)
         lev = _level(amp, b, b, 2.0 * r, p)
         if lev > 0.0 and n_ev < _CAP:
             ev[n_ev, 0], ev[n_ev, 1] = r, lev
@@ -223,9 +227,7 @@ def _collect(
                     continue
                 # out and back by the mirror
                 r = di - a
-                amp = _point_amp(
-                    kind, k, ix, iy, r, False, pt_xy, pt_reflect, pt_radius, pt_wedge, p
-                )
+                amp = _point_amp((kind, k), (ix, iy), r, False, points, p)
                 lev = _level(amp * rw * rw, bm, bm, 2.0 * r, p)
                 qx, qy = cx - a * (cx - ix) / di, cy - a * (cy - iy) / di
                 if lev > 0.0 and r < rmax and n_ev < _CAP:
@@ -251,11 +253,9 @@ def _collect(
                     cos_b = ((sx - cx) * (ix - cx) + (sy - cy) * (iy - cy)) / (ds * di)
                     cos_half = math.sqrt(max(0.0, 0.5 * (1.0 + cos_b)))
                 path = ds + di - 2.0 * a * cos_half
-                if not _point_amp(kind, k, sx, sy, 0.5 * path, True, pt_xy, pt_reflect,
-                                  pt_radius, pt_wedge, p) > 0.0:  # fmt: skip
+                if not _point_amp((kind, k), (sx, sy), 0.5 * path, True, points, p) > 0.0:
                     continue
-                amp = _point_amp(kind, k, ix, iy, 0.5 * path, True, pt_xy, pt_reflect,
-                                 pt_radius, pt_wedge, p)  # fmt: skip
+                amp = _point_amp((kind, k), (ix, iy), 0.5 * path, True, points, p)
                 lev = _level(2.0 * amp * rw, bd, bm, path, p)
                 if lev > 0.0 and 0.5 * path < rmax and n_ev < _CAP:
                     ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
@@ -324,21 +324,12 @@ def _collect(
 
 @numba.njit(cache=True, nogil=True)
 def _path_clear(
-    q: int,
-    sx: float,
-    sy: float,
-    ev_int: NDArray[np.int64],
-    nodes: NDArray[np.float64],
-    node_id: NDArray[np.int64],
-    near_seg: NDArray[np.int64],
-    n_near: int,
-    poles: NDArray[np.int64],
-    n_pole: int,
-    seg: NDArray[np.float64],
-    pt_xy: NDArray[np.float64],
-    pt_radius: NDArray[np.float64],
+    q: int, at: tuple[float, float], cand: _Cand, blockers: _Blockers, solids: _Solids
 ) -> bool:
-    """Whether every leg of candidate ``q`` is unobstructed."""
+    """Whether every leg of candidate ``q`` (from and back to the sensor at ``at``) is
+    unobstructed."""
+    sx, sy = at
+    _, ev_int, nodes, node_id = cand
     ex_s = np.empty(2, dtype=np.int64)
     ex_p = np.empty(2, dtype=np.int64)
     ax, ay = sx, sy
@@ -351,8 +342,7 @@ def _path_clear(
         else:
             bx, by, bseg, bpt = sx, sy, -1, -1
         ex_s[0], ex_s[1], ex_p[0], ex_p[1] = aseg, bseg, apt, bpt
-        if not _leg_clear(ax, ay, bx, by, ex_s, ex_p, near_seg, n_near, poles, n_pole,
-                          seg, pt_xy, pt_radius):  # fmt: skip
+        if not _leg_clear((ax, ay), (bx, by), (ex_s, ex_p), blockers, solids):
             return False
         ax, ay, aseg, apt = bx, by, bseg, bpt
     return True
@@ -360,24 +350,11 @@ def _path_clear(
 
 @numba.njit(cache=True, nogil=True)
 def _first(
-    n_ev: int,
-    sx: float,
-    sy: float,
-    blank: float,
-    rmax: float,
-    ev: NDArray[np.float64],
-    ev_int: NDArray[np.int64],
-    nodes: NDArray[np.float64],
-    node_id: NDArray[np.int64],
-    near_seg: NDArray[np.int64],
-    n_near: int,
-    poles: NDArray[np.int64],
-    n_pole: int,
-    seg: NDArray[np.float64],
-    pt_xy: NDArray[np.float64],
-    pt_radius: NDArray[np.float64],
+    n_ev: int, reading: _Reading, cand: _Cand, blockers: _Blockers, solids: _Solids
 ) -> tuple[float, float, int, int, int]:
     """The first candidate heard, in order of apparent range, whose legs are all clear."""
+    sx, sy, _, blank, rmax = reading
+    ev, ev_int, _, _ = cand
     while True:
         best = -1
         best_r = math.inf
@@ -387,46 +364,25 @@ def _first(
                 best, best_r = q, r
         if best < 0:
             return math.inf, -math.inf, NO_ECHO, -1, 0
-        if _path_clear(best, sx, sy, ev_int, nodes, node_id, near_seg, n_near, poles, n_pole,
-                       seg, pt_xy, pt_radius):  # fmt: skip
+        if _path_clear(best, (sx, sy), cand, blockers, solids):
             return best_r, ev[best, 1], ev_int[best, 0], ev_int[best, 2], ev_int[best, 3]
         ev_int[best, 0] = -1
 
 
 @numba.njit(cache=True, parallel=True)
 def _trace_chunk(
-    sx: NDArray[np.float64],
-    sy: NDArray[np.float64],
-    theta: NDArray[np.float64],
-    blank: NDArray[np.float64],
-    rmax: NDArray[np.float64],
-    p: NDArray[np.float64],
-    seg: NDArray[np.float64],
-    seg_reflect: NDArray[np.float64],
-    seg_rough: NDArray[np.float64],
-    seg_pair: NDArray[np.int64],
-    seg_pair_kind: NDArray[np.int64],
-    pt_xy: NDArray[np.float64],
-    pt_kind: NDArray[np.int64],
-    pt_radius: NDArray[np.float64],
-    pt_reflect: NDArray[np.float64],
-    pt_wedge: NDArray[np.float64],
-    origin: NDArray[np.float64],
-    cell: float,
-    ny: int,
-    nx: int,
-    seg_start: NDArray[np.int64],
-    seg_items: NDArray[np.int64],
-    seg_cells: NDArray[np.int64],
-    pt_start: NDArray[np.int64],
-    pt_items: NDArray[np.int64],
-    pt_cells: NDArray[np.int64],
-    out_r: NDArray[np.float64],
-    out_level: NDArray[np.float64],
-    out_cause: NDArray[np.int64],
-    out_target: NDArray[np.int64],
-    out_order: NDArray[np.int64],
-) -> None:
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                 NDArray[np.float64], NDArray[np.float64]],
+    p: NDArray[np.float64], walls: _Walls, points: _Points, hashed: _Hashed,
+    out: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
+               NDArray[np.int64]],
+) -> None:  # fmt: skip
+    # ``poses = (sx, sy, theta, blank, rmax)`` per reading; ``out = (range, level, cause,
+    # target, order)``.
+    sx, sy, theta, blank, rmax = poses
+    out_r, out_level, out_cause, out_target, out_order = out
+    lattice, seg_index, pt_index = hashed
+    seg, pt_xy, pt_radius = walls[0], points[0], points[2]
     n = sx.shape[0]
     blocks = max(1, min(n, 64))
     for b in numba.prange(blocks):
@@ -438,19 +394,16 @@ def _trace_chunk(
         ev_int = np.empty((_CAP, 4), dtype=np.int64)
         nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
         node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
+        cand = (ev, ev_int, nodes, node_id)
         for i in range(b * n // blocks, (b + 1) * n // blocks):
-            n_near = _gather(sx[i], sy[i], rmax[i], origin, cell, ny, nx, seg_start, seg_items,
-                             seg_cells, near_seg)  # fmt: skip
-            n_npt = _gather(sx[i], sy[i], rmax[i], origin, cell, ny, nx, pt_start, pt_items,
-                            pt_cells, near_pt)  # fmt: skip
-            n_ev, n_pole = _collect(
-                sx[i], sy[i], theta[i], blank[i], rmax[i], p, seg, seg_reflect, seg_rough,
-                seg_pair, seg_pair_kind, pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge,
-                near_seg, n_near, cone_seg, near_pt, n_npt, poles, ev, ev_int, nodes, node_id,
-            )  # fmt: skip
+            reading = (sx[i], sy[i], theta[i], blank[i], rmax[i])
+            n_near = _gather((sx[i], sy[i], rmax[i]), lattice, seg_index, near_seg)
+            n_npt = _gather((sx[i], sy[i], rmax[i]), lattice, pt_index, near_pt)
+            near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)
+            n_ev, n_pole = _collect(reading, p, walls, points, near, cand)
+            blockers = (near_seg, n_near, poles, n_pole)
             r, lev, cause, target, order = _first(
-                n_ev, sx[i], sy[i], blank[i], rmax[i], ev, ev_int, nodes, node_id, near_seg,
-                n_near, poles, n_pole, seg, pt_xy, pt_radius,
+                n_ev, reading, cand, blockers, (seg, pt_xy, pt_radius)
             )  # fmt: skip
             out_r[i], out_level[i], out_cause[i] = r, lev, cause
             out_target[i], out_order[i] = target, order
@@ -480,49 +433,24 @@ def trace_readings(
     }  # fmt: skip
     if n == 0:
         return out
-    ny, nx = g.hash_shape
-    _trace_chunk(
+    poses_ = (
         np.ascontiguousarray(poses[:, 0]), np.ascontiguousarray(poses[:, 1]),
         np.ascontiguousarray(poses[:, 2]), np.ascontiguousarray(limits[:, 0]),
-        np.ascontiguousarray(limits[:, 1]), params,
-        g.seg, g.seg_reflect, g.seg_rough, g.seg_pair, g.seg_pair_kind,
-        g.pt_xy, g.pt_kind, g.pt_radius, g.pt_reflect, g.pt_wedge,
-        g.hash_origin, g.cell, ny, nx, g.seg_start, g.seg_items, g.seg_cells,
-        g.pt_start, g.pt_items, g.pt_cells,
-        r, level, cause, target, order,
+        np.ascontiguousarray(limits[:, 1]),
     )  # fmt: skip
+    _trace_chunk(
+        poses_, params, g.walls(), g.points(), g.hashed(), (r, level, cause, target, order)
+    )
     return out
 
 
 @numba.njit(cache=True)
 def _all_paths(
-    sx: float,
-    sy: float,
-    theta: float,
-    blank: float,
-    rmax: float,
-    p: NDArray[np.float64],
-    seg: NDArray[np.float64],
-    seg_reflect: NDArray[np.float64],
-    seg_rough: NDArray[np.float64],
-    seg_pair: NDArray[np.int64],
-    seg_pair_kind: NDArray[np.int64],
-    pt_xy: NDArray[np.float64],
-    pt_kind: NDArray[np.int64],
-    pt_radius: NDArray[np.float64],
-    pt_reflect: NDArray[np.float64],
-    pt_wedge: NDArray[np.float64],
-    origin: NDArray[np.float64],
-    cell: float,
-    ny: int,
-    nx: int,
-    seg_start: NDArray[np.int64],
-    seg_items: NDArray[np.int64],
-    seg_cells: NDArray[np.int64],
-    pt_start: NDArray[np.int64],
-    pt_items: NDArray[np.int64],
-    pt_cells: NDArray[np.int64],
+    reading: _Reading, p: NDArray[np.float64], walls: _Walls, points: _Points, hashed: _Hashed
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
+    sx, sy, _, _, rmax = reading
+    lattice, seg_index, pt_index = hashed
+    seg, pt_xy, pt_radius = walls[0], points[0], points[2]
     near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
     cone_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
     near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
@@ -531,17 +459,15 @@ def _all_paths(
     ev_int = np.empty((_CAP, 4), dtype=np.int64)
     nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
     node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
-    n_near = _gather(sx, sy, rmax, origin, cell, ny, nx, seg_start, seg_items, seg_cells, near_seg)
-    n_npt = _gather(sx, sy, rmax, origin, cell, ny, nx, pt_start, pt_items, pt_cells, near_pt)
-    n_ev, n_pole = _collect(
-        sx, sy, theta, blank, rmax, p, seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind,
-        pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge, near_seg, n_near, cone_seg, near_pt,
-        n_npt, poles, ev, ev_int, nodes, node_id,
-    )  # fmt: skip
+    cand = (ev, ev_int, nodes, node_id)
+    n_near = _gather((sx, sy, rmax), lattice, seg_index, near_seg)
+    n_npt = _gather((sx, sy, rmax), lattice, pt_index, near_pt)
+    near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)
+    n_ev, n_pole = _collect(reading, p, walls, points, near, cand)
+    blockers = (near_seg, n_near, poles, n_pole)
     clear = np.zeros(n_ev, dtype=np.bool_)
     for q in range(n_ev):
-        clear[q] = _path_clear(q, sx, sy, ev_int, nodes, node_id, near_seg, n_near, poles,
-                               n_pole, seg, pt_xy, pt_radius)  # fmt: skip
+        clear[q] = _path_clear(q, (sx, sy), cand, blockers, (seg, pt_xy, pt_radius))
     return ev[:n_ev].copy(), ev_int[:n_ev].copy(), clear
 
 
@@ -558,14 +484,11 @@ def all_paths(
     mask; the reading itself is the clear, heard candidate of smallest ``range`` between the
     ``limits`` (blanking, maximum range).
     """
-    g = geometry
-    ny, nx = g.hash_shape
-    ev, ev_int, clear = _all_paths(
-        float(pose[0]), float(pose[1]), float(pose[2]), float(limits[0]), float(limits[1]),
-        params, g.seg, g.seg_reflect, g.seg_rough, g.seg_pair, g.seg_pair_kind, g.pt_xy,
-        g.pt_kind, g.pt_radius, g.pt_reflect, g.pt_wedge, g.hash_origin, g.cell, ny, nx,
-        g.seg_start, g.seg_items, g.seg_cells, g.pt_start, g.pt_items, g.pt_cells,
+    reading = (
+        float(pose[0]), float(pose[1]), float(pose[2]), float(limits[0]), float(limits[1])
     )  # fmt: skip
+    g = geometry
+    ev, ev_int, clear = _all_paths(reading, params, g.walls(), g.points(), g.hashed())
     return {
         "half_path": ev[:, 0], "range": ev[:, 2], "level": ev[:, 1], "cause": ev_int[:, 0],
         "legs": ev_int[:, 3], "clear": clear,

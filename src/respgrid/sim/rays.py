@@ -65,20 +65,19 @@ def _spec(rough: float, k: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _leg_clear(
-    ax: float,
-    ay: float,
-    bx: float,
-    by: float,
-    ex_seg: NDArray[np.int64],
-    ex_pt: NDArray[np.int64],
-    segs: NDArray[np.int64],
-    nseg: int,
-    poles: NDArray[np.int64],
-    npole: int,
-    seg: NDArray[np.float64],
-    pt_xy: NDArray[np.float64],
-    pt_radius: NDArray[np.float64],
-) -> bool:
+    a: tuple[float, float], b: tuple[float, float],
+    ex: tuple[NDArray[np.int64], NDArray[np.int64]],
+    blockers: tuple[NDArray[np.int64], int, NDArray[np.int64], int],
+    solids: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+) -> bool:  # fmt: skip
+    """Whether the leg ``a -> b`` misses every blocker: ``blockers = (segs, nseg, poles,
+    npole)`` index ``solids = (seg, pt_xy, pt_radius)``; the walls and points of ``ex =
+    (ex_seg, ex_pt)`` (the leg's own ends) do not count."""
+    ax, ay = a
+    bx, by = b
+    ex_seg, ex_pt = ex
+    segs, nseg, poles, npole = blockers
+    seg, pt_xy, pt_radius = solids
     length = math.hypot(bx - ax, by - ay)
     if length < _EPS:
         return True
@@ -114,19 +113,16 @@ def _in_wedge(wx: float, wy: float, w: NDArray[np.float64]) -> bool:
 
 @numba.njit(cache=True, nogil=True)
 def _point_amp(
-    kind: int,
-    k: int,
-    vx: float,
-    vy: float,
-    r: float,
-    mixed: bool,
-    pt_xy: NDArray[np.float64],
-    pt_reflect: NDArray[np.float64],
-    pt_radius: NDArray[np.float64],
-    pt_wedge: NDArray[np.float64],
+    target: tuple[int, int], v: tuple[float, float], r: float, mixed: bool,
+    points: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+                  NDArray[np.float64], NDArray[np.float64]],
     p: NDArray[np.float64],
-) -> float:
-    """Amplitude of point target ``k`` seen from ``(vx, vy)`` at range ``r`` (0: not visible)."""
+) -> float:  # fmt: skip
+    """Amplitude of point target ``target = (kind, k)`` seen from ``v = (vx, vy)`` at range
+    ``r`` (0: not visible); ``points`` as :meth:`Geometry.points`."""
+    kind, k = target
+    vx, vy = v
+    pt_xy, _, pt_radius, pt_reflect, pt_wedge = points
     wx, wy = vx - pt_xy[k, 0], vy - pt_xy[k, 1]
     if kind == 0:
         if mixed or not _in_wedge(wx, wy, pt_wedge[k]):
@@ -165,18 +161,16 @@ def _in_cone(
 
 @numba.njit(cache=True, nogil=True)
 def _gather(
-    sx: float,
-    sy: float,
-    rmax: float,
-    origin: NDArray[np.float64],
-    cell: float,
-    ny: int,
-    nx: int,
-    start: NDArray[np.int64],
-    items: NDArray[np.int64],
-    cells: NDArray[np.int64],
+    at: tuple[float, float, float], lattice: tuple[NDArray[np.float64], float, int, int],
+    index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
     out: NDArray[np.int64],
-) -> int:
+) -> int:  # fmt: skip
+    """The items of the spatial hash within ``rmax`` (as a box) of ``at = (sx, sy, rmax)``,
+    each once, into ``out``; return their count. ``lattice = (origin, cell, ny, nx)`` and
+    ``index = (start, items, cells)`` as :meth:`Geometry.hashed`."""
+    sx, sy, rmax = at
+    origin, cell, ny, nx = lattice
+    start, items, cells = index
     c0 = max(0, int((sx - rmax - origin[0]) // cell))
     c1 = min(nx - 1, int((sx + rmax - origin[0]) // cell))
     r0 = max(0, int((sy - rmax - origin[1]) // cell))

@@ -167,52 +167,37 @@ def occupied_cells(world: World, spec: GridSpec) -> tuple[NDArray[np.bool_], NDA
 
 @numba.njit(cache=True, parallel=True)
 def _cast(
-    sx: NDArray[np.float64],
-    sy: NDArray[np.float64],
-    theta: NDArray[np.float64],
-    half: NDArray[np.float64],
-    rmax: NDArray[np.float64],
+    cones: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                 NDArray[np.float64], NDArray[np.float64]],
     p: NDArray[np.float64],
-    seg: NDArray[np.float64],
-    seg_reflect: NDArray[np.float64],
-    seg_rough: NDArray[np.float64],
-    pt_xy: NDArray[np.float64],
-    pt_kind: NDArray[np.int64],
-    pt_radius: NDArray[np.float64],
-    pt_reflect: NDArray[np.float64],
-    origin: NDArray[np.float64],
-    cell: float,
-    hny: int,
-    hnx: int,
-    seg_start: NDArray[np.int64],
-    seg_items: NDArray[np.int64],
-    seg_cells: NDArray[np.int64],
-    pt_start: NDArray[np.int64],
-    pt_items: NDArray[np.int64],
-    pt_cells: NDArray[np.int64],
-    gox: float,
-    goy: float,
-    res: float,
-    rows: int,
-    cols: int,
-    seen: NDArray[np.bool_],
-    hit: NDArray[np.bool_],
-    answer: NDArray[np.bool_],
-    seg_hit: NDArray[np.bool_],
-    seg_answer: NDArray[np.bool_],
-    pt_hit: NDArray[np.bool_],
-    pt_answer: NDArray[np.bool_],
-) -> None:
+    walls: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                 NDArray[np.int64], NDArray[np.int64]],
+    points: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+                  NDArray[np.float64], NDArray[np.float64]],
+    hashed: tuple[tuple[NDArray[np.float64], float, int, int],
+                  tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
+                  tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]],
+    cells: tuple[tuple[float, float, float, int, int], NDArray[np.bool_], NDArray[np.bool_],
+                 NDArray[np.bool_]],
+    targets: tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]],
+) -> None:  # fmt: skip
+    # ``cones = (sx, sy, theta, half, rmax)`` per reading; ``walls``, ``points``, ``hashed``
+    # as Geometry's groups; ``cells = ((gox, goy, res, rows, cols), seen, hit, answer)``, the
+    # truth grid and its masks; ``targets = (seg_hit, seg_answer, pt_hit, pt_answer)``.
+    sx, sy, theta, half, rmax = cones
+    seg, seg_reflect, seg_rough, _, _ = walls
+    pt_xy, pt_kind, pt_radius, pt_reflect, _ = points
+    lattice, seg_index, pt_index = hashed
+    (gox, goy, res, rows, cols), seen, hit, answer = cells
+    seg_hit, seg_answer, pt_hit, pt_answer = targets
     n = sx.shape[0]
     blocks = max(1, min(n, 64))
     for b in numba.prange(blocks):
         near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
         near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
         for i in range(b * n // blocks, (b + 1) * n // blocks):
-            ns = _gather(sx[i], sy[i], rmax[i], origin, cell, hny, hnx, seg_start, seg_items,
-                         seg_cells, near_seg)  # fmt: skip
-            npt = _gather(sx[i], sy[i], rmax[i], origin, cell, hny, hnx, pt_start, pt_items,
-                          pt_cells, near_pt)  # fmt: skip
+            ns = _gather((sx[i], sy[i], rmax[i]), lattice, seg_index, near_seg)
+            npt = _gather((sx[i], sy[i], rmax[i]), lattice, pt_index, near_pt)
             rays = min(256, max(3, math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res)) + 1))
             for j in range(rays):
                 phi = theta[i] - half[i] + 2.0 * half[i] * j / (rays - 1)
@@ -317,15 +302,15 @@ def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | No
     mounts = run.rig.sensors
     half = np.array([0.5 * m.beam_width for m in mounts])[run.sensor_index]
     rmax = np.array([min(model.max_range, m.max_range) for m in mounts])[run.sensor_index]
-    ny, nx = g.hash_shape
     if len(tr):
-        _cast(
+        cones = (
             np.ascontiguousarray(tr.x), np.ascontiguousarray(tr.y),
-            np.ascontiguousarray(tr.theta), half, rmax, model.kernel_params(),
-            g.seg, g.seg_reflect, g.seg_rough, g.pt_xy, g.pt_kind, g.pt_radius, g.pt_reflect,
-            g.hash_origin, g.cell, ny, nx, g.seg_start, g.seg_items, g.seg_cells, g.pt_start,
-            g.pt_items, g.pt_cells, spec.origin[0], spec.origin[1], spec.resolution, rows, cols,
-            seen, hit, answer, seg_hit, seg_answer, pt_hit, pt_answer,
+            np.ascontiguousarray(tr.theta), half, rmax,
+        )  # fmt: skip
+        raster = (float(spec.origin[0]), float(spec.origin[1]), float(spec.resolution), rows, cols)
+        _cast(
+            cones, model.kernel_params(), g.walls(), g.points(), g.hashed(),
+            (raster, seen, hit, answer), (seg_hit, seg_answer, pt_hit, pt_answer),
         )  # fmt: skip
     # A right-angle corner answers from anywhere inside it: its cell is never specular-hard.
     corners = np.flatnonzero(g.pt_kind == CORNER)
