@@ -76,12 +76,17 @@ MODEL_COLUMNS = (
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _update_span(
-    method: int, b: int, row: int, c0: int, c1: int, arc: bool, d_front: float, d_arc: float,
-    ev_col: tuple[int, np.float32, np.float32], dyc2: np.float32, state_a: NDArray[np.float32],
-    state_b: NDArray[np.float32],
+    method: int, span: tuple[int, int, int, int, bool], deltas: tuple[float, float],
+    ev: tuple[tuple[int, np.float32, np.float32], np.float32],
+    state: tuple[NDArray[np.float32], NDArray[np.float32]],
 ) -> None:  # fmt: skip
-    """One span of one kind: the exact path's update (the rows :func:`respgrid.cone.row_block`
-    leaves to it). ``ev_col`` and ``dyc2``: see :func:`_evidence`."""
+    """One span ``span = (bin, row, c0, c1, arc)`` of one kind: the exact path's update (the
+    rows :func:`respgrid.cone.row_block` leaves to it); ``deltas = (front, arc)``, ``ev =
+    (ev_col, dyc2)`` as for :func:`_evidence`."""
+    b, row, c0, c1, arc = span
+    d_front, d_arc = deltas
+    ev_col, dyc2 = ev
+    state_a, state_b = state
     if method == BAYES:
         delta = np.float32(d_arc if arc else d_front)
         for c in range(c0, c1 + 1):
@@ -96,9 +101,9 @@ def _update_span(
     else:
         target = state_a if arc else state_b
         for c in range(c0, c1 + 1):
-            ev = _evidence(c, ev_col, dyc2)
-            if ev > target[b, row, c]:
-                target[b, row, c] = ev
+            e = _evidence(c, ev_col, dyc2)
+            if e > target[b, row, c]:
+                target[b, row, c] = e
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -324,8 +329,8 @@ def _worker(
                         for m in range(n_spans):
                             c0, c1 = spans[m, 1], spans[m, 2]
                             _update_span(
-                                method, b, row, c0, c1, spans[m, 3] == ARC, d_front, d_arc,
-                                ev_col, dyc2, state_a, state_b,
+                                method, (b, row, c0, c1, spans[m, 3] == ARC), (d_front, d_arc),
+                                (ev_col, dyc2), (state_a, state_b),
                             )  # fmt: skip
                             if use_coverage:
                                 for c in range(c0, c1 + 1):
