@@ -384,7 +384,7 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         assert self._half_life is not None
         args = (
             self._rule.code, params, self._grid_params, (self._a, self._b, self._t_last),
-            self._coverage, self._hits, (self._has_coverage, self._has_hits),
+            (self._coverage, self._hits, self._has_coverage, self._has_hits),
             (self._prior32(), self._half_life),
         )  # fmt: skip
         workers = numba.get_num_threads()
@@ -393,7 +393,7 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             and params.shape[0] >= _PARALLEL_MIN_READINGS
             and self._spec.rows > _STRIPE_ROWS
         ):
-            forgetting.apply_forgetting_parallel(*args, workers, _STRIPE_ROWS)
+            forgetting.apply_forgetting_parallel(*args, (workers, _STRIPE_ROWS))
         else:
             forgetting.apply_forgetting(*args)
 

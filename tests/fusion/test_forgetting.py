@@ -285,15 +285,14 @@ def test_parallel_kernel_equals_the_serial_one_bit_for_bit(method: str) -> None:
     serial = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
     params = serial._batch_params(*data[:4], None, data[4])
     twin = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
-    flags = (True, True)
     forgetting.apply_forgetting(
         serial._rule.code, params, serial._grid_params, (serial._a, serial._b, serial._t_last),
-        serial._coverage, serial._hits, flags, (serial._prior32(), 4.0),
+        (serial._coverage, serial._hits, True, True), (serial._prior32(), 4.0),
     )  # fmt: skip
     state = (twin._a, twin._b, twin._t_last)
     forgetting.apply_forgetting_parallel(
-        twin._rule.code, params, twin._grid_params, state, twin._coverage, twin._hits, flags,
-        (twin._prior32(), 4.0), 3, 2,
+        twin._rule.code, params, twin._grid_params, state, (twin._coverage, twin._hits, True, True),
+        (twin._prior32(), 4.0), (3, 2),
     )  # fmt: skip
     for name, value in serial.state_arrays().items():
         np.testing.assert_array_equal(twin.state_arrays()[name], value)

@@ -75,36 +75,26 @@ def _decay_cell(
         b[j[1]] = np.float32(np.float64(b[j[1]]) * f)
 
 
+_Layers = tuple[NDArray[np.uint8], NDArray[np.uint32], bool, bool]
+_State = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]]
+
+
 @numba.njit(cache=True)
 def apply_forgetting(
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    flags: tuple[bool, bool],
-    decay: tuple[float, float],
-) -> None:
+    method: int, params: NDArray[np.float64], grid: NDArray[np.float64], state: _State,
+    layers: _Layers, decay: tuple[float, float],
+) -> None:  # fmt: skip
     """Apply the readings of ``params`` in order on the calling thread, decaying every
     touched bin first (parameters as for :func:`apply_forgetting_parallel`)."""
     rows = max(state[0].shape[1], 1)
-    _forget_rows(0, 1, rows, method, params, grid, state, coverage, hits, flags, decay)
+    _forget_rows((0, 1, rows), method, params, grid, state, layers, decay)
 
 
 @numba.njit(cache=True, parallel=True)
 def apply_forgetting_parallel(
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    flags: tuple[bool, bool],
-    decay: tuple[float, float],
-    workers: int,
-    stripe: int,
-) -> None:
+    method: int, params: NDArray[np.float64], grid: NDArray[np.float64], state: _State,
+    layers: _Layers, decay: tuple[float, float], threads: tuple[int, int],
+) -> None:  # fmt: skip
     """Apply the readings of ``params`` in order, decaying every touched bin first.
 
     Worker ``j`` of ``workers`` owns the rows whose stripe ``row // stripe`` is ``j mod
@@ -115,45 +105,35 @@ def apply_forgetting_parallel(
     ----------
     method : int
         :data:`respgrid.fusion.kernels.BAYES`, ``DEMPSTER_SHAFER`` or ``WINNER_TAKE_ALL``.
-    params : array, shape (N, 12)
+    params : array, shape (N, len(FORGETTING_COLUMNS))
         One row per reading, columns :data:`FORGETTING_COLUMNS`.
     grid : array, shape (3,)
         ``ox, oy, resolution``.
     state : (state_a, state_b, t_last)
         The float32 layers ``(n, rows, cols)`` (``state_b`` is ``(1, 1, 1)`` for Bayes) and
         the float64 reference time of each bin, ``-inf`` for a bin never touched.
-    coverage, hits : arrays
-        The mapper's optional layers (bit per bin; uint32 counts), used per ``flags``.
-    flags : (use_coverage, use_hits)
+    layers : (coverage, hits, use_coverage, use_hits)
+        The mapper's optional layers (bit per bin; uint32 counts) and whether to write them.
     decay : (prior, half_life)
         The value a bin of ``state_a`` decays toward (pass the float32 value the layer is
         initialised with, so that a bin holding the prior keeps it exactly; ``state_b``
         decays toward 0) and the half-life in seconds.
-    workers, stripe : int
+    threads : (workers, stripe)
         Threads, and rows per stripe.
     """
+    workers, stripe = threads
     for worker in numba.prange(workers):
-        _forget_rows(
-            worker, workers, stripe, method, params, grid, state, coverage, hits, flags, decay
-        )
+        _forget_rows((worker, workers, stripe), method, params, grid, state, layers, decay)
 
 
 @numba.njit(cache=True)
 def _forget_rows(
-    worker: int,
-    workers: int,
-    stripe: int,
-    method: int,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    state: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]],
-    coverage: NDArray[np.uint8],
-    hits: NDArray[np.uint32],
-    flags: tuple[bool, bool],
-    decay: tuple[float, float],
-) -> None:
+    job: tuple[int, int, int], method: int, params: NDArray[np.float64],
+    grid: NDArray[np.float64], state: _State, layers: _Layers, decay: tuple[float, float],
+) -> None:  # fmt: skip
+    worker, workers, stripe = job
+    coverage, hits, use_coverage, use_hits = layers
     state_a, state_b, t_last = state
-    use_coverage, use_hits = flags
     prior, half_life = decay
     two = method != kernels.BAYES
     rows = state_a.shape[1]
