@@ -47,8 +47,8 @@ def test_parallel_fill_equals_serial_fill_across_chunks(method: str, no_echo: st
     for fill in (kernels.fill_params, kernels.fill_params_parallel):
         params = np.full((count, len(kernels.PARAM_COLUMNS)), np.nan)
         kept, clipped = fill(
-            (x, y, theta, r, np.empty(0)), arc, models, np.empty(0, dtype=np.int64), 8,
-            np.array(SPEC.bounds), params,
+            (x, y, theta, r, np.empty(0)), arc, (models, np.empty(0, dtype=np.int64)),
+            (8, np.array(SPEC.bounds)), params,
         )  # fmt: skip
         out.append((kept, clipped, params[:kept].copy()))
     (k1, c1, p1), (k2, c2, p2) = out

@@ -150,7 +150,7 @@ class ReadingParameters:
             else kernels.fill_params
         )
         kept, clipped = fill(
-            (xs, ys, ths, rs, times), arc, models, model_of, self._n, self._bounds, params
+            (xs, ys, ths, rs, times), arc, (models, model_of), (self._n, self._bounds), params
         )  # fmt: skip
         return params[:kept], clipped
 

@@ -451,12 +451,14 @@ def apply_parallel(
 def _fill_range(
     readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                     NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
-    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
+    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
     span: tuple[int, int],
 ) -> tuple[int, int]:  # fmt: skip
     # Readings span[0]..span[1] - 1 into out's rows from span[0] on; (kept, clipped).
     xs, ys, ths, rs, ts = readings
+    models, model_of = sonar
+    directions, bounds = grid
     forget = ts.shape[0] > 0
     one_model = model_of.shape[0] == 0
     start, stop = span
@@ -513,20 +515,20 @@ def edge_directions(c: float, s: float, ch: float, sh: float) -> tuple[float, fl
 def fill_params(
     readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                     NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
-    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
+    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
 ) -> tuple[int, int]:  # fmt: skip
     """:func:`fill_params_parallel` on the calling thread (for small batches)."""
     span = (0, readings[0].shape[0])
-    return _fill_range(readings, arc, models, model_of, directions, bounds, out, span)
+    return _fill_range(readings, arc, sonar, grid, out, span)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def fill_params_parallel(
     readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                     NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], models: NDArray[np.float64], model_of: NDArray[np.int64],
-    directions: int, bounds: NDArray[np.float64], out: NDArray[np.float64],
+    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
+    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
 ) -> tuple[int, int]:  # fmt: skip
     """Fill ``out`` with the parameters of the readings to apply, in order.
 
@@ -537,13 +539,11 @@ def fill_params_parallel(
     arc : array
         Each reading's arc delta (the rule's value of the echo probability; ignored for
         no-echo and skipped readings).
-    models : array, shape (M, len(MODEL_COLUMNS))
-        The sonar models' resolved constants; ``model_of[i]`` picks reading ``i``'s
-        (``model_of`` empty: model 0 for all).
-    directions : int
-        Number of direction bins.
-    bounds : array, shape (4,)
-        The grid's ``xmin, ymin, xmax, ymax``.
+    sonar : (models, model_of)
+        ``models``, shape (M, len(MODEL_COLUMNS)): the sonar models' resolved constants;
+        ``model_of[i]`` picks reading ``i``'s (``model_of`` empty: model 0 for all).
+    grid : (directions, bounds)
+        The number of direction bins and the grid's ``xmin, ymin, xmax, ymax``.
     out : array, shape (N, len(PARAM_COLUMNS)) or one more column for ``t``
         Output rows.
 
@@ -564,9 +564,7 @@ def fill_params_parallel(
     clipped = np.zeros(chunks, dtype=np.int64)
     for j in numba.prange(chunks):
         span = (j * _FILL_CHUNK, min(count, (j + 1) * _FILL_CHUNK))
-        kept[j], clipped[j] = _fill_range(
-            readings, arc, models, model_of, directions, bounds, out, span
-        )  # fmt: skip
+        kept[j], clipped[j] = _fill_range(readings, arc, sonar, grid, out, span)
     at = 0
     for j in range(chunks):
         src = j * _FILL_CHUNK
