@@ -6,7 +6,7 @@
 - :func:`adds_only`: the practical ceiling. The cone of every reading is rasterised once,
   outside the timing, into per-row intervals; the timed kernel only adds the fusion deltas
   over them (no geometry at all) with the kernels' own row loop
-  (``respgrid.fusion.kernels.update_row``), on one thread or with the kernels' row
+  (``respgrid.fusion.kernels.bayes_row``), on one thread or with the kernels' row
   ownership.
 - :func:`mrpt_build` / :func:`mrpt_run`: MRPT 2.5's ``COccupancyGridMap2D`` sonar
   insertion through the C++ driver in ``benchmarks/mrpt/``, compiled at benchmark time
