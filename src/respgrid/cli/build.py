@@ -56,7 +56,7 @@ def _read_log(path: Path, args: argparse.Namespace) -> RobotLog:
         no_echo=args.no_echo_value, time_tolerance=args.time_tolerance,
         bag=BagOptions(
             topics=tuple(args.topic), robot_frame=args.robot_frame,
-            keep_repeats=args.keep_repeats,
+            keep_repeats=args.keep_repeats, map_frame=args.map_frame,
         ),
     )  # fmt: skip
     return read_log(path, options)

@@ -183,6 +183,11 @@ def _add_log_options(parser: argparse.ArgumentParser) -> None:
         "--keep-repeats", action="store_true", help="RosAria: keep stale repeated sonar values"
     )
     group.add_argument("--robot-frame", default="base_link", help="tf frame of the robot")
+    group.add_argument(
+        "--map-frame", metavar="FRAME",
+        help="compose the robot poses up the tf chain to this frame (e.g. map above odom; "
+        "default: the poses' own frame)",
+    )  # fmt: skip
 
 
 def _transform(text: str) -> tuple[float, float, float]:

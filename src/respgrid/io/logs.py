@@ -9,7 +9,7 @@ described by :class:`LogOptions` (the default layout of
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from respgrid.errors import ConfigError, LogFormatError
@@ -41,8 +41,8 @@ class LogOptions:
     time_tolerance : float
         Seconds: how far the nearest pose may be from a reading. Default 0.1.
     bag : BagOptions or None
-        Bags: topics, robot frame, repeats (its ``rig`` and ``time_tolerance`` are taken from
-        the fields above).
+        Bags: topics, robot frame, repeats, map frame (its ``rig`` and ``time_tolerance`` are
+        taken from the fields above).
     """
 
     rig: Rig | None = None
@@ -80,11 +80,7 @@ def read_log(path: str | Path, options: LogOptions | None = None) -> RobotLog:
         return read_text_log(read_log_spec(source))
     if kind == "bag":
         base = opts.bag or BagOptions()
-        bag_options = BagOptions(
-            topics=base.topics, rig=opts.rig, robot_frame=base.robot_frame,
-            time_tolerance=opts.time_tolerance, keep_repeats=base.keep_repeats,
-        )  # fmt: skip
-        return read_bag(source, bag_options)
+        return read_bag(source, replace(base, rig=opts.rig, time_tolerance=opts.time_tolerance))
     if not source.exists():
         raise LogFormatError(f"{source}: no such log")
     if opts.rig is None:

@@ -25,7 +25,13 @@ What is read, by message type:
 - ``nav_msgs/Odometry`` or ``tf2_msgs/TFMessage`` on ``/tf`` (transforms whose child is the
   robot frame): robot poses, interpolated to each reading's ``header.stamp``. A reading with no
   pose within ``time_tolerance`` is skipped and counted, as are non-finite poses and poses whose
-  stamp goes backwards.
+  stamp goes backwards. With a ``map_frame``, the robot poses are carried up the chain of
+  ``/tf`` and ``/tf_static`` transforms to that frame (``map -> odom -> base_link``, a SLAM
+  node correcting odometry; :mod:`respgrid.io.tfchain`); without one they are in their own
+  frame (odometry's ``header.frame_id``, or the parent of the robot's transform).
+
+Readings are mapped in ``header.stamp`` order (ties: by sensor, then as stored), the order a
+live node (:mod:`respgrid.live`) can reproduce whatever order the messages arrive in.
 
 A truncated or corrupt bag, a missing topic (the error lists the topics there) or a topic of a
 type we do not read raises :class:`BagFormatError`.
@@ -44,10 +50,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.errors import BagFormatError, ConfigError, RigFormatError
+from respgrid.errors import BagFormatError, ConfigError
 from respgrid.io.bagcheck import check_mcap_sizes, check_ros1_sizes
-from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
-from respgrid.io.robotlog import RobotLog, interpolate_poses, summarise
+from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount
+from respgrid.io.robotlog import RobotLog, summarise
+from respgrid.io.sonarmsgs import (
+    ULTRASOUND,
+    CloudFilter,
+    cloud2_points,
+    quaternion_yaw,
+    range_mount,
+    readings_in_stamp_order,
+    stamp_seconds,
+)
+from respgrid.io.tfchain import PoseSeries, compose_chain, find_chain
 
 __all__ = [
     "BagOptions",
@@ -68,10 +84,6 @@ TF = "tf2_msgs/msg/TFMessage"
 OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 READ_TYPES = (RANGE, POINT_CLOUD, POINT_CLOUD2, ODOMETRY, TF)
 _SONARS = (RANGE, *CLOUDS)
-_ULTRASOUND = 0
-# ARIA reports a transducer that heard nothing at its maximum range; float32 points put the
-# distance a little short of it.
-_NO_ECHO_MARGIN = 1e-3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -93,6 +105,9 @@ class BagOptions:
         Seconds: a reading needs a pose this close in time. Default 0.1.
     keep_repeats : bool
         Keep RosAria's stale repeated values. Default False.
+    map_frame : str or None
+        Carry the robot poses up the ``/tf`` and ``/tf_static`` chain to this frame (e.g.
+        ``map`` above ``odom``). Default None: the poses' own frame.
     """
 
     topics: tuple[str, ...] = ()
@@ -100,6 +115,7 @@ class BagOptions:
     robot_frame: str = "base_link"
     time_tolerance: float = 0.1
     keep_repeats: bool = False
+    map_frame: str | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.time_tolerance) and self.time_tolerance >= 0.0):
@@ -108,6 +124,8 @@ class BagOptions:
             )
         if not self.robot_frame:
             raise ConfigError("robot_frame must not be empty")
+        if self.map_frame is not None and not self.map_frame.strip("/"):
+            raise ConfigError("map_frame must not be empty (None: the poses' own frame)")
         object.__setattr__(self, "topics", tuple(self.topics))
 
 
@@ -271,13 +289,7 @@ def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str
 
 
 def _stamp(header: Any, fallback_ns: int) -> float:
-    t = float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
-    return t if t > 0.0 else 1e-9 * fallback_ns
-
-
-def quaternion_yaw(q: Any) -> float:
-    """Yaw (rad) of a ``geometry_msgs/Quaternion``, the rotation about z of its x axis."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return stamp_seconds(header.stamp.sec, header.stamp.nanosec, 1e-9 * fallback_ns)
 
 
 def _frame(name: str) -> str:
@@ -286,8 +298,8 @@ def _frame(name: str) -> str:
 
 @dataclass(slots=True)
 class _Collected:
-    pose_t: list[float] = field(default_factory=list)
-    poses: list[tuple[float, float, float]] = field(default_factory=list)
+    robot: PoseSeries = field(default_factory=lambda: PoseSeries("", ""))
+    links: dict[str, PoseSeries] = field(default_factory=dict)
     static: dict[str, tuple[str, float, float, float]] = field(default_factory=dict)
     ranges: list[tuple[float, str, str, float, float, float, float]] = field(default_factory=list)
     clouds: list[tuple[float, NDArray[np.float64]]] = field(default_factory=list)
@@ -296,20 +308,26 @@ class _Collected:
     def skip(self, reason: str, count: int = 1) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + count
 
-    def add_pose(self, t: float, x: float, y: float, yaw: float) -> None:
-        if not all(math.isfinite(v) for v in (t, x, y, yaw)):
-            self.skip("non-finite pose")
-        elif self.pose_t and t < self.pose_t[-1]:
-            self.skip("pose time going backwards")
-        else:
-            self.pose_t.append(t)
-            self.poses.append((x, y, yaw))
+    def add_pose(self, frame: str, t: float, x: float, y: float, yaw: float) -> None:
+        if not self.robot.parent:
+            self.robot.parent = frame
+        self.robot.add(t, x, y, yaw)
+
+    def add_link(self, parent: str, child: str, t: float, x: float, y: float, yaw: float) -> None:
+        series = self.links.setdefault(child, PoseSeries(parent, child))
+        if series.parent == parent:
+            series.add(t, x, y, yaw)
 
 
 def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Collected:
     out = _Collected()
     robot = _frame(options.robot_frame)
-    wanted = [c for c in reader.connections if c.topic in chosen or c.topic == "/tf_static"]
+    out.robot.child = robot
+    chain = options.map_frame is not None
+    wanted = [
+        c for c in reader.connections
+        if c.topic in chosen or c.topic == "/tf_static" or (chain and c.topic == "/tf")
+    ]  # fmt: skip
     for connection, timestamp, raw in reader.messages(connections=wanted):
         msg = reader.deserialize(raw, connection.msgtype)
         kind = connection.msgtype
@@ -323,7 +341,7 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
             if connection.topic not in chosen:
                 continue
         if kind == RANGE:
-            if int(msg.radiation_type) != _ULTRASOUND:
+            if int(msg.radiation_type) != ULTRASOUND:
                 out.skip("not ultrasound (radiation_type INFRARED)")
                 continue
             out.ranges.append((
@@ -335,75 +353,30 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
             points = np.array([(p.x, p.y) for p in msg.points], dtype=np.float64).reshape(-1, 2)
             out.clouds.append((_stamp(msg.header, timestamp), points))
         elif kind == POINT_CLOUD2:
-            out.clouds.append((_stamp(msg.header, timestamp), _points2(msg, connection.topic)))
+            out.clouds.append((_stamp(msg.header, timestamp), cloud2_points(msg, connection.topic)))
         elif kind == ODOMETRY:
             p = msg.pose.pose
             out.add_pose(
+                _frame(msg.header.frame_id),
                 _stamp(msg.header, timestamp),
                 p.position.x,
                 p.position.y,
                 quaternion_yaw(p.orientation),
             )
         elif kind == TF:
+            poses_here = connection.topic in chosen
             for tr in msg.transforms:
-                if _frame(tr.child_frame_id) == robot:
-                    v = tr.transform.translation
-                    out.add_pose(
-                        _stamp(tr.header, timestamp), float(v.x), float(v.y),
-                        quaternion_yaw(tr.transform.rotation),
-                    )  # fmt: skip
+                v = tr.transform.translation
+                pose = (
+                    _stamp(tr.header, timestamp), float(v.x), float(v.y),
+                    quaternion_yaw(tr.transform.rotation),
+                )  # fmt: skip
+                child, parent = _frame(tr.child_frame_id), _frame(tr.header.frame_id)
+                if child == robot and poses_here:
+                    out.add_pose(parent, *pose)
+                elif child != robot and chain:
+                    out.add_link(parent, child, *pose)
     return out
-
-
-_FLOAT_FIELDS = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
-
-
-def _points2(msg: Any, topic: str) -> NDArray[np.float64]:
-    """The (x, y) of a ``sensor_msgs/PointCloud2``'s points, in order, shape (N, 2)."""
-    fields = {f.name: f for f in msg.fields}
-    if not all(k in fields and int(fields[k].datatype) in _FLOAT_FIELDS for k in ("x", "y")):
-        got = ", ".join(f"{f.name}:{int(f.datatype)}" for f in msg.fields) or "none"
-        raise BagFormatError(f"topic {topic!r}: PointCloud2 needs float x and y fields (got {got})")
-    step = int(msg.point_step)
-    kinds = [_FLOAT_FIELDS[int(fields[k].datatype)] for k in ("x", "y")]
-    offsets = [int(fields[k].offset) for k in ("x", "y")]
-    count = int(msg.width) * int(msg.height)
-    data = np.asarray(msg.data, dtype=np.uint8).tobytes()
-    fits = all(o + int(k[1]) <= step for o, k in zip(offsets, kinds, strict=True))
-    if not fits or len(data) < count * step:
-        raise BagFormatError(
-            f"topic {topic!r}: PointCloud2 of {count} points of {step} bytes, fields x, y at "
-            f"{offsets}, holds {len(data)} bytes"
-        )
-    order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype({
-        "names": ["x", "y"], "formats": [order + k for k in kinds], "offsets": offsets,
-        "itemsize": step,
-    })  # fmt: skip
-    points = np.frombuffer(data, dtype=dtype, count=count)
-    return np.column_stack([points["x"], points["y"]]).astype(np.float64)
-
-
-def _mount_from_static(
-    static: dict[str, tuple[str, float, float, float]], frame: str, robot: str
-) -> tuple[float, float, float] | None:
-    """``sensor2robot`` of ``frame`` through the /tf_static chain, or None if it has none."""
-    x, y, yaw = 0.0, 0.0, 0.0
-    current = frame
-    for _ in range(64):
-        if current == robot:
-            return x, y, yaw
-        if current not in static:
-            return None
-        parent, px, py, pyaw = static[current]
-        # parent2robot composed with current2parent.
-        x, y = (
-            px + math.cos(pyaw) * x - math.sin(pyaw) * y,
-            py + math.sin(pyaw) * x + math.cos(pyaw) * y,
-        )
-        yaw += pyaw
-        current = parent
-    return None
 
 
 def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, list[int]]:
@@ -415,36 +388,11 @@ def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, 
     for _t, frame, topic, _r, fov, rmin, rmax in data.ranges:
         name = frame or topic
         if name not in order:
-            placed = _mount_from_static(data.static, frame, robot) if frame else None
-            rig_mount = None
-            if options.rig is not None:
-                for candidate in (frame, topic, topic.rsplit("/", 1)[-1]):
-                    rig_mount = next((s for s in options.rig.sensors if s.name == candidate), None)
-                    if rig_mount is not None:
-                        break
-            if placed is None and rig_mount is None:
-                known = ", ".join(sorted(data.static)) or "none"
-                raise BagFormatError(
-                    f"{path}: topic {topic!r}: no pose for sensor frame {frame!r}: not in "
-                    f"/tf_static (frames there: {known}) and no rig sensor of that name; "
-                    "pass a rig (--rig) whose sensor names are the frames or topics"
-                )
-            if placed is None:
-                assert rig_mount is not None
-                placed = (rig_mount.x, rig_mount.y, rig_mount.yaw)
-            beam = fov if 0.0 < fov < math.pi else (rig_mount.beam_width if rig_mount else math.nan)
-            if not 0.0 < beam < math.pi:
-                raise BagFormatError(
-                    f"{path}: topic {topic!r}: field_of_view {fov} rad is not in (0, pi) and no "
-                    "rig sensor gives a beam width"
-                )
             try:
-                mounts[name] = SensorMount(
-                    name=name, x=placed[0], y=placed[1], yaw=placed[2], beam_width=beam,
-                    min_range=max(rmin, 0.0), max_range=rmax,
-                )  # fmt: skip
-            except RigFormatError as exc:
-                raise BagFormatError(f"{path}: topic {topic!r}: {exc}") from None
+                mounts[name] = range_mount(data.static, (frame, topic, fov, rmin, rmax),
+                                           options.rig, robot)  # fmt: skip
+            except BagFormatError as exc:
+                raise BagFormatError(f"{path}: {exc}") from None
             order[name] = len(order)
         index.append(order[name])
     return Rig(name=f"{path.name} ranges", sensors=tuple(mounts.values())), index
@@ -453,38 +401,46 @@ def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, 
 def _cloud_readings(
     data: _Collected, rig: Rig, options: BagOptions, path: Path
 ) -> tuple[list[float], list[int], list[float]]:
-    mx = np.array([s.x for s in rig.sensors])
-    my = np.array([s.y for s in rig.sensors])
-    rmax = np.array([s.max_range for s in rig.sensors])
-    last = np.full(len(rig.sensors), np.nan)
+    cloud = CloudFilter(rig, keep_repeats=options.keep_repeats)
     times: list[float] = []
     sensors: list[int] = []
     ranges: list[float] = []
-    stale = 0
-    absent = 0
     for t, points in data.clouds:
-        n = points.shape[0]
-        if n > len(rig.sensors):
-            raise BagFormatError(
-                f"{path}: a sonar cloud at t = {t:.3f} s has {n} points but rig {rig.name!r} has "
-                f"{len(rig.sensors)} sensors; pass the robot's rig (--rig)"
-            )
-        missing = (points[:, 0] == 0.0) & (points[:, 1] == 0.0)
-        absent += int(missing.sum())
-        r = np.hypot(points[:, 0] - mx[:n], points[:, 1] - my[:n])
-        r = np.where(r >= rmax[:n] - _NO_ECHO_MARGIN, math.inf, r)
-        for k in np.flatnonzero(~missing):
-            if not options.keep_repeats and r[k] == last[k]:
-                stale += 1
-                continue
-            last[k] = r[k]
-            times.append(t)
-            sensors.append(int(k))
-            ranges.append(float(r[k]))
-    if absent:
-        data.skip("absent transducer, point (0, 0)", absent)
-    data.skip("__stale__", stale)
+        try:
+            index, r = cloud.readings(points, where=f"t = {t:.3f} s")
+        except BagFormatError as exc:
+            raise BagFormatError(f"{path}: {exc}") from None
+        times += [t] * len(index)
+        sensors += index
+        ranges += r
+    if cloud.absent:
+        data.skip("absent transducer, point (0, 0)", cloud.absent)
+    data.skip("__stale__", cloud.stale)
     return times, sensors, ranges
+
+
+def _robot_poses(path: Path, data: _Collected, options: BagOptions) -> PoseSeries:
+    """The robot poses, carried up to ``options.map_frame`` when one is given."""
+    if options.map_frame is None or not data.robot.t:
+        return data.robot
+    target = _frame(options.map_frame)
+    links = find_chain(data.robot.parent, target, data.static, data.links)
+    if links is None:
+        known = sorted({f"{s.parent} -> {c}" for c, s in data.links.items()}
+                       | {f"{p[0]} -> {c}" for c, p in data.static.items()})  # fmt: skip
+        raise BagFormatError(
+            f"{path}: no chain of transforms from {target!r} to the poses' frame "
+            f"{data.robot.parent!r} in /tf or /tf_static (transforms there: "
+            f"{', '.join(known) or 'none'})"
+        )
+    t = np.asarray(data.robot.t, dtype=np.float64)
+    composed, ok = compose_chain(t, np.asarray(data.robot.poses, dtype=np.float64), links)
+    if not ok.all():
+        data.skip(f"pose outside the {target} chain's transforms", int(np.count_nonzero(~ok)))
+    out = PoseSeries(target, data.robot.child)
+    for stamp, pose in zip(t[ok].tolist(), composed[ok].tolist(), strict=True):
+        out.add(stamp, pose[0], pose[1], pose[2])
+    return out
 
 
 def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
@@ -495,20 +451,21 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     path : path
         A ROS 1 ``.bag``, a ROS 2 bag directory, or a ``.db3`` / ``.mcap`` file inside one.
     options : BagOptions, optional
-        Topics, rig, robot frame, tolerance, repeats.
+        Topics, rig, robot frame, tolerance, repeats, map frame.
 
     Returns
     -------
     RobotLog
-        Readings (map frame = the frame of the poses: odometry's or /tf's parent), the
-        effective rig (Range sensors are named by frame) and a summary with the topics and
-        the counts of what was skipped.
+        Readings in stamp order (map frame = ``map_frame``, else the frame of the poses:
+        odometry's or /tf's parent), the effective rig (Range sensors are named by frame) and
+        a summary with the topics and the counts of what was skipped.
 
     Raises
     ------
     BagFormatError
         Unreadable bag, missing topic, unread message type, no sonar or pose topic, a sensor
-        frame with no pose, a cloud with more points than the rig has sensors.
+        frame with no pose, a cloud with more points than the rig has sensors, no chain of
+        transforms up to ``map_frame``.
     """
     source = Path(path)
     opts = BagOptions() if options is None else options
@@ -529,12 +486,14 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
         rig = opts.rig if opts.rig is not None else BUILTIN_RIGS["p3dx"]
         times, sensor_list, ranges = _cloud_readings(data, rig, opts, source)
     stale = data.skipped.pop("__stale__", 0)
-    t = np.array(times, dtype=np.float64)
-    robot2map, ok = interpolate_poses(data.pose_t, data.poses, t, opts.time_tolerance)
-    sensor = np.array(sensor_list, dtype=np.int64)
-    readings = readings_from_robot_poses(
-        robot2map[ok], sensor[ok], np.array(ranges, dtype=np.float64)[ok], rig, t=t[ok]
-    )
+    for series in (data.robot, *data.links.values()):
+        for reason, count in series.skipped.items():
+            data.skip(reason, count)
+    poses = _robot_poses(source, data, opts)
+    readings, ok = readings_in_stamp_order(
+        np.array(times, dtype=np.float64), np.array(sensor_list, dtype=np.int64),
+        np.array(ranges, dtype=np.float64), rig, poses, opts.time_tolerance,
+    )  # fmt: skip
     kind = "ROS 1 bag" if source.suffix == ".bag" else "ROS 2 bag"
     summary = summarise(
         readings, source=str(source), kind=kind, sensors=tuple(s.name for s in rig.sensors),
@@ -542,5 +501,5 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
         topics=tuple((tp.name, tp.msgtype, tp.count) for tp in topics),
         skipped=tuple(sorted(data.skipped.items())),
     )  # fmt: skip
-    robot_path = np.array(data.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
+    robot_path = np.array(poses.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
     return RobotLog(readings=readings, summary=summary, rig=rig, path=robot_path)
