@@ -23,7 +23,7 @@ LEVELS = {
     "fleet": 3,
     "io": 3,
     "sim": 4, "evaluate": 4, "viz": 4,
-    "experiments": 5,
+    "experiments": 5, "live": 5,
     "cli": 6,
 }  # fmt: skip
 
@@ -66,7 +66,7 @@ def test_imports_point_down(path: Path) -> None:
 
 def test_import_respgrid_stays_light() -> None:
     code = (
-        "import sys, respgrid; heavy = [m for m in ('matplotlib', 'PIL', 'rosbags', 'dask') "
+        "import sys, respgrid; heavy = [m for m in ('matplotlib', 'PIL', 'rosbags', 'dask', 'rospy') "
         "if m in sys.modules]; print(','.join(heavy))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -23,6 +23,7 @@ from respgrid.cli.commands import (
     cmd_simulate,
     cmd_world_show,
 )
+from respgrid.cli.live import add_live_parser
 from respgrid.cli.options import (
     _add_log_options,
     _add_map_options,
@@ -65,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("input", help="log spec (.toml), ROS bag, or column log (with --rig)")
     _add_log_options(info)
     info.set_defaults(func=cmd_info)
+
+    add_live_parser(sub)
 
     export = sub.add_parser("export", help="export a saved map", description=cmd_export.__doc__)
     export.add_argument("state", help="a state file written by build (PREFIX.npz)")

@@ -128,14 +128,7 @@ def _as_fixed(grid: ResponseGrid | TiledGrid, margin: float) -> ResponseGrid:
         return grid
     if not (math.isfinite(margin) and margin >= 0.0):
         raise ConfigError(f"--margin must be a finite length >= 0 m (got {margin:g})")
-    extent = grid.extent()
-    pad = round(margin / extent.resolution)
-    ox, oy = extent.origin
-    spec = GridSpec(
-        resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
-        origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
-    )  # fmt: skip
-    return grid.to_grid(spec)
+    return grid.to_grid(grid.padded_extent(margin))
 
 
 def _build_map(

@@ -111,13 +111,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _add_scale_options(parser: argparse.ArgumentParser) -> None:
-    """Unbounded maps, checkpoints and fleet builds (``build``)."""
-    group = parser.add_argument_group("large builds")
+def _add_tile_option(group: argparse._ActionsContainer) -> None:
     group.add_argument(
         "--tile-cells", type=_positive_int, default=256,
         help="unbounded maps (no --bounds): tile side in cells (default 256)",
     )  # fmt: skip
+
+
+def _add_scale_options(parser: argparse.ArgumentParser) -> None:
+    """Unbounded maps, checkpoints and fleet builds (``build``)."""
+    group = parser.add_argument_group("large builds")
+    _add_tile_option(group)
     group.add_argument(
         "--checkpoint-every", type=_positive_int, metavar="N",
         help="write a checkpoint every N readings",
@@ -157,24 +161,12 @@ def _sonar_from_args(args: argparse.Namespace) -> SonarModel:
     )  # fmt: skip
 
 
-def _add_log_options(parser: argparse.ArgumentParser) -> None:
-    """Options for robot logs and bags (``build`` and ``info``)."""
+def _add_robot_options(group: argparse._ActionsContainer) -> None:
+    """The rig, frames and pose matching of robot logs, bags and the live node."""
     from respgrid.io.rigs import BUILTIN_RIGS
 
     rigs = "|".join(sorted(BUILTIN_RIGS))
-    group = parser.add_argument_group("robot logs and bags")
     group.add_argument("--rig", help=f"sensor mounts: {rigs} or a rig TOML file")
-    group.add_argument(
-        "--topic", action="append", default=[], help="bag topic to read (repeatable; default: all)"
-    )
-    group.add_argument("--poses", help="column logs: the poses file (t x y yaw), ranges in INPUT")
-    group.add_argument("--length-unit", default="m", help="column logs: m or mm (default m)")
-    group.add_argument("--range-unit", help="column logs: m or mm (default: the length unit)")
-    group.add_argument("--angle-unit", default="rad", help="column logs: rad, deg or tenth-deg")
-    group.add_argument("--time-unit", default="s", help="column logs: s or ms (default s)")
-    group.add_argument(
-        "--no-echo-value", type=float, help="column logs: a range at or above it means no echo"
-    )
     group.add_argument(
         "--time-tolerance", type=float, default=0.1,
         help="seconds between a reading and its nearest pose (default 0.1)",
@@ -188,6 +180,23 @@ def _add_log_options(parser: argparse.ArgumentParser) -> None:
         help="compose the robot poses up the tf chain to this frame (e.g. map above odom; "
         "default: the poses' own frame)",
     )  # fmt: skip
+
+
+def _add_log_options(parser: argparse.ArgumentParser) -> None:
+    """Options for robot logs and bags (``build`` and ``info``)."""
+    group = parser.add_argument_group("robot logs and bags")
+    _add_robot_options(group)
+    group.add_argument(
+        "--topic", action="append", default=[], help="bag topic to read (repeatable; default: all)"
+    )
+    group.add_argument("--poses", help="column logs: the poses file (t x y yaw), ranges in INPUT")
+    group.add_argument("--length-unit", default="m", help="column logs: m or mm (default m)")
+    group.add_argument("--range-unit", help="column logs: m or mm (default: the length unit)")
+    group.add_argument("--angle-unit", default="rad", help="column logs: rad, deg or tenth-deg")
+    group.add_argument("--time-unit", default="s", help="column logs: s or ms (default s)")
+    group.add_argument(
+        "--no-echo-value", type=float, help="column logs: a range at or above it means no echo"
+    )
 
 
 def _transform(text: str) -> tuple[float, float, float]:

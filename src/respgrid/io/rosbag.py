@@ -58,12 +58,13 @@ from respgrid.io.sonarmsgs import (
     ULTRASOUND,
     CloudFilter,
     cloud2_points,
+    cloud_points,
     quaternion_yaw,
     range_mount,
     readings_in_stamp_order,
     stamp_seconds,
 )
-from respgrid.io.tfchain import PoseSeries, compose_chain, find_chain
+from respgrid.io.tfchain import PoseSeries, compose_chain, find_chain, record_transform
 
 __all__ = [
     "BagOptions",
@@ -313,11 +314,6 @@ class _Collected:
             self.robot.parent = frame
         self.robot.add(t, x, y, yaw)
 
-    def add_link(self, parent: str, child: str, t: float, x: float, y: float, yaw: float) -> None:
-        series = self.links.setdefault(child, PoseSeries(parent, child))
-        if series.parent == parent:
-            series.add(t, x, y, yaw)
-
 
 def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Collected:
     out = _Collected()
@@ -350,8 +346,7 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
                 float(msg.max_range),
             ))  # fmt: skip
         elif kind == POINT_CLOUD:
-            points = np.array([(p.x, p.y) for p in msg.points], dtype=np.float64).reshape(-1, 2)
-            out.clouds.append((_stamp(msg.header, timestamp), points))
+            out.clouds.append((_stamp(msg.header, timestamp), cloud_points(msg)))
         elif kind == POINT_CLOUD2:
             out.clouds.append((_stamp(msg.header, timestamp), cloud2_points(msg, connection.topic)))
         elif kind == ODOMETRY:
@@ -375,7 +370,7 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
                 if child == robot and poses_here:
                     out.add_pose(parent, *pose)
                 elif child != robot and chain:
-                    out.add_link(parent, child, *pose)
+                    record_transform(out.links, parent, child, (pose[0], pose[1:]))
     return out
 
 

@@ -8,7 +8,8 @@ bit, as the bag read offline. Messages are duck-typed: only their fields are rea
 - :func:`stamp_seconds`: a stamp as one float, the same from both sources.
 - :func:`range_mount`: a ``sensor_msgs/Range`` frame's mount, from ``/tf_static`` or a rig.
 - :class:`CloudFilter`: RosAria clouds to one reading per transducer, stale repeats dropped.
-- :func:`cloud2_points`: the points of a ``sensor_msgs/PointCloud2``.
+- :func:`cloud_points`, :func:`cloud2_points`: the points of a ``sensor_msgs/PointCloud``
+  and of a ``PointCloud2``.
 - :func:`readings_in_stamp_order`: readings at their interpolated robot poses, in stamp order.
 """
 
@@ -30,6 +31,7 @@ __all__ = [
     "ULTRASOUND",
     "CloudFilter",
     "cloud2_points",
+    "cloud_points",
     "quaternion_yaw",
     "range_mount",
     "readings_in_stamp_order",
@@ -57,6 +59,11 @@ def quaternion_yaw(q: Any) -> float:
 
 
 _FLOAT_FIELDS = {7: "f4", 8: "f8"}  # sensor_msgs/PointField FLOAT32, FLOAT64
+
+
+def cloud_points(msg: Any) -> NDArray[np.float64]:
+    """The (x, y) of a ``sensor_msgs/PointCloud``'s points, in order, shape (N, 2)."""
+    return np.array([(p.x, p.y) for p in msg.points], dtype=np.float64).reshape(-1, 2)
 
 
 def cloud2_points(msg: Any, topic: str) -> NDArray[np.float64]:

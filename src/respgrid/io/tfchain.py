@@ -25,7 +25,14 @@ from numpy.typing import NDArray
 
 from respgrid.io.robotlog import interpolate_poses
 
-__all__ = ["ChainLink", "PoseSeries", "compose_chain", "compose_poses", "find_chain"]
+__all__ = [
+    "ChainLink",
+    "PoseSeries",
+    "compose_chain",
+    "compose_poses",
+    "find_chain",
+    "record_transform",
+]
 
 Planar = tuple[float, float, float]  # (x, y, yaw): metres, radians
 # Longer chains than this are a loop in the frames, not a robot.
@@ -65,6 +72,19 @@ class PoseSeries:
         if keep:
             del self.t[:keep]
             del self.poses[:keep]
+
+
+def record_transform(
+    links: dict[str, PoseSeries], parent: str, child: str, pose: tuple[float, Planar]
+) -> None:
+    """Add the sample ``pose = (t, (x, y, yaw))`` of ``child2parent`` to ``links`` (by child).
+
+    A frame has one parent, the first one seen: samples from another parent are ignored.
+    """
+    series = links.setdefault(child, PoseSeries(parent, child))
+    if series.parent == parent:
+        t, (x, y, yaw) = pose
+        series.add(t, x, y, yaw)
 
 
 @dataclass(frozen=True, slots=True)

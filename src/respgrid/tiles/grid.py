@@ -423,6 +423,26 @@ class TiledGrid(TiledPersistence):
             origin=(ox + col0 * self._res, oy + row0 * self._res),
         )  # fmt: skip
 
+    def padded_extent(self, margin: float) -> GridSpec:
+        """:meth:`extent` grown by ``margin`` metres (rounded to whole cells) on every side.
+
+        The map ``respgrid build`` writes of an unbounded grid, and ``respgrid live`` publishes.
+
+        Raises
+        ------
+        ConfigError
+            ``margin`` is not a finite length >= 0, or the grid is empty.
+        """
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ConfigError(f"margin must be a finite length >= 0 m (got {margin:g})")
+        extent = self.extent()
+        pad = round(margin / extent.resolution)
+        ox, oy = extent.origin
+        return GridSpec(
+            resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
+            origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
+        )  # fmt: skip
+
     def _cell_offset(self, spec: GridSpec) -> tuple[int, int]:
         """Lattice ``(row, col)`` of ``spec``'s cell (0, 0); ``spec`` must lie on the lattice."""
         if spec.resolution != self._res:
