@@ -23,8 +23,12 @@ TF = "tf2_msgs/msg/TFMessage"
 CLOUD = "sensor_msgs/msg/PointCloud"
 ROOM = (0.0, 0.0, 6.0, 4.0)
 # name, x, y, yaw in the robot frame; front and left fire together.
-SONARS = (("front", 0.2, 0.0, 0.0), ("left", 0.0, 0.15, math.pi / 2),
-          ("right", 0.0, -0.15, -math.pi / 2), ("back", -0.2, 0.0, math.pi))  # fmt: skip
+SONARS = (
+    ("front", 0.2, 0.0, 0.0),
+    ("left", 0.0, 0.15, math.pi / 2),
+    ("right", 0.0, -0.15, -math.pi / 2),
+    ("back", -0.2, 0.0, math.pi),
+)
 OFFSETS = {"front": 0.0, "left": 0.0, "right": 0.031, "back": 0.067}
 
 

@@ -32,8 +32,9 @@ def _messages(bag: Path) -> list[tuple[float, str, str, Any]]:
     out = []
     with open_bag(bag) as reader:
         for conn, timestamp, raw in reader.messages():
-            out.append((1e-9 * timestamp, conn.topic, conn.msgtype, reader.deserialize(raw,
-                        conn.msgtype)))  # fmt: skip
+            out.append(
+                (1e-9 * timestamp, conn.topic, conn.msgtype, reader.deserialize(raw, conn.msgtype))
+            )
     return out
 
 
@@ -62,19 +63,41 @@ def _feed_all(feed: LiveFeed, arrivals: list[tuple[float, str, str, Any]], live:
     """What the node's mapper thread does, message by message, with simulated wall time."""
     for now, topic, kind, msg in arrivals:
         if kind.endswith("Range"):
-            feed.range(RangeMessage(topic, _stamp(msg.header), msg.header.frame_id,
-                                    float(msg.range), float(msg.field_of_view),
-                                    float(msg.min_range), float(msg.max_range)), now=now)  # fmt: skip
+            feed.range(
+                RangeMessage(
+                    topic,
+                    _stamp(msg.header),
+                    msg.header.frame_id,
+                    float(msg.range),
+                    float(msg.field_of_view),
+                    float(msg.min_range),
+                    float(msg.max_range),
+                ),
+                now=now,
+            )
         elif kind.endswith("PointCloud"):
             feed.cloud(topic, _stamp(msg.header), cloud_points(msg), now=now)
         elif kind.endswith("Odometry"):
             p = msg.pose.pose
-            feed.odometry(msg.header.frame_id, _stamp(msg.header),
-                          (p.position.x, p.position.y, quaternion_yaw(p.orientation)))  # fmt: skip
+            feed.odometry(
+                msg.header.frame_id,
+                _stamp(msg.header),
+                (p.position.x, p.position.y, quaternion_yaw(p.orientation)),
+            )
         else:
-            items = [(tr.header.frame_id, tr.child_frame_id, _stamp(tr.header),
-                      (float(tr.transform.translation.x), float(tr.transform.translation.y),
-                       quaternion_yaw(tr.transform.rotation))) for tr in msg.transforms]  # fmt: skip
+            items = [
+                (
+                    tr.header.frame_id,
+                    tr.child_frame_id,
+                    _stamp(tr.header),
+                    (
+                        float(tr.transform.translation.x),
+                        float(tr.transform.translation.y),
+                        quaternion_yaw(tr.transform.rotation),
+                    ),
+                )
+                for tr in msg.transforms
+            ]
             if topic == "/tf_static":
                 feed.static([(p, c, pose) for p, c, _t, pose in items])
             else:
@@ -107,8 +130,9 @@ def test_scrambled_arrivals_map_as_build_does(tmp_path: Path, slam: bool, seed: 
     extra = ["--map-frame", "map"] if slam else []
     offline = _build(bag, tmp_path, "--method", "dempster-shafer", *extra)
     sonar = SonarModel()  # build's defaults: 20 deg, 10 m, 0.1 m (each sensor's own on top)
-    live = LiveMap(MapOptions(recipe=GridRecipe(resolution=0.05, sonar=sonar,
-                                                method="dempster-shafer")))  # fmt: skip
+    live = LiveMap(
+        MapOptions(recipe=GridRecipe(resolution=0.05, sonar=sonar, method="dempster-shafer"))
+    )
     feed = LiveFeed(FeedOptions(map_frame="map" if slam else None), sonar)
     arrivals = _scrambled(_messages(bag), np.random.default_rng(seed))
     _feed_all(feed, arrivals, live)
