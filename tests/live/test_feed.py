@@ -269,3 +269,13 @@ def test_live_map_save_and_values(tmp_path: Path) -> None:
     assert path == tmp_path / "run.npz"
     with pytest.raises(Exception, match="run.npz exists"):
         live.save(tmp_path / "run", overwrite=False)
+
+
+def test_padded_extent_and_changed_region_refuse_nonsense() -> None:
+    from respgrid.live.mapping import changed_region
+    from respgrid.tiles import TiledGrid
+
+    with pytest.raises(ConfigError, match=r"margin must be a finite length >= 0 m \(got nan\)"):
+        TiledGrid(0.1).padded_extent(math.nan)
+    with pytest.raises(ConfigError, match=r"changed_region: shapes differ \(\(1, 2\) and"):
+        changed_region(np.zeros((1, 2), np.int8), np.zeros((2, 1), np.int8))

@@ -24,6 +24,7 @@ import pytest
 pytest.importorskip("rosbags")
 
 from _livebags import range_bag, rosaria_bag
+from _ros import require_ros
 
 from respgrid.cli import main
 from respgrid.io.export import free_space_map
@@ -103,6 +104,7 @@ class Ros:
 
 @pytest.fixture(scope="session")
 def ros(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Ros]:
+    require_ros()
     home = tmp_path_factory.mktemp("ros-home")
     port = _free_port()
     values = {
@@ -283,18 +285,9 @@ def test_range_topics_tf_chain_and_updates(ros: Ros, tmp_path: Path) -> None:
 
     bag = range_bag(tmp_path / "ranges.bag", slam=True)
     topics = [f"/sonar/{n}" for n in ("front", "left", "right", "back")]
-    options = [
-        "--method",
-        "winner-take-all",
-        "--directions",
-        "16",
-        "--resolution",
-        "0.05",
-        "--bounds",
-        "-1,-1,7,5",
-        "--map-frame",
-        "map",
-    ]
+    # A bounded map: its geometry never changes, so every update applies to the first map.
+    options = "--method winner-take-all -n 16 --resolution 0.05 --bounds=-1,-1,7,5".split()
+    options += ["--map-frame", "map"]
     rospy.set_param("/use_sim_time", True)
     maps, map_sub = _subscribe("/sonar_map", OccupancyGrid)
     updates, update_sub = _subscribe("/sonar_map_updates", OccupancyGridUpdate)
