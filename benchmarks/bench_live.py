@@ -156,6 +156,8 @@ def run(seconds: float, update_rate: float) -> dict[str, Any]:
         "callback_ms_median": float(status.get("callback ms median", "nan")),
         "callback_ms_p99": float(status.get("callback ms p99", "nan")),
         "last_publish_s": float(status.get("last publish s", "nan")),
+        "reading_wait_ms_median": float(status.get("reading wait ms median", "nan")),
+        "reading_wait_ms_p99": float(status.get("reading wait ms p99", "nan")),
         "readings_used": int(status.get("readings used", "0")),
         "maps_published": int(status.get("maps published", "0")),
         **serialise_times(2500 * 2500),
@@ -172,7 +174,9 @@ def main() -> None:
     print(
         f"live node, 16 Range topics at 25 Hz + odometry at 50 Hz, 6.25 M-cell map at 1 Hz: "
         f"callback median {row['callback_ms_median']:.3f} ms, p99 {row['callback_ms_p99']:.3f} "
-        f"ms (goal < 5 ms); last publish {row['last_publish_s']:.2f} s; "
+        f"ms (goal < 5 ms); a reading waits {row['reading_wait_ms_median']:.0f} ms (p99 "
+        f"{row['reading_wait_ms_p99']:.0f} ms) for its pose; last publish "
+        f"{row['last_publish_s']:.2f} s; "
         f"{row['readings_used']} readings mapped, {row['maps_published']} maps; serialising "
         f"the map: genpy list {row['genpy_list_s']:.2f} s, numpy_msg {row['numpy_msg_s']:.3f} s"
     )

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from respgrid.errors import ConfigError
 from respgrid.freespace import FreeSpaceThresholds, classify
 from respgrid.fusion import Method
-from respgrid.grid import bin_centres
+from respgrid.grid import GridSpec, bin_centres
 from respgrid.io.atomic import atomic_write_bytes, check_writable
 from respgrid.io.mapserver import (
     FREE_PIXEL,
@@ -49,6 +49,7 @@ __all__ = [
     "export_grid",
     "export_outputs",
     "export_state",
+    "free_space_from",
     "free_space_map",
 ]
 
@@ -106,19 +107,31 @@ def free_space_map(
     (True, True)
     """
     th = thresholds or FreeSpaceThresholds.for_method(grid.method.value)
-    occupancy = grid.occupancy()
-    coverage = grid.coverage()
+    return free_space_from(grid.spec, grid.occupancy(), grid.coverage(), th, mode=mode)
+
+
+def free_space_from(
+    spec: GridSpec,
+    occupancy: NDArray[np.float64],
+    coverage: NDArray[np.float64],
+    thresholds: FreeSpaceThresholds,
+    *,
+    mode: str = "trinary",
+) -> MapServerMap:
+    """:func:`free_space_map` of a grid's ``occupancy`` and ``coverage`` arrays over ``spec``
+    (e.g. a tiled grid's, assembled from the tiles)."""
+    th = thresholds
     classes = classify(occupancy, coverage, th)
     if mode == "scale":
         scaled = np.clip(occupancy * (WRITE_OCCUPIED_THRESH / th.occupied), 0.0, 1.0)
         probability = np.where(coverage > 0.0, scaled, np.nan)
         return MapServerMap(
-            spec=grid.spec, occupied=classes.occupied, free=classes.free,
+            spec=spec, occupied=classes.occupied, free=classes.free,
             unknown=classes.unknown, probability=probability, mode="scale",
         )  # fmt: skip
     if mode != "trinary":
         raise ConfigError(f"mode must be 'trinary' or 'scale' (got {mode!r})")
-    return MapServerMap.from_classes(grid.spec, classes.occupied, classes.free)
+    return MapServerMap.from_classes(spec, classes.occupied, classes.free)
 
 
 def export_outputs(fmt: str, prefix: str | Path, mode: str = "trinary") -> list[Path]:

@@ -15,6 +15,7 @@ The feed is not thread-safe: one thread (the node's mapper) calls it.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
@@ -96,6 +97,9 @@ class FeedCounts:
     no_pose: int = 0
     stale_repeats: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
+    waits: collections.deque[float] = field(
+        default_factory=lambda: collections.deque(maxlen=20_000)
+    )  # wall seconds from arrival to release, of the latest readings
 
     def drop(self, reason: str, count: int = 1) -> None:
         if count:
@@ -339,6 +343,7 @@ class LiveFeed:
         t: list[float] = []
         sensor: list[int] = []
         r: list[float] = []
+        self.counts.waits.extend(now - item.arrived for item in ready)
         for item in ready:
             mount = self._mount(item)
             if mount is None:

@@ -24,12 +24,12 @@ from respgrid.errors import ConfigError
 from respgrid.freespace import FreeSpaceThresholds
 from respgrid.grid import GridSpec
 from respgrid.io.atomic import check_writable
-from respgrid.io.export import free_space_map
+from respgrid.io.export import free_space_from, free_space_map
 from respgrid.io.mapserver import occupancy_grid_values
 from respgrid.mapper import ResponseGrid, UpdateSummary
 from respgrid.tiles import GridRecipe, TiledGrid
 
-__all__ = ["LiveMap", "MapOptions", "MapUpdate", "changed_region"]
+__all__ = ["LiveMap", "MapOptions", "MapUpdate", "Snapshot", "changed_region"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -94,6 +94,23 @@ def changed_region(old: NDArray[np.int8], new: NDArray[np.int8]) -> MapUpdate | 
     return MapUpdate(row=r0, col=c0, data=np.ascontiguousarray(new[r0:r1, c0:c1]))
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Snapshot:
+    """The map at one instant: its values, or a private copy of the grid to derive them from."""
+
+    ready: tuple[GridSpec, NDArray[np.int8]] | None
+    grid: ResponseGrid | None = None
+    thresholds: FreeSpaceThresholds | None = None
+    mode: str = "trinary"
+
+    def values(self) -> tuple[GridSpec, NDArray[np.int8]] | None:
+        """``(spec, int8 values)`` of the ``OccupancyGrid``, or None for an empty map."""
+        if self.grid is None:
+            return self.ready
+        m = free_space_map(self.grid, self.thresholds, mode=self.mode)
+        return self.grid.spec, occupancy_grid_values(m)
+
+
 class LiveMap:
     """The node's grid (fixed over bounds, or tiled) and its published form.
 
@@ -131,11 +148,38 @@ class LiveMap:
 
     def values(self) -> tuple[GridSpec, NDArray[np.int8]] | None:
         """The ``OccupancyGrid`` geometry and data (int8 ``(rows, cols)``, row 0 lowest y)."""
-        grid = self.fixed()
-        if grid is None:
-            return None
-        m = free_space_map(grid, self._thresholds, mode=self.options.mode)
-        return grid.spec, occupancy_grid_values(m)
+        return self.snapshot().values()
+
+    def snapshot(self) -> Snapshot:
+        """What :meth:`values` needs, taken while the grid may not change (the node's lock);
+        :meth:`Snapshot.values` then derives the map without holding it up.
+
+        A tiled map is derived here, tile by tile: each tile caches its occupancy, so only
+        the tiles the readings reached since the last snapshot are computed again. A fixed
+        map is copied here and derived later, in full.
+        """
+        grid = self.grid
+        if isinstance(grid, TiledGrid):
+            if not grid.tiles:
+                return Snapshot(None)
+            spec = grid.padded_extent(self.options.margin)
+            m = free_space_from(
+                spec,
+                grid.occupancy(spec),
+                grid.coverage(spec),
+                self._thresholds,
+                mode=self.options.mode,
+            )
+            return Snapshot((spec, occupancy_grid_values(m)))
+        copy = ResponseGrid.from_layers(
+            grid.spec,
+            grid.sonar,
+            grid.method,
+            grid.state_arrays(),
+            time=grid.time,
+            half_life=grid.half_life,
+        )
+        return Snapshot(None, grid=copy, thresholds=self._thresholds, mode=self.options.mode)
 
     def check_save(self, prefix: str | Path, *, overwrite: bool) -> Path:
         """The state file :meth:`save` will write, checked before mapping starts.

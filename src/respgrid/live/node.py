@@ -274,7 +274,8 @@ class _Node:
 
     def snapshot(self) -> tuple[GridSpec, NDArray[np.int8]] | None:
         with self.lock:
-            return self.map.values()
+            taken = self.map.snapshot()
+        return taken.values()  # a fixed map's full derivation, without holding the mapper up
 
     def publisher(
         self, publish: Callable[[GridSpec, NDArray[np.int8], MapUpdate | None, bool], None]
@@ -307,9 +308,8 @@ class _Node:
         c = self.feed.counts
         grid = self.map.grid
         dropped = sum(c.dropped.values()) + sum(self.stats.skipped.values())
-        costs = np.array(self.stats.costs, dtype=np.float64)
-        median = float(np.median(costs)) * 1e3 if costs.size else 0.0
-        p99 = float(np.percentile(costs, 99)) * 1e3 if costs.size else 0.0
+        median, p99 = _milliseconds(self.stats.costs)
+        wait_median, wait_p99 = _milliseconds(c.waits)
         line = (
             f"readings used {grid.used}, skipped {grid.skipped} (invalid or ignored) and "
             f"{c.no_pose} (no pose within tolerance), dropped {dropped}; "
@@ -327,11 +327,21 @@ class _Node:
             ("updates published", str(self.stats.updates)),
             ("callback ms median", f"{median:.3f}"),
             ("callback ms p99", f"{p99:.3f}"),
+            ("reading wait ms median", f"{wait_median:.1f}"),
+            ("reading wait ms p99", f"{wait_p99:.1f}"),
             ("last publish s", f"{self.stats.publish_seconds:.4f}"),
         ]
         values += [(f"dropped: {k}", str(v)) for k, v in sorted(c.dropped.items())]
         values += [(f"skipped: {k}", str(v)) for k, v in sorted(self.stats.skipped.items())]
         return line, values
+
+
+def _milliseconds(seconds: collections.deque[float]) -> tuple[float, float]:
+    """Median and 99th percentile, in milliseconds (0 when empty)."""
+    values = np.array(seconds, dtype=np.float64)
+    if not values.size:
+        return 0.0, 0.0
+    return float(np.median(values)) * 1e3, float(np.percentile(values, 99)) * 1e3
 
 
 @dataclass(slots=True)
