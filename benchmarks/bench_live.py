@@ -63,7 +63,7 @@ def serialise_times(cells: int) -> dict[str, float]:
     return {"genpy_list_s": as_list, "numpy_msg_s": time.perf_counter() - start}
 
 
-def _status(rospy: Any, received: list[Any]) -> dict[str, str]:
+def _status(received: list[Any]) -> dict[str, str]:
     for array in reversed(received):
         for status in array.status:
             if status.name == "respgrid live: mapping":
@@ -71,15 +71,23 @@ def _status(rospy: Any, received: list[Any]) -> dict[str, str]:
     return {}
 
 
-def run(seconds: float, update_rate: float) -> dict[str, Any]:
+def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
     home = Path(tempfile.mkdtemp(prefix="respgrid-bench-live-"))
     port = _free_port()
-    os.environ.update({
-        "ROS_MASTER_URI": f"http://127.0.0.1:{port}", "ROS_HOME": str(home),
-        "ROS_LOG_DIR": str(home / "log"), "ROS_IP": "127.0.0.1",
-    })  # fmt: skip
-    master = subprocess.Popen(["roscore", "-p", str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    os.environ.update(
+        {
+            "ROS_MASTER_URI": f"http://127.0.0.1:{port}",
+            "ROS_HOME": str(home),
+            "ROS_LOG_DIR": str(home / "log"),
+            "ROS_IP": "127.0.0.1",
+        }
+    )
+    master = subprocess.Popen(
+        ["roscore", "-p", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     node = None
     try:
         import rosgraph
@@ -94,9 +102,20 @@ def run(seconds: float, update_rate: float) -> dict[str, Any]:
             time.sleep(0.2)
         rospy.init_node("respgrid_bench", disable_signals=True)
         topics = [f"/sonar/s{i}" for i in range(SONARS)]
-        cmd = [sys.executable, "-m", "respgrid.cli", "live", "--bounds", "0,0,100,100",
-               "--resolution", "0.04", "--odom-topic", "/odom", "--update-rate",
-               str(update_rate)] + [a for t in topics for a in ("--sonar-topic", t)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "respgrid.cli",
+            "live",
+            "--resolution",
+            "0.04",
+            "--odom-topic",
+            "/odom",
+            "--update-rate",
+            str(update_rate),
+        ]
+        cmd += [a for t in topics for a in ("--sonar-topic", t)]
+        cmd += ["--bounds", "0,0,100,100"] if bounded else []
         node = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         received: list[Any] = []
         rospy.Subscriber("/diagnostics", DiagnosticArray, received.append)
@@ -142,8 +161,13 @@ def run(seconds: float, update_rate: float) -> dict[str, Any]:
                     pub.publish(reading)
             tick += 1
             rate.sleep()
-        time.sleep(4.0)  # the last maps and diagnostics
-        status = _status(rospy, received)
+        # The node's counts come with its next full map after the stream (a 6.25 M-cell map
+        # takes a while to derive on a busy machine).
+        seen = len(received)
+        deadline = time.monotonic() + 300.0
+        while len(received) <= seen and time.monotonic() < deadline:
+            time.sleep(0.5)
+        status = _status(received)
     finally:
         if node is not None:
             node.send_signal(signal.SIGINT)
@@ -151,8 +175,12 @@ def run(seconds: float, update_rate: float) -> dict[str, Any]:
         os.killpg(master.pid, signal.SIGINT)
         master.wait(timeout=30)
     return {
-        "seconds": seconds, "sonar_topics": SONARS, "range_hz": 25, "odometry_hz": 50,
-        "map_cells": 2500 * 2500, "update_rate": update_rate,
+        "seconds": seconds,
+        "sonar_topics": SONARS,
+        "range_hz": 25,
+        "odometry_hz": 50,
+        "map": "100 x 100 m bounded" if bounded else "unbounded (tiles)",
+        "update_rate": update_rate,
         "callback_ms_median": float(status.get("callback ms median", "nan")),
         "callback_ms_p99": float(status.get("callback ms p99", "nan")),
         "last_publish_s": float(status.get("last publish s", "nan")),
@@ -161,7 +189,7 @@ def run(seconds: float, update_rate: float) -> dict[str, Any]:
         "readings_used": int(status.get("readings used", "0")),
         "maps_published": int(status.get("maps published", "0")),
         **serialise_times(2500 * 2500),
-    }  # fmt: skip
+    }
 
 
 def main() -> None:
@@ -170,18 +198,22 @@ def main() -> None:
     parser.add_argument("--update-rate", type=float, default=4.0)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    row = run(args.seconds, args.update_rate)
+    rows = [run(args.seconds, args.update_rate, bounded=b) for b in (True, False)]
+    for row in rows:
+        print(
+            f"live node, 16 Range topics at 25 Hz + odometry at 50 Hz, {row['map']} map at 4 cm: "
+            f"callback median {row['callback_ms_median']:.3f} ms, p99 "
+            f"{row['callback_ms_p99']:.3f} ms (goal < 5 ms); a reading waits "
+            f"{row['reading_wait_ms_median']:.0f} ms (p99 {row['reading_wait_ms_p99']:.0f} ms) "
+            f"to be mapped; last publish {row['last_publish_s']:.2f} s; "
+            f"{row['readings_used']} readings mapped, {row['maps_published']} maps"
+        )
     print(
-        f"live node, 16 Range topics at 25 Hz + odometry at 50 Hz, 6.25 M-cell map at 1 Hz: "
-        f"callback median {row['callback_ms_median']:.3f} ms, p99 {row['callback_ms_p99']:.3f} "
-        f"ms (goal < 5 ms); a reading waits {row['reading_wait_ms_median']:.0f} ms (p99 "
-        f"{row['reading_wait_ms_p99']:.0f} ms) for its pose; last publish "
-        f"{row['last_publish_s']:.2f} s; "
-        f"{row['readings_used']} readings mapped, {row['maps_published']} maps; serialising "
-        f"the map: genpy list {row['genpy_list_s']:.2f} s, numpy_msg {row['numpy_msg_s']:.3f} s"
+        f"serialising a 6.25 M-cell OccupancyGrid: genpy from a list "
+        f"{rows[0]['genpy_list_s']:.2f} s, numpy_msg {rows[0]['numpy_msg_s']:.3f} s"
     )
     if args.json:
-        args.json.write_text(json.dumps(row, indent=2))
+        args.json.write_text(json.dumps(rows, indent=2))
 
 
 if __name__ == "__main__":
