@@ -16,6 +16,7 @@ The machine may be shared: rerun before trusting a figure.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import json
 import math
@@ -26,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +73,9 @@ def _status(received: list[Any]) -> dict[str, str]:
     return {}
 
 
-def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
+@contextlib.contextmanager
+def master() -> Iterator[None]:
+    """A master of our own on a free port, this process a node of it; stopped on exit."""
     home = Path(tempfile.mkdtemp(prefix="respgrid-bench-live-"))
     port = _free_port()
     os.environ.update(
@@ -82,43 +86,56 @@ def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
             "ROS_IP": "127.0.0.1",
         }
     )
-    master = subprocess.Popen(
+    process = subprocess.Popen(
         ["roscore", "-p", str(port)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
-    node = None
     try:
         import rosgraph
         import rospy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import TransformStamped
-        from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import Range
-        from tf2_msgs.msg import TFMessage
 
         while not rosgraph.is_master_online():
             time.sleep(0.2)
         rospy.init_node("respgrid_bench", disable_signals=True)
-        topics = [f"/sonar/s{i}" for i in range(SONARS)]
-        cmd = [
-            sys.executable,
-            "-m",
-            "respgrid.cli",
-            "live",
-            "--resolution",
-            "0.04",
-            "--odom-topic",
-            "/odom",
-            "--update-rate",
-            str(update_rate),
-        ]
-        cmd += [a for t in topics for a in ("--sonar-topic", t)]
-        cmd += ["--bounds", "0,0,100,100"] if bounded else []
-        node = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        yield
+        rospy.signal_shutdown("benchmark done")
+    finally:
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=30)
+
+
+def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
+    """One node under the load, on the running master."""
+    import rosgraph
+    import rospy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Range
+    from tf2_msgs.msg import TFMessage
+
+    topics = [f"/sonar/s{i}" for i in range(SONARS)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "respgrid.cli",
+        "live",
+        "--resolution",
+        "0.04",
+        "--odom-topic",
+        "/odom",
+        "--update-rate",
+        str(update_rate),
+    ]
+    cmd += [a for t in topics for a in ("--sonar-topic", t)]
+    cmd += ["--bounds", "0,0,100,100"] if bounded else []
+    node = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subscribers: list[Any] = []
+    try:
         received: list[Any] = []
-        rospy.Subscriber("/diagnostics", DiagnosticArray, received.append)
+        subscribers.append(rospy.Subscriber("/diagnostics", DiagnosticArray, received.append))
         static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
         mounts = TFMessage()
         for i in range(SONARS):
@@ -169,11 +186,10 @@ def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
             time.sleep(0.5)
         status = _status(received)
     finally:
-        if node is not None:
-            node.send_signal(signal.SIGINT)
-            node.wait(timeout=120)
-        os.killpg(master.pid, signal.SIGINT)
-        master.wait(timeout=30)
+        for sub in subscribers:
+            sub.unregister()
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=300)
     return {
         "seconds": seconds,
         "sonar_topics": SONARS,
@@ -188,7 +204,6 @@ def run(seconds: float, update_rate: float, *, bounded: bool) -> dict[str, Any]:
         "reading_wait_ms_p99": float(status.get("reading wait ms p99", "nan")),
         "readings_used": int(status.get("readings used", "0")),
         "maps_published": int(status.get("maps published", "0")),
-        **serialise_times(2500 * 2500),
     }
 
 
@@ -198,22 +213,27 @@ def main() -> None:
     parser.add_argument("--update-rate", type=float, default=4.0)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    rows = [run(args.seconds, args.update_rate, bounded=b) for b in (True, False)]
-    for row in rows:
-        print(
-            f"live node, 16 Range topics at 25 Hz + odometry at 50 Hz, {row['map']} map at 4 cm: "
-            f"callback median {row['callback_ms_median']:.3f} ms, p99 "
-            f"{row['callback_ms_p99']:.3f} ms (goal < 5 ms); a reading waits "
-            f"{row['reading_wait_ms_median']:.0f} ms (p99 {row['reading_wait_ms_p99']:.0f} ms) "
-            f"to be mapped; last publish {row['last_publish_s']:.2f} s; "
-            f"{row['readings_used']} readings mapped, {row['maps_published']} maps"
-        )
+    rows = []
+    with master():
+        for bounded in (True, False):
+            row = run(args.seconds, args.update_rate, bounded=bounded)
+            rows.append(row)
+            print(
+                f"live node, 16 Range topics at 25 Hz + odometry at 50 Hz, {row['map']} map at "
+                f"4 cm: callback median {row['callback_ms_median']:.3f} ms, p99 "
+                f"{row['callback_ms_p99']:.3f} ms (goal < 5 ms); a reading waits "
+                f"{row['reading_wait_ms_median']:.0f} ms (p99 {row['reading_wait_ms_p99']:.0f} "
+                f"ms) to be mapped; last publish {row['last_publish_s']:.2f} s; "
+                f"{row['readings_used']} readings mapped, {row['maps_published']} maps",
+                flush=True,
+            )
+    times = serialise_times(2500 * 2500)
     print(
         f"serialising a 6.25 M-cell OccupancyGrid: genpy from a list "
-        f"{rows[0]['genpy_list_s']:.2f} s, numpy_msg {rows[0]['numpy_msg_s']:.3f} s"
+        f"{times['genpy_list_s']:.2f} s, numpy_msg {times['numpy_msg_s']:.3f} s"
     )
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2))
+        args.json.write_text(json.dumps({"rows": rows, "serialise": times}, indent=2))
 
 
 if __name__ == "__main__":

@@ -104,7 +104,7 @@ class Snapshot:
     mode: str = "trinary"
 
     def values(self) -> tuple[GridSpec, NDArray[np.int8]] | None:
-        """``(spec, int8 values)`` of the ``OccupancyGrid``, or None for an empty map."""
+        """``(spec, int8 values)`` of the ``OccupancyGrid``."""
         if self.grid is None:
             return self.ready
         m = free_space_map(self.grid, self.thresholds, mode=self.mode)
@@ -117,8 +117,8 @@ class LiveMap:
     Examples
     --------
     >>> live = LiveMap(MapOptions(recipe=GridRecipe(resolution=0.1, tile_cells=16)))
-    >>> live.values() is None  # nothing mapped yet: no extent to publish
-    True
+    >>> live.values()[1].shape  # nothing mapped yet: unknown cells around the origin
+    (11, 11)
     >>> _ = live.apply(ReadingBatch.of([0.0], [0.0], [0.0], [1.0]))
     >>> spec, values = live.values()
     >>> spec.shape == values.shape, int(values.max())
@@ -161,7 +161,14 @@ class LiveMap:
         grid = self.grid
         if isinstance(grid, TiledGrid):
             if not grid.tiles:
-                return Snapshot(None)
+                # Nothing mapped yet: an unknown square of margin around the origin, so that a
+                # subscriber sees the latched topic alive from the start.
+                pad = round(self.options.margin / grid.resolution)
+                origin = (-pad * grid.resolution, -pad * grid.resolution)
+                empty = GridSpec(
+                    resolution=grid.resolution, shape=(2 * pad + 1,) * 2, origin=origin
+                )
+                return Snapshot((empty, np.full(empty.shape, -1, dtype=np.int8)))
             spec = grid.padded_extent(self.options.margin)
             m = free_space_from(
                 spec,

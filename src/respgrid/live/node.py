@@ -457,7 +457,7 @@ def run_node(options: NodeOptions, *, name: str = "respgrid_live") -> int:
     def publish(
         spec: GridSpec, values: NDArray[np.int8], update: MapUpdate | None, full: bool
     ) -> None:
-        frame = node.feed.frame or "map"
+        frame = node.feed.frame or "odom"  # before the first pose: the usual poses' frame
         try:
             if update is not None:
                 update_pub.publish(_update_message(ros, frame, update))
