@@ -317,14 +317,13 @@ class LiveFeed:
                 if now - arrived <= self.options.wait
             ]
             horizon = min(posed, *talking) if talking else posed
-        ready = [p for p in self._pending if p.t <= horizon or now - p.arrived > self.options.wait]
-        if not ready:
-            return []
-        waiting = [
-            p for p in self._pending if not (p.t <= horizon or now - p.arrived > self.options.wait)
-        ]
+        ready: list[_Pending] = []
+        waiting: list[_Pending] = []
+        for item in self._pending:
+            due = item.t <= horizon or now - item.arrived > self.options.wait
+            (ready if due else waiting).append(item)
         self._pending = waiting
-        ready.sort(key=lambda p: (p.t, p.name))
+        ready.sort(key=lambda item: (item.t, item.name))
         return ready
 
     def release(self, now: float, *, final: bool = False) -> ReadingBatch | None:

@@ -247,28 +247,29 @@ class _Node:
             self.errors.append(text)
             self.ros.rospy.logwarn("respgrid live: %s", text)
 
-    def drain(self, *, final: bool = False) -> None:
-        """Feed every queued message, then map what the feed releases."""
-        while True:
-            try:
-                kind, payload, now = self.inbox.get_nowait()
-            except queue.Empty:
-                break
-            self._handle(kind, payload, now)
-        batch = self.feed.release(time.monotonic(), final=final)
-        if batch is not None:
-            with self.lock:
+    def drain(self, first: tuple[str, Any, float] | None = None, *, final: bool = False) -> None:
+        """Feed ``first`` and every queued message, then map what the feed releases (under the
+        lock: the publisher reads the grid and the counts)."""
+        with self.lock:
+            if first is not None:
+                self._handle(*first)
+            while True:
+                try:
+                    kind, payload, now = self.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                self._handle(kind, payload, now)
+            batch = self.feed.release(time.monotonic(), final=final)
+            if batch is not None:
                 self.map.apply(batch)
 
     def mapper(self) -> None:
         while not self.stop.is_set():
             try:
-                kind, payload, now = self.inbox.get(timeout=0.05)
+                item = self.inbox.get(timeout=0.05)
             except queue.Empty:
-                pass
-            else:
-                self._handle(kind, payload, now)
-            self.drain()
+                item = None
+            self.drain(item)
 
     # -- the publisher thread ------------------------------------------------------------
 
@@ -338,7 +339,7 @@ class _Node:
 
 def _milliseconds(seconds: collections.deque[float]) -> tuple[float, float]:
     """Median and 99th percentile, in milliseconds (0 when empty)."""
-    values = np.array(seconds, dtype=np.float64)
+    values = np.array(list(seconds), dtype=np.float64)  # list(): one atomic copy
     if not values.size:
         return 0.0, 0.0
     return float(np.median(values)) * 1e3, float(np.percentile(values, 99)) * 1e3
@@ -442,7 +443,8 @@ def run_node(options: NodeOptions, *, name: str = "respgrid_live") -> int:
     rospy.Subscriber("/tf_static", ros.msgs["tf"], node.on_tf_static, queue_size=100)
 
     def diagnostics() -> None:
-        line, values = node.summary()
+        with node.lock:
+            line, values = node.summary()
         array = ros.msgs["diagnostics"]()
         array.header.stamp = rospy.Time.now()
         status = ros.msgs["status"]()
