@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import (
+from respgrid.core.cone import (
     BLOCK_ROWS,
     GEOM_SIZE,
     ROW_EMPTY,
@@ -105,7 +105,7 @@ def _row_intervals(
     params: NDArray[np.float64], grid: NDArray[np.float64], rows: int, cols: int
 ) -> NDArray[np.int32]:
     """Every reading's rows as ``(reading, row, lo, hi, f_lo, f_hi, m_lo, m_hi)``, in order
-    (the intervals of ``respgrid.cone.row_block``: cone, front part, unseen part)."""
+    (the intervals of ``respgrid.core.cone.row_block``: cone, front part, unseen part)."""
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
     spans = np.empty((4, 4), dtype=np.int64)
     blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)

@@ -10,7 +10,7 @@ Two W3-sized workloads (``benchmarks/run.py``'s W3 sizes: 20 degree beam, ranges
 
 Runs, measured in the same process, one after the other:
 
-- ``seq``: one process, :func:`respgrid.checkpoint.build_in_chunks`, kernel threads on all
+- ``seq``: one process, :func:`respgrid.pipeline.checkpoint.build_in_chunks`, kernel threads on all
   cores (what one machine does without Dask);
 - ``fleet-1``: a local cluster of 1 worker process, 1 kernel thread;
 - ``fleet-2``: 2 worker processes, 1 kernel thread each (the same cores as ``seq``).
@@ -36,10 +36,10 @@ from typing import Any
 import numba
 import numpy as np
 
-from respgrid.checkpoint import ReadingBatch, build_in_chunks
-from respgrid.fleet import FleetOptions, build_fleet
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.core.sonar import SonarModel
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import ReadingBatch, build_in_chunks
+from respgrid.pipeline.fleet import FleetOptions, build_fleet
 
 
 def _batch(count: int, workload: str, seed: int = 3) -> ReadingBatch:

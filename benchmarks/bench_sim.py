@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from respgrid.progress import Progress
+from respgrid.core.progress import Progress
 from respgrid.sim import EchoModel, MotionMode, Trajectory, load_world, simulate
 from respgrid.sim.generate import office_world
 

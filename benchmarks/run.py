@@ -43,10 +43,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import baselines
 from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
-from respgrid import mapper as respgrid_mapper
 from respgrid.fusion import get_rule
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.io.readings import Readings, write_readings_csv
+from respgrid.mapping import mapper as respgrid_mapper
 
 METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 DIRECTIONS = (1, 8, 16)
@@ -87,7 +87,7 @@ def w3_readings(count: int) -> tuple[Arrays, str, float | None]:
         arrays = (data["x"], data["y"], data["theta"], data["r"])
         return arrays, f"simulated office 16 x 5 (cached {path})", float(data["seconds"])
     try:
-        from respgrid.progress import Progress
+        from respgrid.core.progress import Progress
         from respgrid.sim import Trajectory, simulate
         from respgrid.sim.generate import office_world
     except ImportError as exc:

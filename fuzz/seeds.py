@@ -82,10 +82,10 @@ def _mapserver() -> list[bytes]:
 
 
 def _state() -> list[bytes]:
-    from respgrid.checkpoint import save_checkpoint
-    from respgrid.grid import GridSpec
-    from respgrid.mapper import ResponseGrid
-    from respgrid.tiles import TiledGrid
+    from respgrid.core.grid import GridSpec
+    from respgrid.mapping.mapper import ResponseGrid
+    from respgrid.mapping.tiles import TiledGrid
+    from respgrid.pipeline.checkpoint import save_checkpoint
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:

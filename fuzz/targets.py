@@ -79,9 +79,9 @@ def _mapserver(folder: Path) -> object:
 
 
 def _state(folder: Path) -> object:
-    from respgrid.checkpoint import load_checkpoint
-    from respgrid.mapper import ResponseGrid
-    from respgrid.tiles import TiledGrid
+    from respgrid.mapping.mapper import ResponseGrid
+    from respgrid.mapping.tiles import TiledGrid
+    from respgrid.pipeline.checkpoint import load_checkpoint
 
     results: list[object] = []
     for load in (ResponseGrid.load, TiledGrid.load, load_checkpoint):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, batching, direction_bin
-from respgrid.cone import clipped_flags
+from respgrid.core.cone import clipped_flags
 from respgrid.fusion import kernels
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 6.0, 5.0, resolution=0.05)

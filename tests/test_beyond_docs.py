@@ -11,13 +11,13 @@ import pytest
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "beyond-the-paper.md"
 MODULES = (
-    "respgrid.merge",
-    "respgrid.diagnostics",
+    "respgrid.mapping.merge",
+    "respgrid.mapping.diagnostics",
     "respgrid.fusion.forgetting",
-    "respgrid.mapper",
-    "respgrid.tiles",
-    "respgrid.tiles.grid",
-    "respgrid.tiles.recipe",
+    "respgrid.mapping.mapper",
+    "respgrid.mapping.tiles",
+    "respgrid.mapping.tiles.grid",
+    "respgrid.mapping.tiles.recipe",
 )
 
 

@@ -13,7 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from respgrid.checkpoint import (
+from respgrid.cli import main
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
+from respgrid.errors import ConfigError, StateFormatError
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import (
     BuildPlan,
     CheckpointPolicy,
     ReadingBatch,
@@ -23,13 +29,7 @@ from respgrid.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from respgrid.cli import main
-from respgrid.errors import ConfigError, StateFormatError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.store.state import read_state, write_state
 
 SONAR = SonarModel(max_range=5.0)
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from respgrid.cli import main
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.merge import Transform2D, merge
+from respgrid.core.grid import GridSpec
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.merge import Transform2D, merge
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 3.0, 3.0, resolution=0.05)
 

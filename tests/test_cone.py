@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from respgrid.cone import (
+from respgrid.core.cone import (
     ARC,
     BLOCK_ROWS,
     FRONT,

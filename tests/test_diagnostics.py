@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from respgrid.diagnostics import (
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
+from respgrid.errors import ConfigError
+from respgrid.mapping.diagnostics import (
     conflict,
     diagnose,
     dominant_direction,
     measured_bins,
     specularity,
 )
-from respgrid.errors import ConfigError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
+from respgrid.mapping.mapper import ResponseGrid
 
 SPEC = GridSpec(resolution=0.1, shape=(30, 30))
 SONAR = SonarModel()

@@ -9,9 +9,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from respgrid.checkpoint import ReadingBatch
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
-from respgrid.fleet import (
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import ReadingBatch
+from respgrid.pipeline.fleet import (
     FleetOptions,
     FleetReport,
     Shard,
@@ -23,10 +27,6 @@ from respgrid.fleet import (
     shard_ranges,
     tree_depth,
 )
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid
 
 distributed = pytest.importorskip("distributed")
 
@@ -134,7 +134,7 @@ def test_merge_is_exact_without_a_cluster() -> None:
     merged = merge_states(merge_states(states[0], states[1]), states[2])
     assert len(merged[0]["fleet_merges"]) == 2
     assert len(merged[0]["fleet_builds"]) == 3
-    from respgrid.checkpoint import grid_from_state
+    from respgrid.pipeline.checkpoint import grid_from_state
 
     grid = grid_from_state(*merged, "merged")
     seq = sequential_equivalent(batch, recipe)

@@ -8,7 +8,7 @@ import pytest
 
 from respgrid import GridSpec, ResponseGrid, SonarModel
 from respgrid.errors import ConfigError
-from respgrid.freespace import FreeSpaceThresholds, classify
+from respgrid.mapping.freespace import FreeSpaceThresholds, classify
 
 
 def test_classes_by_hand() -> None:

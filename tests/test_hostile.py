@@ -131,7 +131,7 @@ def test_state_with_a_corrupt_zip_directory_is_refused(tmp_path: Path) -> None:
     end = blob.rfind(b"PK\x05\x06")
     blob[end + 16 : end + 20] = struct.pack("<I", len(blob) + 5000)  # directory past the end
     (tmp_path / "s.npz").write_bytes(bytes(blob))
-    from respgrid.mapper import ResponseGrid
+    from respgrid.mapping.mapper import ResponseGrid
 
     with pytest.raises(StateFormatError, match=r"not an \.npz archive|corrupt archive"):
         ResponseGrid.load(tmp_path / "s.npz")
@@ -147,7 +147,7 @@ def test_state_with_a_corrupt_zip_directory_is_refused(tmp_path: Path) -> None:
 
 
 def test_npz_member_declaring_gigabytes_is_refused_without_allocating(tmp_path: Path) -> None:
-    from respgrid.state import read_state
+    from respgrid.store.state import read_state
 
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as archive:
@@ -277,7 +277,7 @@ def test_state_declaring_a_future_zip_version_is_refused(tmp_path: Path) -> None
     central = blob.find(b"PK\x01\x02")
     blob[central + 6] = 161  # "version needed to extract" 16.1
     (tmp_path / "v.npz").write_bytes(bytes(blob))
-    from respgrid.mapper import ResponseGrid
+    from respgrid.mapping.mapper import ResponseGrid
 
     with pytest.raises(StateFormatError, match=r"not an \.npz archive: zip file version 16\.1"):
         ResponseGrid.load(tmp_path / "v.npz")

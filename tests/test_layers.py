@@ -1,6 +1,7 @@
 """The architecture as a test: imports point down the layers of STYLE.md, never up.
 
-cli -> experiments -> {sim, evaluate, viz} -> io -> mapper -> {fusion, cone} -> bottom.
+cli -> experiments -> {sim, evaluate, viz} -> {io, pipeline} -> mapping -> store -> fusion
+-> core -> errors.
 A module may import modules of its own layer or any lower one; nothing imports ``cli``.
 """
 
@@ -16,16 +17,21 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "respgrid"
 
 LEVELS = {
-    "_version": 0, "errors": 0, "grid": 0, "sonar": 0, "atomic": 0, "progress": 0,
-    "cone": 1, "fusion": 1, "state": 1,
-    "mapper": 2, "batching": 2, "freespace": 2, "persistence": 2, "tiles": 2, "checkpoint": 2,
-    "merge": 2, "diagnostics": 2,
-    "fleet": 3,
-    "io": 3,
-    "sim": 4, "evaluate": 4, "viz": 4,
-    "experiments": 5,
-    "cli": 6,
-}  # fmt: skip
+    "_version": 0,
+    "_moved": 0,
+    "errors": 0,
+    "core": 1,
+    "fusion": 2,
+    "store": 3,
+    "mapping": 4,
+    "io": 5,
+    "pipeline": 5,
+    "sim": 6,
+    "evaluate": 6,
+    "viz": 6,
+    "experiments": 7,
+    "cli": 8,
+}
 
 
 def _top(module: str) -> str:

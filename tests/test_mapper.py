@@ -16,8 +16,8 @@ from respgrid import (
     SonarModel,
     StateFormatError,
 )
-from respgrid import mapper as mapper_module
 from respgrid.fusion import kernels
+from respgrid.mapping import mapper as mapper_module
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.04)
 METHODS = ("bayes", "dempster-shafer", "winner-take-all")

@@ -10,12 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import respgrid
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
 from respgrid.fusion import bayes
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.merge import Transform2D, is_exact, merge, transform_grid, union_spec
-from respgrid.sonar import SonarModel
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.merge import Transform2D, is_exact, merge, transform_grid, union_spec
 
 METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 SPEC = GridSpec.from_bounds(0.0, 0.0, 4.0, 3.0, resolution=0.05)
@@ -406,7 +406,7 @@ def test_from_layers_checks_its_layers() -> None:
 
 
 def test_merge_is_public() -> None:
-    assert respgrid.merge is merge
+    assert respgrid.mapping.merge is merge
     assert respgrid.Transform2D is Transform2D
 
 

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.fusion.reference import ReferenceGrid
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.tiles import TiledGrid
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import TiledGrid
 
 METHODS = ["bayes", "dempster-shafer", "winner-take-all"]
 UPDATES = 10_000_000

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from respgrid.grid import direction_bin
+from respgrid.core.grid import direction_bin
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 8, 16, 48])

@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError, StateFormatError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
-from respgrid.tiles import TiledGrid
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import TiledGrid
+from respgrid.store.state import read_state, write_state
 
 METHODS = ["bayes", "dempster-shafer", "winner-take-all"]
 SONAR = SonarModel(max_range=5.0)

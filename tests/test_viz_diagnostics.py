@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from respgrid.diagnostics import diagnose
+from respgrid.core.grid import GridSpec
 from respgrid.errors import MissingDependencyError, OutputExistsError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.diagnostics import diagnose
+from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz.diagnostics import (
     diagnostic_images,
     diagnostic_outputs,

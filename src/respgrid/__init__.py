@@ -1,7 +1,9 @@
 """respgrid: response-grid sonar mapping for mobile robots in specular environments."""
 
+from respgrid import _moved  # noqa: F401  (installs the 0.1 module paths)
 from respgrid._version import __version__
-from respgrid.diagnostics import Diagnostics, diagnose
+from respgrid.core.grid import GridSpec, bin_centres, direction_bin, wrap_angle
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import (
     BagFormatError,
     ConfigError,
@@ -16,11 +18,10 @@ from respgrid.errors import (
     WorldFormatError,
 )
 from respgrid.fusion import Method
-from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
-from respgrid.mapper import ResponseGrid, UpdateSummary
-from respgrid.merge import Transform2D, merge, transform_grid
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.mapping.diagnostics import Diagnostics, diagnose
+from respgrid.mapping.mapper import ResponseGrid, UpdateSummary
+from respgrid.mapping.merge import Transform2D, merge, transform_grid
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
 
 __all__ = [
     "BagFormatError",

@@ -20,7 +20,7 @@ Metrics
     predicted cell. ``f1 = 2 P R / (P + R)``.
 ``f1_threshold``
     The same F1 with the predicted set ``value > occupied`` of
-    :meth:`respgrid.freespace.FreeSpaceThresholds.for_method` (0.65 for Bayes and
+    :meth:`respgrid.mapping.freespace.FreeSpaceThresholds.for_method` (0.65 for Bayes and
     Dempster-Shafer, 0.2 /m for winner-take-all), over the seen cells.
 ``ghost_cells``, ``noise_cells``
     False occupied cells of the threshold set (farther than one cell from any true occupied
@@ -47,8 +47,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import ConfigError
-from respgrid.freespace import FreeSpaceThresholds
 from respgrid.fusion import winner_take_all as wta
+from respgrid.mapping.freespace import FreeSpaceThresholds
 
 __all__ = [
     "MapMetrics",

@@ -10,13 +10,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from respgrid.core.grid import GridSpec, direction_bin
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import bayes, forgetting
 from respgrid.fusion.forgetting import FORGETTING_COLUMNS, decay_factor, decayed
 from respgrid.fusion.reference import ReferenceGrid
-from respgrid.grid import GridSpec, direction_bin
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
+from respgrid.mapping.mapper import ResponseGrid
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 3.0, 3.0, resolution=0.1)
 SONAR = SonarModel()

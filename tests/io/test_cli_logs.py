@@ -10,7 +10,7 @@ import pytest
 
 from respgrid.cli import main
 from respgrid.io.mapserver import read_map_server
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.mapper import ResponseGrid
 
 REPO = Path(__file__).resolve().parents[2]
 UDACITY = REPO / ".." / "shared" / "datasets" / "udacity-robond-8sonar"

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, OutputExistsError, StateFormatError
-from respgrid.freespace import FreeSpaceThresholds, classify
-from respgrid.grid import GridSpec
 from respgrid.io.export import (
     ExportOptions,
     export_grid,
@@ -19,8 +19,8 @@ from respgrid.io.export import (
     free_space_map,
 )
 from respgrid.io.mapserver import occupancy_grid_values, read_map_server
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
+from respgrid.mapping.freespace import FreeSpaceThresholds, classify
+from respgrid.mapping.mapper import ResponseGrid
 
 
 def _grid(method: str = "bayes") -> ResponseGrid:

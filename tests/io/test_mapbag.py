@@ -11,8 +11,8 @@ pytest.importorskip("rosbags")
 
 from _bags import header, quaternion, typestore, write_bag
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import BagFormatError, ConfigError, OutputExistsError
-from respgrid.grid import GridSpec
 from respgrid.io.mapbag import read_occupancy_grid_bag, write_occupancy_grid_bag
 from respgrid.io.rosbag import bag_topics
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import ConfigError, MapFormatError, OutputExistsError
-from respgrid.grid import GridSpec
 from respgrid.io.mapserver import (
     MapServerMap,
     occupancy_grid_values,

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, OutputExistsError, RigFormatError
 from respgrid.io.rigs import (
     BUILTIN_RIGS,
@@ -18,7 +19,6 @@ from respgrid.io.rigs import (
     rig_to_toml,
     sensor_poses,
 )
-from respgrid.sonar import SonarModel
 
 
 def test_p3dx_matches_aria_profile() -> None:

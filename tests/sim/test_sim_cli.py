@@ -60,7 +60,7 @@ def test_simulate_refuses_to_overwrite(tmp_path: Path, capsys: pytest.CaptureFix
 
 
 def test_simulate_in_a_map_with_a_path(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from respgrid.grid import GridSpec
+    from respgrid.core.grid import GridSpec
     from respgrid.io.mapserver import MapServerMap, write_map_server
 
     spec = GridSpec(resolution=0.05, shape=(60, 80))

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import MapFormatError, OutputExistsError
-from respgrid.grid import GridSpec
 from respgrid.io.rigs import Rig, SensorMount
 from respgrid.sim import (
     EchoModel,

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import WorldFormatError
-from respgrid.grid import GridSpec
 from respgrid.io.mapserver import MapServerMap, write_map_server
 from respgrid.sim import BUNDLED_WORLDS, Polyline, World, load_world, world_from_toml, world_to_toml
 from respgrid.sim.geometry import CORNER, EDGE, POLE

@@ -12,18 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
-from respgrid.atomic import check_writable
-from respgrid.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
 from respgrid.cli.options import _sonar_from_args
+from respgrid.core.atomic import check_writable
+from respgrid.core.grid import GridSpec
+from respgrid.core.progress import Progress
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
 from respgrid.fusion import Method
-from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
-from respgrid.mapper import ResponseGrid
-from respgrid.progress import Progress
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
 from respgrid.viz import pyplot
 
 _CHUNK = 50_000
@@ -82,7 +82,7 @@ def _batch(readings: Readings, models: Sequence[SonarModel] | None) -> ReadingBa
 
 
 def _fingerprint(batch: ReadingBatch, recipe: GridRecipe) -> str:
-    from respgrid.checkpoint import input_fingerprint
+    from respgrid.pipeline.checkpoint import input_fingerprint
 
     codes: dict[SonarModel, int] = {}
     per_reading = None
@@ -98,7 +98,7 @@ def _checkpoint_plan(
     args: argparse.Namespace, batch: ReadingBatch, recipe: GridRecipe
 ) -> tuple[ResponseGrid | TiledGrid, BuildPlan]:
     """The grid to start from and the plan: resume from a checkpoint when asked and present."""
-    from respgrid.checkpoint import CheckpointPolicy, load_checkpoint
+    from respgrid.pipeline.checkpoint import CheckpointPolicy, load_checkpoint
 
     path = Path(args.checkpoint) if args.checkpoint else _with_suffix(args.out, ".checkpoint.npz")
     policy = None
@@ -155,7 +155,7 @@ def _build_map(
             "a fleet build (--workers/--scheduler) recomputes lost shards itself"
         )
     if fleet:
-        from respgrid.fleet import FleetOptions, build_fleet
+        from respgrid.pipeline.fleet import FleetOptions, build_fleet
 
         options = FleetOptions(workers=args.workers, scheduler=args.scheduler, shards=args.shards)
         grid, report = build_fleet(batch, recipe, options)

@@ -6,10 +6,10 @@ import argparse
 import math
 from pathlib import Path
 
-from respgrid.atomic import check_writable
+from respgrid.core.atomic import check_writable
+from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
-from respgrid.mapper import ResponseGrid
-from respgrid.progress import Progress
+from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
 
 
@@ -39,7 +39,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
     and sensor model (Bayes: log-odds added, minus the prior k - 1 times; Dempster-Shafer:
     weights added; winner-take-all: maximum). ``--transform X,Y,YAW_DEG`` once per input
     places each map's frame in the first's (0,0,0 for none)."""
-    from respgrid.merge import Transform2D, is_exact, merge
+    from respgrid.mapping.merge import Transform2D, is_exact, merge
 
     out = check_writable(args.out, overwrite=args.overwrite)
     grids = [ResponseGrid.load(path) for path in args.states]

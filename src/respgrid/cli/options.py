@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
 from respgrid.fusion import Method
-from respgrid.sonar import SonarModel
 
 
 def _alpha(text: str) -> float | str:

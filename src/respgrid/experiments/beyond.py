@@ -28,17 +28,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.atomic import atomic_write_text, check_writable
-from respgrid.diagnostics import diagnose
+from respgrid.core.atomic import atomic_write_text, check_writable
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.evaluate import dilate
-from respgrid.freespace import FreeSpaceThresholds
-from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings
-from respgrid.mapper import ResponseGrid
-from respgrid.merge import Transform2D, is_exact, transform_grid
+from respgrid.mapping.diagnostics import diagnose
+from respgrid.mapping.freespace import FreeSpaceThresholds
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.merge import Transform2D, is_exact, transform_grid
 from respgrid.sim import EchoModel, Trajectory, World, load_world, simulate
 from respgrid.sim.truth import default_spec, occupied_cells
-from respgrid.sonar import SonarModel
 from respgrid.viz import pyplot
 from respgrid.viz.diagnostics import diagnostics_figure
 from respgrid.viz.maps import draw_map, figure_to_png
@@ -404,7 +404,7 @@ def transform_losses(
     """The cost of moving a ``paper-lab`` map (Bayes, n = 8) through each transform.
 
     For each ``(x, y, yaw_deg)``: the map built in the source frame and moved by
-    :func:`~respgrid.merge.transform_grid`, against the map built from the moved readings in
+    :func:`~respgrid.mapping.merge.transform_grid`, against the map built from the moved readings in
     the target frame, on the measured cells of either: the mean and largest absolute
     difference of ``p(O)``, the share of occupied cells (``p(O) > 0.65``) that disagree
     (1 - intersection over union), and the share of occupied cells of either map with no

@@ -242,7 +242,8 @@ def c9(results: list[MapResult]) -> dict[str, Any]:
             for m in ("dempster-shafer", "winner-take-all")
         )
         and low_share > 0.0,
-        "; ".join(parts) + ". The coverage layer (respgrid.freespace) is our answer: free = not "
+        "; ".join(parts)
+        + ". The coverage layer (respgrid.mapping.freespace) is our answer: free = not "
         "occupied and well measured.",
     )
 

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from respgrid._version import __version__
-from respgrid.atomic import atomic_write_text
+from respgrid.core.atomic import atomic_write_text
+from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
 from respgrid.experiments.claims import SENSOR_RATE_HZ, check_claims
 from respgrid.experiments.study import (
@@ -34,7 +35,6 @@ from respgrid.experiments.study import (
     make_run,
     score_variant,
 )
-from respgrid.progress import Progress
 from respgrid.sim import BUNDLED_WORLDS
 from respgrid.viz.figures import write_figure2, write_truth_figure
 

@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.evaluate import MapMetrics, evaluate_map, no_evidence_value, top_k_mask
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.mapper import ResponseGrid
 from respgrid.sim import EchoModel, SimRun, load_world, plane_visibility_angle, simulate
 from respgrid.sim.truth import Truth, default_spec
-from respgrid.sonar import SonarModel
 
 __all__ = [
     "METRIC_NAMES",

@@ -25,7 +25,7 @@ decayed to a common time combine exactly (see ``docs/beyond-the-paper.md``).
 
 Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns of
 :data:`respgrid.fusion.kernels.PARAM_COLUMNS` and the reading's time in seconds.
-The kernel walks the cone with :func:`respgrid.cone.row_spans` (the exact path); the parallel
+The kernel walks the cone with :func:`respgrid.core.cone.row_spans` (the exact path); the parallel
 variant splits the rows among threads as the update kernels do, with the same result.
 """
 
@@ -37,7 +37,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox_edges
+from respgrid.core.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox_edges
 from respgrid.fusion import kernels
 
 __all__ = [

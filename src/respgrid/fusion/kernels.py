@@ -28,7 +28,7 @@ import numpy as np
 from numba.misc.special import literally
 from numpy.typing import NDArray
 
-from respgrid.cone import (
+from respgrid.core.cone import (
     ARC,
     BLOCK_ROWS,
     GEOM_SIZE,
@@ -41,7 +41,7 @@ from respgrid.cone import (
     row_spans,
     sector_bbox_edges,
 )
-from respgrid.grid import BIN_EPSILON, TWO_PI
+from respgrid.core.grid import BIN_EPSILON, TWO_PI
 
 __all__ = [
     "BAYES",
@@ -81,7 +81,7 @@ def _update_span(
     state: tuple[NDArray[np.float32], NDArray[np.float32]],
 ) -> None:  # fmt: skip
     """One span ``span = (bin, row, c0, c1, arc)`` of one kind: the exact path's update (the
-    rows :func:`respgrid.cone.row_block` leaves to it); ``deltas = (front, arc)``, ``ev =
+    rows :func:`respgrid.core.cone.row_block` leaves to it); ``deltas = (front, arc)``, ``ev =
     (ev_col, dyc2)`` as for :func:`_evidence`."""
     b, row, c0, c1, arc = span
     d_front, d_arc = deltas
@@ -125,7 +125,7 @@ def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float
 # The fast path's row updates. ``fa``/``fb`` are the flat layers, ``base`` the index of the
 # row's column 0 in them, ``cells = (lo, hi, f_lo, f_hi, m_lo, m_hi, cols)``: ``lo..hi``
 # the row's cells, ``f_lo..f_hi`` the front cells and ``m_lo..m_hi`` the unseen ones (see
-# respgrid.cone.row_block), ``cols`` the row's length. ``cov = (bits, cbase, bit)``: the
+# respgrid.core.cone.row_block), ``cols`` the row's length. ``cov = (bits, cbase, bit)``: the
 # coverage layer's row, ``bits[cbase + c] |= bit`` on every cell updated.
 #
 # The compiler vectorises each loop: a body of 32 cells, then 4 at a time, then one at a

@@ -6,7 +6,7 @@ kernel's half-planes and spans). Bayes keeps probabilities and applies eq. 27 as
 Dempster-Shafer keeps masses and applies Dempster's rule (eq. 18-19, normalised by
 ``1 - kappa``) one reading at a time in exact fractions; winner-take-all applies eq. 31.
 
-Only :mod:`respgrid.grid`'s :func:`direction_bin` is shared with the fast path, because
+Only :mod:`respgrid.core.grid`'s :func:`direction_bin` is shared with the fast path, because
 the issue demands a single definition of the bins. Never use this module for mapping: it
 is thousands of times slower than :class:`respgrid.ResponseGrid`.
 """
@@ -19,8 +19,8 @@ from fractions import Fraction
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.grid import GridSpec, direction_bin
-from respgrid.sonar import NoEchoPolicy, SonarModel
+from respgrid.core.grid import GridSpec, direction_bin
+from respgrid.core.sonar import NoEchoPolicy, SonarModel
 
 __all__ = ["ReferenceGrid"]
 

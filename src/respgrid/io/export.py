@@ -13,7 +13,7 @@ Formats (``PREFIX`` is the output prefix):
 - ``rosbag``: ``PREFIX/``, a ROS 2 bag holding one ``nav_msgs/OccupancyGrid`` on ``/map``
   (-1 unknown, 0 free, 100 occupied; scale mode: 1..99 for undecided measured cells).
 
-Cells are classified by :func:`respgrid.freespace.classify` with the method's default
+Cells are classified by :func:`respgrid.mapping.freespace.classify` with the method's default
 thresholds unless others are given. Every file is written atomically; existing outputs are
 refused unless ``overwrite``, and are checked before anything is written.
 """
@@ -27,11 +27,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.atomic import atomic_write_bytes, check_writable
+from respgrid.core.grid import bin_centres
 from respgrid.errors import ConfigError
-from respgrid.freespace import FreeSpaceThresholds, classify
 from respgrid.fusion import Method
-from respgrid.grid import bin_centres
-from respgrid.io.atomic import atomic_write_bytes, check_writable
 from respgrid.io.mapserver import (
     FREE_PIXEL,
     OCCUPIED_PIXEL,
@@ -41,7 +40,8 @@ from respgrid.io.mapserver import (
     occupancy_grid_values,
     write_map_server,
 )
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.freespace import FreeSpaceThresholds, classify
+from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -98,7 +98,7 @@ def free_space_map(
 
     Examples
     --------
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(20, 40)), directions=8)
     >>> grid.update(0.2, 1.0, 0.0, 3.0)
     >>> m = free_space_map(grid)
@@ -212,7 +212,7 @@ def export_grid(
     Examples
     --------
     >>> import tempfile
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(20, 40)), directions=8)
     >>> grid.update(0.2, 1.0, 0.0, 3.0)
     >>> d = Path(tempfile.mkdtemp())

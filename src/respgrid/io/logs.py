@@ -12,13 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, LogFormatError
 from respgrid.io.logspec import LogSpec, Units, read_log_spec
 from respgrid.io.rigs import Rig
 from respgrid.io.robotlog import RobotLog
 from respgrid.io.rosbag import BagOptions, is_bag, read_bag
 from respgrid.io.textlog import read_text_log
-from respgrid.sonar import SonarModel
 
 __all__ = ["LogOptions", "log_kind", "read_log", "sonar_models"]
 

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import BagFormatError, ConfigError, OutputExistsError
-from respgrid.grid import GridSpec
 from respgrid.io.rosbag import OCCUPANCY_GRID, bag_topics, open_bag, quaternion_yaw
 
 __all__ = ["read_occupancy_grid_bag", "write_occupancy_grid_bag"]

@@ -42,9 +42,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.atomic import atomic_write_bytes, atomic_write_text, check_writable
+from respgrid.core.grid import GridSpec
 from respgrid.errors import ConfigError, MapFormatError, RespgridError
-from respgrid.grid import GridSpec
-from respgrid.io.atomic import atomic_write_bytes, atomic_write_text, check_writable
 
 __all__ = [
     "FREE_PIXEL",

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.atomic import atomic_write_text
 from respgrid.errors import LogFormatError
-from respgrid.io.atomic import atomic_write_text
 
 __all__ = ["REQUIRED_COLUMNS", "Readings", "read_readings_csv", "write_readings_csv"]
 

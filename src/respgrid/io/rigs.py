@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import RespgridError, RigFormatError
 from respgrid.io.readings import Readings
-from respgrid.sonar import SonarModel
 
 __all__ = [
     "BUILTIN_RIGS",

@@ -19,8 +19,8 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from respgrid.grid import GridSpec
-from respgrid.io.atomic import atomic_write_text, check_writable
+from respgrid.core.atomic import atomic_write_text, check_writable
+from respgrid.core.grid import GridSpec
 from respgrid.io.readings import write_readings_csv
 from respgrid.sim.kernel import CAUSES
 from respgrid.sim.simulate import SimRun

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.grid import GridSpec, wrap_angle
 from respgrid.errors import ConfigError
-from respgrid.grid import GridSpec, wrap_angle
 from respgrid.io.readings import Readings
 from respgrid.io.rigs import Rig, load_rig, sensor_poses
 from respgrid.sim.kernel import CAUSES, NO_ECHO, SPURIOUS, all_paths, trace_readings

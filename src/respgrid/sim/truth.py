@@ -26,9 +26,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.atomic import atomic_write_bytes
+from respgrid.core.grid import GridSpec
 from respgrid.errors import MapFormatError
-from respgrid.grid import GridSpec
-from respgrid.io.atomic import atomic_write_bytes
 from respgrid.sim.geometry import CORNER, point_in_polygon
 from respgrid.sim.physics import EchoModel
 from respgrid.sim.rays import _beam, _cross_seg, _gather, _level, _spec

@@ -1,4 +1,4 @@
-"""Pictures of the diagnostic layers (:mod:`respgrid.diagnostics`).
+"""Pictures of the diagnostic layers (:mod:`respgrid.mapping.diagnostics`).
 
 Two kinds:
 
@@ -27,13 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.atomic import atomic_write_bytes, check_writable
-from respgrid.diagnostics import Diagnostics, diagnose
+from respgrid.core.atomic import atomic_write_bytes, check_writable
+from respgrid.core.grid import bin_centres
 from respgrid.errors import MissingDependencyError
 from respgrid.fusion import Method
 from respgrid.fusion import winner_take_all as wta
-from respgrid.grid import bin_centres
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.diagnostics import Diagnostics, diagnose
+from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
 from respgrid.viz.maps import draw_map, figure_to_png
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.grid import GridSpec
+from respgrid.core.grid import GridSpec
 from respgrid.viz import pyplot
 from respgrid.viz.maps import draw_map, figure_to_png
 

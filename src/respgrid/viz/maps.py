@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.atomic import atomic_write_bytes
+from respgrid.core.atomic import atomic_write_bytes
+from respgrid.core.grid import GridSpec
 from respgrid.fusion import winner_take_all as wta
-from respgrid.grid import GridSpec
 from respgrid.viz import pyplot
 
 __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from respgrid.core.atomic import atomic_write_with
 from respgrid.errors import ConfigError
-from respgrid.io.atomic import atomic_write_with
 from respgrid.io.rigs import Rig
 
 __all__ = ["draw_rig"]

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from respgrid.io.atomic import atomic_write_bytes
+from respgrid.core.atomic import atomic_write_bytes
 
 if TYPE_CHECKING:
     from respgrid.sim.simulate import SimRun

@@ -32,7 +32,7 @@ Grids with different half-lives, or with and without forgetting, are refused.
 
 Examples
 --------
->>> from respgrid.grid import GridSpec
+>>> from respgrid.core.grid import GridSpec
 >>> spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.1)
 >>> a = ResponseGrid(spec, directions=8)
 >>> b = ResponseGrid(spec, directions=8)
@@ -54,10 +54,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.grid import GridSpec, bin_centres, direction_bin
 from respgrid.errors import ConfigError
 from respgrid.fusion import Method, bayes, forgetting
-from respgrid.grid import GridSpec, bin_centres, direction_bin
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["Transform2D", "is_exact", "merge", "transform_grid", "union_spec"]
 
@@ -393,7 +393,7 @@ def merge(
     --------
     Two robots' maps, robot b's frame a quarter turn from a's and 1 m along its x axis:
 
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> spec = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.1)
     >>> a = ResponseGrid(spec, method="winner-take-all", directions=8)
     >>> b = ResponseGrid(spec, method="winner-take-all", directions=8)

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.lib import format as npy_format
 from numpy.typing import NDArray
 
-from respgrid.atomic import atomic_write_with
+from respgrid.core.atomic import atomic_write_with
 from respgrid.errors import StateFormatError
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "array_checksum", "read_state", "write_state"]

@@ -3,7 +3,7 @@
 A build walks its readings in order, in chunks. With a :class:`CheckpointPolicy` it writes
 the grid's full state (fixed or tiled) and the number of readings consumed every
 ``every_readings`` readings and/or every ``every_seconds`` seconds, to one state file
-(:mod:`respgrid.state`: versioned, checksummed), atomically (a temporary file beside it,
+(:mod:`respgrid.store.state`: versioned, checksummed), atomically (a temporary file beside it,
 then a rename), so a build killed at any instant, even while writing, leaves either the
 previous checkpoint or the new one, never half of one.
 
@@ -18,7 +18,7 @@ is refused rather than silently mixing two builds.
 Examples
 --------
 >>> import tempfile, pathlib
->>> from respgrid.tiles import TiledGrid
+>>> from respgrid.mapping.tiles import TiledGrid
 >>> path = pathlib.Path(tempfile.mkdtemp()) / "run.checkpoint.npz"
 >>> batch = ReadingBatch.of([0.0] * 4, [0.0] * 4, [0.0, 1.0, 2.0, 3.0], [1.0] * 4)
 >>> grid = TiledGrid(0.05, tile_cells=32)
@@ -44,12 +44,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid._version import __version__
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
-from respgrid.tiles import STATE_KIND, TiledGrid, layers_from_state
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import STATE_KIND, TiledGrid, layers_from_state
+from respgrid.store.state import read_state, write_state
 
 __all__ = [
     "BuildPlan",

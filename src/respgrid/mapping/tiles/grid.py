@@ -1,5 +1,5 @@
 """The tiled grid: tiles on one global lattice, made as cones reach them (see
-:mod:`respgrid.tiles` for the lattice and why a tiled map equals a fixed one)."""
+:mod:`respgrid.mapping.tiles` for the lattice and why a tiled map equals a fixed one)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from types import MappingProxyType
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import Method
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid, UpdateSummary, _available_memory
-from respgrid.sonar import NoEchoPolicy, SonarModel
-from respgrid.tiles.persistence import TiledPersistence, TileKey
+from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory
+from respgrid.mapping.tiles.persistence import TiledPersistence, TileKey
 
 __all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
 
@@ -91,9 +91,9 @@ class TiledGrid(TiledPersistence):
     origin : tuple of float
         The lattice origin ``(ox, oy)`` in metres; every grid of a fleet build shares it.
     coverage, hits : bool
-        The optional layers, as in :class:`~respgrid.mapper.ResponseGrid`.
+        The optional layers, as in :class:`~respgrid.mapping.mapper.ResponseGrid`.
     half_life : float or None
-        Forgetting, as in :class:`~respgrid.mapper.ResponseGrid` (every tile is read as of
+        Forgetting, as in :class:`~respgrid.mapping.mapper.ResponseGrid` (every tile is read as of
         the map's latest time, so the tiles forget together).
 
     Examples

@@ -4,7 +4,7 @@ The map frame carries one global lattice of cells: cell ``(row, col)`` covers
 ``[ox + col*res, ox + (col+1)*res) x [oy + row*res, oy + (row+1)*res)`` for *any* integers
 ``row`` and ``col`` (negative ones too), with ``(ox, oy)`` the lattice origin. Tile
 ``(ti, tj)`` holds the ``T x T`` cells with ``row // T == ti`` and ``col // T == tj``
-(``T = tile_cells``, floor division), and is an ordinary :class:`~respgrid.mapper.ResponseGrid`
+(``T = tile_cells``, floor division), and is an ordinary :class:`~respgrid.ResponseGrid`
 over those cells, so the kernels are the same.
 
 A reading goes, in order, to every tile its cone's bounding box overlaps; the kernel clips
@@ -29,9 +29,9 @@ Examples
 True
 """
 
-from respgrid.tiles.grid import TiledGrid, cone_cell_bounds
-from respgrid.tiles.persistence import STATE_KIND, TileKey, layers_from_state
-from respgrid.tiles.recipe import GridRecipe
+from respgrid.mapping.tiles.grid import TiledGrid, cone_cell_bounds
+from respgrid.mapping.tiles.persistence import STATE_KIND, TileKey, layers_from_state
+from respgrid.mapping.tiles.recipe import GridRecipe
 
 __all__ = [
     "STATE_KIND",

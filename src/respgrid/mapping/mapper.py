@@ -27,8 +27,9 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from respgrid.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
-from respgrid.cone import BLOCK_ROWS
+from respgrid.core.cone import BLOCK_ROWS
+from respgrid.core.grid import GridSpec, direction_bin
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
     FusionRule,
@@ -40,9 +41,8 @@ from respgrid.fusion import (
     kernels,
 )
 from respgrid.fusion import winner_take_all as wta
-from respgrid.grid import GridSpec, direction_bin
-from respgrid.persistence import GridPersistence
-from respgrid.sonar import SonarModel
+from respgrid.mapping.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
+from respgrid.store.persistence import GridPersistence
 
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
@@ -253,7 +253,7 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         )
 
     def direction_bin(self, theta: float) -> int:
-        """The direction bin of a beam direction; see :func:`~respgrid.grid.direction_bin`."""
+        """The direction bin of a beam direction; see :func:`~respgrid.core.grid.direction_bin`."""
         return direction_bin(float(theta), self._n)
 
     # -- updates -------------------------------------------------------------------------

@@ -1,9 +1,9 @@
 """Preparing readings for the kernels: the sonar model resolved per grid, and a batch's
 parameter rows.
 
-The reading half of :class:`~respgrid.mapper.ResponseGrid`, kept apart so that
+The reading half of :class:`~respgrid.ResponseGrid`, kept apart so that
 ``mapper.py`` holds the updates and the results. :class:`ReadingParameters` resolves a
-:class:`~respgrid.sonar.SonarModel` into the constants the kernels use (once per model and
+:class:`~respgrid.core.sonar.SonarModel` into the constants the kernels use (once per model and
 grid) and fills the parameter rows of a batch through
 :func:`respgrid.fusion.kernels.fill_params`; ``update_many`` feeds it pieces of
 :data:`BATCH_READINGS` readings through a per-thread buffer (:func:`scratch_buffer`).
@@ -20,10 +20,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError
 from respgrid.fusion import FusionRule, Method, bayes, dempster_shafer, forgetting, kernels
-from respgrid.grid import GridSpec
-from respgrid.sonar import NoEchoPolicy, SonarModel
 
 __all__ = ["BATCH_READINGS", "ReadingParameters", "Resolved", "scratch_buffer"]
 
@@ -57,7 +57,7 @@ class Resolved(NamedTuple):
 
 
 class ReadingParameters:
-    """Mixin of :class:`~respgrid.mapper.ResponseGrid`: sonar models resolved, batches packed.
+    """Mixin of :class:`~respgrid.ResponseGrid`: sonar models resolved, batches packed.
 
     It relies on the grid's settings, declared here for the type checker.
     """

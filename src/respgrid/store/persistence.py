@@ -1,8 +1,8 @@
-"""Saving, loading and building a :class:`~respgrid.mapper.ResponseGrid` from its arrays.
+"""Saving, loading and building a :class:`~respgrid.ResponseGrid` from its arrays.
 
 The persistence half of the response grid, kept apart so that ``mapper.py`` holds the
 updates and the results: :meth:`GridPersistence.save` writes the full state through
-:mod:`respgrid.state` (versioned, checksummed), :meth:`GridPersistence.load` reads it back,
+:mod:`respgrid.store.state` (versioned, checksummed), :meth:`GridPersistence.load` reads it back,
 :meth:`GridPersistence.from_layers` and :meth:`GridPersistence.state_arrays` move the stored
 layers in and out (merging, checkpoints, fleet builds). ``ResponseGrid`` inherits them.
 """
@@ -16,11 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid._version import __version__
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
 from respgrid.fusion import FusionRule, Method, get_rule
-from respgrid.grid import GridSpec
-from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
+from respgrid.store.state import read_state, write_state
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -29,7 +29,7 @@ __all__ = ["GridPersistence"]
 
 
 class GridPersistence:
-    """Mixin of :class:`~respgrid.mapper.ResponseGrid`: its state in and out of files and arrays.
+    """Mixin of :class:`~respgrid.ResponseGrid`: its state in and out of files and arrays.
 
     It relies on the grid's stored layers and settings, declared here for the type checker.
     """
@@ -139,7 +139,7 @@ class GridPersistence:
         layers: dict[str, NDArray[Any]], *, time: float | None = None,
         half_life: float | None = None,
     ) -> Self:  # fmt: skip
-        """A grid holding given state arrays (copied), e.g. a merge of maps (:mod:`respgrid.merge`).
+        """A grid holding given state arrays (copied), such as a merge of maps.
 
         Parameters
         ----------

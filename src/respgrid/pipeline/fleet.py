@@ -3,7 +3,7 @@
 The readings (one log, or several mapped as one in the order given) are split into
 ``K`` contiguous shards in log order (so by time for a time-ordered log). Each shard goes
 to a worker (``client.scatter``), which builds a partial state with the same grid recipe
-(:class:`~respgrid.tiles.GridRecipe`: a fixed grid over given bounds, or tiles on the shared
+(:class:`~respgrid.mapping.tiles.GridRecipe`: a fixed grid over given bounds, or tiles on the shared
 global lattice, so partial tiled states line up tile for tile). Partial states are merged
 pairwise, on the workers, in a balanced tree of depth ``ceil(log2 K)``; only the final state
 comes back to the client.
@@ -15,7 +15,7 @@ The merge is the exact combination of evidence of each method:
 - winner-take-all: the maximum of the evidences (eq. 31);
 - coverage bits are OR-ed, hit counts and reading counts add, the time is the latest.
 
-These are the rules of :func:`respgrid.merge.merge`, which does the work: fixed grids merge
+These are the rules of :func:`respgrid.mapping.merge.merge`, which does the work: fixed grids merge
 with it directly, tiled grids tile by tile.
 
 Winner-take-all, coverage and hits are bit-identical to a sequential build; Bayes and
@@ -43,12 +43,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.checkpoint import ReadingBatch, build_in_chunks, grid_from_state, grid_to_state
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, MissingDependencyError
-from respgrid.mapper import ResponseGrid
-from respgrid.merge import merge
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.merge import merge
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import (
+    ReadingBatch,
+    build_in_chunks,
+    grid_from_state,
+    grid_to_state,
+)
 
 __all__ = [
     "FleetOptions",
@@ -221,7 +226,7 @@ def _check_compatible(a: AnyGrid, b: AnyGrid) -> None:
 def merge_grids(a: AnyGrid, b: AnyGrid) -> AnyGrid:
     """The merge of two partial builds of the same recipe: the evidence of both, exactly.
 
-    Fixed grids merge with :func:`respgrid.merge.merge`; tiled grids tile by tile with it
+    Fixed grids merge with :func:`respgrid.mapping.merge.merge`; tiled grids tile by tile with it
     (a tile only one side has is taken as it is). ``a`` may be reused for the result.
 
     Raises

@@ -1,6 +1,6 @@
-"""Saving, loading and rebuilding a :class:`~respgrid.tiles.TiledGrid` from its arrays.
+"""Saving, loading and rebuilding a :class:`~respgrid.TiledGrid` from its arrays.
 
-The persistence half of the tiled grid (as :mod:`respgrid.persistence` is the response
+The persistence half of the tiled grid (as :mod:`respgrid.store.persistence` is the response
 grid's): one versioned, checksummed state file holding every tile's layers under
 ``tile_<ti>_<tj>/`` and the lattice in its metadata. :func:`layers_from_state` checks the
 arrays one grid needs (checkpoints use it too).
@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any, Self
 from numpy.typing import NDArray
 
 from respgrid._version import __version__
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.store.state import read_state, write_state
 
 __all__ = ["STATE_KIND", "TileKey", "TiledPersistence", "layers_from_state"]
 
@@ -28,7 +28,7 @@ STATE_KIND = "tiled"
 
 
 class TiledPersistence:
-    """Mixin of :class:`~respgrid.tiles.TiledGrid`: its state in and out of files and arrays.
+    """Mixin of :class:`~respgrid.TiledGrid`: its state in and out of files and arrays.
 
     It relies on the grid's settings and tiles, declared here for the type checker.
     """
@@ -95,7 +95,7 @@ class TiledPersistence:
 
     @classmethod
     def from_state(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str) -> Self:
-        """Rebuild from the ``(meta, arrays)`` of :func:`respgrid.state.read_state`."""
+        """Rebuild from the ``(meta, arrays)`` of :func:`respgrid.store.state.read_state`."""
         if meta.get("kind") != STATE_KIND:
             raise StateFormatError(
                 f"{source}: not a tiled state (kind {meta.get('kind')!r}, expected {STATE_KIND!r})"

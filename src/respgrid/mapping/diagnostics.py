@@ -14,7 +14,7 @@ layer is undefined. ``r_b`` is the response of bin ``b``: ``p(R_b)`` (Bayes), ``
   for Bayes, 0 for the others).
 - **specularity**: how much a cell's answer depends on the direction it is asked from, over
   its measured bins ``M`` (``m = |M| >= 2``), defined for occupied cells (occupancy above
-  the method's occupied threshold, :class:`~respgrid.freespace.FreeSpaceThresholds`)::
+  the method's occupied threshold, :class:`~respgrid.mapping.freespace.FreeSpaceThresholds`)::
 
       E = sum_{b in M} r_b / max_{b in M} r_b        (1 <= E <= m: answering directions)
       specularity = 1 - (E - 1) / (m - 1)
@@ -34,8 +34,8 @@ layer is undefined. ``r_b`` is the response of bin ``b``: ``p(R_b)`` (Bayes), ``
 
 Examples
 --------
->>> from respgrid.grid import GridSpec
->>> from respgrid.mapper import ResponseGrid
+>>> from respgrid.core.grid import GridSpec
+>>> from respgrid.mapping.mapper import ResponseGrid
 >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), method="dempster-shafer",
 ...                     directions=8, hits=True)
 >>> grid.update(0.55, 1.55, 0.0, 1.0)
@@ -53,11 +53,11 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.grid import bin_centres
 from respgrid.errors import ConfigError
-from respgrid.freespace import FreeSpaceThresholds
 from respgrid.fusion import Method, bayes, dempster_shafer
-from respgrid.grid import bin_centres
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.freespace import FreeSpaceThresholds
+from respgrid.mapping.mapper import ResponseGrid
 
 _T = TypeVar("_T", bound=np.generic)
 
@@ -115,7 +115,7 @@ def measured_bins(grid: ResponseGrid) -> NDArray[np.bool_]:
 
     Examples
     --------
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), directions=4)
     >>> grid.update(0.55, 1.55, 0.0, 1.0)
     >>> measured_bins(grid)[:, 15, 15].tolist()
@@ -139,7 +139,7 @@ def dominant_direction(grid: ResponseGrid) -> tuple[NDArray[np.float64], NDArray
 
     Examples
     --------
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), directions=4)
     >>> grid.update(0.55, 1.55, 0.0, 1.0)
     >>> angle, strength = dominant_direction(grid)
@@ -196,7 +196,7 @@ def conflict(grid: ResponseGrid, *, per_direction: bool = False) -> NDArray[np.f
 
     Examples
     --------
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), method="dempster-shafer")
     >>> grid.update(0.55, 1.55, 0.0, 1.0)  # an echo at 1 m ...
     >>> grid.update(0.55, 1.55, 0.0, 2.0)  # ... then a pass through the same cell
@@ -250,7 +250,7 @@ def diagnose(grid: ResponseGrid, *, pool: int = 1) -> Diagnostics:
 
     Examples
     --------
-    >>> from respgrid.grid import GridSpec
+    >>> from respgrid.core.grid import GridSpec
     >>> grid = ResponseGrid(GridSpec(resolution=0.1, shape=(30, 30)), directions=8)
     >>> grid.update(0.55, 1.55, 0.0, 1.0)
     >>> d = diagnose(grid)

@@ -6,12 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
 from respgrid.fusion import Method
-from respgrid.grid import GridSpec
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.tiles.grid import TiledGrid
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles.grid import TiledGrid
 
 __all__ = ["GridRecipe"]
 

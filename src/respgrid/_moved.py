@@ -1,0 +1,69 @@
+"""Module paths of respgrid 0.1 that moved into the layer subpackages, kept importable.
+
+``import respgrid.mapper`` (0.1) gives the very module ``respgrid.mapping.mapper``: one module
+object under two names, not a copy, so classes, numba dispatchers and ``isinstance`` agree.
+No warning is raised: the old paths are documented and stay supported.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import sys
+from collections.abc import Sequence
+from types import ModuleType
+
+#: 0.1 module path -> where the module lives now.
+MOVED: dict[str, str] = {
+    "respgrid.grid": "respgrid.core.grid",
+    "respgrid.sonar": "respgrid.core.sonar",
+    "respgrid.cone": "respgrid.core.cone",
+    "respgrid.atomic": "respgrid.core.atomic",
+    "respgrid.io.atomic": "respgrid.core.atomic",
+    "respgrid.progress": "respgrid.core.progress",
+    "respgrid.state": "respgrid.store.state",
+    "respgrid.persistence": "respgrid.store.persistence",
+    "respgrid.mapper": "respgrid.mapping.mapper",
+    "respgrid.batching": "respgrid.mapping.batching",
+    "respgrid.tiles": "respgrid.mapping.tiles",
+    "respgrid.tiles.grid": "respgrid.mapping.tiles.grid",
+    "respgrid.tiles.persistence": "respgrid.mapping.tiles.persistence",
+    "respgrid.tiles.recipe": "respgrid.mapping.tiles.recipe",
+    "respgrid.merge": "respgrid.mapping.merge",
+    "respgrid.freespace": "respgrid.mapping.freespace",
+    "respgrid.diagnostics": "respgrid.mapping.diagnostics",
+    "respgrid.checkpoint": "respgrid.pipeline.checkpoint",
+    "respgrid.fleet": "respgrid.pipeline.fleet",
+}
+
+
+class _AliasLoader(importlib.abc.Loader):
+    def __init__(self, target: str) -> None:
+        self._target = target
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
+        return importlib.import_module(self._target)
+
+    def exec_module(self, module: ModuleType) -> None:
+        """The target module ran when it was imported; nothing more to run."""
+
+
+class _MovedFinder(importlib.abc.MetaPathFinder):
+    """Answers only for the names in :data:`MOVED`, first on ``sys.meta_path``."""
+
+    def find_spec(
+        self,
+        fullname: str,
+        path: Sequence[str] | None,
+        target: ModuleType | None = None,
+    ) -> importlib.machinery.ModuleSpec | None:
+        new = MOVED.get(fullname)
+        if new is None:
+            return None
+        return importlib.util.spec_from_loader(fullname, _AliasLoader(new))
+
+
+if not any(isinstance(finder, _MovedFinder) for finder in sys.meta_path):
+    sys.meta_path.insert(0, _MovedFinder())
