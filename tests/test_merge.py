@@ -406,7 +406,7 @@ def test_from_layers_checks_its_layers() -> None:
 
 
 def test_merge_is_public() -> None:
-    assert respgrid.mapping.merge is merge
+    assert respgrid.merge is merge
     assert respgrid.Transform2D is Transform2D
 
 

@@ -42,12 +42,21 @@ MOVED: dict[str, str] = {
 class _AliasLoader(importlib.abc.Loader):
     def __init__(self, target: str) -> None:
         self._target = target
+        self._spec: importlib.machinery.ModuleSpec | None = None
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
-        return importlib.import_module(self._target)
+        module = importlib.import_module(self._target)
+        self._spec = module.__spec__
+        return module
 
     def exec_module(self, module: ModuleType) -> None:
-        """The target module ran when it was imported; nothing more to run."""
+        """Nothing to run (the module ran under its own name); undo the import system's spec.
+
+        ``importlib`` sets ``__spec__`` to the alias's spec on every module it loads; the
+        module keeps the spec of its real path, so ``importlib.reload`` and ``__spec__.name``
+        still name where it lives.
+        """
+        module.__spec__ = self._spec
 
 
 class _MovedFinder(importlib.abc.MetaPathFinder):
