@@ -173,11 +173,10 @@ def test_checkpoint_resumes_to_the_full_map() -> None:
 
 
 def test_export_of_a_golden_state_to_map_server(tmp_path: Path) -> None:
-    assert main(["export", str(GOLDEN / "bayes.npz"), "--format", "map-server",
-                 "--out", str(tmp_path / "golden")]) == 0  # fmt: skip
+    export = ["export", "--format", "map-server", "--out"]
+    assert main([*export, str(tmp_path / "golden"), str(GOLDEN / "bayes.npz")]) == 0
     _fixed("bayes").save(tmp_path / "rebuilt.npz")
-    assert main(["export", str(tmp_path / "rebuilt.npz"), "--format", "map-server",
-                 "--out", str(tmp_path / "rebuilt")]) == 0  # fmt: skip
+    assert main([*export, str(tmp_path / "rebuilt"), str(tmp_path / "rebuilt.npz")]) == 0
     images = sorted(p.name for p in tmp_path.glob("golden.*"))
     assert images == ["golden.pgm", "golden.yaml"]
     yaml = (tmp_path / "golden.yaml").read_text()
