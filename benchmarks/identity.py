@@ -212,9 +212,11 @@ def study_map(variant: Variant, run: Any) -> ResponseGrid:
         sonar, method, n = classic_sonar(sensor.beam_width), "bayes", 1
     else:
         sonar = respgrid.SonarModel(
-            beam_width=sensor.beam_width, max_range=min(10.0, sensor.max_range),
-            min_range=sensor.min_range, alpha=variant.alpha,
-        )  # fmt: skip
+            beam_width=sensor.beam_width,
+            max_range=min(10.0, sensor.max_range),
+            min_range=sensor.min_range,
+            alpha=variant.alpha,
+        )
         method, n = variant.method, variant.directions
     grid = ResponseGrid(run.truth.spec, sonar, method=method, directions=n, coverage=True)
     x, y, theta, r, t = readings_of(run)
@@ -301,8 +303,14 @@ def write_rosaria_bag(path: Path) -> Path:
     for k in range(160):
         t = 0.1 * k
         px, py, yaw = 0.025 * k, 0.3 * math.sin(0.05 * k), 0.4 * math.sin(0.03 * k)
-        messages.append(("/tf", "tf2_msgs/msg/TFMessage", t,
-                         tf(ts, [transform(ts, t, "odom", "base_link", px, py, yaw)])))  # fmt: skip
+        messages.append(
+            (
+                "/tf",
+                "tf2_msgs/msg/TFMessage",
+                t,
+                tf(ts, [transform(ts, t, "odom", "base_link", px, py, yaw)]),
+            )
+        )
         points = []
         for i, mount in enumerate(rig.sensors):
             c, s = math.cos(yaw), math.sin(yaw)
@@ -310,8 +318,14 @@ def write_rosaria_bag(path: Path) -> Path:
             r = min(_box_range(mx, my, yaw + mount.yaw, box), 5.0) + 0.003 * ((7 * k + i) % 5)
             points.append((mount.x + r * math.cos(mount.yaw), mount.y + r * math.sin(mount.yaw)))
         cloud_t = t + 0.05
-        messages.append(("/RosAria/sonar", "sensor_msgs/msg/PointCloud", cloud_t,
-                         point_cloud(ts, cloud_t, points)))  # fmt: skip
+        messages.append(
+            (
+                "/RosAria/sonar",
+                "sensor_msgs/msg/PointCloud",
+                cloud_t,
+                point_cloud(ts, cloud_t, points),
+            )
+        )
     return write_bag(path, "ros1", ts, messages)
 
 
@@ -406,8 +420,10 @@ def capture(out: Path, limit_mb: float, udacity: Path, scenarios: set[str]) -> i
         log("forgetting, merge, stream, tiled (lab)")
     cap.write(out)
     stored = sum(e["stored"] for e in cap.manifest.values())
-    log(f"wrote {out}: {len(cap.manifest)} keys ({stored} stored in full), "
-        f"{out.stat().st_size / 1e6:.1f} MB")  # fmt: skip
+    log(
+        f"wrote {out}: {len(cap.manifest)} keys ({stored} stored in full), "
+        f"{out.stat().st_size / 1e6:.1f} MB"
+    )
     return 0
 
 
@@ -459,10 +475,14 @@ def compare(path_a: Path, path_b: Path, only_different: bool) -> int:
             line = "equal" if ok else f"DIFFERENT max_abs_diff={gap:.6g} differing={count}/{total}"
         else:
             ok = ea["sha256"] == eb["sha256"]
-            line = "equal (sha256)" if ok else (
-                f"DIFFERENT (sha256; not stored) sum {ea.get('sum')!r} vs {eb.get('sum')!r}, "
-                f"max {ea.get('max')!r} vs {eb.get('max')!r}"
-            )  # fmt: skip
+            line = (
+                "equal (sha256)"
+                if ok
+                else (
+                    f"DIFFERENT (sha256; not stored) sum {ea.get('sum')!r} vs {eb.get('sum')!r}, "
+                    f"max {ea.get('max')!r} vs {eb.get('max')!r}"
+                )
+            )
         bad += not ok
         if not ok or not only_different:
             print(f"{key}: {line}")
@@ -476,12 +496,19 @@ def main(argv: Iterable[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capture", help="build every scenario and write OUT.npz")
     cap.add_argument("out", type=Path)
-    cap.add_argument("--store-mb", type=float, default=16.0,
-                     help="arrays up to this size are stored in full (default 16)")  # fmt: skip
+    cap.add_argument(
+        "--store-mb",
+        type=float,
+        default=16.0,
+        help="arrays up to this size are stored in full (default 16)",
+    )
     cap.add_argument("--udacity", type=Path, default=UDACITY, help="the Udacity data folder")
-    cap.add_argument("--scenarios", default=",".join(SCENARIOS),
-                     help=f"comma-separated subset of {','.join(SCENARIOS)} (default all; "
-                          "captures of different subsets do not compare equal)")  # fmt: skip
+    cap.add_argument(
+        "--scenarios",
+        default=",".join(SCENARIOS),
+        help=f"comma-separated subset of {','.join(SCENARIOS)} (default all; "
+        "captures of different subsets do not compare equal)",
+    )
     cmp = sub.add_parser("compare", help="compare two captures; exit 1 on any difference")
     cmp.add_argument("a", type=Path)
     cmp.add_argument("b", type=Path)
