@@ -13,6 +13,9 @@ number of differing elements) and a summary, and exits 1 on any difference or mi
 Equality is bitwise: float32 compared as uint32, float64 as uint64 (so -0.0 against 0.0, NaN
 payloads and one-ulp changes all count).
 
+Cost (0.1 code, fresh numba cache, so compiling included): about 2 min 20 s of CPU, 33 MB
+of output, 4978 keys; wall time is longer on a loaded host (17 min at load 10 on 2 cores).
+
 What is captured (the scenarios of issue 13), through the public API and the CLI only, so
 that the same script runs on the code before and after a redesign:
 
