@@ -42,3 +42,12 @@ def test_old_paths_import_without_warning_in_a_fresh_interpreter() -> None:
 def test_unmoved_names_are_not_answered() -> None:
     with pytest.raises(ModuleNotFoundError, match="respgrid.no_such_module"):
         importlib.import_module("respgrid.no_such_module")
+
+
+def test_importing_the_old_merge_path_keeps_the_merge_function() -> None:
+    code = (
+        "import respgrid; from respgrid.merge import is_exact; import respgrid.merge; "
+        "print(callable(respgrid.merge) and not isinstance(respgrid.merge, type(respgrid)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"

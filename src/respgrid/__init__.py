@@ -1,6 +1,6 @@
 """respgrid: response-grid sonar mapping for mobile robots in specular environments."""
 
-from respgrid import _moved  # noqa: F401  (installs the 0.1 module paths)
+from respgrid import _moved  # installs the 0.1 module paths (see the end of this file)
 from respgrid._version import __version__
 from respgrid.core.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.core.sonar import SonarModel
@@ -52,3 +52,5 @@ __all__ = [
     "transform_grid",
     "wrap_angle",
 ]
+
+_moved.alias_loaded()

@@ -74,5 +74,17 @@ class _MovedFinder(importlib.abc.MetaPathFinder):
         return importlib.util.spec_from_loader(fullname, _AliasLoader(new))
 
 
+def alias_loaded() -> None:
+    """Register the old names of modules already imported, before any import asks for them.
+
+    An import that goes through the finder ends with ``setattr(respgrid, "merge", module)``,
+    which would replace the public function ``respgrid.merge`` by its module; a name already
+    in ``sys.modules`` is returned as it is, with no such assignment.
+    """
+    for old, new in MOVED.items():
+        if new in sys.modules:
+            sys.modules.setdefault(old, sys.modules[new])
+
+
 if not any(isinstance(finder, _MovedFinder) for finder in sys.meta_path):
     sys.meta_path.insert(0, _MovedFinder())
