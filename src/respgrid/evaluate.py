@@ -20,7 +20,7 @@ Metrics
     predicted cell. ``f1 = 2 P R / (P + R)``.
 ``f1_threshold``
     The same F1 with the predicted set ``value > occupied`` of
-    :meth:`respgrid.mapping.freespace.FreeSpaceThresholds.for_method` (0.65 for Bayes and
+    the method's rule (:attr:`respgrid.fusion.FusionRule.occupied_threshold`: 0.65 for Bayes and
     Dempster-Shafer, 0.2 /m for winner-take-all), over the seen cells.
 ``ghost_cells``, ``noise_cells``
     False occupied cells of the threshold set (farther than one cell from any true occupied
@@ -35,6 +35,9 @@ Metrics
     [0.001, 0.999]. For Dempster-Shafer and winner-take-all, which express no evidence of
     emptiness (claim C9), ``p = 0.5 + 0.5 v`` with ``v`` the value normalised to [0, 1].
     1 is a perfect certain map; 0 an empty map of 0.5; negative means confidently wrong.
+
+``method`` names a fusion method or ``"classic"``, the study's classic grid (a Bayesian map
+with ``n = 1`` and the textbook sensor model), scored as Bayes.
 """
 
 from __future__ import annotations
@@ -47,8 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import ConfigError
-from respgrid.fusion import winner_take_all as wta
-from respgrid.mapping.freespace import FreeSpaceThresholds
+from respgrid.fusion import FusionRule, Method, rule_for
 
 __all__ = [
     "MapMetrics",
@@ -63,9 +65,18 @@ __all__ = [
 ]
 
 
+# Names of maps that are not a fusion method's own, by the rule that scores them.
+_SCORED_AS = {"classic": Method.BAYES}
+
+
+def _rule(method: str) -> FusionRule:
+    """The rule that scores ``method``'s maps (``"classic"`` is a Bayesian map)."""
+    return rule_for(_SCORED_AS.get(method, method))
+
+
 def no_evidence_value(method: str) -> float:
     """The occupancy value of a cell with no evidence of a response (0.5 Bayes, else 0)."""
-    return 0.5 if method in ("bayes", "classic") else 0.0
+    return _rule(method).no_evidence
 
 
 def dilate(mask: NDArray[np.bool_], radius: int = 1) -> NDArray[np.bool_]:
@@ -142,13 +153,6 @@ def top_k_mask(
     return out.reshape(values.shape)
 
 
-def _as_probability(values: NDArray[np.float64], method: str) -> NDArray[np.float64]:
-    if method in ("bayes", "classic"):
-        return np.clip(values, 0.0, 1.0)
-    scaled = wta.normalised(values) if method == "winner-take-all" else np.clip(values, 0.0, 1.0)
-    return 0.5 + 0.5 * scaled
-
-
 def map_score(
     values: NDArray[np.float64], method: str, truth: NDArray[np.bool_], seen: NDArray[np.bool_]
 ) -> float:
@@ -156,7 +160,7 @@ def map_score(
     count = int(seen.sum())
     if count == 0:
         return math.nan
-    p = np.clip(_as_probability(values, method)[seen], 1e-3, 1 - 1e-3)
+    p = np.clip(_rule(method).as_probability(values)[seen], 1e-3, 1 - 1e-3)
     q = truth[seen].astype(np.float64)
     return float(np.sum(1.0 + np.log2(p * q + (1.0 - p) * (1.0 - q))) / count)
 
@@ -204,8 +208,7 @@ def evaluate_map(
     k = int(truth_seen.sum())
     top = top_k_mask(values, seen, k, no_evidence_value(method))
     precision, recall = tolerant_precision_recall(top, truth_seen)
-    rule = "bayes" if method == "classic" else method
-    cut = FreeSpaceThresholds.for_method(rule).occupied if threshold is None else threshold
+    cut = _rule(method).occupied_threshold if threshold is None else threshold
     above = values > cut
     p_t, r_t = tolerant_precision_recall(above & seen, truth_seen)
     false = above & ~dilate(occupied)

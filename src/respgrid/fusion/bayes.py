@@ -10,16 +10,32 @@ a probability never sticks at exactly 0 or 1 and two maps merge by addition.
 - occupancy, eq. 7: ``p(O) = 1 - prod(1 - p(R_phi))``.
 
 With ``n = 1`` the prior is 0.5 and this is the classic Elfes/Moravec occupancy grid.
+
+:data:`RULE` is the method's :class:`~respgrid.fusion.rule.FusionRule`; the functions are
+the equations it applies.
 """
 
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["logit", "occupancy", "prior_log_odds", "prior_probability", "responses"]
+from respgrid.core.sonar import SonarModel
+from respgrid.fusion import kernels
+from respgrid.fusion.rule import FusionRule, Layers, Method
+
+__all__ = [
+    "RULE",
+    "BayesRule",
+    "logit",
+    "occupancy",
+    "prior_log_odds",
+    "prior_probability",
+    "responses",
+]
 
 
 def logit(p: float | NDArray[np.float64]) -> NDArray[np.float64]:
@@ -63,3 +79,52 @@ def occupancy(log_odds: NDArray[np.float32]) -> NDArray[np.float64]:
     untouched = np.all(log_odds == np.float32(prior_log_odds(n)), axis=0)
     p[untouched] = 0.5
     return np.asarray(p, dtype=np.float64)
+
+
+class BayesRule(FusionRule):
+    """Method 1: per-direction log-odds (eq. 7, 9, 10, 27), see the module docstring."""
+
+    __slots__ = ()
+
+    method: ClassVar[Method] = Method.BAYES
+    code: ClassVar[int] = kernels.BAYES
+    stored: ClassVar[tuple[str, ...]] = ("log_odds",)
+    description: ClassVar[str] = "Bayesian response probabilities (eq. 7, 9, 10, 27)"
+    label: ClassVar[str] = "p(O)"
+    # 0.65 matches map_server's occupied_thresh; 0.5 is the no-information p(O) of eq. 26, so
+    # a cell below it has evidence against every response measured.
+    occupied_threshold: ClassVar[float] = 0.65
+    free_threshold: ClassVar[float] = 0.5
+    summary_threshold: ClassVar[float] = 0.5
+    no_evidence: ClassVar[float] = 0.5
+
+    def initial(self, directions: int) -> tuple[float, ...]:
+        """The eq. 9 prior's log-odds, rounded to float32 as the layer stores it."""
+        return (float(np.float32(prior_log_odds(directions))),)
+
+    def prior(self, directions: int) -> float:
+        """Eq. 9: ``p(R) = 1 - 0.5 ** (1 / n)``."""
+        return prior_probability(directions)
+
+    def front_delta(self, sonar: SonarModel) -> float:
+        """Eq. 27 in log-odds form: ``logit(p_front)``."""
+        return float(logit(sonar.p_front))
+
+    def arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Eq. 27 in log-odds form: ``logit(min(alpha / r, cap))``."""
+        return logit(p_echo)
+
+    def occupancy(self, layers: Layers) -> NDArray[np.float64]:
+        """Eq. 7, see :func:`occupancy`."""
+        return occupancy(layers["log_odds"])
+
+    def responses(self, layers: Layers) -> NDArray[np.float64]:
+        """``p(R_phi)``, see :func:`responses`."""
+        return responses(layers["log_odds"])
+
+    def as_probability(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p(O)`` is one already (clipped to [0, 1])."""
+        return np.asarray(np.clip(values, 0.0, 1.0), dtype=np.float64)
+
+
+RULE = BayesRule()

@@ -19,14 +19,23 @@ locking that float32 masses updated one by one suffer, and merges by addition. T
 printed eq. 29 divides by ``kappa`` instead of ``1 - kappa`` (see docs/paper-notes.md).
 
 Occupancy is eq. 13: ``Sup(O) = 1 - prod_phi (1 - m(R_phi))``.
+
+:data:`RULE` is the method's :class:`~respgrid.fusion.rule.FusionRule`; the functions are
+the equations it applies.
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["conflict", "masses", "occupancy", "weight"]
+from respgrid.core.sonar import SonarModel
+from respgrid.fusion import kernels
+from respgrid.fusion.rule import FusionRule, Layers, Method
+
+__all__ = ["RULE", "DempsterShaferRule", "conflict", "masses", "occupancy", "weight"]
 
 
 def weight(mass: float | NDArray[np.float64]) -> NDArray[np.float64]:
@@ -73,3 +82,51 @@ def occupancy(
     """Eq. 13, ``Sup(O) = 1 - prod_phi (1 - m(R_phi))``, shape ``(rows, cols)``."""
     m_r, _, _ = masses(w_response, w_no_response)
     return np.asarray(1.0 - np.prod(1.0 - m_r, axis=0), dtype=np.float64)
+
+
+class DempsterShaferRule(FusionRule):
+    """Method 2: summed weights of evidence (eq. 13, 18-20), see the module docstring."""
+
+    __slots__ = ()
+
+    method: ClassVar[Method] = Method.DEMPSTER_SHAFER
+    code: ClassVar[int] = kernels.DEMPSTER_SHAFER
+    stored: ClassVar[tuple[str, ...]] = ("w_response", "w_no_response")
+    description: ClassVar[str] = (
+        "Dempster-Shafer masses as summed weights of evidence (eq. 13, 18-20)"
+    )
+    label: ClassVar[str] = "Sup(O)"
+    # Sup(O) is 0 without response mass: anything below 0.2 has little support.
+    occupied_threshold: ClassVar[float] = 0.65
+    free_threshold: ClassVar[float] = 0.2
+    summary_threshold: ClassVar[float] = 0.3
+    no_evidence: ClassVar[float] = 0.0
+    has_conflict: ClassVar[bool] = True
+
+    def front_delta(self, sonar: SonarModel) -> float:
+        """Eq. 20 as a weight of evidence against a response: ``-ln(1 - m_front)``."""
+        return float(weight(sonar.m_front))
+
+    def arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Eq. 20 as a weight of evidence for a response: ``-ln(1 - min(alpha / r, cap))``."""
+        return weight(p_echo)
+
+    def occupancy(self, layers: Layers) -> NDArray[np.float64]:
+        """Eq. 13, see :func:`occupancy`."""
+        return occupancy(layers["w_response"], layers["w_no_response"])
+
+    def responses(self, layers: Layers) -> NDArray[np.float64]:
+        """``m(R_phi)`` per direction, see :func:`masses`."""
+        return masses(layers["w_response"], layers["w_no_response"])[0]
+
+    def derived_layers(self, layers: Layers) -> dict[str, NDArray[np.float64]]:
+        """``m_response`` and ``m_no_response``, see :func:`masses`."""
+        m_r, m_n, _ = masses(layers["w_response"], layers["w_no_response"])
+        return {"m_response": m_r, "m_no_response": m_n}
+
+    def conflict(self, layers: Layers) -> NDArray[np.float64] | None:
+        """Eq. 19, see :func:`conflict`."""
+        return conflict(layers["w_response"], layers["w_no_response"])
+
+
+RULE = DempsterShaferRule()

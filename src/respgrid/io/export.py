@@ -30,7 +30,6 @@ from numpy.typing import NDArray
 from respgrid.core.atomic import atomic_write_bytes, check_writable
 from respgrid.core.grid import bin_centres
 from respgrid.errors import ConfigError
-from respgrid.fusion import Method
 from respgrid.io.mapserver import (
     FREE_PIXEL,
     OCCUPIED_PIXEL,
@@ -113,9 +112,13 @@ def free_space_map(
         scaled = np.clip(occupancy * (WRITE_OCCUPIED_THRESH / th.occupied), 0.0, 1.0)
         probability = np.where(coverage > 0.0, scaled, np.nan)
         return MapServerMap(
-            spec=grid.spec, occupied=classes.occupied, free=classes.free,
-            unknown=classes.unknown, probability=probability, mode="scale",
-        )  # fmt: skip
+            spec=grid.spec,
+            occupied=classes.occupied,
+            free=classes.free,
+            unknown=classes.unknown,
+            probability=probability,
+            mode="scale",
+        )
     if mode != "trinary":
         raise ConfigError(f"mode must be 'trinary' or 'scale' (got {mode!r})")
     return MapServerMap.from_classes(grid.spec, classes.occupied, classes.free)
@@ -168,11 +171,7 @@ def _layers(grid: ResponseGrid, th: FreeSpaceThresholds) -> dict[str, NDArray[np
     occupancy = grid.occupancy()
     coverage = grid.coverage()
     classes = classify(occupancy, coverage, th)
-    if grid.method == Method.WINNER_TAKE_ALL:
-        top = float(occupancy.max())
-        shown = occupancy / top if top > 0 else occupancy
-    else:
-        shown = occupancy
+    shown = grid.rule.image_values(occupancy)
     grey = np.clip(np.rint(255.0 * (1.0 - np.clip(shown, 0.0, 1.0))), 0, 255).astype(np.uint8)
     responses = grid.responses()
     strongest = np.argmax(responses, axis=0)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from respgrid.core.grid import GridSpec
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError
-from respgrid.fusion import FusionRule, Method, bayes, dempster_shafer, forgetting, kernels
+from respgrid.fusion import FusionRule, forgetting, kernels
 
 __all__ = ["BATCH_READINGS", "ReadingParameters", "Resolved", "scratch_buffer"]
 
@@ -75,12 +75,7 @@ class ReadingParameters:
         if cached is not None:
             return cached
         res = self._spec.resolution
-        if self._rule.method == Method.BAYES:
-            d_front = float(bayes.logit(sonar.p_front))
-        elif self._rule.method == Method.DEMPSTER_SHAFER:
-            d_front = float(dempster_shafer.weight(sonar.m_front))
-        else:
-            d_front = 0.0
+        d_front = self._rule.front_delta(sonar)
         resolved = Resolved(
             half=0.5 * sonar.beam_width, rmin=sonar.min_range, rmax=sonar.max_range,
             tol=sonar.tol_for(res), alpha=sonar.alpha_for(res), cap=sonar.echo_cap,
@@ -90,11 +85,7 @@ class ReadingParameters:
         return resolved
 
     def _arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self._rule.method == Method.BAYES:
-            return bayes.logit(p_echo)  # eq. 27 in log-odds form
-        if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.weight(p_echo)  # eq. 20 as a weight of evidence
-        return np.zeros_like(p_echo)
+        return self._rule.arc_delta(p_echo)
 
     def _batch_params(
         self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.grid import bin_centres
 from respgrid.errors import ConfigError
-from respgrid.fusion import Method, bayes, dempster_shafer
+from respgrid.fusion import Method
 from respgrid.mapping.freespace import FreeSpaceThresholds
 from respgrid.mapping.mapper import ResponseGrid
 
@@ -93,18 +93,16 @@ class Diagnostics:
         """The defined layers by name: coverage, direction, strength, specularity, and conflict,
         hits and age where the grid has them."""
         out: dict[str, NDArray[np.generic]] = {
-            "coverage": self.coverage, "direction": self.direction, "strength": self.strength,
+            "coverage": self.coverage,
+            "direction": self.direction,
+            "strength": self.strength,
             "specularity": self.specularity,
-        }  # fmt: skip
+        }
         for name in ("conflict", "hits", "age"):
             value = getattr(self, name)
             if value is not None:
                 out[name] = value
         return out
-
-
-def _no_information(grid: ResponseGrid) -> float:
-    return bayes.prior_probability(grid.directions) if grid.method == Method.BAYES else 0.0
 
 
 def measured_bins(grid: ResponseGrid) -> NDArray[np.bool_]:
@@ -124,14 +122,10 @@ def measured_bins(grid: ResponseGrid) -> NDArray[np.bool_]:
     if grid.has_coverage:
         return grid.coverage_bits()
     state = grid.state_arrays()
-    rule_layers = [v for k, v in state.items() if k not in ("coverage_bits", "hits", "t_last")]
-    initial = np.float32(bayes.prior_log_odds(grid.directions)) if (
-        grid.method == Method.BAYES
-    ) else np.float32(0.0)  # fmt: skip
-    touched = rule_layers[0] != initial
-    for extra in rule_layers[1:]:
-        touched |= extra != 0
-    return np.asarray(touched, dtype=bool)
+    touched = np.zeros((grid.directions, *grid.spec.shape), dtype=bool)
+    for name, initial in zip(grid.rule.stored, grid.rule.initial(grid.directions), strict=True):
+        touched |= state[name] != np.float32(initial)
+    return touched
 
 
 def dominant_direction(grid: ResponseGrid) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -151,7 +145,8 @@ def dominant_direction(grid: ResponseGrid) -> tuple[NDArray[np.float64], NDArray
     strongest = np.argmax(responses, axis=0)
     strength = np.take_along_axis(responses, strongest[None], axis=0)[0]
     angle = bin_centres(grid.directions)[strongest]
-    angle = np.where(strength > _no_information(grid) * (1 + 1e-6), angle, np.nan)
+    no_information = grid.rule.prior(grid.directions)
+    angle = np.where(strength > no_information * (1 + 1e-6), angle, np.nan)
     return np.asarray(angle, dtype=np.float64), np.asarray(strength, dtype=np.float64)
 
 
@@ -204,12 +199,11 @@ def conflict(grid: ResponseGrid, *, per_direction: bool = False) -> NDArray[np.f
     >>> round(float(conflict(grid)[row, col]), 4)  # 0.95 for times 0.95 against
     0.9025
     """
-    if grid.method != Method.DEMPSTER_SHAFER:
+    kappa = grid.rule.conflict(grid.layers())
+    if kappa is None:
         raise ConfigError(
             f"conflict is defined for dempster-shafer grids only (this grid is {grid.method.value})"
         )
-    layers = grid.layers()
-    kappa = dempster_shafer.conflict(layers["w_response"], layers["w_no_response"])
     return kappa if per_direction else np.asarray(kappa.max(axis=0), dtype=np.float64)
 
 
@@ -261,7 +255,7 @@ def diagnose(grid: ResponseGrid, *, pool: int = 1) -> Diagnostics:
         raise ConfigError(f"diagnose: pool must be a whole number of cells >= 0 (got {pool!r})")
     measured = measured_bins(grid)
     direction, strength = dominant_direction(grid)
-    thresholds = FreeSpaceThresholds.for_method(grid.method.value)
+    thresholds = FreeSpaceThresholds.for_method(grid.method)
     occupied = grid.occupancy() > thresholds.occupied
     coverage = grid.coverage() if grid.has_coverage else measured.mean(axis=0)
     return Diagnostics(
@@ -273,7 +267,7 @@ def diagnose(grid: ResponseGrid, *, pool: int = 1) -> Diagnostics:
         specularity=specularity(
             _pool_max(grid.responses(), pool), _pool_max(measured, pool), occupied
         ),
-        conflict=conflict(grid) if grid.method == Method.DEMPSTER_SHAFER else None,
+        conflict=conflict(grid) if grid.rule.has_conflict else None,
         hits=grid.hits() if grid.has_hits else None,
         age=_age(grid),
     )

@@ -12,7 +12,8 @@ reading measured, in front of its range or on its arc). From it and the occupanc
 
 Occupancy means ``p(O)`` (Bayes, eq. 7), ``Sup(O)`` (Dempster-Shafer, eq. 13) or ``Bel(O)`` in
 1/m (winner-take-all, eq. 21), so the occupancy thresholds depend on the method; the defaults
-are given by :meth:`FreeSpaceThresholds.for_method` and in ``docs/real-logs.md``.
+are the rule's (:attr:`respgrid.fusion.FusionRule.occupied_threshold` and ``free_threshold``),
+given by :meth:`FreeSpaceThresholds.for_method` and in ``docs/real-logs.md``.
 """
 
 from __future__ import annotations
@@ -24,18 +25,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
+from respgrid.fusion import Method, rule_for
 
 __all__ = ["CellClasses", "FreeSpaceThresholds", "classify"]
-
-# method -> (occupied, free). Bayes: 0.5 is the no-information p(O) of eq. 26, so a cell below
-# it has evidence against every response measured; 0.65 matches map_server's occupied_thresh.
-# Dempster-Shafer: Sup(O) is 0 without response mass. Winner-take-all: Bel(O) is 1/s of the
-# winning echo, 0.2 /m is an echo from within 5 m.
-_DEFAULTS = {
-    "bayes": (0.65, 0.5),
-    "dempster-shafer": (0.65, 0.2),
-    "winner-take-all": (0.2, 0.05),
-}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -86,21 +78,20 @@ class FreeSpaceThresholds:
     @classmethod
     def for_method(
         cls,
-        method: str,
+        method: str | Method,
         *,
         occupied: float | None = None,
         free: float | None = None,
         coverage: float | None = None,
     ) -> FreeSpaceThresholds:
         """The default thresholds for a fusion method (its value), with any of them replaced."""
-        key = str(getattr(method, "value", method))
-        if key not in _DEFAULTS:
-            valid = ", ".join(repr(k) for k in _DEFAULTS)
+        if method not in tuple(Method):
+            valid = ", ".join(repr(m.value) for m in Method)
             raise ConfigError(f"method must be one of {valid} (got {method!r})")
-        default_occupied, default_free = _DEFAULTS[key]
+        rule = rule_for(method)
         return cls(
-            occupied=default_occupied if occupied is None else occupied,
-            free=default_free if free is None else free,
+            occupied=rule.occupied_threshold if occupied is None else occupied,
+            free=rule.free_threshold if free is None else free,
             coverage=0.25 if coverage is None else coverage,
         )
 

@@ -31,16 +31,7 @@ from respgrid.core.cone import BLOCK_ROWS
 from respgrid.core.grid import GridSpec, direction_bin
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
-from respgrid.fusion import (
-    FusionRule,
-    Method,
-    bayes,
-    dempster_shafer,
-    forgetting,
-    get_rule,
-    kernels,
-)
-from respgrid.fusion import winner_take_all as wta
+from respgrid.fusion import FusionRule, Layers, Method, forgetting, kernels, rule_for
 from respgrid.mapping.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
 from respgrid.store.persistence import GridPersistence
 
@@ -138,7 +129,7 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             raise ConfigError(f"directions must be an integer >= 1 (got {directions!r})")
         if not 1 <= directions <= _MAX_DIRECTIONS:
             raise ConfigError(f"directions must be in 1..{_MAX_DIRECTIONS} (got {directions})")
-        self._rule: FusionRule = get_rule(method)
+        self._rule: FusionRule = rule_for(method)
         self._spec = spec
         self._sonar = sonar
         self._n = int(directions)
@@ -153,14 +144,10 @@ class ResponseGrid(GridPersistence, ReadingParameters):
                 f"n = {self._n} needs {needed / 1e9:.2f} GB, more than the "
                 f"{available / 1e9:.2f} GB of memory available; use coarser cells or smaller bounds"
             )
-        layers = self._rule.stored
-        initial = (
-            np.float32(bayes.prior_log_odds(self._n)) if self._rule.method == Method.BAYES else 0
-        )
-        self._a = np.full((self._n, rows, cols), initial, dtype=np.float32)
+        self._a = np.full((self._n, rows, cols), self._prior32(), dtype=np.float32)
         self._b = (
             np.zeros((self._n, rows, cols), dtype=np.float32)
-            if len(layers) == 2
+            if len(self._rule.stored) == 2
             else np.zeros((1, 1, 1), dtype=np.float32)
         )
         self._occupancy = np.empty((rows, cols), dtype=np.float32)
@@ -233,9 +220,17 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         return self._half_life
 
     @property
+    def rule(self) -> FusionRule:
+        """The fusion method's rule object (:mod:`respgrid.fusion.rule`)."""
+        return self._rule
+
+    @property
     def state_bytes_per_cell(self) -> int:
-        """Bytes per cell of the fusion state: ``4 (n + 1)`` for Bayes, ``4 (2n + 1)`` otherwise."""
-        return 4 * self._rule.values_per_cell(self._n)
+        """Bytes per cell of the fusion state as allocated: the stored layers and the cached
+        occupancy over the cells (section 5: ``4 (n + 1)`` for Bayes, ``4 (2n + 1)`` otherwise).
+        """
+        stored = (self._a, self._b)[: len(self._rule.stored)]
+        return (sum(a.nbytes for a in stored) + self._occupancy.nbytes) // self._spec.size
 
     @property
     def extra_bytes_per_cell(self) -> int:
@@ -399,9 +394,7 @@ class ResponseGrid(GridPersistence, ReadingParameters):
 
     def _prior32(self) -> float:
         """The value ``state_a`` is initialised with (float32), that forgetting decays toward."""
-        return float(np.float32(bayes.prior_log_odds(self._n))) if (
-            self._rule.method == Method.BAYES
-        ) else 0.0  # fmt: skip
+        return self._rule.initial(self._n)[0]
 
     def _current(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """The stored layers as of :attr:`time`: decayed copies with forgetting, else themselves."""
@@ -459,31 +452,22 @@ class ResponseGrid(GridPersistence, ReadingParameters):
 
     # -- results -------------------------------------------------------------------------
 
-    def _compute_occupancy(self) -> NDArray[np.float64]:
-        a, b = self._current()
-        if self._rule.method == Method.BAYES:
-            return bayes.occupancy(a)
-        if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.occupancy(a, b)
-        return wta.occupancy(a, b)
+    def _stored(self) -> Layers:
+        """The stored layers by name, as of :attr:`time` (see ``_current``)."""
+        return dict(zip(self._rule.stored, self._current(), strict=False))
 
     def occupancy(self) -> NDArray[np.float64]:
         """Cell occupancy, ``(rows, cols)`` float64: ``p(O)`` (eq. 7), ``Sup(O)`` (eq. 13) or
         ``Bel(O)`` in 1/m (eq. 21), by method. Cached in float32 between updates."""
         self._current()
         if self._dirty:
-            self._occupancy[...] = self._compute_occupancy()
+            self._occupancy[...] = self._rule.occupancy(self._stored())
             self._dirty = False
         return self._occupancy.astype(np.float64)
 
     def responses(self) -> NDArray[np.float64]:
         """Per-direction responses ``(directions, rows, cols)``: p(R), m(R) or Bel(R)."""
-        a, b = self._current()
-        if self._rule.method == Method.BAYES:
-            return bayes.responses(a)
-        if self._rule.method == Method.DEMPSTER_SHAFER:
-            return dempster_shafer.masses(a, b)[0]
-        return wta.belief(a, b)
+        return self._rule.responses(self._stored())
 
     def layers(self) -> dict[str, NDArray[Any]]:
         """Named per-direction arrays ``(directions, rows, cols)`` (read-only views or new arrays).
@@ -492,16 +476,13 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         ``m_response``, ``m_no_response``; winner-take-all: ``ev_response``, ``ev_no_response``.
         With forgetting, the values have decayed to :attr:`time`.
         """
-        a, b = self._current()
+        stored = self._stored()
         out: dict[str, NDArray[Any]] = {}
-        for name, arr in zip(self._rule.stored, (a, b), strict=False):
+        for name, arr in stored.items():
             view = arr.view()
             view.flags.writeable = False
             out[name] = view
-        if self._rule.method == Method.DEMPSTER_SHAFER:
-            m_r, m_n, _ = dempster_shafer.masses(a, b)
-            out["m_response"] = m_r
-            out["m_no_response"] = m_n
+        out.update(self._rule.derived_layers(stored))
         return out
 
     def coverage(self) -> NDArray[np.float64]:

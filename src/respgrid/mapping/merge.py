@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid.core.grid import GridSpec, bin_centres, direction_bin
 from respgrid.errors import ConfigError
-from respgrid.fusion import Method, bayes, forgetting
+from respgrid.fusion import forgetting
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["Transform2D", "is_exact", "merge", "transform_grid", "union_spec"]
@@ -214,17 +214,10 @@ def is_exact(spec: GridSpec, directions: int, source2target: Transform2D, target
     return abs(dc - round(dc)) <= _LATTICE_TOL and abs(dr - round(dr)) <= _LATTICE_TOL
 
 
-def _prior32(grid: ResponseGrid) -> float:
-    return float(np.float32(bayes.prior_log_odds(grid.directions))) if (
-        grid.method == Method.BAYES
-    ) else 0.0  # fmt: skip
-
-
 def _fill_values(grid: ResponseGrid) -> dict[str, Any]:
     """The value of each state layer in a cell that nothing measured."""
-    prior = _prior32(grid)
     fills: dict[str, Any] = {name: 0.0 for name in grid.state_arrays()}
-    fills[next(iter(fills))] = prior
+    fills.update(zip(grid.rule.stored, grid.rule.initial(grid.directions), strict=True))
     fills["t_last"] = -np.inf
     return fills
 
@@ -444,10 +437,9 @@ def _combine(grids: Sequence[ResponseGrid], target: GridSpec) -> ResponseGrid:
     n = first.directions
     half_life = first.half_life
     states = [g.state_arrays() for g in grids]
-    names = [k for k in states[0] if k not in ("coverage_bits", "hits", "t_last")]
+    rule = first.rule
     keep_cov = all(g.has_coverage for g in grids)
     keep_hits = all(g.has_hits for g in grids)
-    prior = _prior32(first)
     shape = (n, *target.shape)
     windows = []
     for g in grids:
@@ -457,13 +449,16 @@ def _combine(grids: Sequence[ResponseGrid], target: GridSpec) -> ResponseGrid:
     t_ref = np.full(shape, -np.inf)
     if half_life is not None:
         for state, (dst, src) in zip(states, windows, strict=True):
-            np.maximum(t_ref[(slice(None), *dst)], state["t_last"][(slice(None), *src)],
-                       out=t_ref[(slice(None), *dst)])  # fmt: skip
+            np.maximum(
+                t_ref[(slice(None), *dst)],
+                state["t_last"][(slice(None), *src)],
+                out=t_ref[(slice(None), *dst)],
+            )
     out: dict[str, NDArray[Any]] = {}
-    wta = first.method == Method.WINNER_TAKE_ALL
-    for k, name in enumerate(names):
-        base = prior if k == 0 else 0.0
-        acc = np.full(shape, -np.inf if wta else 0.0)
+    # Each layer combines its grids' contributions above the initial value (the rule's
+    # merge: addition of evidence, or max for winner-take-all), then adds it back.
+    for name, base in zip(rule.stored, rule.initial(n), strict=True):
+        acc = rule.merge_start(shape)
         for state, (dst, src) in zip(states, windows, strict=True):
             part = state[name][(slice(None), *src)].astype(np.float64) - base
             if half_life is not None:
@@ -472,14 +467,8 @@ def _combine(grids: Sequence[ResponseGrid], target: GridSpec) -> ResponseGrid:
                 age = np.full(t_src.shape, np.inf)
                 np.subtract(t_ref[(slice(None), *dst)], t_src, out=age, where=np.isfinite(t_src))
                 part = part * forgetting.decay_factor(age, half_life)
-            view = acc[(slice(None), *dst)]
-            if wta:
-                np.maximum(view, part, out=view)
-            else:
-                view += part
-        if wta:
-            acc[np.isinf(acc)] = 0.0
-        out[name] = (acc + base).astype(np.float32)
+            rule.merge_into(acc[(slice(None), *dst)], part)
+        out[name] = (rule.merge_end(acc) + base).astype(np.float32)
     if keep_cov:
         cov = np.zeros(((n + 7) // 8, *target.shape), dtype=np.uint8)
         for state, (dst, src) in zip(states, windows, strict=True):
@@ -494,9 +483,13 @@ def _combine(grids: Sequence[ResponseGrid], target: GridSpec) -> ResponseGrid:
         out["t_last"] = t_ref
     times = [g.time for g in grids if g.time is not None]
     merged = ResponseGrid.from_layers(
-        target, first.sonar, first.method, out, time=max(times) if times else None,
+        target,
+        first.sonar,
+        first.method,
+        out,
+        time=max(times) if times else None,
         half_life=half_life,
-    )  # fmt: skip
+    )
     merged.used = sum(g.used for g in grids)
     merged.skipped = sum(g.skipped for g in grids)
     merged.clipped = sum(g.clipped for g in grids)

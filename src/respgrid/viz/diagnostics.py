@@ -30,8 +30,7 @@ from numpy.typing import NDArray
 from respgrid.core.atomic import atomic_write_bytes, check_writable
 from respgrid.core.grid import bin_centres
 from respgrid.errors import MissingDependencyError
-from respgrid.fusion import Method
-from respgrid.fusion import winner_take_all as wta
+from respgrid.fusion import rule_for
 from respgrid.mapping.diagnostics import Diagnostics, diagnose
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
@@ -58,19 +57,13 @@ def _colormap(name: str, values: NDArray[np.float64], vmax: float) -> NDArray[np
     return rgb
 
 
-def _strength_scale(d: Diagnostics) -> float:
-    if d.method != Method.WINNER_TAKE_ALL:
-        return 1.0
-    return wta.evidence_scale(d.strength)
-
-
 def _direction_rgb(d: Diagnostics) -> NDArray[np.float64]:
     """Hue = direction, saturation = strength (0..1), value 1; white where nothing answers."""
     pyplot()  # matplotlib present, or a clear error
     from matplotlib.colors import hsv_to_rgb
 
     hue = np.nan_to_num(d.direction / (2.0 * math.pi)) % 1.0
-    sat = np.clip(d.strength / _strength_scale(d), 0.0, 1.0)
+    sat = np.clip(d.strength / rule_for(d.method).strength_scale(d.strength), 0.0, 1.0)
     sat = np.where(np.isfinite(d.direction), sat, 0.0)
     hsv = np.stack([hue, sat, np.ones_like(hue)], axis=-1)
     return np.asarray(hsv_to_rgb(hsv), dtype=np.float64)
@@ -102,7 +95,7 @@ def diagnostic_outputs(grid: ResponseGrid, prefix: str | Path) -> list[Path]:
     """The files :func:`write_diagnostic_pngs` writes for ``grid``: ``PREFIX-<layer>.png``."""
     base = Path(prefix)
     names = ["coverage", "direction", "specularity"]
-    names += ["conflict"] if grid.method == Method.DEMPSTER_SHAFER else []
+    names += ["conflict"] if grid.rule.has_conflict else []
     names += ["hits"] if grid.has_hits else []
     names += ["age"] if grid.half_life is not None else []
     return [base.with_name(f"{base.name}-{name}.png") for name in names]

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_bytes
 from respgrid.core.grid import GridSpec
-from respgrid.fusion import winner_take_all as wta
+from respgrid.fusion import rule_for
 from respgrid.viz import pyplot
 
 __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
@@ -31,9 +31,7 @@ __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
 
 def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.float64]:
     """Occupancy mapped to [0, 1] for display (1 = occupied), by the rules above."""
-    if method == "winner-take-all":
-        return wta.normalised(occupancy)
-    return np.clip(occupancy, 0.0, 1.0)
+    return rule_for(method).display_values(occupancy)
 
 
 def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: int = 110) -> Path:
@@ -77,7 +75,7 @@ def map_figure(
     width = 7.0
     fig, ax = plt.subplots(figsize=(width, max(2.5, min(12.0, width * aspect + 0.8))))
     image = draw_map(ax, occupancy, spec, method, path_xy)
-    label = {"bayes": "p(O)", "dempster-shafer": "Sup(O)"}.get(method, "Bel(O) / p99.5")
+    label = rule_for(method).label
     fig.colorbar(image, ax=ax, label=label + " (darker = occupied)", shrink=0.8)
     if title:
         ax.set_title(title)

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from respgrid.core.grid import GridSpec
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
-from respgrid.fusion import Method
+from respgrid.fusion import FusionRule, Method
 from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory
 from respgrid.mapping.tiles.persistence import TiledPersistence, TileKey
 
@@ -165,6 +165,11 @@ class TiledGrid(TiledPersistence):
     def method(self) -> Method:
         """The fusion method."""
         return self._template.method
+
+    @property
+    def rule(self) -> FusionRule:
+        """The fusion method's rule object (:mod:`respgrid.fusion.rule`)."""
+        return self._template.rule
 
     @property
     def directions(self) -> int:
