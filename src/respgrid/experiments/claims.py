@@ -3,8 +3,9 @@
 Each check states its criterion and returns ``holds`` with the numbers behind it. The
 results are those of the primary world (``paper-lab``), the default alpha and the paper's
 critical angle; means are over seeds. Some verdicts follow from the equations before
-running (C6 by construction; C8 fails because eq. 27 with ``p(r|R) = 0.05`` in front
-takes ``p(O)`` below 0.5): they are still measured, never assumed.
+running (C6 by the layers a grid allocates; C8 fails because eq. 27 with ``p(r|R) = 0.05``
+in front takes ``p(O)`` below 0.5): they are still measured, never assumed, and a check
+without the maps it needs does not hold.
 """
 
 from __future__ import annotations
@@ -25,8 +26,12 @@ __all__ = ["SENSOR_RATE_HZ", "check_claims"]
 SENSOR_RATE_HZ = 20.0
 
 
+def _of(results: list[MapResult], method: str) -> list[MapResult]:
+    return [r for r in results if r.variant.method == method]
+
+
 def _pick(results: list[MapResult], method: str, n: int) -> list[MapResult]:
-    return [r for r in results if r.variant.method == method and r.variant.directions == n]
+    return [r for r in _of(results, method) if r.variant.directions == n]
 
 
 def _mean(results: list[MapResult], method: str, n: int, metric: str) -> float:
@@ -122,7 +127,7 @@ def c3(results: list[MapResult], others: list[MapResult]) -> dict[str, Any]:
 
 def c4(results: list[MapResult]) -> dict[str, Any]:
     parts, holds = [], True
-    ns = sorted({r.variant.directions for r in results if r.variant.method == "bayes"})
+    ns = sorted({r.variant.directions for r in _of(results, "bayes")})
     for m in ("bayes", "dempster-shafer", "winner-take-all"):
         n8, n16 = _mean(results, m, 8, "noise_cells"), _mean(results, m, 16, "noise_cells")
         curve = {n: _mean(results, m, n, "f1") for n in ns}
@@ -167,21 +172,29 @@ def c5(results: list[MapResult]) -> dict[str, Any]:
 
 def c6(results: list[MapResult]) -> dict[str, Any]:
     parts, holds = [], True
-    layers = {"bayes": 1, "dempster-shafer": 2}  # float32 values per direction bin
-    for m, per_bin in layers.items():
+    # The paper's count (section 5), float32 values per direction bin: n + 1 and 2n + 1.
+    per_bin = {"bayes": 1, "dempster-shafer": 2}
+    for m, values in per_bin.items():
+        measured = False
         for n in (1, 8, 16):
             items = _pick(results, m, n)
             if items:
-                got = items[0].bytes_per_cell
-                holds &= got == 4 * (per_bin * n + 1)
-                parts.append(f"{m} n={n}: {got} B")
+                got = items[0].bytes_per_cell  # the grid's allocated layers over its cells
+                want = 4 * (values * n + 1)
+                holds &= got == want
+                measured = True
+                parts.append(f"{m} n={n}: {got} B (paper {want} B)")
+        if not measured:
+            holds = False
+            parts.append(f"{m}: no map at n = 1, 8 or 16 to measure")
     return _claim(
         "C6",
         "Memory: n + 1 values per cell for Bayes, 2n + 1 for Dempster-Shafer",
-        "fusion state bytes per cell = 4 (n + 1) for Bayes and 4 (2n + 1) for Dempster-Shafer "
-        "(float32; the optional coverage layer not counted)",
+        "fusion state bytes per cell, the nbytes of the stored layers and the cached occupancy "
+        "of each built grid over its cells, = 4 (n + 1) for Bayes and 4 (2n + 1) for "
+        "Dempster-Shafer (float32; the optional coverage layer not counted)",
         holds,
-        "; ".join(parts) + " (by construction: the stored layers and the cached occupancy)",
+        "; ".join(parts),
     )
 
 
@@ -200,7 +213,7 @@ def c7(results: list[MapResult]) -> dict[str, Any]:
 
 
 def c8(results: list[MapResult]) -> dict[str, Any]:
-    items = [r for r in results if r.variant.method == "bayes"]
+    items = _of(results, "bayes")
     low = min(r.min_value for r in items)
     share = statistics.fmean(r.share_below_half for r in items)
     return _claim(
@@ -218,12 +231,10 @@ def c9(results: list[MapResult]) -> dict[str, Any]:
     parts = []
     items = [r for r in results if r.variant.directions == 8 and r.variant.method != "classic"]
     hard_low = [
-        r.occupied_below_half
-        for r in items
-        if r.variant.method == "bayes" and not math.isnan(r.occupied_below_half)
+        r.occupied_below_half for r in _of(items, "bayes") if not math.isnan(r.occupied_below_half)
     ]
     for method in ("dempster-shafer", "winner-take-all"):
-        vals = [r.min_value for r in items if r.variant.method == method]
+        vals = [r.min_value for r in _of(items, method)]
         parts.append(f"{method}: lowest value {min(vals):.3g} = its no-evidence value 0")
     low_share = statistics.fmean(hard_low) if hard_low else math.nan
     parts.insert(
@@ -238,7 +249,7 @@ def c9(results: list[MapResult]) -> dict[str, Any]:
         "Dempster-Shafer's Sup(O) and winner-take-all's Bel(O) have no value below 'no evidence'; "
         "Bayes' values below 0.5 also occur on truly occupied cells (smooth walls seen obliquely)",
         all(
-            min(r.min_value for r in items if r.variant.method == m) >= 0.0
+            min(r.min_value for r in _of(items, m)) >= 0.0
             for m in ("dempster-shafer", "winner-take-all")
         )
         and low_share > 0.0,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -237,19 +237,6 @@ def aggregate(results: list[MapResult]) -> list[dict[str, Any]]:
                 row[name] = _stats(r.metrics.to_dict()[name] for r in items)
         rows.append(row)
     return rows
-
-
-def run_variants(
-    runs: list[Run], variants: list[Variant], progress: Callable[[int], None] | None = None
-) -> list[MapResult]:
-    """Score every variant on every run."""
-    out = []
-    for run in runs:
-        for variant in variants:
-            out.append(score_variant(variant, run))
-            if progress is not None:
-                progress(1)
-    return out
 
 
 def headline(results: list[MapResult]) -> list[dict[str, Any]]:
