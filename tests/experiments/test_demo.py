@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from respgrid import ConfigError
+from respgrid import ConfigError, GridSpec, ResponseGrid
 from respgrid.cli import main
 from respgrid.experiments.demo import DemoConfig
 
@@ -66,10 +67,18 @@ def test_metrics_json_schema(demo_dir: Path) -> None:
         assert set(claim) == {"id", "text", "criterion", "holds", "evidence"}
         assert isinstance(claim["holds"], bool)
     by_id = {c["id"]: c for c in data["claims"]}
-    assert by_id["C6"]["holds"] is True  # by construction
+    assert by_id["C6"]["holds"] is True  # measured from the grids' layers
     assert by_id["C8"]["holds"] is False  # eq. 27 with 0.05 in front takes p(O) below 0.5
-    bayes8 = next(r for r in data["results"] if r["method"] == "bayes" and r["directions"] == 8)
-    assert bayes8["bytes_per_cell"]["mean"] == 36.0
+    # The study's bytes per cell are the nbytes of a built grid's stored layers and its
+    # float32 occupancy cache over the cells.
+    spec = GridSpec(resolution=0.1, shape=(6, 7))
+    for method in ("bayes", "dempster-shafer", "winner-take-all"):
+        grid = ResponseGrid(spec, method=method, directions=8, coverage=False)
+        layers = grid.state_arrays()
+        nbytes = sum(layers[name].nbytes for name in grid.rule.stored)
+        nbytes += grid.occupancy().astype(np.float32).nbytes
+        row = next(r for r in data["results"] if r["method"] == method and r["directions"] == 8)
+        assert row["bytes_per_cell"]["mean"] == nbytes / spec.size
 
 
 def test_demo_replaces_its_own_output(demo_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
