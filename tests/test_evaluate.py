@@ -13,6 +13,7 @@ from respgrid.evaluate import (
     evaluate_map,
     f1_score,
     map_score,
+    no_evidence_value,
     roc_auc,
     tolerant_precision_recall,
     top_k_mask,
@@ -122,3 +123,21 @@ def test_evaluate_map_shape_mismatch() -> None:
         evaluate_map(
             np.zeros((2, 2)), "bayes", occupied=np.zeros((2, 3), bool), seen=np.zeros((2, 2), bool)
         )
+
+
+def test_methods_score_by_their_rule() -> None:
+    assert [no_evidence_value(m) for m in ("bayes", "dempster-shafer", "winner-take-all")] == [
+        0.5,
+        0.0,
+        0.0,
+    ]
+    # The classic grid is a Bayesian map: scored as one.
+    values = np.array([[0.9, 0.2, 0.6]])
+    truth = np.array([[True, False, True]])
+    seen = np.ones_like(truth)
+    assert no_evidence_value("classic") == 0.5
+    assert map_score(values, "classic", truth, seen) == map_score(values, "bayes", truth, seen)
+    classic = evaluate_map(values, "classic", occupied=truth, seen=seen)
+    assert classic == evaluate_map(values, "bayes", occupied=truth, seen=seen)
+    with pytest.raises(ConfigError, match="unknown method 'elfes'; valid methods: 'bayes'"):
+        no_evidence_value("elfes")

@@ -6,8 +6,9 @@ import math
 
 import pytest
 
-from respgrid import GridSpec, ResponseGrid, SonarModel
+from respgrid import GridSpec, Method, ResponseGrid, SonarModel
 from respgrid.errors import ConfigError
+from respgrid.fusion import rule_for
 from respgrid.mapping.freespace import FreeSpaceThresholds, classify
 
 
@@ -32,6 +33,12 @@ def test_method_defaults() -> None:
     assert (wta.occupied, wta.free, wta.coverage) == (0.2, 0.05, 0.5)
     with pytest.raises(ConfigError, match=r"method must be one of 'bayes', .* \(got 'elfes'\)"):
         FreeSpaceThresholds.for_method("elfes")
+    # The defaults are the rules' own, asked by name or by member.
+    for method in Method:
+        th = FreeSpaceThresholds.for_method(method)
+        rule = rule_for(method)
+        assert (th.occupied, th.free) == (rule.occupied_threshold, rule.free_threshold)
+        assert th == FreeSpaceThresholds.for_method(method.value)
 
 
 def test_threshold_validation() -> None:
