@@ -234,9 +234,10 @@ def _target_spec(grid: ResponseGrid, source2target: Transform2D, like: GridSpec)
     r0 = math.floor((float(ys.min()) - oy) / res + _LATTICE_TOL)
     r1 = math.ceil((float(ys.max()) - oy) / res - _LATTICE_TOL)
     return GridSpec(
-        resolution=res, shape=(max(r1 - r0, 1), max(c1 - c0, 1)),
+        resolution=res,
+        shape=(max(r1 - r0, 1), max(c1 - c0, 1)),
         origin=(ox + c0 * res, oy + r0 * res),
-    )  # fmt: skip
+    )
 
 
 def transform_grid(

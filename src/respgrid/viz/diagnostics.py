@@ -150,8 +150,15 @@ def _polar(ax: Any, grid: ResponseGrid, name: str, xy: tuple[float, float]) -> N
     measured = grid.coverage_bits()[:, row, col] if grid.has_coverage else np.ones(n, bool)
     width = 2.0 * math.pi / n
     centres = bin_centres(n)
-    ax.bar(centres, np.where(measured, 1.0, 0.0), width=width, color="0.88", edgecolor="0.7",
-           linewidth=0.5, label="measured")  # fmt: skip
+    ax.bar(
+        centres,
+        np.where(measured, 1.0, 0.0),
+        width=width,
+        color="0.88",
+        edgecolor="0.7",
+        linewidth=0.5,
+        label="measured",
+    )
     ax.bar(centres, responses, width=width * 0.8, color="tab:red", label="response")
     ax.set_ylim(0.0, max(1.0, float(responses.max())))
     ax.set_yticklabels([])
@@ -160,9 +167,14 @@ def _polar(ax: Any, grid: ResponseGrid, name: str, xy: tuple[float, float]) -> N
 
 
 def diagnostics_figure(
-    grid: ResponseGrid, path: str | Path, *, cells: Mapping[str, tuple[float, float]] | None = None,
-    title: str | None = None, pool: int = 1, overwrite: bool = False,
-) -> Path:  # fmt: skip
+    grid: ResponseGrid,
+    path: str | Path,
+    *,
+    cells: Mapping[str, tuple[float, float]] | None = None,
+    title: str | None = None,
+    pool: int = 1,
+    overwrite: bool = False,
+) -> Path:
     """A figure of the occupancy and every diagnostic layer, plus polar plots of ``cells``.
 
     ``cells`` maps a label to a world point ``(x, y)``; its cell's per-direction responses
@@ -178,8 +190,9 @@ def diagnostics_figure(
     nrows = math.ceil(len(panels) / ncols) + (1 if cells else 0)
     xmin, ymin, xmax, ymax = grid.spec.bounds
     aspect = (ymax - ymin) / (xmax - xmin)
-    fig = plt.figure(figsize=(4.2 * ncols, 4.2 * aspect * (nrows - bool(cells)) + 3.0 * bool(cells)
-                              + 0.8))  # fmt: skip
+    fig = plt.figure(
+        figsize=(4.2 * ncols, 4.2 * aspect * (nrows - bool(cells)) + 3.0 * bool(cells) + 0.8)
+    )
     heights = [aspect] * (nrows - bool(cells)) + ([0.75] if cells else [])
     gs = fig.add_gridspec(nrows, max(ncols, len(cells)), height_ratios=heights)
     labels = {
@@ -201,8 +214,15 @@ def diagnostics_figure(
         else:
             _panel(ax, images[name], grid, labels[name])
         for label, (x, y) in cells.items():
-            ax.plot([x], [y], marker="o", markersize=7, markerfacecolor="none",
-                    markeredgecolor="black", markeredgewidth=1.0)  # fmt: skip
+            ax.plot(
+                [x],
+                [y],
+                marker="o",
+                markersize=7,
+                markerfacecolor="none",
+                markeredgecolor="black",
+                markeredgewidth=1.0,
+            )
             ax.annotate(label, (x, y), xytext=(4, 4), textcoords="offset points", fontsize=7)
     for k, (label, xy) in enumerate(cells.items()):
         ax = fig.add_subplot(gs[nrows - 1, k], projection="polar")

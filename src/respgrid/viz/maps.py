@@ -44,16 +44,24 @@ def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: i
 
 
 def draw_map(
-    ax: Any, occupancy: NDArray[np.float64], spec: GridSpec, method: str,
+    ax: Any,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
     path_xy: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-) -> Any:  # fmt: skip
+) -> Any:
     """Draw one map into a matplotlib axes; return the image artist."""
     xmin, ymin, xmax, ymax = spec.bounds
     values = display_values(occupancy, method)
     image = ax.imshow(
-        values, origin="lower", extent=(xmin, xmax, ymin, ymax), cmap="gray_r",
-        vmin=0.0, vmax=1.0, interpolation="nearest",
-    )  # fmt: skip
+        values,
+        origin="lower",
+        extent=(xmin, xmax, ymin, ymax),
+        cmap="gray_r",
+        vmin=0.0,
+        vmax=1.0,
+        interpolation="nearest",
+    )
     if path_xy is not None and len(path_xy[0]):
         ax.plot(path_xy[0], path_xy[1], linestyle=":", color="tab:red", linewidth=1.2)
     ax.set_aspect("equal")
@@ -63,10 +71,13 @@ def draw_map(
 
 
 def map_figure(
-    occupancy: NDArray[np.float64], spec: GridSpec, method: str, *,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
+    *,
     path_xy: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     title: str | None = None,
-) -> Any:  # fmt: skip
+) -> Any:
     """A figure of one map with a colour bar."""
     plt = pyplot()
 
@@ -83,10 +94,15 @@ def map_figure(
 
 
 def write_map_png(
-    path: str | Path, occupancy: NDArray[np.float64], spec: GridSpec, method: str, *,
-    path_xy: Sequence[NDArray[np.float64]] | None = None, title: str | None = None,
+    path: str | Path,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
+    *,
+    path_xy: Sequence[NDArray[np.float64]] | None = None,
+    title: str | None = None,
     overwrite: bool = False,
-) -> Path:  # fmt: skip
+) -> Path:
     """Write the picture of one map to ``path`` (PNG)."""
     xy = None if path_xy is None else (np.asarray(path_xy[0]), np.asarray(path_xy[1]))
     fig = map_figure(occupancy, spec, method, path_xy=xy, title=title)

@@ -49,9 +49,11 @@ def draw_rig(
     body = max([math.hypot(s.x, s.y) for s in rig.sensors] + [0.1])
     ax.add_patch(Circle((0.0, 0.0), body, facecolor="#eeeeee", edgecolor="#888888"))
     ax.annotate(
-        "", xy=(0.6 * body, 0.0), xytext=(0.0, 0.0),
+        "",
+        xy=(0.6 * body, 0.0),
+        xytext=(0.0, 0.0),
         arrowprops={"arrowstyle": "->", "color": "black"},
-    )  # fmt: skip
+    )
     ax.text(0.62 * body, 0.0, "x", va="center")
     for sensor in rig.sensors:
         half = math.degrees(sensor.beam_width) / 2.0
@@ -64,9 +66,11 @@ def draw_rig(
                 a = sensor.yaw + 2.0 * math.pi * k / sensor.steps
                 c, s = math.cos(a) * beam_length, math.sin(a) * beam_length
                 ax.plot(
-                    [sensor.x + 0.9 * c, sensor.x + c], [sensor.y + 0.9 * s, sensor.y + s],
-                    color="C0", linewidth=0.8,
-                )  # fmt: skip
+                    [sensor.x + 0.9 * c, sensor.x + c],
+                    [sensor.y + 0.9 * s, sensor.y + s],
+                    color="C0",
+                    linewidth=0.8,
+                )
         ax.add_patch(
             Wedge((sensor.x, sensor.y), beam_length, yaw - half, yaw + half, alpha=0.25, color="C0")
         )

@@ -18,9 +18,14 @@ if TYPE_CHECKING:
 __all__ = ["CAUSE_COLOURS", "draw_world", "save_truth_png", "save_world_png"]
 
 CAUSE_COLOURS = {
-    "plane": "#1f77b4", "corner": "#2ca02c", "edge": "#9467bd", "pole": "#ff7f0e",
-    "ghost": "#d62728", "spurious": "#8c564b", "no-echo": "#7f7f7f",
-}  # fmt: skip
+    "plane": "#1f77b4",
+    "corner": "#2ca02c",
+    "edge": "#9467bd",
+    "pole": "#ff7f0e",
+    "ghost": "#d62728",
+    "spurious": "#8c564b",
+    "no-echo": "#7f7f7f",
+}
 _MAX_POINTS = 100_000
 _MATERIAL_COLOURS = {"glass": "#17becf", "mirror": "#17becf", "metal": "#555555"}
 
@@ -40,16 +45,23 @@ def draw_world(ax: Any, world: World, *, path: bool = True, targets: bool = True
     if solids:
         # One compound path, so that loops inside loops (a map's rooms) stay unfilled.
         vertices = np.vstack([np.vstack([p, p[:1]]) for p in solids])
-        codes = np.concatenate([[MplPath.MOVETO] + [MplPath.LINETO] * (len(p) - 1)
-                                + [MplPath.CLOSEPOLY] for p in solids])  # fmt: skip
+        codes = np.concatenate(
+            [
+                [MplPath.MOVETO] + [MplPath.LINETO] * (len(p) - 1) + [MplPath.CLOSEPOLY]
+                for p in solids
+            ]
+        )
         ax.add_patch(PathPatch(MplPath(vertices, codes), facecolor="#d9c7a7", edgecolor="none"))
     for line in world.polylines:
         colour = _MATERIAL_COLOURS.get(line.material, "black")
         if "glass" in line.material or "mirror" in line.material:
             colour = _MATERIAL_COLOURS["glass"]
         if line.solid:
-            ax.add_patch(PolygonPatch(line.points, closed=True, facecolor="none",
-                                      edgecolor=colour, linewidth=1.2))  # fmt: skip
+            ax.add_patch(
+                PolygonPatch(
+                    line.points, closed=True, facecolor="none", edgecolor=colour, linewidth=1.2
+                )
+            )
         else:
             pts = np.vstack([line.points, line.points[:1]]) if line.closed else line.points
             ax.plot(pts[:, 0], pts[:, 1], color=colour, linewidth=2.0, solid_capstyle="butt")
@@ -62,8 +74,14 @@ def draw_world(ax: Any, world: World, *, path: bool = True, targets: bool = True
             (1, ".", CAUSE_COLOURS["edge"]),
         ):
             sel = g.pt_kind == kind
-            ax.plot(g.pt_xy[sel, 0], g.pt_xy[sel, 1], marker, color=colour, markersize=5,
-                    linestyle="none")  # fmt: skip
+            ax.plot(
+                g.pt_xy[sel, 0],
+                g.pt_xy[sel, 1],
+                marker,
+                color=colour,
+                markersize=5,
+                linestyle="none",
+            )
     if path and world.path is not None:
         wp = world.path.waypoints
         ax.plot(wp[:, 0], wp[:, 1], "--", color="#555555", linewidth=1.0)
@@ -129,8 +147,16 @@ def save_truth_png(run: SimRun, truth: Truth, path: str | Path, *, overwrite: bo
         sel = (causes == cause) & finite
         if sel.any():
             left.plot(ex[sel], ey[sel], ".", color=colour, markersize=3)
-        handles.append(Line2D([], [], marker="o", linestyle="none", color=colour,
-                              label=f"{cause} ({counts.get(cause, 0)})"))  # fmt: skip
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="o",
+                linestyle="none",
+                color=colour,
+                label=f"{cause} ({counts.get(cause, 0)})",
+            )
+        )
     left.plot(truth.robot_true[:, 0], truth.robot_true[:, 1], "k-", linewidth=0.8)
     left.plot(truth.robot_odom[:, 0], truth.robot_odom[:, 1], ":", color="#d62728", linewidth=0.8)
     left.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.8)

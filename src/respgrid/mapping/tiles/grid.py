@@ -118,17 +118,22 @@ class TiledGrid(TiledPersistence):
         half_life: float | None = None,
     ) -> None:
         if isinstance(tile_cells, bool) or not isinstance(tile_cells, int | np.integer):
-            raise ConfigError(f"tile_cells must be an integer in 1..{_MAX_TILE_CELLS} "
-                              f"(got {tile_cells!r})")  # fmt: skip
+            raise ConfigError(
+                f"tile_cells must be an integer in 1..{_MAX_TILE_CELLS} (got {tile_cells!r})"
+            )
         if not 1 <= tile_cells <= _MAX_TILE_CELLS:
             raise ConfigError(f"tile_cells must be in 1..{_MAX_TILE_CELLS} (got {tile_cells})")
         # One tile's spec validates resolution and origin with GridSpec's own messages.
         GridSpec(resolution=resolution, shape=(int(tile_cells),) * 2, origin=origin)
         self._template = ResponseGrid(
-            GridSpec(resolution=resolution, shape=(1, 1), origin=origin), sonar,
-            method=method, directions=directions, coverage=coverage, hits=hits,
+            GridSpec(resolution=resolution, shape=(1, 1), origin=origin),
+            sonar,
+            method=method,
+            directions=directions,
+            coverage=coverage,
+            hits=hits,
             half_life=half_life,
-        )  # fmt: skip
+        )
         self._res = float(resolution)
         self._origin = (float(origin[0]), float(origin[1]))
         self._t = int(tile_cells)
@@ -222,9 +227,14 @@ class TiledGrid(TiledPersistence):
         if tile is None:
             t = self._template
             tile = ResponseGrid(
-                self.tile_spec(key), t.sonar, method=t.method, directions=t.directions,
-                coverage=t.has_coverage, hits=t.has_hits, half_life=t.half_life,
-            )  # fmt: skip
+                self.tile_spec(key),
+                t.sonar,
+                method=t.method,
+                directions=t.directions,
+                coverage=t.has_coverage,
+                hits=t.has_hits,
+                half_life=t.half_life,
+            )
             self._tiles[key] = tile
         return tile
 
@@ -232,18 +242,28 @@ class TiledGrid(TiledPersistence):
         """Whether ``other`` has the same lattice, tiles, method, directions, sensor model,
         forgetting and layers (what merging needs)."""
         return (
-            self._res == other._res and self._origin == other._origin and self._t == other._t
-            and self.method == other.method and self.directions == other.directions
-            and self.has_coverage == other.has_coverage and self.has_hits == other.has_hits
-            and self.sonar == other.sonar and self.half_life == other.half_life
-        )  # fmt: skip
+            self._res == other._res
+            and self._origin == other._origin
+            and self._t == other._t
+            and self.method == other.method
+            and self.directions == other.directions
+            and self.has_coverage == other.has_coverage
+            and self.has_hits == other.has_hits
+            and self.sonar == other.sonar
+            and self.half_life == other.half_life
+        )
 
     # -- updates -------------------------------------------------------------------------
 
     def update(
-        self, x: float, y: float, theta: float, r: float, t: float | None = None,
+        self,
+        x: float,
+        y: float,
+        theta: float,
+        r: float,
+        t: float | None = None,
         sonar: SonarModel | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Apply one reading (as :meth:`ResponseGrid.update`); the map grows to hold its cone.
 
         Raises
@@ -264,9 +284,14 @@ class TiledGrid(TiledPersistence):
         self.update_many([x], [y], [theta], [r], t=None if t is None else [t], sonar=model)
 
     def update_many(
-        self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
-        t: ArrayLike | None = None, sonar: SonarModel | Sequence[SonarModel] | None = None,
-    ) -> UpdateSummary:  # fmt: skip
+        self,
+        x: ArrayLike,
+        y: ArrayLike,
+        theta: ArrayLike,
+        r: ArrayLike,
+        t: ArrayLike | None = None,
+        sonar: SonarModel | Sequence[SonarModel] | None = None,
+    ) -> UpdateSummary:
         """Apply a batch of readings in order (as :meth:`ResponseGrid.update_many`).
 
         Every valid reading's cone goes to the tiles it overlaps, which are allocated on
@@ -319,9 +344,13 @@ class TiledGrid(TiledPersistence):
         return list(index), codes
 
     def _cones(
-        self, xs: NDArray[np.float64], ys: NDArray[np.float64], ths: NDArray[np.float64],
-        rs: NDArray[np.float64], models: tuple[list[SonarModel], NDArray[np.intp]],
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+        self,
+        xs: NDArray[np.float64],
+        ys: NDArray[np.float64],
+        ths: NDArray[np.float64],
+        rs: NDArray[np.float64],
+        models: tuple[list[SonarModel], NDArray[np.intp]],
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
         """Which readings the grid applies (the rules of ResponseGrid), their half-angles and
         outer radii."""
         keep = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
@@ -341,11 +370,13 @@ class TiledGrid(TiledPersistence):
         return keep, half, radius
 
     def _dispatch(
-        self, idx: NDArray[np.intp], readings: tuple[NDArray[np.float64], ...],
+        self,
+        idx: NDArray[np.intp],
+        readings: tuple[NDArray[np.float64], ...],
         ts: NDArray[np.float64] | None,
         cones: tuple[NDArray[np.float64], NDArray[np.float64]],
         models: tuple[list[SonarModel], NDArray[np.intp]],
-    ) -> None:  # fmt: skip
+    ) -> None:
         xs, ys, ths, rs = readings
         row0, row1, col0, col1 = cone_cell_bounds(
             (xs[idx], ys[idx], ths[idx], cones[0], cones[1]), self._origin, self._res
@@ -382,8 +413,9 @@ class TiledGrid(TiledPersistence):
             else:
                 sonar = [model_list[c] for c in sel_codes.tolist()]
             tile = self._tile((int(ti[begin]), int(tj[begin])))
-            tile.update_many(xs[sel], ys[sel], ths[sel], rs[sel],
-                             t=None if ts is None else ts[sel], sonar=sonar)  # fmt: skip
+            tile.update_many(
+                xs[sel], ys[sel], ths[sel], rs[sel], t=None if ts is None else ts[sel], sonar=sonar
+            )
 
     def _check_memory(self, new_tiles: int, pairs: int) -> None:
         """Refuse, before allocating, a batch whose new tiles (or tile lists) would not fit."""
@@ -406,8 +438,12 @@ class TiledGrid(TiledPersistence):
             self._extent = box
         else:
             e = self._extent
-            self._extent = [min(e[0], box[0]), max(e[1], box[1]), min(e[2], box[2]),
-                            max(e[3], box[3])]  # fmt: skip
+            self._extent = [
+                min(e[0], box[0]),
+                max(e[1], box[1]),
+                min(e[2], box[2]),
+                max(e[3], box[3]),
+            ]
 
     # -- results -------------------------------------------------------------------------
 
@@ -424,9 +460,10 @@ class TiledGrid(TiledPersistence):
         row0, row1, col0, col1 = self._extent
         ox, oy = self._origin
         return GridSpec(
-            resolution=self._res, shape=(row1 - row0 + 1, col1 - col0 + 1),
+            resolution=self._res,
+            shape=(row1 - row0 + 1, col1 - col0 + 1),
             origin=(ox + col0 * self._res, oy + row0 * self._res),
-        )  # fmt: skip
+        )
 
     def _cell_offset(self, spec: GridSpec) -> tuple[int, int]:
         """Lattice ``(row, col)`` of ``spec``'s cell (0, 0); ``spec`` must lie on the lattice."""
@@ -443,8 +480,9 @@ class TiledGrid(TiledPersistence):
             )
         return round(row), round(col)
 
-    def _overlaps(self, spec: GridSpec) -> Iterator[tuple[ResponseGrid, tuple[slice, slice],
-                                                          tuple[slice, slice]]]:  # fmt: skip
+    def _overlaps(
+        self, spec: GridSpec
+    ) -> Iterator[tuple[ResponseGrid, tuple[slice, slice], tuple[slice, slice]]]:
         """Each tile overlapping ``spec`` with the slices ``(in tile, in spec)`` they share."""
         r0, c0 = self._cell_offset(spec)
         r1, c1 = r0 + spec.rows, c0 + spec.cols

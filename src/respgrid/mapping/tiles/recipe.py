@@ -69,26 +69,42 @@ class GridRecipe:
 
     def _tiled(self) -> TiledGrid:
         return TiledGrid(
-            self.resolution, self.sonar, method=self.method, directions=self.directions,
-            tile_cells=self.tile_cells, origin=self.origin, coverage=self.coverage, hits=self.hits,
+            self.resolution,
+            self.sonar,
+            method=self.method,
+            directions=self.directions,
+            tile_cells=self.tile_cells,
+            origin=self.origin,
+            coverage=self.coverage,
+            hits=self.hits,
             half_life=self.half_life,
-        )  # fmt: skip
+        )
 
     def make(self) -> ResponseGrid | TiledGrid:
         """An empty grid: fixed over ``bounds`` if given, else tiled."""
         if self.bounds is None:
             return self._tiled()
         return ResponseGrid(
-            self.bounds, self.sonar, method=self.method, directions=self.directions,
-            coverage=self.coverage, hits=self.hits, half_life=self.half_life,
-        )  # fmt: skip
+            self.bounds,
+            self.sonar,
+            method=self.method,
+            directions=self.directions,
+            coverage=self.coverage,
+            hits=self.hits,
+            half_life=self.half_life,
+        )
 
     def describe(self) -> dict[str, Any]:
         """A JSON-ready description (part of a build's fingerprint)."""
         return {
-            "resolution": self.resolution, "sonar": self.sonar.to_dict(),
-            "method": Method(self.method).value, "directions": self.directions,
-            "tile_cells": self.tile_cells, "origin": list(self.origin),
+            "resolution": self.resolution,
+            "sonar": self.sonar.to_dict(),
+            "method": Method(self.method).value,
+            "directions": self.directions,
+            "tile_cells": self.tile_cells,
+            "origin": list(self.origin),
             "bounds": None if self.bounds is None else self.bounds.to_dict(),
-            "coverage": self.coverage, "hits": self.hits, "half_life": self.half_life,
-        }  # fmt: skip
+            "coverage": self.coverage,
+            "hits": self.hits,
+            "half_life": self.half_life,
+        }
