@@ -8,6 +8,7 @@ built from the rule's own deltas in float32 steps as the kernels add them.
 
 from __future__ import annotations
 
+import doctest
 import math
 import re
 from pathlib import Path
@@ -17,7 +18,7 @@ import pytest
 
 from respgrid import GridSpec, Method, ResponseGrid, SonarModel
 from respgrid.errors import ConfigError
-from respgrid.fusion import REGISTRY, FusionRule, bayes, get_rule, kernels, rule_for
+from respgrid.fusion import REGISTRY, FusionRule, bayes, get_rule, kernels, registry, rule_for
 from respgrid.fusion import dempster_shafer as ds
 from respgrid.fusion import winner_take_all as wta
 
@@ -264,3 +265,8 @@ def test_the_switch_pattern_lets_loops_and_filters_be() -> None:
         'if variant.method == "classic":',
     ):
         assert not _SWITCH.search(line)
+
+
+def test_the_registry_examples_run() -> None:
+    result = doctest.testmod(registry)
+    assert (result.failed, result.attempted > 0) == (0, True)

@@ -27,6 +27,12 @@ REGISTRY: dict[Method, FusionRule] = {
 def rule_for(method: str | Method) -> FusionRule:
     """The rule of a method (its name or :class:`Method`).
 
+    Examples
+    --------
+    >>> rule = rule_for("winner-take-all")
+    >>> rule.method, rule.stored
+    (<Method.WINNER_TAKE_ALL: 'winner-take-all'>, ('ev_response', 'ev_no_response'))
+
     Raises
     ------
     ConfigError
