@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +12,18 @@ import pytest
 from respgrid.core.grid import GridSpec
 from respgrid.errors import WorldFormatError
 from respgrid.io.mapserver import MapServerMap, write_map_server
-from respgrid.sim import BUNDLED_WORLDS, Polyline, World, load_world, world_from_toml, world_to_toml
-from respgrid.sim.geometry import CORNER, EDGE, POLE
+from respgrid.sim import (
+    BUNDLED_WORLDS,
+    Polyline,
+    World,
+    geometry,
+    load_world,
+    rays,
+    world_from_toml,
+    world_to_toml,
+)
+from respgrid.sim import world as world_module
+from respgrid.sim.geometry import CORNER, EDGE, POLE, compile_world
 from respgrid.sim.world import Circle, Material, RobotPath
 
 
@@ -302,3 +314,32 @@ def test_continuous_robot_path_round_trips_and_plans() -> None:
     plan = Trajectory.from_path(again.path).plan(BUILTIN_RIGS["p3dx"])
     assert len(plan) == 32
     assert plan.robot2map[31, 0] > 0.0  # moving while firing
+
+
+def test_world_module_imports_nothing_of_the_simulator() -> None:
+    # World is the bottom of sim/: its geometry and the map_server reader are handed down.
+    tree = ast.parse(inspect.getsource(world_module))
+    modules = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    modules |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert {m for m in modules if m.startswith("respgrid.sim")} == set()
+
+
+def test_world_geometry_is_the_compiled_world() -> None:
+    world = load_world("paper-lab")
+    assert world.geometry is world.geometry  # compiled once
+    fresh = compile_world(world)
+    assert np.array_equal(world.geometry.seg, fresh.seg)
+    assert np.array_equal(world.geometry.pt_wedge, fresh.pt_wedge)
+
+
+def test_world_geometry_without_a_compiler_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(world_module, "_geometry_compiler", None)
+    wall = World(name="wall", polylines=(Polyline(name="w", points=[[0, 0], [1, 0]]),))
+    with pytest.raises(RuntimeError, match=r"World\.geometry: no geometry compiler registered"):
+        _ = wall.geometry
+
+
+def test_old_module_paths_still_export_moved_names() -> None:
+    assert geometry.check_crossings is world_module.check_crossings
+    assert rays.P_K == 11
+    assert rays.P_DIFFUSE == 13

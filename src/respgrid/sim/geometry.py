@@ -22,15 +22,12 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.errors import WorldFormatError
-
-if TYPE_CHECKING:
-    from respgrid.sim.world import World
+from respgrid.sim.world import World, check_crossings, wall_segments
 
 __all__ = [
     "CORNER",
@@ -38,6 +35,10 @@ __all__ = [
     "POLE",
     "RIGHT_ANGLE_TOLERANCE",
     "Geometry",
+    "HashIndex",
+    "Points",
+    "SpatialHash",
+    "Walls",
     "check_crossings",
     "compile_world",
     "point_in_polygon",
@@ -49,6 +50,57 @@ RIGHT_ANGLE_TOLERANCE = math.radians(3.0)
 _STRAIGHT = math.radians(1.0)
 _SNAP = 1e-6  # vertices closer than this are the same vertex (metres)
 PAIR_RIGHT, PAIR_CORNER = 1, 2
+
+
+# The groups the numba kernels take (one argument each). Flat: numba's parallel loops cannot
+# take a named tuple nested in another.
+
+
+class Walls(NamedTuple):
+    """Wall segments: ``seg (S, 4)`` rows ``(ax, ay, bx, by)``, amplitude ``reflect``, rms
+    ``rough`` (m), and the concave neighbours ``pair (S, 4)`` with their ``pair_kind``."""
+
+    seg: NDArray[np.float64]
+    reflect: NDArray[np.float64]
+    rough: NDArray[np.float64]
+    pair: NDArray[np.int64]
+    pair_kind: NDArray[np.int64]
+
+
+class Points(NamedTuple):
+    """Point targets: ``xy (P, 2)``, ``kind`` (:data:`CORNER`, :data:`EDGE`, :data:`POLE`),
+    ``radius`` (m, poles), amplitude ``reflect`` and ``wedge (P, 4)`` (``u1``, ``u2``)."""
+
+    xy: NDArray[np.float64]
+    kind: NDArray[np.int64]
+    radius: NDArray[np.float64]
+    reflect: NDArray[np.float64]
+    wedge: NDArray[np.float64]
+
+
+class SpatialHash(NamedTuple):
+    """The lattice (``origin``, square cells of ``cell`` metres, ``ny`` by ``nx``) and the CSR
+    lists of the walls and the points that touch each cell (see :class:`HashIndex`)."""
+
+    origin: NDArray[np.float64]
+    cell: float
+    ny: int
+    nx: int
+    seg_start: NDArray[np.int64]
+    seg_items: NDArray[np.int64]
+    seg_cells: NDArray[np.int64]
+    pt_start: NDArray[np.int64]
+    pt_items: NDArray[np.int64]
+    pt_cells: NDArray[np.int64]
+
+
+class HashIndex(NamedTuple):
+    """One CSR list of a :class:`SpatialHash`: the items of cell ``c`` are ``items[start[c]:
+    start[c + 1]]``; ``cells (N, 4)`` is each item's cell box ``(r0, c0, r1, c1)``."""
+
+    start: NDArray[np.int64]
+    items: NDArray[np.int64]
+    cells: NDArray[np.int64]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -87,30 +139,28 @@ class Geometry:
     seg_cells: NDArray[np.int64]
     pt_cells: NDArray[np.int64]
 
-    # The groups the numba kernels take (one argument each, in this order).
+    def walls(self) -> Walls:
+        """The walls, as the kernels take them."""
+        return Walls(self.seg, self.seg_reflect, self.seg_rough, self.seg_pair, self.seg_pair_kind)
 
-    def walls(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                             NDArray[np.int64], NDArray[np.int64]]:  # fmt: skip
-        """``(seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind)``."""
-        return self.seg, self.seg_reflect, self.seg_rough, self.seg_pair, self.seg_pair_kind
+    def points(self) -> Points:
+        """The point targets, as the kernels take them."""
+        return Points(self.pt_xy, self.pt_kind, self.pt_radius, self.pt_reflect, self.pt_wedge)
 
-    def points(self) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-                              NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
-        """``(pt_xy, pt_kind, pt_radius, pt_reflect, pt_wedge)``."""
-        return self.pt_xy, self.pt_kind, self.pt_radius, self.pt_reflect, self.pt_wedge
-
-    def hashed(self) -> tuple[
-        tuple[NDArray[np.float64], float, int, int],
-        tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
-        tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
-    ]:  # fmt: skip
-        """The spatial hash: ``(lattice, walls' index, points' index)`` with ``lattice =
-        (origin, cell, ny, nx)`` and each index ``(start, items, cells)``."""
+    def hashed(self) -> SpatialHash:
+        """The spatial hash, as the kernels take it."""
         ny, nx = self.hash_shape
-        return (
-            (self.hash_origin, float(self.cell), int(ny), int(nx)),
-            (self.seg_start, self.seg_items, self.seg_cells),
-            (self.pt_start, self.pt_items, self.pt_cells),
+        return SpatialHash(
+            self.hash_origin,
+            float(self.cell),
+            int(ny),
+            int(nx),
+            self.seg_start,
+            self.seg_items,
+            self.seg_cells,
+            self.pt_start,
+            self.pt_items,
+            self.pt_cells,
         )
 
 
@@ -153,51 +203,6 @@ def _split_t_junctions(
             out_seg.append(np.array([ax + t0 * dx, ay + t0 * dy, ax + t1 * dx, ay + t1 * dy]))
             out_owner.append(int(owner[i]))
     return np.array(out_seg).reshape(-1, 4), np.array(out_owner, dtype=np.int64)
-
-
-def _segments(world: World) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    parts = [line.segments for line in world.polylines]
-    owners = [np.full(len(p), i, dtype=np.int64) for i, p in enumerate(parts)]
-    if not parts:
-        return np.zeros((0, 4)), np.zeros(0, dtype=np.int64)
-    return np.vstack(parts), np.concatenate(owners)
-
-
-def check_crossings(world: World) -> None:
-    """Raise :class:`WorldFormatError` if two walls cross (they must meet at end points)."""
-    seg, owner = _segments(world)
-    n = seg.shape[0]
-    if n < 2 or n > 20000:
-        return  # generated worlds (map_server) are crossing-free by construction
-    a, b = seg[:, None, :], seg[None, :, :]
-
-    def orient(
-        px: NDArray[np.float64],
-        py: NDArray[np.float64],
-        qx: NDArray[np.float64],
-        qy: NDArray[np.float64],
-        rx: NDArray[np.float64],
-        ry: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        return (qx - px) * (ry - py) - (qy - py) * (rx - px)
-
-    o1 = orient(a[..., 0], a[..., 1], a[..., 2], a[..., 3], b[..., 0], b[..., 1])
-    o2 = orient(a[..., 0], a[..., 1], a[..., 2], a[..., 3], b[..., 2], b[..., 3])
-    o3 = orient(b[..., 0], b[..., 1], b[..., 2], b[..., 3], a[..., 0], a[..., 1])
-    o4 = orient(b[..., 0], b[..., 1], b[..., 2], b[..., 3], a[..., 2], a[..., 3])
-    eps = 1e-12
-    cross = (o1 * o2 < -eps) & (o3 * o4 < -eps)
-    i, j = np.nonzero(np.triu(cross, 1))
-    if i.size:
-        names = [line.name for line in world.polylines]
-        k, m = int(i[0]), int(j[0])
-        ax, ay, bx, by = seg[k]
-        t = o3[k, m] / (o3[k, m] - o4[k, m])
-        x, y = ax + t * (bx - ax), ay + t * (by - ay)
-        raise WorldFormatError(
-            f"{world.source}: {names[owner[k]]!r} crosses {names[owner[m]]!r} at "
-            f"({x:.3f}, {y:.3f}); walls must meet at end points, not cross"
-        )
 
 
 def _solids(world: World) -> list[tuple[NDArray[np.float64], float, float, float, float]]:
@@ -298,7 +303,7 @@ def _hash(
 
 def compile_world(world: World) -> Geometry:
     """Compile a world's surfaces to the arrays the echo and truth kernels use."""
-    seg, owner = _segments(world)
+    seg, owner = wall_segments(world)
     seg, owner = _split_t_junctions(seg, owner) if seg.shape[0] else (seg, owner)
     materials = [world.materials[line.material] for line in world.polylines]
     reflect = np.array([materials[o].reflection for o in owner], dtype=np.float64)
@@ -328,26 +333,35 @@ def compile_world(world: World) -> Geometry:
     cell = max(0.5, extent / 96.0)
     origin = np.array([xmin - cell, ymin - cell])
     shape = (int((ymax - origin[1]) // cell) + 2, int((xmax - origin[0]) // cell) + 2)
-    seg_boxes = np.column_stack([
-        np.minimum(seg[:, 0], seg[:, 2]), np.minimum(seg[:, 1], seg[:, 3]),
-        np.maximum(seg[:, 0], seg[:, 2]), np.maximum(seg[:, 1], seg[:, 3]),
-    ]) if seg.shape[0] else np.zeros((0, 4))  # fmt: skip
-    pt_boxes = np.column_stack([
-        table[:, 0] - radius, table[:, 1] - radius, table[:, 0] + radius, table[:, 1] + radius,
-    ])  # fmt: skip
+    # Bounding boxes (x0, y0, x1, y1) of the walls and of the point targets.
+    seg_boxes = np.column_stack(
+        [np.minimum(seg[:, :2], seg[:, 2:]), np.maximum(seg[:, :2], seg[:, 2:])]
+    )
+    pt_boxes = np.column_stack([table[:, :2] - radius[:, None], table[:, :2] + radius[:, None]])
     seg_start, seg_items, seg_cells = _hash(seg_boxes, origin, cell, shape)
     pt_start, pt_items, pt_cells = _hash(pt_boxes, origin, cell, shape)
     names = tuple(line.name for line in world.polylines) + tuple(c.name for c in world.circles)
     arrays = {
         "seg": np.ascontiguousarray(seg, dtype=np.float64),
-        "seg_reflect": reflect, "seg_rough": rough, "seg_shape": owner,
-        "seg_pair": seg_pair, "seg_pair_kind": seg_pair_kind,
-        "pt_xy": np.ascontiguousarray(table[:, :2]), "pt_kind": table[:, 2].astype(np.int64),
-        "pt_radius": radius, "pt_reflect": np.ascontiguousarray(table[:, 3]),
-        "pt_wedge": np.ascontiguousarray(table[:, 4:8]), "pt_shape": pt_shape,
-        "hash_origin": origin, "seg_start": seg_start, "seg_items": seg_items,
-        "pt_start": pt_start, "pt_items": pt_items, "seg_cells": seg_cells, "pt_cells": pt_cells,
-    }  # fmt: skip
+        "seg_reflect": reflect,
+        "seg_rough": rough,
+        "seg_shape": owner,
+        "seg_pair": seg_pair,
+        "seg_pair_kind": seg_pair_kind,
+        "pt_xy": np.ascontiguousarray(table[:, :2]),
+        "pt_kind": table[:, 2].astype(np.int64),
+        "pt_radius": radius,
+        "pt_reflect": np.ascontiguousarray(table[:, 3]),
+        "pt_wedge": np.ascontiguousarray(table[:, 4:8]),
+        "pt_shape": pt_shape,
+        "hash_origin": origin,
+        "seg_start": seg_start,
+        "seg_items": seg_items,
+        "pt_start": pt_start,
+        "pt_items": pt_items,
+        "seg_cells": seg_cells,
+        "pt_cells": pt_cells,
+    }
     for value in arrays.values():
         value.setflags(write=False)
     return Geometry(shape_names=names, cell=cell, hash_shape=shape, **arrays)

@@ -19,30 +19,35 @@ the reading. The kernel is deterministic; noise is added afterwards by the calle
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.sim.geometry import Geometry
+from respgrid.sim.geometry import POLE, Geometry, HashIndex, Points, SpatialHash, Walls
 from respgrid.sim.rays import (
     P_CONE,
     P_DIFFUSE,
     P_K,
     P_ORDER,
     P_RISE,
-    _beam,
-    _cross_seg,
-    _gather,
-    _in_cone,
-    _leg_clear,
-    _level,
-    _off_axis,
-    _point_amp,
-    _reflect,
-    _spec,
-    _through,
-)  # fmt: skip
+    Blockers,
+    Ends,
+    Reach,
+    Solids,
+    beam,
+    coherent,
+    cross_seg,
+    gather,
+    in_cone,
+    leg_clear,
+    level,
+    mirror,
+    off_axis,
+    point_amp,
+    through,
+)
 
 __all__ = ["CAUSES", "all_paths", "trace_readings"]
 
@@ -52,52 +57,98 @@ _CAP = 2048  # candidate echoes per reading (far more than any real scene produc
 _NODES = 3  # nodes per path besides the sensor (three-wall paths, mirrored points)
 _DIFFUSE_RAYS = 9
 
+# The slots of the candidate arrays (Candidates). ``ev``: half the path length (m), level (dB
+# over threshold) and apparent range (m, with the late threshold crossing); ``ev_int``: cause
+# (index into CAUSES, -1 once found blocked), nodes on the path besides the sensor, and the
+# last target (wall or point index). ``node_id``: the wall and the point at each node (-1: none).
+EV_HALF, EV_LEVEL, EV_RANGE = range(3)
+EV_CAUSE, EV_NODES, EV_TARGET = range(3)
+NODE_SEG, NODE_PT = range(2)
 
-# Argument groups of the kernels (numba tuples): ``reading = (sx, sy, theta, blank, rmax)``;
-# ``walls`` and ``points`` as Geometry.walls() and Geometry.points(); ``hashed`` as
-# Geometry.hashed(); ``cand = (ev, ev_int, nodes, node_id)``, the candidate echoes;
-# ``blockers = (near_seg, n_near, poles, n_pole)`` and ``solids = (seg, pt_xy, pt_radius)``,
-# what may block a leg.
-_Walls = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-               NDArray[np.int64], NDArray[np.int64]]  # fmt: skip
-_Points = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-                NDArray[np.float64], NDArray[np.float64]]  # fmt: skip
-_Cand = tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]
-_Blockers = tuple[NDArray[np.int64], int, NDArray[np.int64], int]
-_Solids = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
-_Reading = tuple[float, float, float, float, float]
-_Index = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
-_Hashed = tuple[tuple[NDArray[np.float64], float, int, int], _Index, _Index]
+
+class Reading(NamedTuple):
+    """One reading: sensor pose ``(sx, sy, theta)`` (map frame) and its range window (m)."""
+
+    sx: float
+    sy: float
+    theta: float
+    blank: float
+    rmax: float
+
+
+class ReadingBatch(NamedTuple):
+    """Many readings, as :class:`Reading` but one array ``(N,)`` per field."""
+
+    sx: NDArray[np.float64]
+    sy: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    blank: NDArray[np.float64]
+    rmax: NDArray[np.float64]
+
+
+class Traced(NamedTuple):
+    """The first echo of each reading ``(N,)``: apparent ``range`` (m, inf: none), ``level``
+    (dB), ``cause``, ``target`` (wall or point index, -1) and ``order`` (nodes on the path)."""
+
+    range: NDArray[np.float64]
+    level: NDArray[np.float64]
+    cause: NDArray[np.int64]
+    target: NDArray[np.int64]
+    order: NDArray[np.int64]
+
+
+class Candidates(NamedTuple):
+    """Scratch of one reading's candidate echoes, slots ``EV_*`` and ``NODE_*``: ``ev
+    (CAP, 3)``, ``ev_int (CAP, 3)``, node positions ``nodes (CAP, NODES, 2)`` and ``node_id
+    (CAP, NODES, 2)``."""
+
+    ev: NDArray[np.float64]
+    ev_int: NDArray[np.int64]
+    nodes: NDArray[np.float64]
+    node_id: NDArray[np.int64]
+
+
+class Near(NamedTuple):
+    """What the hash gave for one reading: walls ``near_seg[:n_near]`` and points
+    ``near_pt[:n_npt]``; scratch for the walls in the beam (``cone_seg``) and the poles."""
+
+    near_seg: NDArray[np.int64]
+    n_near: int
+    cone_seg: NDArray[np.int64]
+    near_pt: NDArray[np.int64]
+    n_npt: int
+    poles: NDArray[np.int64]
 
 
 @numba.njit(cache=True, nogil=True)
 def _collect(
-    reading: _Reading, p: NDArray[np.float64], walls: _Walls, points: _Points,
-    near: tuple[NDArray[np.int64], int, NDArray[np.int64], NDArray[np.int64], int,
-                NDArray[np.int64]],
-    cand: _Cand,
-) -> tuple[int, int]:  # fmt: skip
-    """Fill the candidate arrays for one reading; return ``(candidates, poles near)``.
-
-    ``near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)``: the walls and points the
-    hash gave (``cone_seg`` and ``poles`` are filled here).
-    """
-    sx, sy, theta, blank, rmax = reading
-    seg, seg_reflect, seg_rough, seg_pair, seg_pair_kind = walls
-    pt_xy, pt_kind, pt_radius, _, _ = points
-    near_seg, n_near, cone_seg, near_pt, n_npt, poles = near
-    ev, ev_int, nodes, node_id = cand
+    reading: Reading,
+    p: NDArray[np.float64],
+    walls: Walls,
+    points: Points,
+    near: Near,
+    cand: Candidates,
+) -> tuple[int, int]:
+    """Fill the candidate arrays for one reading; return ``(candidates, poles near)``
+    (``near.cone_seg`` and ``near.poles`` are filled here)."""
+    sx, sy, theta, blank, rmax = reading.sx, reading.sy, reading.theta, reading.blank, reading.rmax
+    seg, seg_reflect, seg_rough = walls.seg, walls.reflect, walls.rough
+    seg_pair, seg_pair_kind = walls.pair, walls.pair_kind
+    pt_xy, pt_kind, pt_radius = points.xy, points.kind, points.radius
+    near_seg, n_near, cone_seg = near.near_seg, near.n_near, near.cone_seg
+    near_pt, n_npt, poles = near.near_pt, near.n_npt, near.poles
+    ev, ev_int, nodes, node_id = cand.ev, cand.ev_int, cand.nodes, cand.node_id
     cone = p[P_CONE]
     order = int(p[P_ORDER])
     k_wave = p[P_K]
     n_cone = 0
     for q in range(n_near):
-        if _in_cone(sx, sy, theta, seg[near_seg[q]], cone, rmax):
+        if in_cone(sx, sy, theta, seg[near_seg[q]], cone, rmax):
             cone_seg[n_cone] = near_seg[q]
             n_cone += 1
     n_pole = 0
     for q in range(n_npt):
-        if pt_kind[near_pt[q]] == 2:
+        if pt_kind[near_pt[q]] == POLE:
             poles[n_pole] = near_pt[q]
             n_pole += 1
     n_ev = 0
@@ -111,14 +162,16 @@ def _collect(
             fx, fy = s[0] + t * dx, s[1] + t * dy
             d = math.hypot(fx - sx, fy - sy)
             if d > 1e-6:
-                b = _beam(_off_axis(fx - sx, fy - sy, theta), p)
-                amp = seg_reflect[w] * _spec(seg_rough[w], k_wave)
-                lev = _level(amp, b, b, 2.0 * d, p)
+                b = beam(off_axis(fx - sx, fy - sy, theta), p)
+                amp = seg_reflect[w] * coherent(seg_rough[w], k_wave)
+                lev = level(amp, b, b, 2.0 * d, p)
                 if lev > 0.0:
-                    ev[n_ev, 0], ev[n_ev, 1] = d, lev
-                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = PLANE, 1, w
+                    ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = d, lev
+                    ev_int[n_ev, EV_CAUSE] = PLANE
+                    ev_int[n_ev, EV_NODES] = 1
+                    ev_int[n_ev, EV_TARGET] = w
                     nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = fx, fy
-                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
+                    node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = w, -1
                     n_ev += 1
         rough = seg_rough[w]
         if rough > 0.0 and p[P_DIFFUSE] > 0.0:
@@ -127,17 +180,19 @@ def _collect(
             for j in range(_DIFFUSE_RAYS):
                 phi = -cone + 2.0 * cone * j / (_DIFFUSE_RAYS - 1)
                 ux, uy = math.cos(theta + phi), math.sin(theta + phi)
-                tt, uu = _cross_seg(sx, sy, sx + ux, sy + uy, s)
+                tt, uu = cross_seg(sx, sy, sx + ux, sy + uy, s)
                 if tt <= 1e-6 or tt > rmax or uu < 0.0 or uu > 1.0 or n_ev >= _CAP:
                     continue
                 cos_inc = abs(ux * dy - uy * dx) / length
-                b = _beam(phi, p)
-                lev = _level(seg_reflect[w] * p[P_DIFFUSE] * share * cos_inc, b, b, 2.0 * tt, p)
+                b = beam(phi, p)
+                lev = level(seg_reflect[w] * p[P_DIFFUSE] * share * cos_inc, b, b, 2.0 * tt, p)
                 if lev > 0.0:
-                    ev[n_ev, 0], ev[n_ev, 1] = tt, lev
-                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = PLANE, 1, w
+                    ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = tt, lev
+                    ev_int[n_ev, EV_CAUSE] = PLANE
+                    ev_int[n_ev, EV_NODES] = 1
+                    ev_int[n_ev, EV_TARGET] = w
                     nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = sx + tt * ux, sy + tt * uy
-                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
+                    node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = w, -1
                     n_ev += 1
     # ---- direct echoes from corners, edges and poles
     for q in range(n_npt):
@@ -148,24 +203,26 @@ def _collect(
         r = dist - pt_radius[k]
         if r <= 1e-6 or r > rmax:
             continue
-        b = _beam(_off_axis(cx - sx, cy - sy, theta), p)
+        b = beam(off_axis(cx - sx, cy - sy, theta), p)
         if b <= 0.0:
             continue
-        amp = _point_amp((kind, k), (sx, sy), r, False, points, p)
-        lev = _level(amp, b, b, 2.0 * r, p)
+        amp = point_amp(k, (sx, sy), r, False, points, p)
+        lev = level(amp, b, b, 2.0 * r, p)
         if lev > 0.0 and n_ev < _CAP:
-            ev[n_ev, 0], ev[n_ev, 1] = r, lev
-            ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = kind + 1, 1, k
+            ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = r, lev
+            ev_int[n_ev, EV_CAUSE] = kind + 1
+            ev_int[n_ev, EV_NODES] = 1
+            ev_int[n_ev, EV_TARGET] = k
             nodes[n_ev, 0, 0] = cx - pt_radius[k] * (cx - sx) / dist
             nodes[n_ev, 0, 1] = cy - pt_radius[k] * (cy - sy) / dist
-            node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = -1, k
+            node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = -1, k
             n_ev += 1
     if order >= 1:
         # ---- two-wall paths S -> P1 (w1) -> P2 (w2) -> S
         for q1 in range(n_cone):
             w1 = cone_seg[q1]
-            i1x, i1y = _reflect(sx, sy, seg[w1])
-            r1 = seg_reflect[w1] * _spec(seg_rough[w1], k_wave)
+            i1x, i1y = mirror(sx, sy, seg[w1])
+            r1 = seg_reflect[w1] * coherent(seg_rough[w1], k_wave)
             for q2 in range(n_cone):
                 w2 = cone_seg[q2]
                 if w2 == w1:
@@ -176,38 +233,39 @@ def _collect(
                         cause = -1 if seg_pair_kind[w1, j] == 1 else CORNER_C
                 if cause < 0:
                     continue  # a right-angle corner: its point target stands for this path
-                if not _through(i1x, i1y, seg[w1], seg[w2]):
+                if not through(i1x, i1y, seg[w1], seg[w2]):
                     continue
-                i2x, i2y = _reflect(i1x, i1y, seg[w2])
+                i2x, i2y = mirror(i1x, i1y, seg[w2])
                 path = math.hypot(i2x - sx, i2y - sy)
                 if path > 2.0 * rmax or path < 2.0 * blank:
                     continue
-                t2, u2 = _cross_seg(sx, sy, i2x, i2y, seg[w2])
+                t2, u2 = cross_seg(sx, sy, i2x, i2y, seg[w2])
                 if not (0.0 < t2 < 1.0 and 0.0 <= u2 <= 1.0):
                     continue
                 p2x, p2y = sx + t2 * (i2x - sx), sy + t2 * (i2y - sy)
-                t1, u1 = _cross_seg(p2x, p2y, i1x, i1y, seg[w1])
+                t1, u1 = cross_seg(p2x, p2y, i1x, i1y, seg[w1])
                 if not (0.0 < t1 < 1.0 and 0.0 <= u1 <= 1.0):
                     continue
                 p1x, p1y = p2x + t1 * (i1x - p2x), p2y + t1 * (i1y - p2y)
-                b1 = _beam(_off_axis(p1x - sx, p1y - sy, theta), p)
-                b2 = _beam(_off_axis(p2x - sx, p2y - sy, theta), p)
-                amp = r1 * seg_reflect[w2] * _spec(seg_rough[w2], k_wave)
-                lev = _level(amp, b1, b2, path, p)
+                b1 = beam(off_axis(p1x - sx, p1y - sy, theta), p)
+                b2 = beam(off_axis(p2x - sx, p2y - sy, theta), p)
+                amp = r1 * seg_reflect[w2] * coherent(seg_rough[w2], k_wave)
+                lev = level(amp, b1, b2, path, p)
                 if lev > 0.0 and n_ev < _CAP:
-                    ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
-                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = cause, 2, w2
+                    ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = 0.5 * path, lev
+                    ev_int[n_ev, EV_CAUSE] = cause
+                    ev_int[n_ev, EV_NODES] = 2
+                    ev_int[n_ev, EV_TARGET] = w2
                     nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = p1x, p1y
                     nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = p2x, p2y
-                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w1, -1
-                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w2, -1
-                    ev_int[n_ev, 3] = 2
+                    node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = w1, -1
+                    node_id[n_ev, 1, NODE_SEG], node_id[n_ev, 1, NODE_PT] = w2, -1
                     n_ev += 1
         # ---- corners, edges and poles seen in a mirror
         for q1 in range(n_cone):
             w = cone_seg[q1]
-            ix, iy = _reflect(sx, sy, seg[w])
-            rw = seg_reflect[w] * _spec(seg_rough[w], k_wave)
+            ix, iy = mirror(sx, sy, seg[w])
+            rw = seg_reflect[w] * coherent(seg_rough[w], k_wave)
             for q in range(n_npt):
                 k = near_pt[q]
                 kind = pt_kind[k]
@@ -217,35 +275,36 @@ def _collect(
                 wdx, wdy = sw[2] - sw[0], sw[3] - sw[1]
                 if abs(wdx * (cy - sw[1]) - wdy * (cx - sw[0])) < 1e-9 * math.hypot(wdx, wdy):
                     continue  # a vertex of the mirror itself: the path would graze along it
-                tm, um = _cross_seg(ix, iy, cx, cy, sw)
+                tm, um = cross_seg(ix, iy, cx, cy, sw)
                 if not (0.0 < tm < 1.0 and 0.0 <= um <= 1.0):
                     continue
                 mx, my = ix + tm * (cx - ix), iy + tm * (cy - iy)
                 di = math.hypot(cx - ix, cy - iy)
-                bm = _beam(_off_axis(mx - sx, my - sy, theta), p)
+                bm = beam(off_axis(mx - sx, my - sy, theta), p)
                 if bm <= 0.0:
                     continue
                 # out and back by the mirror
                 r = di - a
-                amp = _point_amp((kind, k), (ix, iy), r, False, points, p)
-                lev = _level(amp * rw * rw, bm, bm, 2.0 * r, p)
+                amp = point_amp(k, (ix, iy), r, False, points, p)
+                lev = level(amp * rw * rw, bm, bm, 2.0 * r, p)
                 qx, qy = cx - a * (cx - ix) / di, cy - a * (cy - iy) / di
                 if lev > 0.0 and r < rmax and n_ev < _CAP:
-                    ev[n_ev, 0], ev[n_ev, 1] = r, lev
-                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 3, k
+                    ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = r, lev
+                    ev_int[n_ev, EV_CAUSE] = GHOST
+                    ev_int[n_ev, EV_NODES] = 3
+                    ev_int[n_ev, EV_TARGET] = k
                     nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = mx, my
                     nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = qx, qy
                     nodes[n_ev, 2, 0], nodes[n_ev, 2, 1] = mx, my
-                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w, -1
-                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = -1, k
-                    node_id[n_ev, 2, 0], node_id[n_ev, 2, 1] = w, -1
-                    ev_int[n_ev, 3] = 3
+                    node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = w, -1
+                    node_id[n_ev, 1, NODE_SEG], node_id[n_ev, 1, NODE_PT] = -1, k
+                    node_id[n_ev, 2, NODE_SEG], node_id[n_ev, 2, NODE_PT] = w, -1
                     n_ev += 1
                 # out direct, back by the mirror (and its reverse, which arrives together)
                 if kind == 0:
                     continue
                 ds = math.hypot(cx - sx, cy - sy)
-                bd = _beam(_off_axis(cx - sx, cy - sy, theta), p)
+                bd = beam(off_axis(cx - sx, cy - sy, theta), p)
                 if bd <= 0.0 or ds <= a:
                     continue
                 cos_half = 1.0
@@ -253,96 +312,102 @@ def _collect(
                     cos_b = ((sx - cx) * (ix - cx) + (sy - cy) * (iy - cy)) / (ds * di)
                     cos_half = math.sqrt(max(0.0, 0.5 * (1.0 + cos_b)))
                 path = ds + di - 2.0 * a * cos_half
-                if not _point_amp((kind, k), (sx, sy), 0.5 * path, True, points, p) > 0.0:
+                if not point_amp(k, (sx, sy), 0.5 * path, True, points, p) > 0.0:
                     continue
-                amp = _point_amp((kind, k), (ix, iy), 0.5 * path, True, points, p)
-                lev = _level(2.0 * amp * rw, bd, bm, path, p)
+                amp = point_amp(k, (ix, iy), 0.5 * path, True, points, p)
+                lev = level(2.0 * amp * rw, bd, bm, path, p)
                 if lev > 0.0 and 0.5 * path < rmax and n_ev < _CAP:
-                    ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
-                    ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 2, k
+                    ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = 0.5 * path, lev
+                    ev_int[n_ev, EV_CAUSE] = GHOST
+                    ev_int[n_ev, EV_NODES] = 2
+                    ev_int[n_ev, EV_TARGET] = k
                     nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = (
                         cx - a * (cx - sx) / ds,
                         cy - a * (cy - sy) / ds,
                     )
                     nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = mx, my
-                    node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = -1, k
-                    node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w, -1
-                    ev_int[n_ev, 3] = 2
+                    node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = -1, k
+                    node_id[n_ev, 1, NODE_SEG], node_id[n_ev, 1, NODE_PT] = w, -1
                     n_ev += 1
     if order >= 2:
         # ---- three-wall paths S -> P1 (w1) -> P2 (w2) -> P3 (w3) -> S; w2 need not be in the beam
         for q1 in range(n_cone):
             w1 = cone_seg[q1]
-            i1x, i1y = _reflect(sx, sy, seg[w1])
+            i1x, i1y = mirror(sx, sy, seg[w1])
             for q2 in range(n_near):
                 w2 = near_seg[q2]
-                if w2 == w1 or not _through(i1x, i1y, seg[w1], seg[w2]):
+                if w2 == w1 or not through(i1x, i1y, seg[w1], seg[w2]):
                     continue
-                i2x, i2y = _reflect(i1x, i1y, seg[w2])
+                i2x, i2y = mirror(i1x, i1y, seg[w2])
                 for q3 in range(n_cone):
                     w3 = cone_seg[q3]
-                    if w3 == w2 or not _through(i2x, i2y, seg[w2], seg[w3]):
+                    if w3 == w2 or not through(i2x, i2y, seg[w2], seg[w3]):
                         continue
-                    i3x, i3y = _reflect(i2x, i2y, seg[w3])
+                    i3x, i3y = mirror(i2x, i2y, seg[w3])
                     path = math.hypot(i3x - sx, i3y - sy)
                     if path > 2.0 * rmax or path < 2.0 * blank:
                         continue
-                    t3, u3 = _cross_seg(sx, sy, i3x, i3y, seg[w3])
+                    t3, u3 = cross_seg(sx, sy, i3x, i3y, seg[w3])
                     if not (0.0 < t3 < 1.0 and 0.0 <= u3 <= 1.0):
                         continue
                     p3x, p3y = sx + t3 * (i3x - sx), sy + t3 * (i3y - sy)
-                    t2, u2 = _cross_seg(p3x, p3y, i2x, i2y, seg[w2])
+                    t2, u2 = cross_seg(p3x, p3y, i2x, i2y, seg[w2])
                     if not (0.0 < t2 < 1.0 and 0.0 <= u2 <= 1.0):
                         continue
                     p2x, p2y = p3x + t2 * (i2x - p3x), p3y + t2 * (i2y - p3y)
-                    t1, u1 = _cross_seg(p2x, p2y, i1x, i1y, seg[w1])
+                    t1, u1 = cross_seg(p2x, p2y, i1x, i1y, seg[w1])
                     if not (0.0 < t1 < 1.0 and 0.0 <= u1 <= 1.0):
                         continue
                     p1x, p1y = p2x + t1 * (i1x - p2x), p2y + t1 * (i1y - p2y)
-                    b1 = _beam(_off_axis(p1x - sx, p1y - sy, theta), p)
-                    b3 = _beam(_off_axis(p3x - sx, p3y - sy, theta), p)
-                    amp = seg_reflect[w1] * seg_reflect[w2] * seg_reflect[w3] * _spec(
-                        seg_rough[w1], k_wave) * _spec(seg_rough[w2], k_wave) * _spec(
-                        seg_rough[w3], k_wave)  # fmt: skip
-                    lev = _level(amp, b1, b3, path, p)
+                    b1 = beam(off_axis(p1x - sx, p1y - sy, theta), p)
+                    b3 = beam(off_axis(p3x - sx, p3y - sy, theta), p)
+                    amp = (
+                        seg_reflect[w1]
+                        * seg_reflect[w2]
+                        * seg_reflect[w3]
+                        * coherent(seg_rough[w1], k_wave)
+                        * coherent(seg_rough[w2], k_wave)
+                        * coherent(seg_rough[w3], k_wave)
+                    )
+                    lev = level(amp, b1, b3, path, p)
                     if lev > 0.0 and n_ev < _CAP:
-                        ev[n_ev, 0], ev[n_ev, 1] = 0.5 * path, lev
-                        ev_int[n_ev, 0], ev_int[n_ev, 1], ev_int[n_ev, 2] = GHOST, 3, w3
+                        ev[n_ev, EV_HALF], ev[n_ev, EV_LEVEL] = 0.5 * path, lev
+                        ev_int[n_ev, EV_CAUSE] = GHOST
+                        ev_int[n_ev, EV_NODES] = 3
+                        ev_int[n_ev, EV_TARGET] = w3
                         nodes[n_ev, 0, 0], nodes[n_ev, 0, 1] = p1x, p1y
                         nodes[n_ev, 1, 0], nodes[n_ev, 1, 1] = p2x, p2y
                         nodes[n_ev, 2, 0], nodes[n_ev, 2, 1] = p3x, p3y
-                        node_id[n_ev, 0, 0], node_id[n_ev, 0, 1] = w1, -1
-                        node_id[n_ev, 1, 0], node_id[n_ev, 1, 1] = w2, -1
-                        node_id[n_ev, 2, 0], node_id[n_ev, 2, 1] = w3, -1
-                        ev_int[n_ev, 3] = 3
+                        node_id[n_ev, 0, NODE_SEG], node_id[n_ev, 0, NODE_PT] = w1, -1
+                        node_id[n_ev, 1, NODE_SEG], node_id[n_ev, 1, NODE_PT] = w2, -1
+                        node_id[n_ev, 2, NODE_SEG], node_id[n_ev, 2, NODE_PT] = w3, -1
                         n_ev += 1
     for q in range(n_ev):
-        ev_int[q, 3] = ev_int[q, 1]  # nodes on the path besides the sensor
-        ev[q, 2] = ev[q, 0] + p[P_RISE] * 10.0 ** (-ev[q, 1] / 20.0)
+        ev[q, EV_RANGE] = ev[q, EV_HALF] + p[P_RISE] * 10.0 ** (-ev[q, EV_LEVEL] / 20.0)
     return n_ev, n_pole
 
 
 @numba.njit(cache=True, nogil=True)
 def _path_clear(
-    q: int, at: tuple[float, float], cand: _Cand, blockers: _Blockers, solids: _Solids
+    q: int, at: tuple[float, float], cand: Candidates, blockers: Blockers, solids: Solids
 ) -> bool:
-    """Whether every leg of candidate ``q`` (from and back to the sensor at ``at``) is
-    unobstructed."""
+    """Whether every leg of candidate ``q`` (from and back to the sensor at ``at = (x, y)``)
+    is unobstructed."""
     sx, sy = at
-    _, ev_int, nodes, node_id = cand
+    ev_int, nodes, node_id = cand.ev_int, cand.nodes, cand.node_id
     ex_s = np.empty(2, dtype=np.int64)
     ex_p = np.empty(2, dtype=np.int64)
     ax, ay = sx, sy
     aseg, apt = -1, -1
-    m = ev_int[q, 3]
+    m = ev_int[q, EV_NODES]
     for j in range(m + 1):
         if j < m:
             bx, by = nodes[q, j, 0], nodes[q, j, 1]
-            bseg, bpt = node_id[q, j, 0], node_id[q, j, 1]
+            bseg, bpt = node_id[q, j, NODE_SEG], node_id[q, j, NODE_PT]
         else:
             bx, by, bseg, bpt = sx, sy, -1, -1
         ex_s[0], ex_s[1], ex_p[0], ex_p[1] = aseg, bseg, apt, bpt
-        if not _leg_clear((ax, ay), (bx, by), (ex_s, ex_p), blockers, solids):
+        if not leg_clear((ax, ay), (bx, by), Ends(ex_s, ex_p), blockers, solids):
             return False
         ax, ay, aseg, apt = bx, by, bseg, bpt
     return True
@@ -350,61 +415,102 @@ def _path_clear(
 
 @numba.njit(cache=True, nogil=True)
 def _first(
-    n_ev: int, reading: _Reading, cand: _Cand, blockers: _Blockers, solids: _Solids
+    n_ev: int, reading: Reading, cand: Candidates, blockers: Blockers, solids: Solids
 ) -> tuple[float, float, int, int, int]:
-    """The first candidate heard, in order of apparent range, whose legs are all clear."""
-    sx, sy, _, blank, rmax = reading
-    ev, ev_int, _, _ = cand
+    """The first candidate heard, in order of apparent range, whose legs are all clear:
+    ``(range, level, cause, target, nodes)``."""
+    sx, sy, blank, rmax = reading.sx, reading.sy, reading.blank, reading.rmax
+    ev, ev_int = cand.ev, cand.ev_int
     while True:
         best = -1
         best_r = math.inf
         for q in range(n_ev):
-            r = ev[q, 2]
-            if ev_int[q, 0] >= 0 and blank <= r <= rmax and r < best_r:
+            r = ev[q, EV_RANGE]
+            if ev_int[q, EV_CAUSE] >= 0 and blank <= r <= rmax and r < best_r:
                 best, best_r = q, r
         if best < 0:
             return math.inf, -math.inf, NO_ECHO, -1, 0
         if _path_clear(best, (sx, sy), cand, blockers, solids):
-            return best_r, ev[best, 1], ev_int[best, 0], ev_int[best, 2], ev_int[best, 3]
-        ev_int[best, 0] = -1
+            cause, target, nodes = (
+                ev_int[best, EV_CAUSE],
+                ev_int[best, EV_TARGET],
+                ev_int[best, EV_NODES],
+            )
+            return best_r, ev[best, EV_LEVEL], cause, target, nodes
+        ev_int[best, EV_CAUSE] = -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _scratch(walls: Walls, points: Points) -> tuple[Near, Candidates]:
+    """Empty scratch for one reading's search (filled by :func:`_near` and :func:`_collect`)."""
+    near = Near(
+        np.empty(walls.seg.shape[0] + 1, dtype=np.int64),
+        0,
+        np.empty(walls.seg.shape[0] + 1, dtype=np.int64),
+        np.empty(points.xy.shape[0] + 1, dtype=np.int64),
+        0,
+        np.empty(points.xy.shape[0] + 1, dtype=np.int64),
+    )
+    cand = Candidates(
+        np.empty((_CAP, 3), dtype=np.float64),
+        np.empty((_CAP, 3), dtype=np.int64),
+        np.empty((_CAP, _NODES, 2), dtype=np.float64),
+        np.empty((_CAP, _NODES, 2), dtype=np.int64),
+    )
+    return near, cand
+
+
+@numba.njit(cache=True, nogil=True)
+def _near(reading: Reading, hashed: SpatialHash, near: Near) -> Near:
+    """The walls and points the hash gives within the reading's range, into ``near``."""
+    at = Reach(reading.sx, reading.sy, reading.rmax)
+    seg_index = HashIndex(hashed.seg_start, hashed.seg_items, hashed.seg_cells)
+    pt_index = HashIndex(hashed.pt_start, hashed.pt_items, hashed.pt_cells)
+    n_near = gather(at, hashed, seg_index, near.near_seg)
+    n_npt = gather(at, hashed, pt_index, near.near_pt)
+    return Near(near.near_seg, n_near, near.cone_seg, near.near_pt, n_npt, near.poles)
 
 
 @numba.njit(cache=True, parallel=True)
 def _trace_chunk(
-    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                 NDArray[np.float64], NDArray[np.float64]],
-    p: NDArray[np.float64], walls: _Walls, points: _Points, hashed: _Hashed,
-    out: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
-               NDArray[np.int64]],
-) -> None:  # fmt: skip
-    # ``poses = (sx, sy, theta, blank, rmax)`` per reading; ``out = (range, level, cause,
-    # target, order)``.
-    sx, sy, theta, blank, rmax = poses
-    out_r, out_level, out_cause, out_target, out_order = out
-    lattice, seg_index, pt_index = hashed
-    seg, pt_xy, pt_radius = walls[0], points[0], points[2]
+    batch: ReadingBatch,
+    p: NDArray[np.float64],
+    walls: Walls,
+    points: Points,
+    hashed: SpatialHash,
+    out: Traced,
+) -> None:
+    # Numba's parallel loop loses writes made through a named-tuple argument: the loop sees
+    # only local arrays, and the groups the helpers take are rebuilt from them.
+    sx, sy, theta, blank, rmax = batch.sx, batch.sy, batch.theta, batch.blank, batch.rmax
+    out_r, out_level, out_cause = out.range, out.level, out.cause
+    out_target, out_order = out.target, out.order
+    seg, pt_xy, pt_radius = walls.seg, points.xy, points.radius
+    walls_ = Walls(seg, walls.reflect, walls.rough, walls.pair, walls.pair_kind)
+    points_ = Points(pt_xy, points.kind, pt_radius, points.reflect, points.wedge)
+    hashed_ = SpatialHash(
+        hashed.origin,
+        hashed.cell,
+        hashed.ny,
+        hashed.nx,
+        hashed.seg_start,
+        hashed.seg_items,
+        hashed.seg_cells,
+        hashed.pt_start,
+        hashed.pt_items,
+        hashed.pt_cells,
+    )
+    solids = Solids(seg, pt_xy, pt_radius)
     n = sx.shape[0]
     blocks = max(1, min(n, 64))
     for b in numba.prange(blocks):
-        near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
-        cone_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
-        near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
-        poles = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
-        ev = np.empty((_CAP, 3), dtype=np.float64)
-        ev_int = np.empty((_CAP, 4), dtype=np.int64)
-        nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
-        node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
-        cand = (ev, ev_int, nodes, node_id)
+        empty, cand = _scratch(walls_, points_)
         for i in range(b * n // blocks, (b + 1) * n // blocks):
-            reading = (sx[i], sy[i], theta[i], blank[i], rmax[i])
-            n_near = _gather((sx[i], sy[i], rmax[i]), lattice, seg_index, near_seg)
-            n_npt = _gather((sx[i], sy[i], rmax[i]), lattice, pt_index, near_pt)
-            near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)
-            n_ev, n_pole = _collect(reading, p, walls, points, near, cand)
-            blockers = (near_seg, n_near, poles, n_pole)
-            r, lev, cause, target, order = _first(
-                n_ev, reading, cand, blockers, (seg, pt_xy, pt_radius)
-            )  # fmt: skip
+            reading = Reading(sx[i], sy[i], theta[i], blank[i], rmax[i])
+            near = _near(reading, hashed_, empty)
+            n_ev, n_pole = _collect(reading, p, walls_, points_, near, cand)
+            blockers = Blockers(near.near_seg, near.n_near, near.poles, n_pole)
+            r, lev, cause, target, order = _first(n_ev, reading, cand, blockers, solids)
             out_r[i], out_level[i], out_cause[i] = r, lev, cause
             out_target[i], out_order[i] = target, order
 
@@ -421,54 +527,40 @@ def trace_readings(
     ``range`` (m, ``inf`` for no echo), ``level`` (dB over threshold), ``cause`` (index into
     :data:`CAUSES`), ``target`` (wall segment or point index) and ``order`` (path legs).
     """
-    g = geometry
     n = poses.shape[0]
-    r = np.empty(n, dtype=np.float64)
-    level = np.empty(n, dtype=np.float64)
-    cause = np.empty(n, dtype=np.int64)
-    target = np.empty(n, dtype=np.int64)
-    order = np.empty(n, dtype=np.int64)
-    out: dict[str, NDArray[np.generic]] = {
-        "range": r, "level": level, "cause": cause, "target": target, "order": order,
-    }  # fmt: skip
-    if n == 0:
-        return out
-    poses_ = (
-        np.ascontiguousarray(poses[:, 0]), np.ascontiguousarray(poses[:, 1]),
-        np.ascontiguousarray(poses[:, 2]), np.ascontiguousarray(limits[:, 0]),
-        np.ascontiguousarray(limits[:, 1]),
-    )  # fmt: skip
-    _trace_chunk(
-        poses_, params, g.walls(), g.points(), g.hashed(), (r, level, cause, target, order)
+    out = Traced(
+        range=np.empty(n, dtype=np.float64),
+        level=np.empty(n, dtype=np.float64),
+        cause=np.empty(n, dtype=np.int64),
+        target=np.empty(n, dtype=np.int64),
+        order=np.empty(n, dtype=np.int64),
     )
-    return out
+    if n > 0:
+        batch = ReadingBatch(
+            sx=np.ascontiguousarray(poses[:, 0]),
+            sy=np.ascontiguousarray(poses[:, 1]),
+            theta=np.ascontiguousarray(poses[:, 2]),
+            blank=np.ascontiguousarray(limits[:, 0]),
+            rmax=np.ascontiguousarray(limits[:, 1]),
+        )
+        g = geometry
+        _trace_chunk(batch, params, g.walls(), g.points(), g.hashed(), out)
+    return dict(out._asdict())
 
 
 @numba.njit(cache=True)
 def _all_paths(
-    reading: _Reading, p: NDArray[np.float64], walls: _Walls, points: _Points, hashed: _Hashed
+    reading: Reading, p: NDArray[np.float64], walls: Walls, points: Points, hashed: SpatialHash
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]:
-    sx, sy, _, _, rmax = reading
-    lattice, seg_index, pt_index = hashed
-    seg, pt_xy, pt_radius = walls[0], points[0], points[2]
-    near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
-    cone_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
-    near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
-    poles = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
-    ev = np.empty((_CAP, 3), dtype=np.float64)
-    ev_int = np.empty((_CAP, 4), dtype=np.int64)
-    nodes = np.empty((_CAP, _NODES, 2), dtype=np.float64)
-    node_id = np.empty((_CAP, _NODES, 2), dtype=np.int64)
-    cand = (ev, ev_int, nodes, node_id)
-    n_near = _gather((sx, sy, rmax), lattice, seg_index, near_seg)
-    n_npt = _gather((sx, sy, rmax), lattice, pt_index, near_pt)
-    near = (near_seg, n_near, cone_seg, near_pt, n_npt, poles)
+    empty, cand = _scratch(walls, points)
+    near = _near(reading, hashed, empty)
     n_ev, n_pole = _collect(reading, p, walls, points, near, cand)
-    blockers = (near_seg, n_near, poles, n_pole)
+    blockers = Blockers(near.near_seg, near.n_near, near.poles, n_pole)
+    solids = Solids(walls.seg, points.xy, points.radius)
     clear = np.zeros(n_ev, dtype=np.bool_)
     for q in range(n_ev):
-        clear[q] = _path_clear(q, (sx, sy), cand, blockers, (seg, pt_xy, pt_radius))
-    return ev[:n_ev].copy(), ev_int[:n_ev].copy(), clear
+        clear[q] = _path_clear(q, (reading.sx, reading.sy), cand, blockers, solids)
+    return cand.ev[:n_ev].copy(), cand.ev_int[:n_ev].copy(), clear
 
 
 def all_paths(
@@ -484,12 +576,15 @@ def all_paths(
     mask; the reading itself is the clear, heard candidate of smallest ``range`` between the
     ``limits`` (blanking, maximum range).
     """
-    reading = (
-        float(pose[0]), float(pose[1]), float(pose[2]), float(limits[0]), float(limits[1])
-    )  # fmt: skip
+    x, y, theta = pose
+    reading = Reading(float(x), float(y), float(theta), float(limits[0]), float(limits[1]))
     g = geometry
     ev, ev_int, clear = _all_paths(reading, params, g.walls(), g.points(), g.hashed())
     return {
-        "half_path": ev[:, 0], "range": ev[:, 2], "level": ev[:, 1], "cause": ev_int[:, 0],
-        "legs": ev_int[:, 3], "clear": clear,
-    }  # fmt: skip
+        "half_path": ev[:, EV_HALF],
+        "range": ev[:, EV_RANGE],
+        "level": ev[:, EV_LEVEL],
+        "cause": ev_int[:, EV_CAUSE],
+        "legs": ev_int[:, EV_NODES],
+        "clear": clear,
+    }

@@ -108,10 +108,12 @@ class Trajectory:
         """A world's default run (:class:`respgrid.sim.world.RobotPath`), optionally with
         another number of sweeps."""
         return cls(
-            waypoints=path.waypoints, speed=path.speed, mode=path.mode,
+            waypoints=path.waypoints,
+            speed=path.speed,
+            mode=path.mode,
             sweeps=sweeps if sweeps is not None else path.sweeps,
             reading_interval=path.reading_interval,
-        )  # fmt: skip
+        )
 
     @property
     def length(self) -> float:
@@ -123,8 +125,9 @@ class Trajectory:
         arc = np.atleast_1d(np.asarray(s, dtype=np.float64))
         pts = self.waypoints
         if pts.shape[0] == 1:
-            return np.column_stack([np.full(arc.size, pts[0, 0]), np.full(arc.size, pts[0, 1]),
-                                    np.zeros(arc.size)])  # fmt: skip
+            return np.column_stack(
+                [np.full(arc.size, pts[0, 0]), np.full(arc.size, pts[0, 1]), np.zeros(arc.size)]
+            )
         steps = np.diff(pts, axis=0)
         lengths = np.hypot(steps[:, 0], steps[:, 1])
         keep = lengths > 0
@@ -211,8 +214,13 @@ class OdometryModel:
     @classmethod
     def perfect(cls) -> OdometryModel:
         """Odometry equal to the truth."""
-        return cls(translation_noise=0.0, rotation_noise=0.0, drift_noise=0.0, scale_error=0.0,
-                   heading_bias=0.0)  # fmt: skip
+        return cls(
+            translation_noise=0.0,
+            rotation_noise=0.0,
+            drift_noise=0.0,
+            scale_error=0.0,
+            heading_bias=0.0,
+        )
 
 
 def odometry_poses(

@@ -35,7 +35,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
 
-__all__ = ["EchoModel", "SideLobes", "beam_pattern", "bessel_j1", "plane_visibility_angle"]
+__all__ = [
+    "EchoModel",
+    "SideLobes",
+    "beam_pattern",
+    "bessel_j1",
+    "one_way_pattern",
+    "plane_visibility_angle",
+]
 
 _FIRST_NULL_X = 3.8317059702075125  # first zero of J1
 _ENVELOPE = 2.0 * math.sqrt(2.0 / math.pi)  # 2 J1(x)/x ~ _ENVELOPE x^-1.5 |cos(...)|
@@ -52,27 +59,46 @@ class SideLobes(enum.StrEnum):
 
 _SIDE_LOBE_CODE = {SideLobes.FILLED: 0, SideLobes.EXACT: 1, SideLobes.NONE: 2, SideLobes.OMNI: 3}
 
+# The columns of EchoModel.kernel_params(), the echo model as the numba kernels read it (numba
+# reads these module constants as literals): the pattern's ka, side-lobe code and fill point;
+# margin (dB), reference path (m), absorption (dB/m), gain fraction; blanking and maximum range
+# (m); late crossing per unit amplitude (m), wavelength (m), wavenumber (rad/m); edge and
+# diffuse coefficients; multipath order; the cone searched for echoes (rad).
+P_KA, P_SIDE, P_XFILL, P_MARGIN, P_LREF, P_ABS, P_TVG, P_BLANK, P_MAXR = range(9)
+P_RISE, P_LAMBDA, P_K, P_EDGE, P_DIFFUSE, P_ORDER, P_CONE = range(9, 16)
+N_PARAMS = 16
+
+
+# Abramowitz & Stegun: 9.4.4, J1(x) / x for |x| <= 3 (error < 1.3e-8) in powers of (x/3)^2;
+# 9.4.6, the amplitude f1 and the phase t1 - x of J1 for x > 3 (error < 1e-7) in powers of 3/x.
+_J1_SMALL = (0.5, -0.56249985, 0.21093573, -0.03954289, 0.00443319, -0.00031761, 0.00001109)
+_J1_F1 = (0.79788456, 0.00000156, 0.01659667, 0.00017105, -0.00249511, 0.00113653, -0.00020033)
+_J1_T1 = (-2.35619449, 0.12499612, 0.00005650, -0.00637879, 0.00074348, 0.00079824, -0.00029166)
+
+
+@numba.njit(cache=True, nogil=True)
+def _horner(z: float, coefficients: tuple[float, ...]) -> float:
+    """``c0 + z (c1 + z (c2 + ...))``, innermost first."""
+    acc = coefficients[-1]
+    for i in range(len(coefficients) - 2, -1, -1):
+        acc = coefficients[i] + z * acc
+    return acc
+
 
 @numba.njit(cache=True, nogil=True)
 def _j1(x: float) -> float:
-    # Abramowitz & Stegun 9.4.4 (|x| <= 3, error < 1.3e-8) and 9.4.6 (x > 3, error < 1e-7).
     ax = abs(x)
     if ax <= 3.0:
-        y = (x / 3.0) ** 2
-        p = 0.5 + y * (-0.56249985 + y * (0.21093573 + y * (-0.03954289 + y * (
-            0.00443319 + y * (-0.00031761 + y * 0.00001109)))))  # fmt: skip
-        return x * p
+        return x * _horner((x / 3.0) ** 2, _J1_SMALL)
     z = 3.0 / ax
-    f1 = 0.79788456 + z * (0.00000156 + z * (0.01659667 + z * (0.00017105 + z * (
-        -0.00249511 + z * (0.00113653 + z * -0.00020033)))))  # fmt: skip
-    t1 = ax - 2.35619449 + z * (0.12499612 + z * (0.00005650 + z * (-0.00637879 + z * (
-        0.00074348 + z * (0.00079824 + z * -0.00029166)))))  # fmt: skip
+    f1 = _horner(z, _J1_F1)
+    t1 = ax + _J1_T1[0] + z * _horner(z, _J1_T1[1:])
     value = f1 * math.cos(t1) / math.sqrt(ax)
     return value if x >= 0.0 else -value
 
 
 @numba.njit(cache=True, nogil=True)
-def _pattern(phi: float, ka: float, mode: int, x_fill: float) -> float:
+def one_way_pattern(phi: float, ka: float, mode: int, x_fill: float) -> float:
     """One-way amplitude pattern (0..1) at ``phi`` rad off axis; 0 behind the baffle."""
     if mode == 3:
         return 1.0
@@ -204,9 +230,15 @@ class EchoModel:
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigError(f"echo model: {name} must be finite and > 0 (got {value})")
         non_negative = (
-            "absorption_db_per_m", "blanking", "rise_time", "noise_floor", "noise_fraction",
-            "quantum", "edge_coefficient", "diffuse_coefficient",
-        )  # fmt: skip
+            "absorption_db_per_m",
+            "blanking",
+            "rise_time",
+            "noise_floor",
+            "noise_fraction",
+            "quantum",
+            "edge_coefficient",
+            "diffuse_coefficient",
+        )
         for name in non_negative:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -241,9 +273,13 @@ class EchoModel:
         """A noiseless sensor for tests and illustrations: no noise, rounding, late crossing
         or spurious readings; the physics is that of :meth:`paper`."""
         return replace(
-            cls.paper(), noise_floor=0.0, noise_fraction=0.0, quantum=0.0, rise_time=0.0,
+            cls.paper(),
+            noise_floor=0.0,
+            noise_fraction=0.0,
+            quantum=0.0,
+            rise_time=0.0,
             spurious_rate=0.0,
-        )  # fmt: skip
+        )
 
     def replace(self, **changes: Any) -> EchoModel:
         """A copy with some fields changed (validated again)."""
@@ -295,18 +331,25 @@ class EchoModel:
             )
 
     def kernel_params(self) -> NDArray[np.float64]:
-        """The model packed for the numba kernels (see ``kernel.P_*``)."""
-        return np.array(
-            [
-                self.ka, float(_SIDE_LOBE_CODE[SideLobes(self.side_lobes)]), X_FILL,
-                self.margin_db, 2.0 * self.reference_range, self.absorption_db_per_m,
-                self.tvg_fraction, self.blanking, self.max_range,
-                0.5 * self.sound_speed * self.rise_time, self.wavelength, self.wavenumber,
-                self.edge_coefficient, self.diffuse_coefficient, float(self.multipath_order),
-                cone_limit(self),
-            ],
-            dtype=np.float64,
-        )  # fmt: skip
+        """The model packed for the numba kernels: ``(N_PARAMS,)``, columns ``P_*``."""
+        p = np.empty(N_PARAMS, dtype=np.float64)
+        p[P_KA] = self.ka
+        p[P_SIDE] = float(_SIDE_LOBE_CODE[SideLobes(self.side_lobes)])
+        p[P_XFILL] = X_FILL
+        p[P_MARGIN] = self.margin_db
+        p[P_LREF] = 2.0 * self.reference_range
+        p[P_ABS] = self.absorption_db_per_m
+        p[P_TVG] = self.tvg_fraction
+        p[P_BLANK] = self.blanking
+        p[P_MAXR] = self.max_range
+        p[P_RISE] = 0.5 * self.sound_speed * self.rise_time
+        p[P_LAMBDA] = self.wavelength
+        p[P_K] = self.wavenumber
+        p[P_EDGE] = self.edge_coefficient
+        p[P_DIFFUSE] = self.diffuse_coefficient
+        p[P_ORDER] = float(self.multipath_order)
+        p[P_CONE] = cone_limit(self)
+        return p
 
 
 def beam_pattern(phi: ArrayLike, model: EchoModel) -> NDArray[np.float64]:
@@ -320,7 +363,7 @@ def beam_pattern(phi: ArrayLike, model: EchoModel) -> NDArray[np.float64]:
     """
     code = _SIDE_LOBE_CODE[SideLobes(model.side_lobes)]
     angles = np.asarray(phi, dtype=np.float64)
-    flat = [_pattern(float(a), model.ka, code, X_FILL) for a in angles.reshape(-1)]
+    flat = [one_way_pattern(float(a), model.ka, code, X_FILL) for a in angles.reshape(-1)]
     return np.array(flat, dtype=np.float64).reshape(angles.shape)
 
 
@@ -333,11 +376,14 @@ def _angle_where(model: EchoModel, budget_db: float) -> float:
     # it bounds the lobes from above, for "none" it stops at the first null.
     mode = 2 if code == 2 else 0
     lo, hi = 0.0, 0.5 * math.pi
-    if 40.0 * math.log10(max(_pattern(hi - 1e-9, model.ka, mode, X_FILL), 1e-300)) > -budget_db:
+    if (
+        40.0 * math.log10(max(one_way_pattern(hi - 1e-9, model.ka, mode, X_FILL), 1e-300))
+        > -budget_db
+    ):
         return hi
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        b = _pattern(mid, model.ka, mode, X_FILL)
+        b = one_way_pattern(mid, model.ka, mode, X_FILL)
         if b > 0.0 and 40.0 * math.log10(b) > -budget_db:
             lo = mid
         else:

@@ -2,27 +2,116 @@
 
 Segments are rows ``(ax, ay, bx, by)``; angles are radians in the map frame; levels are dB
 over the detection threshold (see :mod:`respgrid.sim.physics`). ``p`` is the packed
-:meth:`EchoModel.kernel_params` array, indexed by the ``P_*`` constants.
+:meth:`EchoModel.kernel_params` array, indexed by the ``P_*`` constants of
+:mod:`respgrid.sim.physics` (re-exported here).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.sim.physics import _pattern
+from respgrid.sim.geometry import CORNER, EDGE, HashIndex, Points, SpatialHash
+from respgrid.sim.physics import (
+    P_ABS,
+    P_BLANK,
+    P_CONE,
+    P_DIFFUSE,
+    P_EDGE,
+    P_K,
+    P_KA,
+    P_LAMBDA,
+    P_LREF,
+    P_MARGIN,
+    P_MAXR,
+    P_ORDER,
+    P_RISE,
+    P_SIDE,
+    P_TVG,
+    P_XFILL,
+    one_way_pattern,
+)
 
-# Indices into EchoModel.kernel_params().
-P_KA, P_SIDE, P_XFILL, P_MARGIN, P_LREF, P_ABS, P_TVG, P_BLANK, P_MAXR = range(9)
-P_RISE, P_LAMBDA, P_K, P_EDGE, P_DIFFUSE, P_ORDER, P_CONE = range(9, 16)
+__all__ = [
+    "P_ABS",
+    "P_BLANK",
+    "P_CONE",
+    "P_DIFFUSE",
+    "P_EDGE",
+    "P_K",
+    "P_KA",
+    "P_LAMBDA",
+    "P_LREF",
+    "P_MARGIN",
+    "P_MAXR",
+    "P_ORDER",
+    "P_RISE",
+    "P_SIDE",
+    "P_TVG",
+    "P_XFILL",
+    "Blockers",
+    "Ends",
+    "Reach",
+    "Solids",
+    "beam",
+    "coherent",
+    "cross_seg",
+    "gather",
+    "in_cone",
+    "in_wedge",
+    "leg_clear",
+    "level",
+    "mirror",
+    "off_axis",
+    "point_amp",
+    "through",
+]
+
+
+class Reach(NamedTuple):
+    """Where a reading can reach: the sensor at ``(x, y)`` and its range limit ``rmax`` (m)."""
+
+    x: float
+    y: float
+    rmax: float
+
+
+class Blockers(NamedTuple):
+    """What may block a leg: ``segs[:nseg]`` index walls and ``poles[:npole]`` poles of
+    :class:`Solids`."""
+
+    segs: NDArray[np.int64]
+    nseg: int
+    poles: NDArray[np.int64]
+    npole: int
+
+
+class Ends(NamedTuple):
+    """The walls ``seg (2,)`` and points ``pt (2,)`` at a leg's two ends (-1: none): the leg
+    touches them, they do not block it."""
+
+    seg: NDArray[np.int64]
+    pt: NDArray[np.int64]
+
+
+class Solids(NamedTuple):
+    """The shapes a leg can hit: wall segments ``seg (S, 4)``, point ``xy (P, 2)`` and
+    ``radius`` (m; poles)."""
+
+    seg: NDArray[np.float64]
+    xy: NDArray[np.float64]
+    radius: NDArray[np.float64]
+
+
 _EPS = 1e-7  # metres: a leg touching an obstacle closer than this to its ends is clear
 
 
 @numba.njit(cache=True, nogil=True)
-def _level(amp: float, b1: float, b2: float, path: float, p: NDArray[np.float64]) -> float:
+def level(amp: float, b1: float, b2: float, path: float, p: NDArray[np.float64]) -> float:
     if amp <= 0.0 or b1 <= 0.0 or b2 <= 0.0:
         return -1e300
     raw = 20.0 * math.log10(path / p[P_LREF]) + p[P_ABS] * (path - p[P_LREF])
@@ -30,13 +119,13 @@ def _level(amp: float, b1: float, b2: float, path: float, p: NDArray[np.float64]
 
 
 @numba.njit(cache=True, nogil=True)
-def _off_axis(dx: float, dy: float, theta: float) -> float:
+def off_axis(dx: float, dy: float, theta: float) -> float:
     a = math.atan2(dy, dx) - theta
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @numba.njit(cache=True, nogil=True)
-def _reflect(px: float, py: float, s: NDArray[np.float64]) -> tuple[float, float]:
+def mirror(px: float, py: float, s: NDArray[np.float64]) -> tuple[float, float]:
     dx, dy = s[2] - s[0], s[3] - s[1]
     t = ((px - s[0]) * dx + (py - s[1]) * dy) / (dx * dx + dy * dy)
     fx, fy = s[0] + t * dx, s[1] + t * dy
@@ -44,7 +133,7 @@ def _reflect(px: float, py: float, s: NDArray[np.float64]) -> tuple[float, float
 
 
 @numba.njit(cache=True, nogil=True)
-def _cross_seg(
+def cross_seg(
     ox: float, oy: float, tx: float, ty: float, s: NDArray[np.float64]
 ) -> tuple[float, float]:
     """Parameters ``(t, u)`` where line o->t meets segment s (t along o->t, u along s)."""
@@ -58,26 +147,26 @@ def _cross_seg(
 
 
 @numba.njit(cache=True, nogil=True)
-def _spec(rough: float, k: float) -> float:
+def coherent(rough: float, k: float) -> float:
     # Coherent (specular) reflection left by an rms roughness at normal incidence (Kirchhoff).
     return math.exp(-2.0 * (k * rough) ** 2)
 
 
 @numba.njit(cache=True, nogil=True)
-def _leg_clear(
-    a: tuple[float, float], b: tuple[float, float],
-    ex: tuple[NDArray[np.int64], NDArray[np.int64]],
-    blockers: tuple[NDArray[np.int64], int, NDArray[np.int64], int],
-    solids: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
-) -> bool:  # fmt: skip
-    """Whether the leg ``a -> b`` misses every blocker: ``blockers = (segs, nseg, poles,
-    npole)`` index ``solids = (seg, pt_xy, pt_radius)``; the walls and points of ``ex =
-    (ex_seg, ex_pt)`` (the leg's own ends) do not count."""
+def leg_clear(
+    a: tuple[float, float],
+    b: tuple[float, float],
+    ends: Ends,
+    blockers: Blockers,
+    solids: Solids,
+) -> bool:
+    """Whether the leg ``a -> b`` (points ``(x, y)``) misses every blocker; the walls and
+    points at its own ``ends`` do not count."""
     ax, ay = a
     bx, by = b
-    ex_seg, ex_pt = ex
-    segs, nseg, poles, npole = blockers
-    seg, pt_xy, pt_radius = solids
+    ex_seg, ex_pt = ends.seg, ends.pt
+    segs, nseg, poles, npole = blockers.segs, blockers.nseg, blockers.poles, blockers.npole
+    seg, pt_xy, pt_radius = solids.seg, solids.xy, solids.radius
     length = math.hypot(bx - ax, by - ay)
     if length < _EPS:
         return True
@@ -86,7 +175,7 @@ def _leg_clear(
         k = segs[q]
         if k == ex_seg[0] or k == ex_seg[1]:
             continue
-        t, u = _cross_seg(ax, ay, bx, by, seg[k])
+        t, u = cross_seg(ax, ay, bx, by, seg[k])
         if tol < t < 1.0 - tol and -1e-12 <= u <= 1.0 + 1e-12:
             return False
     dx, dy = (bx - ax) / length, (by - ay) / length
@@ -107,29 +196,26 @@ def _leg_clear(
 
 
 @numba.njit(cache=True, nogil=True)
-def _in_wedge(wx: float, wy: float, w: NDArray[np.float64]) -> bool:
+def in_wedge(wx: float, wy: float, w: NDArray[np.float64]) -> bool:
     return bool(w[0] * wy - w[1] * wx > 0.0 and wx * w[3] - wy * w[2] > 0.0)
 
 
 @numba.njit(cache=True, nogil=True)
-def _point_amp(
-    target: tuple[int, int], v: tuple[float, float], r: float, mixed: bool,
-    points: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-                  NDArray[np.float64], NDArray[np.float64]],
-    p: NDArray[np.float64],
-) -> float:  # fmt: skip
-    """Amplitude of point target ``target = (kind, k)`` seen from ``v = (vx, vy)`` at range
-    ``r`` (0: not visible); ``points`` as :meth:`Geometry.points`."""
-    kind, k = target
+def point_amp(
+    k: int, v: tuple[float, float], r: float, mixed: bool, points: Points, p: NDArray[np.float64]
+) -> float:
+    """Amplitude of point target ``k`` seen from ``v = (vx, vy)`` at range ``r`` (0: not
+    visible); ``mixed``: out and back by different routes, which a retro-reflector never sends."""
+    kind = points.kind[k]
     vx, vy = v
-    pt_xy, _, pt_radius, pt_reflect, pt_wedge = points
+    pt_xy, pt_radius, pt_reflect, pt_wedge = points.xy, points.radius, points.reflect, points.wedge
     wx, wy = vx - pt_xy[k, 0], vy - pt_xy[k, 1]
-    if kind == 0:
-        if mixed or not _in_wedge(wx, wy, pt_wedge[k]):
+    if kind == CORNER:
+        if mixed or not in_wedge(wx, wy, pt_wedge[k]):
             return 0.0  # a retro-reflector sends its echo back only towards its source
         return float(pt_reflect[k])
-    if kind == 1:
-        if _in_wedge(wx, wy, pt_wedge[k]):
+    if kind == EDGE:
+        if in_wedge(wx, wy, pt_wedge[k]):
             return 0.0
         return float(p[P_EDGE] * pt_reflect[k] * math.sqrt(p[P_LAMBDA] / (2.0 * max(r, 1e-6))))
     a = pt_radius[k]
@@ -137,12 +223,12 @@ def _point_amp(
 
 
 @numba.njit(cache=True, nogil=True)
-def _beam(phi: float, p: NDArray[np.float64]) -> float:
-    return _pattern(phi, p[P_KA], int(p[P_SIDE]), p[P_XFILL])
+def beam(phi: float, p: NDArray[np.float64]) -> float:
+    return one_way_pattern(phi, p[P_KA], int(p[P_SIDE]), p[P_XFILL])
 
 
 @numba.njit(cache=True, nogil=True)
-def _in_cone(
+def in_cone(
     sx: float, sy: float, theta: float, s: NDArray[np.float64], cone: float, rmax: float
 ) -> bool:
     dx, dy = s[2] - s[0], s[3] - s[1]
@@ -150,8 +236,8 @@ def _in_cone(
     t = min(1.0, max(0.0, t))
     if math.hypot(s[0] + t * dx - sx, s[1] + t * dy - sy) > rmax:
         return False
-    a1 = _off_axis(s[0] - sx, s[1] - sy, theta)
-    a2 = _off_axis(s[2] - sx, s[3] - sy, theta)
+    a1 = off_axis(s[0] - sx, s[1] - sy, theta)
+    a2 = off_axis(s[2] - sx, s[3] - sy, theta)
     if abs(a1) <= cone or abs(a2) <= cone:
         return True
     span = (a2 - a1 + math.pi) % (2.0 * math.pi) - math.pi
@@ -160,17 +246,12 @@ def _in_cone(
 
 
 @numba.njit(cache=True, nogil=True)
-def _gather(
-    at: tuple[float, float, float], lattice: tuple[NDArray[np.float64], float, int, int],
-    index: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
-    out: NDArray[np.int64],
-) -> int:  # fmt: skip
-    """The items of the spatial hash within ``rmax`` (as a box) of ``at = (sx, sy, rmax)``,
-    each once, into ``out``; return their count. ``lattice = (origin, cell, ny, nx)`` and
-    ``index = (start, items, cells)`` as :meth:`Geometry.hashed`."""
-    sx, sy, rmax = at
-    origin, cell, ny, nx = lattice
-    start, items, cells = index
+def gather(at: Reach, hashed: SpatialHash, index: HashIndex, out: NDArray[np.int64]) -> int:
+    """The items of ``index`` (one list of ``hashed``) within ``at.rmax`` (as a box) of the
+    sensor, each once, into ``out``; return their count."""
+    sx, sy, rmax = at.x, at.y, at.rmax
+    origin, cell, ny, nx = hashed.origin, hashed.cell, hashed.ny, hashed.nx
+    start, items, cells = index.start, index.items, index.cells
     c0 = max(0, int((sx - rmax - origin[0]) // cell))
     c1 = min(nx - 1, int((sx + rmax - origin[0]) // cell))
     r0 = max(0, int((sy - rmax - origin[1]) // cell))
@@ -189,7 +270,7 @@ def _gather(
 
 
 @numba.njit(cache=True, nogil=True)
-def _through(ix: float, iy: float, via: NDArray[np.float64], nxt: NDArray[np.float64]) -> bool:
+def through(ix: float, iy: float, via: NDArray[np.float64], nxt: NDArray[np.float64]) -> bool:
     """Can a ray from image ``(ix, iy)`` through wall ``via`` reach wall ``nxt``?
 
     Beam-tracing prune, conservative: False only when ``nxt`` lies wholly outside the wedge

@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,10 +23,8 @@ from respgrid.io.rigs import Rig, load_rig, sensor_poses
 from respgrid.sim.kernel import CAUSES, NO_ECHO, SPURIOUS, all_paths, trace_readings
 from respgrid.sim.motion import OdometryModel, Trajectory, odometry_poses
 from respgrid.sim.physics import EchoModel
+from respgrid.sim.truth import Truth, default_spec, ground_truth
 from respgrid.sim.world import World, load_world
-
-if TYPE_CHECKING:
-    from respgrid.sim.truth import Truth
 
 __all__ = ["Echoes", "Progress", "SimRun", "echo_paths", "first_echoes", "simulate"]
 
@@ -81,8 +78,6 @@ class SimRun:
 
     def truth(self, spec: GridSpec | None = None) -> Truth:
         """The ground truth on ``spec`` (default: the world's bounds at 4 cm, the paper's cells)."""
-        from respgrid.sim.truth import default_spec, ground_truth
-
         return ground_truth(
             self.world, spec if spec is not None else default_spec(self.world), self
         )
@@ -147,8 +142,9 @@ def echo_paths(
     (['plane', 'ghost'], 0.9)
     """
     model = echo if echo is not None else EchoModel.paper()
-    out = all_paths(world.geometry, model.kernel_params(), (x, y, theta),
-                    (model.blanking, model.max_range))  # fmt: skip
+    out = all_paths(
+        world.geometry, model.kernel_params(), (x, y, theta), (model.blanking, model.max_range)
+    )
     rng = np.asarray(out["range"], dtype=np.float64)
     keep = (
         np.asarray(out["clear"], dtype=bool)
@@ -278,13 +274,23 @@ def simulate(
     r, cause = _electronics(traced["range"], traced["cause"], limits, echo, noise_rng)
     names = np.array([s.name for s in rig_obj.sensors])[plan.sensor]
     cause_names = np.array(CAUSES)[cause]
-    logged = Readings(x=ox, y=oy, theta=wrap_angle(oth), r=r, t=plan.t, sensor=names,
-                      cause=cause_names)  # fmt: skip
-    true = Readings(x=tx, y=ty, theta=wrap_angle(tth), r=r, t=plan.t, sensor=names,
-                    cause=cause_names)  # fmt: skip
+    logged = Readings(
+        x=ox, y=oy, theta=wrap_angle(oth), r=r, t=plan.t, sensor=names, cause=cause_names
+    )
+    true = Readings(
+        x=tx, y=ty, theta=wrap_angle(tth), r=r, t=plan.t, sensor=names, cause=cause_names
+    )
     return SimRun(
-        world=w, rig=rig_obj, echo=echo, readings=logged, true_readings=true,
-        robot_true=plan.robot2map, robot_odom=robot_odom, sensor_index=plan.sensor,
-        echo_range=traced["range"], level=traced["level"], target=traced["target"],
+        world=w,
+        rig=rig_obj,
+        echo=echo,
+        readings=logged,
+        true_readings=true,
+        robot_true=plan.robot2map,
+        robot_odom=robot_odom,
+        sensor_index=plan.sensor,
+        echo_range=traced["range"],
+        level=traced["level"],
+        target=traced["target"],
         legs=traced["order"],
-    )  # fmt: skip
+    )

@@ -20,7 +20,7 @@ import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, NamedTuple, Protocol
 
 import numba
 import numpy as np
@@ -29,19 +29,76 @@ from numpy.typing import NDArray
 from respgrid.core.atomic import atomic_write_bytes
 from respgrid.core.grid import GridSpec
 from respgrid.errors import MapFormatError
-from respgrid.sim.geometry import CORNER, point_in_polygon
-from respgrid.sim.physics import EchoModel
-from respgrid.sim.rays import _beam, _cross_seg, _gather, _level, _spec
+from respgrid.io.readings import Readings
+from respgrid.io.rigs import Rig
+from respgrid.sim.geometry import (
+    CORNER,
+    POLE,
+    HashIndex,
+    Points,
+    SpatialHash,
+    Walls,
+    point_in_polygon,
+)
+from respgrid.sim.physics import P_DIFFUSE, P_K, EchoModel
+from respgrid.sim.rays import Reach, beam, coherent, cross_seg, gather, level
 from respgrid.sim.world import World
 
-if TYPE_CHECKING:
-    from respgrid.sim.simulate import SimRun
-
-__all__ = ["Truth", "default_spec", "ground_truth", "occupied_cells"]
+__all__ = ["RunLike", "Truth", "default_spec", "ground_truth", "occupied_cells"]
 
 TRUTH_FORMAT = "respgrid-sim-truth"
 TRUTH_VERSION = 1
 _MAX_RAYS = 256
+
+
+class RunLike(Protocol):
+    """What :func:`ground_truth` reads of a run: a :class:`respgrid.sim.simulate.SimRun`.
+
+    (A protocol, so that this module does not import the one above it that calls it.)
+    """
+
+    @property
+    def echo(self) -> EchoModel: ...
+    @property
+    def rig(self) -> Rig: ...
+    @property
+    def true_readings(self) -> Readings: ...
+    @property
+    def sensor_index(self) -> NDArray[np.int64]: ...
+    @property
+    def robot_true(self) -> NDArray[np.float64]: ...
+    @property
+    def robot_odom(self) -> NDArray[np.float64]: ...
+
+
+class Cones(NamedTuple):
+    """The readings' cones ``(N,)``: apex ``(sx, sy)``, axis ``theta``, ``half`` width (rad)
+    and range limit ``rmax`` (m)."""
+
+    sx: NDArray[np.float64]
+    sy: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    half: NDArray[np.float64]
+    rmax: NDArray[np.float64]
+
+
+class Marks(NamedTuple):
+    """The truth grid (lower-left corner ``(gox, goy)``, cells of ``res`` metres, ``rows`` by
+    ``cols``) and what the cones mark: cells ``seen``, ``hit`` and that would ``answer``, and
+    per wall and point target whether it was hit and would answer."""
+
+    gox: float
+    goy: float
+    res: float
+    rows: int
+    cols: int
+    seen: NDArray[np.bool_]
+    hit: NDArray[np.bool_]
+    answer: NDArray[np.bool_]
+    seg_hit: NDArray[np.bool_]
+    seg_answer: NDArray[np.bool_]
+    pt_hit: NDArray[np.bool_]
+    pt_answer: NDArray[np.bool_]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -68,16 +125,26 @@ class Truth:
     surface_specular_hard: NDArray[np.bool_]
 
     _ARRAYS = (
-        "occupied", "interior", "seen", "hit", "specular_hard", "robot_true", "robot_odom",
-        "sensor_true", "surface_seen", "surface_specular_hard",
-    )  # fmt: skip
+        "occupied",
+        "interior",
+        "seen",
+        "hit",
+        "specular_hard",
+        "robot_true",
+        "robot_odom",
+        "sensor_true",
+        "surface_seen",
+        "surface_specular_hard",
+    )
 
     def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
         """Write a ``.npz`` (atomically; byte-identical for equal truths: fixed zip dates)."""
         meta = {
-            "format": TRUTH_FORMAT, "version": TRUTH_VERSION, "spec": self.spec.to_dict(),
+            "format": TRUTH_FORMAT,
+            "version": TRUTH_VERSION,
+            "spec": self.spec.to_dict(),
             "surface_names": list(self.surface_names),
-        }  # fmt: skip
+        }
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
             entries: list[tuple[str, NDArray[Any]]] = [
@@ -167,52 +234,64 @@ def occupied_cells(world: World, spec: GridSpec) -> tuple[NDArray[np.bool_], NDA
 
 @numba.njit(cache=True, parallel=True)
 def _cast(
-    cones: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                 NDArray[np.float64], NDArray[np.float64]],
+    cones: Cones,
     p: NDArray[np.float64],
-    walls: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                 NDArray[np.int64], NDArray[np.int64]],
-    points: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-                  NDArray[np.float64], NDArray[np.float64]],
-    hashed: tuple[tuple[NDArray[np.float64], float, int, int],
-                  tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]],
-                  tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]],
-    cells: tuple[tuple[float, float, float, int, int], NDArray[np.bool_], NDArray[np.bool_],
-                 NDArray[np.bool_]],
-    targets: tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]],
-) -> None:  # fmt: skip
-    # ``cones = (sx, sy, theta, half, rmax)`` per reading; ``walls``, ``points``, ``hashed``
-    # as Geometry's groups; ``cells = ((gox, goy, res, rows, cols), seen, hit, answer)``, the
-    # truth grid and its masks; ``targets = (seg_hit, seg_answer, pt_hit, pt_answer)``.
-    sx, sy, theta, half, rmax = cones
-    seg, seg_reflect, seg_rough, _, _ = walls
-    pt_xy, pt_kind, pt_radius, pt_reflect, _ = points
-    lattice, seg_index, pt_index = hashed
-    (gox, goy, res, rows, cols), seen, hit, answer = cells
-    seg_hit, seg_answer, pt_hit, pt_answer = targets
+    walls: Walls,
+    points: Points,
+    hashed: SpatialHash,
+    marks: Marks,
+) -> None:
+    # Numba's parallel loop loses writes made through a named-tuple argument: the loop sees
+    # only local arrays, and the groups the helpers take are rebuilt from them.
+    sx, sy, theta, half, rmax = cones.sx, cones.sy, cones.theta, cones.half, cones.rmax
+    seg, seg_reflect, seg_rough = walls.seg, walls.reflect, walls.rough
+    pt_xy, pt_kind, pt_radius, pt_reflect = points.xy, points.kind, points.radius, points.reflect
+    hashed_ = SpatialHash(
+        hashed.origin,
+        hashed.cell,
+        hashed.ny,
+        hashed.nx,
+        hashed.seg_start,
+        hashed.seg_items,
+        hashed.seg_cells,
+        hashed.pt_start,
+        hashed.pt_items,
+        hashed.pt_cells,
+    )
+    seg_index = HashIndex(hashed.seg_start, hashed.seg_items, hashed.seg_cells)
+    pt_index = HashIndex(hashed.pt_start, hashed.pt_items, hashed.pt_cells)
+    gox, goy, res, rows, cols = marks.gox, marks.goy, marks.res, marks.rows, marks.cols
+    seen, hit, answer = marks.seen, marks.hit, marks.answer
+    seg_hit, seg_answer, pt_hit, pt_answer = (
+        marks.seg_hit,
+        marks.seg_answer,
+        marks.pt_hit,
+        marks.pt_answer,
+    )
     n = sx.shape[0]
     blocks = max(1, min(n, 64))
     for b in numba.prange(blocks):
         near_seg = np.empty(seg.shape[0] + 1, dtype=np.int64)
         near_pt = np.empty(pt_xy.shape[0] + 1, dtype=np.int64)
         for i in range(b * n // blocks, (b + 1) * n // blocks):
-            ns = _gather((sx[i], sy[i], rmax[i]), lattice, seg_index, near_seg)
-            npt = _gather((sx[i], sy[i], rmax[i]), lattice, pt_index, near_pt)
-            rays = min(256, max(3, math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res)) + 1))
+            at = Reach(sx[i], sy[i], rmax[i])
+            ns = gather(at, hashed_, seg_index, near_seg)
+            npt = gather(at, hashed_, pt_index, near_pt)
+            rays = min(_MAX_RAYS, max(3, math.ceil(2.0 * half[i] * rmax[i] / (0.5 * res)) + 1))
             for j in range(rays):
                 phi = theta[i] - half[i] + 2.0 * half[i] * j / (rays - 1)
                 ux, uy = math.cos(phi), math.sin(phi)
                 best, kind, which, cos_inc = rmax[i], -1, -1, 1.0
                 for q in range(ns):
                     k = near_seg[q]
-                    t, u = _cross_seg(sx[i], sy[i], sx[i] + ux, sy[i] + uy, seg[k])
+                    t, u = cross_seg(sx[i], sy[i], sx[i] + ux, sy[i] + uy, seg[k])
                     if 0.0 < t < best and 0.0 <= u <= 1.0:
                         dx, dy = seg[k, 2] - seg[k, 0], seg[k, 3] - seg[k, 1]
                         best, kind, which = t, 0, k
                         cos_inc = abs(ux * dy - uy * dx) / math.hypot(dx, dy)
                 for q in range(npt):
                     k = near_pt[q]
-                    if pt_kind[k] != 2:
+                    if pt_kind[k] != POLE:
                         continue
                     cx, cy = pt_xy[k, 0] - sx[i], pt_xy[k, 1] - sy[i]
                     along = cx * ux + cy * uy
@@ -236,22 +315,30 @@ def _cast(
                 inside = 0 <= rr < rows and 0 <= c < cols
                 # Would this surface answer a beam at this incidence and range? (critical angle)
                 inc = math.acos(min(1.0, cos_inc))
-                b_inc = _beam(inc, p)
+                b_inc = beam(inc, p)
                 if kind == 0:
-                    amp = seg_reflect[which] * _spec(seg_rough[which], p[11])
-                    ok = _level(amp, b_inc, b_inc, 2.0 * best, p) > 0.0
+                    amp = seg_reflect[which] * coherent(seg_rough[which], p[P_K])
+                    ok = level(amp, b_inc, b_inc, 2.0 * best, p) > 0.0
                     rough = seg_rough[which]
                     if not ok and rough > 0.0:
-                        share = math.sqrt(1.0 - math.exp(-((2.0 * p[11] * rough) ** 2)))
-                        ok = _level(seg_reflect[which] * p[13] * share * cos_inc, 1.0, 1.0,
-                                    2.0 * best, p) > 0.0  # fmt: skip
+                        share = math.sqrt(1.0 - math.exp(-((2.0 * p[P_K] * rough) ** 2)))
+                        ok = (
+                            level(
+                                seg_reflect[which] * p[P_DIFFUSE] * share * cos_inc,
+                                1.0,
+                                1.0,
+                                2.0 * best,
+                                p,
+                            )
+                            > 0.0
+                        )
                     seg_hit[which] = True
                     if ok:
                         seg_answer[which] = True
                 else:
                     a = pt_radius[which]
                     amp = pt_reflect[which] * math.sqrt(a / (a + 2.0 * best))
-                    ok = _level(amp, 1.0, 1.0, 2.0 * best, p) > 0.0
+                    ok = level(amp, 1.0, 1.0, 2.0 * best, p) > 0.0
                     pt_hit[which] = True
                     if ok:
                         pt_answer[which] = True
@@ -261,7 +348,9 @@ def _cast(
                         answer[rr, c] = True
 
 
-def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | None = None) -> Truth:
+def ground_truth(
+    world: World, spec: GridSpec, run: RunLike, echo: EchoModel | None = None
+) -> Truth:
     """The ground truth of ``run`` on ``spec``; see the module docstring.
 
     Parameters
@@ -271,7 +360,8 @@ def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | No
     spec : GridSpec
         The grid of the truth arrays (any resolution).
     run : SimRun
-        A run of :func:`respgrid.sim.simulate` (its true sensor poses are used).
+        A run of :func:`respgrid.sim.simulate` (its true sensor poses are used; any
+        :class:`RunLike`).
     echo : EchoModel, optional
         Sets the critical angle used for ``specular_hard`` (default: the run's).
 
@@ -303,15 +393,28 @@ def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | No
     half = np.array([0.5 * m.beam_width for m in mounts])[run.sensor_index]
     rmax = np.array([min(model.max_range, m.max_range) for m in mounts])[run.sensor_index]
     if len(tr):
-        cones = (
-            np.ascontiguousarray(tr.x), np.ascontiguousarray(tr.y),
-            np.ascontiguousarray(tr.theta), half, rmax,
-        )  # fmt: skip
-        raster = (float(spec.origin[0]), float(spec.origin[1]), float(spec.resolution), rows, cols)
-        _cast(
-            cones, model.kernel_params(), g.walls(), g.points(), g.hashed(),
-            (raster, seen, hit, answer), (seg_hit, seg_answer, pt_hit, pt_answer),
-        )  # fmt: skip
+        cones = Cones(
+            sx=np.ascontiguousarray(tr.x),
+            sy=np.ascontiguousarray(tr.y),
+            theta=np.ascontiguousarray(tr.theta),
+            half=half,
+            rmax=rmax,
+        )
+        marks = Marks(
+            gox=float(spec.origin[0]),
+            goy=float(spec.origin[1]),
+            res=float(spec.resolution),
+            rows=rows,
+            cols=cols,
+            seen=seen,
+            hit=hit,
+            answer=answer,
+            seg_hit=seg_hit,
+            seg_answer=seg_answer,
+            pt_hit=pt_hit,
+            pt_answer=pt_answer,
+        )
+        _cast(cones, model.kernel_params(), g.walls(), g.points(), g.hashed(), marks)
     # A right-angle corner answers from anywhere inside it: its cell is never specular-hard.
     corners = np.flatnonzero(g.pt_kind == CORNER)
     if corners.size:
@@ -327,9 +430,16 @@ def ground_truth(world: World, spec: GridSpec, run: SimRun, echo: EchoModel | No
     np.logical_or.at(surface_seen, g.pt_shape, pt_hit)
     np.logical_or.at(surface_answer, g.pt_shape, pt_answer)
     return Truth(
-        spec=spec, occupied=occupied, interior=interior, seen=seen, hit=hit,
-        specular_hard=hit & ~answer, robot_true=np.asarray(run.robot_true, dtype=np.float64),
+        spec=spec,
+        occupied=occupied,
+        interior=interior,
+        seen=seen,
+        hit=hit,
+        specular_hard=hit & ~answer,
+        robot_true=np.asarray(run.robot_true, dtype=np.float64),
         robot_odom=np.asarray(run.robot_odom, dtype=np.float64),
-        sensor_true=np.column_stack([tr.x, tr.y, tr.theta]), surface_names=names,
-        surface_seen=surface_seen, surface_specular_hard=surface_seen & ~surface_answer,
-    )  # fmt: skip
+        sensor_true=np.column_stack([tr.x, tr.y, tr.theta]),
+        surface_names=names,
+        surface_seen=surface_seen,
+        surface_specular_hard=surface_seen & ~surface_answer,
+    )

@@ -37,8 +37,8 @@ A world file (all lengths in metres, map frame)::
 Built-in materials (usable without a ``[[material]]`` table): ``plaster``, ``glass``,
 ``mirror``, ``wood``, ``cardboard``, ``metal``, ``brick``, ``fabric``. Concave vertices
 become corner reflectors and convex ones diffracting edges, found from the geometry
-(:mod:`respgrid.sim.geometry`); a door is a polyline that shares its end points with the
-walls around it.
+(:mod:`respgrid.sim.geometry`, which compiles :attr:`World.geometry`); a door is a polyline
+that shares its end points with the walls around it.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -64,7 +65,11 @@ __all__ = [
     "Polyline",
     "RobotPath",
     "World",
+    "check_crossings",
     "load_world",
+    "register_geometry_compiler",
+    "register_world_reader",
+    "wall_segments",
     "world_from_toml",
     "world_to_toml",
 ]
@@ -263,13 +268,86 @@ class World:
 
     @property
     def geometry(self) -> Any:
-        """The compiled :class:`respgrid.sim.geometry.Geometry` (built once, then cached)."""
-        from respgrid.sim.geometry import compile_world
+        """The compiled :class:`respgrid.sim.geometry.Geometry` (built once, then cached).
 
+        The same as :func:`respgrid.sim.geometry.compile_world` of this world, which is
+        handed to this module by :func:`register_geometry_compiler` rather than imported.
+        """
         if self._geometry is None:
+            if _geometry_compiler is None:
+                raise RuntimeError(
+                    "World.geometry: no geometry compiler registered (import respgrid.sim)"
+                )
             # Worlds are immutable, so compiling once is safe.
-            object.__setattr__(self, "_geometry", compile_world(self))
+            object.__setattr__(self, "_geometry", _geometry_compiler(self))
         return self._geometry
+
+
+# This module, the bottom of the simulator, imports nothing from the modules above it; the
+# two things it needs from them are handed down when the package respgrid.sim is imported
+# (which happens before any of its modules can be used): the compiler behind World.geometry
+# (respgrid.sim.geometry) and the readers of other map formats behind load_world
+# (respgrid.sim.mapworld).
+_geometry_compiler: Callable[[World], Any] | None = None
+_world_readers: dict[str, Callable[[Path], World]] = {}
+
+
+def register_geometry_compiler(compiler: Callable[[World], Any]) -> None:
+    """Set the function behind :attr:`World.geometry` (respgrid.sim does, once)."""
+    global _geometry_compiler
+    _geometry_compiler = compiler
+
+
+def register_world_reader(suffixes: tuple[str, ...], reader: Callable[[Path], World]) -> None:
+    """Let :func:`load_world` read files ending in ``suffixes`` (lower case) with ``reader``."""
+    for suffix in suffixes:
+        _world_readers[suffix] = reader
+
+
+def wall_segments(world: World) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """All walls as ``(S, 4)`` rows ``(ax, ay, bx, by)``, and the polyline each belongs to."""
+    parts = [line.segments for line in world.polylines]
+    owners = [np.full(len(p), i, dtype=np.int64) for i, p in enumerate(parts)]
+    if not parts:
+        return np.zeros((0, 4)), np.zeros(0, dtype=np.int64)
+    return np.vstack(parts), np.concatenate(owners)
+
+
+def check_crossings(world: World) -> None:
+    """Raise :class:`WorldFormatError` if two walls cross (they must meet at end points)."""
+    seg, owner = wall_segments(world)
+    n = seg.shape[0]
+    if n < 2 or n > 20000:
+        return  # generated worlds (map_server) are crossing-free by construction
+    a, b = seg[:, None, :], seg[None, :, :]
+
+    def orient(
+        px: NDArray[np.float64],
+        py: NDArray[np.float64],
+        qx: NDArray[np.float64],
+        qy: NDArray[np.float64],
+        rx: NDArray[np.float64],
+        ry: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        return (qx - px) * (ry - py) - (qy - py) * (rx - px)
+
+    o1 = orient(a[..., 0], a[..., 1], a[..., 2], a[..., 3], b[..., 0], b[..., 1])
+    o2 = orient(a[..., 0], a[..., 1], a[..., 2], a[..., 3], b[..., 2], b[..., 3])
+    o3 = orient(b[..., 0], b[..., 1], b[..., 2], b[..., 3], a[..., 0], a[..., 1])
+    o4 = orient(b[..., 0], b[..., 1], b[..., 2], b[..., 3], a[..., 2], a[..., 3])
+    eps = 1e-12
+    cross = (o1 * o2 < -eps) & (o3 * o4 < -eps)
+    i, j = np.nonzero(np.triu(cross, 1))
+    if i.size:
+        names = [line.name for line in world.polylines]
+        k, m = int(i[0]), int(j[0])
+        ax, ay, bx, by = seg[k]
+        t = o3[k, m] / (o3[k, m] - o4[k, m])
+        x, y = ax + t * (bx - ax), ay + t * (by - ay)
+        raise WorldFormatError(
+            f"{world.source}: {names[owner[k]]!r} crosses {names[owner[m]]!r} at "
+            f"({x:.3f}, {y:.3f}); walls must meet at end points, not cross"
+        )
 
 
 def _header_lines(text: str, table: str) -> list[int]:
@@ -402,8 +480,6 @@ def world_from_toml(text: str, *, source: str = "<world>") -> World:
         path=path,
         source=source,
     )
-    from respgrid.sim.geometry import check_crossings
-
     check_crossings(world)
     return world
 
@@ -506,10 +582,9 @@ def load_world(name_or_path: str | Path) -> World:
         raise WorldFormatError(
             f"no world {key!r}: not a bundled world ({', '.join(BUNDLED_WORLDS)}) nor a file"
         )
-    if path.suffix.lower() in (".yaml", ".yml"):
-        from respgrid.sim.mapworld import world_from_map_server
-
-        return world_from_map_server(path)
+    reader = _world_readers.get(path.suffix.lower())
+    if reader is not None:
+        return reader(path)  # a ROS map_server map (.yaml, .yml): respgrid.sim.mapworld
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
