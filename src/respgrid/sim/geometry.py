@@ -50,6 +50,9 @@ RIGHT_ANGLE_TOLERANCE = math.radians(3.0)
 _STRAIGHT = math.radians(1.0)
 _SNAP = 1e-6  # vertices closer than this are the same vertex (metres)
 PAIR_RIGHT, PAIR_CORNER = 1, 2
+# The columns of the point table compile_world builds: position, kind, amplitude, wedge
+# (u1x, u1y, u2x, u2y) and the segment (vertices) or shape (poles) the point belongs to.
+_T_XY, _T_KIND, _T_REFLECT, _T_WEDGE, _T_OWNER = slice(0, 2), 2, 3, slice(4, 8), 8
 
 
 # The groups the numba kernels take (one argument each). Flat: numba's parallel loops cannot
@@ -315,9 +318,9 @@ def compile_world(world: World) -> Geometry:
         points.append((c.centre[0], c.centre[1], POLE, r, 0.0, 0.0, 0.0, 0.0, n_lines + k))
     table = np.array(points, dtype=np.float64).reshape(-1, 9)
     radius = np.zeros(table.shape[0])
-    poles = table[:, 2] == POLE
+    poles = table[:, _T_KIND] == POLE
     radius[poles] = [c.radius for c in world.circles]
-    pt_shape = table[:, 8].astype(np.int64)  # poles: their shape; vertices: a segment
+    pt_shape = table[:, _T_OWNER].astype(np.int64)  # poles: their shape; vertices: a segment
     pt_shape[~poles] = owner[pt_shape[~poles]]
     seg_pair = np.full((seg.shape[0], 4), -1, dtype=np.int64)
     seg_pair_kind = np.zeros((seg.shape[0], 4), dtype=np.int64)
@@ -337,7 +340,8 @@ def compile_world(world: World) -> Geometry:
     seg_boxes = np.column_stack(
         [np.minimum(seg[:, :2], seg[:, 2:]), np.maximum(seg[:, :2], seg[:, 2:])]
     )
-    pt_boxes = np.column_stack([table[:, :2] - radius[:, None], table[:, :2] + radius[:, None]])
+    xy = table[:, _T_XY]
+    pt_boxes = np.column_stack([xy - radius[:, None], xy + radius[:, None]])
     seg_start, seg_items, seg_cells = _hash(seg_boxes, origin, cell, shape)
     pt_start, pt_items, pt_cells = _hash(pt_boxes, origin, cell, shape)
     names = tuple(line.name for line in world.polylines) + tuple(c.name for c in world.circles)
@@ -348,11 +352,11 @@ def compile_world(world: World) -> Geometry:
         "seg_shape": owner,
         "seg_pair": seg_pair,
         "seg_pair_kind": seg_pair_kind,
-        "pt_xy": np.ascontiguousarray(table[:, :2]),
-        "pt_kind": table[:, 2].astype(np.int64),
+        "pt_xy": np.ascontiguousarray(xy),
+        "pt_kind": table[:, _T_KIND].astype(np.int64),
         "pt_radius": radius,
-        "pt_reflect": np.ascontiguousarray(table[:, 3]),
-        "pt_wedge": np.ascontiguousarray(table[:, 4:8]),
+        "pt_reflect": np.ascontiguousarray(table[:, _T_REFLECT]),
+        "pt_wedge": np.ascontiguousarray(table[:, _T_WEDGE]),
         "pt_shape": pt_shape,
         "hash_origin": origin,
         "seg_start": seg_start,

@@ -49,6 +49,7 @@ __all__ = ["RunLike", "Truth", "default_spec", "ground_truth", "occupied_cells"]
 TRUTH_FORMAT = "respgrid-sim-truth"
 TRUTH_VERSION = 1
 _MAX_RAYS = 256
+_NO_HIT, _HIT_WALL, _HIT_POLE = -1, 0, 1  # what a cone ray met first
 
 
 class RunLike(Protocol):
@@ -281,13 +282,13 @@ def _cast(
             for j in range(rays):
                 phi = theta[i] - half[i] + 2.0 * half[i] * j / (rays - 1)
                 ux, uy = math.cos(phi), math.sin(phi)
-                best, kind, which, cos_inc = rmax[i], -1, -1, 1.0
+                best, kind, which, cos_inc = rmax[i], _NO_HIT, -1, 1.0
                 for q in range(ns):
                     k = near_seg[q]
                     t, u = cross_seg(sx[i], sy[i], sx[i] + ux, sy[i] + uy, seg[k])
                     if 0.0 < t < best and 0.0 <= u <= 1.0:
                         dx, dy = seg[k, 2] - seg[k, 0], seg[k, 3] - seg[k, 1]
-                        best, kind, which = t, 0, k
+                        best, kind, which = t, _HIT_WALL, k
                         cos_inc = abs(ux * dy - uy * dx) / math.hypot(dx, dy)
                 for q in range(npt):
                     k = near_pt[q]
@@ -300,7 +301,7 @@ def _cast(
                     if along > 0.0 and across2 < r * r:
                         t = along - math.sqrt(r * r - across2)
                         if 0.0 < t < best:
-                            best, kind, which, cos_inc = t, 1, k, 1.0
+                            best, kind, which, cos_inc = t, _HIT_POLE, k, 1.0
                 steps = int(best / (0.5 * res)) + 1
                 for s in range(steps + 1):
                     d = min(best, s * 0.5 * res)
@@ -308,7 +309,7 @@ def _cast(
                     rr = math.floor((sy[i] + d * uy - goy) / res)
                     if 0 <= rr < rows and 0 <= c < cols:
                         seen[rr, c] = True
-                if kind < 0:
+                if kind == _NO_HIT:
                     continue
                 c = math.floor((sx[i] + best * ux - gox) / res)
                 rr = math.floor((sy[i] + best * uy - goy) / res)
@@ -316,7 +317,7 @@ def _cast(
                 # Would this surface answer a beam at this incidence and range? (critical angle)
                 inc = math.acos(min(1.0, cos_inc))
                 b_inc = beam(inc, p)
-                if kind == 0:
+                if kind == _HIT_WALL:
                     amp = seg_reflect[which] * coherent(seg_rough[which], p[P_K])
                     ok = level(amp, b_inc, b_inc, 2.0 * best, p) > 0.0
                     rough = seg_rough[which]
