@@ -64,6 +64,7 @@ _DIFFUSE_RAYS = 9
 EV_HALF, EV_LEVEL, EV_RANGE = range(3)
 EV_CAUSE, EV_NODES, EV_TARGET = range(3)
 NODE_SEG, NODE_PT = range(2)
+_EV_SLOTS = _EV_INT_SLOTS = 3
 
 
 class Reading(NamedTuple):
@@ -431,12 +432,8 @@ def _first(
         if best < 0:
             return math.inf, -math.inf, NO_ECHO, -1, 0
         if _path_clear(best, (sx, sy), cand, blockers, solids):
-            cause, target, nodes = (
-                ev_int[best, EV_CAUSE],
-                ev_int[best, EV_TARGET],
-                ev_int[best, EV_NODES],
-            )
-            return best_r, ev[best, EV_LEVEL], cause, target, nodes
+            row = ev_int[best]
+            return best_r, ev[best, EV_LEVEL], row[EV_CAUSE], row[EV_TARGET], row[EV_NODES]
         ev_int[best, EV_CAUSE] = -1
 
 
@@ -452,8 +449,8 @@ def _scratch(walls: Walls, points: Points) -> tuple[Near, Candidates]:
         np.empty(points.xy.shape[0] + 1, dtype=np.int64),
     )
     cand = Candidates(
-        np.empty((_CAP, 3), dtype=np.float64),
-        np.empty((_CAP, 3), dtype=np.int64),
+        np.empty((_CAP, _EV_SLOTS), dtype=np.float64),
+        np.empty((_CAP, _EV_INT_SLOTS), dtype=np.int64),
         np.empty((_CAP, _NODES, 2), dtype=np.float64),
         np.empty((_CAP, _NODES, 2), dtype=np.int64),
     )
