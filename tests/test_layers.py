@@ -70,10 +70,12 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "sonar": set(),
     },
     "respgrid.fusion": {
-        "bayes": set(),
-        "dempster_shafer": set(),
-        "winner_take_all": set(),
+        "rule": set(),  # the Method enum and the FusionRule interface
         "kernels": set(),
+        "bayes": {"kernels", "rule"},
+        "dempster_shafer": {"kernels", "rule"},
+        "winner_take_all": {"kernels", "rule"},
+        "registry": {"bayes", "dempster_shafer", "winner_take_all", "rule"},
         "forgetting": {"kernels"},
         "reference": set(),
     },
