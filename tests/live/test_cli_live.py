@@ -12,7 +12,7 @@ from respgrid.cli import main
 from respgrid.live.feed import FeedOptions
 from respgrid.live.mapping import MapOptions
 from respgrid.live.node import NodeOptions
-from respgrid.tiles import GridRecipe
+from respgrid.mapping.tiles import GridRecipe
 
 
 def test_forward_map_is_refused(capsys: pytest.CaptureFixture[str]) -> None:

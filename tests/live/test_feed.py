@@ -14,16 +14,16 @@ pytest.importorskip("rosbags")
 
 from _livebags import range_bag, rosaria_bag
 
-from respgrid.checkpoint import ReadingBatch
 from respgrid.cli import main
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import BagFormatError, ConfigError
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount
 from respgrid.io.rosbag import open_bag
 from respgrid.io.sonarmsgs import cloud_points, quaternion_yaw, stamp_seconds
 from respgrid.live import FeedOptions, LiveFeed, LiveMap, MapOptions, RangeMessage
-from respgrid.mapper import ResponseGrid
-from respgrid.sonar import SonarModel
-from respgrid.tiles import GridRecipe
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import GridRecipe
+from respgrid.pipeline.checkpoint import ReadingBatch
 
 Arrival = tuple[float, str, Any]  # wall time, topic, decoded message
 
@@ -273,7 +273,7 @@ def test_live_map_save_and_values(tmp_path: Path) -> None:
 
 def test_padded_extent_and_changed_region_refuse_nonsense() -> None:
     from respgrid.live.mapping import changed_region
-    from respgrid.tiles import TiledGrid
+    from respgrid.mapping.tiles import TiledGrid
 
     with pytest.raises(ConfigError, match=r"margin must be a finite length >= 0 m \(got nan\)"):
         TiledGrid(0.1).padded_extent(math.nan)

@@ -29,7 +29,7 @@ from _ros import require_ros
 from respgrid.cli import main
 from respgrid.io.export import free_space_map
 from respgrid.io.mapserver import occupancy_grid_values
-from respgrid.mapper import ResponseGrid
+from respgrid.mapping.mapper import ResponseGrid
 
 pytestmark = [
     pytest.mark.ros,
@@ -286,7 +286,15 @@ def test_range_topics_tf_chain_and_updates(ros: Ros, tmp_path: Path) -> None:
     bag = range_bag(tmp_path / "ranges.bag", slam=True)
     topics = [f"/sonar/{n}" for n in ("front", "left", "right", "back")]
     # A bounded map: its geometry never changes, so every update applies to the first map.
-    options = "--method winner-take-all -n 16 --resolution 0.05 --bounds=-1,-1,7,5".split()
+    options = [
+        "--method",
+        "winner-take-all",
+        "-n",
+        "16",
+        "--resolution",
+        "0.05",
+        "--bounds=-1,-1,7,5",
+    ]
     options += ["--map-frame", "map"]
     rospy.set_param("/use_sim_time", True)
     maps, map_sub = _subscribe("/sonar_map", OccupancyGrid)

@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.checkpoint import ReadingBatch
+from respgrid.core.sonar import SonarModel
 from respgrid.errors import BagFormatError, ConfigError
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount
 from respgrid.io.sonarmsgs import CloudFilter, range_mount, readings_in_stamp_order
 from respgrid.io.tfchain import PoseSeries, compose_chain, find_chain, record_transform
-from respgrid.sonar import SonarModel
+from respgrid.pipeline.checkpoint import ReadingBatch
 
 __all__ = ["FeedCounts", "FeedOptions", "LiveFeed", "RangeMessage"]
 

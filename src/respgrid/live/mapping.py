@@ -19,15 +19,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.checkpoint import ReadingBatch
+from respgrid.core.atomic import check_writable
+from respgrid.core.grid import GridSpec
 from respgrid.errors import ConfigError
-from respgrid.freespace import FreeSpaceThresholds
-from respgrid.grid import GridSpec
-from respgrid.io.atomic import check_writable
 from respgrid.io.export import free_space_from, free_space_map
 from respgrid.io.mapserver import occupancy_grid_values
-from respgrid.mapper import ResponseGrid, UpdateSummary
-from respgrid.tiles import GridRecipe, TiledGrid
+from respgrid.mapping.freespace import FreeSpaceThresholds
+from respgrid.mapping.mapper import ResponseGrid, UpdateSummary
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import ReadingBatch
 
 __all__ = ["LiveMap", "MapOptions", "MapUpdate", "Snapshot", "changed_region"]
 

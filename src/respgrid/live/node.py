@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.grid import GridSpec
 from respgrid.errors import BagFormatError, ConfigError
-from respgrid.grid import GridSpec
 from respgrid.io.sonarmsgs import (
     ULTRASOUND,
     cloud2_points,

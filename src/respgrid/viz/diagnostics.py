@@ -1,4 +1,4 @@
-"""Pictures of the diagnostic layers (:mod:`respgrid.diagnostics`).
+"""Pictures of the diagnostic layers (:mod:`respgrid.mapping.diagnostics`).
 
 Two kinds:
 
@@ -27,13 +27,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.atomic import atomic_write_bytes, check_writable
-from respgrid.diagnostics import Diagnostics, diagnose
+from respgrid.core.atomic import atomic_write_bytes, check_writable
+from respgrid.core.grid import bin_centres
 from respgrid.errors import MissingDependencyError
-from respgrid.fusion import Method
-from respgrid.fusion import winner_take_all as wta
-from respgrid.grid import bin_centres
-from respgrid.mapper import ResponseGrid
+from respgrid.fusion import rule_for
+from respgrid.mapping.diagnostics import Diagnostics, diagnose
+from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
 from respgrid.viz.maps import draw_map, figure_to_png
 
@@ -58,19 +57,13 @@ def _colormap(name: str, values: NDArray[np.float64], vmax: float) -> NDArray[np
     return rgb
 
 
-def _strength_scale(d: Diagnostics) -> float:
-    if d.method != Method.WINNER_TAKE_ALL:
-        return 1.0
-    return wta.evidence_scale(d.strength)
-
-
 def _direction_rgb(d: Diagnostics) -> NDArray[np.float64]:
     """Hue = direction, saturation = strength (0..1), value 1; white where nothing answers."""
     pyplot()  # matplotlib present, or a clear error
     from matplotlib.colors import hsv_to_rgb
 
     hue = np.nan_to_num(d.direction / (2.0 * math.pi)) % 1.0
-    sat = np.clip(d.strength / _strength_scale(d), 0.0, 1.0)
+    sat = np.clip(d.strength / rule_for(d.method).strength_scale(d.strength), 0.0, 1.0)
     sat = np.where(np.isfinite(d.direction), sat, 0.0)
     hsv = np.stack([hue, sat, np.ones_like(hue)], axis=-1)
     return np.asarray(hsv_to_rgb(hsv), dtype=np.float64)
@@ -102,7 +95,7 @@ def diagnostic_outputs(grid: ResponseGrid, prefix: str | Path) -> list[Path]:
     """The files :func:`write_diagnostic_pngs` writes for ``grid``: ``PREFIX-<layer>.png``."""
     base = Path(prefix)
     names = ["coverage", "direction", "specularity"]
-    names += ["conflict"] if grid.method == Method.DEMPSTER_SHAFER else []
+    names += ["conflict"] if grid.rule.has_conflict else []
     names += ["hits"] if grid.has_hits else []
     names += ["age"] if grid.half_life is not None else []
     return [base.with_name(f"{base.name}-{name}.png") for name in names]
@@ -157,8 +150,15 @@ def _polar(ax: Any, grid: ResponseGrid, name: str, xy: tuple[float, float]) -> N
     measured = grid.coverage_bits()[:, row, col] if grid.has_coverage else np.ones(n, bool)
     width = 2.0 * math.pi / n
     centres = bin_centres(n)
-    ax.bar(centres, np.where(measured, 1.0, 0.0), width=width, color="0.88", edgecolor="0.7",
-           linewidth=0.5, label="measured")  # fmt: skip
+    ax.bar(
+        centres,
+        np.where(measured, 1.0, 0.0),
+        width=width,
+        color="0.88",
+        edgecolor="0.7",
+        linewidth=0.5,
+        label="measured",
+    )
     ax.bar(centres, responses, width=width * 0.8, color="tab:red", label="response")
     ax.set_ylim(0.0, max(1.0, float(responses.max())))
     ax.set_yticklabels([])
@@ -167,9 +167,14 @@ def _polar(ax: Any, grid: ResponseGrid, name: str, xy: tuple[float, float]) -> N
 
 
 def diagnostics_figure(
-    grid: ResponseGrid, path: str | Path, *, cells: Mapping[str, tuple[float, float]] | None = None,
-    title: str | None = None, pool: int = 1, overwrite: bool = False,
-) -> Path:  # fmt: skip
+    grid: ResponseGrid,
+    path: str | Path,
+    *,
+    cells: Mapping[str, tuple[float, float]] | None = None,
+    title: str | None = None,
+    pool: int = 1,
+    overwrite: bool = False,
+) -> Path:
     """A figure of the occupancy and every diagnostic layer, plus polar plots of ``cells``.
 
     ``cells`` maps a label to a world point ``(x, y)``; its cell's per-direction responses
@@ -185,8 +190,9 @@ def diagnostics_figure(
     nrows = math.ceil(len(panels) / ncols) + (1 if cells else 0)
     xmin, ymin, xmax, ymax = grid.spec.bounds
     aspect = (ymax - ymin) / (xmax - xmin)
-    fig = plt.figure(figsize=(4.2 * ncols, 4.2 * aspect * (nrows - bool(cells)) + 3.0 * bool(cells)
-                              + 0.8))  # fmt: skip
+    fig = plt.figure(
+        figsize=(4.2 * ncols, 4.2 * aspect * (nrows - bool(cells)) + 3.0 * bool(cells) + 0.8)
+    )
     heights = [aspect] * (nrows - bool(cells)) + ([0.75] if cells else [])
     gs = fig.add_gridspec(nrows, max(ncols, len(cells)), height_ratios=heights)
     labels = {
@@ -208,8 +214,15 @@ def diagnostics_figure(
         else:
             _panel(ax, images[name], grid, labels[name])
         for label, (x, y) in cells.items():
-            ax.plot([x], [y], marker="o", markersize=7, markerfacecolor="none",
-                    markeredgecolor="black", markeredgewidth=1.0)  # fmt: skip
+            ax.plot(
+                [x],
+                [y],
+                marker="o",
+                markersize=7,
+                markerfacecolor="none",
+                markeredgecolor="black",
+                markeredgewidth=1.0,
+            )
             ax.annotate(label, (x, y), xytext=(4, 4), textcoords="offset points", fontsize=7)
     for k, (label, xy) in enumerate(cells.items()):
         ax = fig.add_subplot(gs[nrows - 1, k], projection="polar")
