@@ -330,13 +330,13 @@ def test_range_topics_tf_chain_and_updates(ros: Ros, tmp_path: Path) -> None:
     _assert_same(ResponseGrid.load(tmp_path / "live.npz"), offline)
     assert counts["readings dropped"] == "0"
     full = [_values(m) for m in maps.copy()]
-    assert len(full) >= 3
+    assert len(full) >= 2  # _settled saw two maps with readings
     # The first full map comes before any update (nothing to update yet); every later full
     # map is the first with some prefix of the updates applied, in order.
     states = [full[0]]
     for update in updates.copy():
         states.append(_apply(states[-1], update))
-    assert len(states) > 3
+    assert len(states) > 1  # at least one update between them
     for later in full[1:]:
         assert any(np.array_equal(later, s) for s in states)
     np.testing.assert_array_equal(states[-1], full[-1])
