@@ -20,8 +20,9 @@ A no-echo reading (``r = inf`` or ``r >= max_range``) is in front over the whole
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any, NamedTuple
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple, Self
 
 import numba
 import numpy as np
@@ -42,7 +43,13 @@ from respgrid.fusion import (
 )
 from respgrid.fusion import winner_take_all as wta
 from respgrid.mapping.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
-from respgrid.store.persistence import GridPersistence
+from respgrid.store.persistence import (
+    GridParts,
+    check_layers,
+    invalid_metadata,
+    read_grid_state,
+    write_grid_state,
+)
 
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
@@ -76,7 +83,7 @@ def _available_memory() -> int | None:
     return None
 
 
-class ResponseGrid(GridPersistence, ReadingParameters):
+class ResponseGrid(ReadingParameters):
     """A response grid (section 2.2) with one of the paper's three fusion methods.
 
     Parameters
@@ -255,6 +262,129 @@ class ResponseGrid(GridPersistence, ReadingParameters):
     def direction_bin(self, theta: float) -> int:
         """The direction bin of a beam direction; see :func:`~respgrid.core.grid.direction_bin`."""
         return direction_bin(float(theta), self._n)
+
+    # -- state in and out (free functions of respgrid.store.persistence) -----------------
+
+    def parts(self) -> GridParts:
+        """The grid's full state as a value: settings, counts and the stored layers (views).
+
+        The layers are the grid's own arrays, not decayed; :meth:`state_arrays` copies them.
+        """
+        layers: dict[str, NDArray[Any]] = {self._rule.stored[0]: self._a}
+        if len(self._rule.stored) == 2:
+            layers[self._rule.stored[1]] = self._b
+        if self._has_coverage:
+            layers["coverage_bits"] = self._coverage
+        if self._has_hits:
+            layers["hits"] = self._hits
+        if self._half_life is not None:
+            layers["t_last"] = self._t_last  # the lazy state as it is: values and their times
+        return GridParts(
+            spec=self._spec, sonar=self._sonar, method=self._rule.method, directions=self._n,
+            layers=layers, used=self.used, skipped=self.skipped, clipped=self.clipped,
+            time=self.time, half_life=self._half_life,
+        )  # fmt: skip
+
+    @classmethod
+    def from_parts(cls, parts: GridParts) -> Self:
+        """A grid holding ``parts`` (its layers copied): the inverse of :meth:`parts`.
+
+        Raises
+        ------
+        ConfigError
+            The layers do not fit the settings (see :meth:`from_layers`), or the settings
+            are invalid.
+        """
+        n = check_layers(parts.method, parts.spec, parts.layers, parts.half_life)
+        if n != parts.directions:
+            raise ConfigError(f"the layers hold {n} direction bins, not {parts.directions}")
+        grid = cls(
+            parts.spec, parts.sonar, parts.method, n, coverage="coverage_bits" in parts.layers,
+            hits="hits" in parts.layers, half_life=parts.half_life,
+        )  # fmt: skip
+        grid._a[...] = parts.layers[grid._rule.stored[0]]
+        if len(grid._rule.stored) == 2:
+            grid._b[...] = parts.layers[grid._rule.stored[1]]
+        if grid._has_coverage:
+            grid._coverage[...] = parts.layers["coverage_bits"]
+        if grid._has_hits:
+            grid._hits[...] = parts.layers["hits"]
+        if grid._half_life is not None:
+            grid._t_last[...] = parts.layers["t_last"]
+        grid.used, grid.skipped, grid.clipped = parts.used, parts.skipped, parts.clipped
+        grid.time = None if parts.time is None else float(parts.time)
+        return grid
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write the full state and its metadata to a versioned, checksummed ``.npz``."""
+        return write_grid_state(path, self.parts(), self.occupancy(), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Self:
+        """Read a state written by :meth:`save` (respgrid 0.1 on).
+
+        Raises
+        ------
+        StateFormatError
+            Not a state file, corrupt, of another version, or inconsistent.
+        """
+        with invalid_metadata(path):
+            return cls.from_parts(read_grid_state(path))
+
+    @classmethod
+    def from_layers(
+        cls, spec: GridSpec, sonar: SonarModel, method: str | Method,
+        layers: Mapping[str, NDArray[Any]], *, time: float | None = None,
+        half_life: float | None = None,
+    ) -> Self:  # fmt: skip
+        """A grid holding given state arrays (copied), such as a merge of maps.
+
+        Parameters
+        ----------
+        spec, sonar, method
+            As for the constructor.
+        layers : dict of arrays
+            The method's stored layers by name (``log_odds``; ``w_response`` and
+            ``w_no_response``; ``ev_response`` and ``ev_no_response``), each float32-castable
+            ``(n, rows, cols)``; ``n`` is taken from them. Optional: ``coverage_bits`` (uint8
+            ``(ceil(n / 8), rows, cols)``, bit ``b & 7`` of byte ``b >> 3`` for bin ``b``) and
+            ``hits`` (uint32 ``(rows, cols)``); the grid keeps the layers it is given. With
+            ``half_life``: ``t_last``, the float64 reference time of each bin.
+        time : float or None
+            The grid's log time (:attr:`time`).
+        half_life : float or None
+            Forgetting half-life in seconds.
+
+        Raises
+        ------
+        ConfigError
+            A layer is missing, unknown or has the wrong shape.
+
+        Examples
+        --------
+        >>> spec = GridSpec(resolution=0.1, shape=(2, 3))
+        >>> w = np.zeros((4, 2, 3), dtype=np.float32)
+        >>> w[1, 0, 2] = 3.0
+        >>> grid = ResponseGrid.from_layers(
+        ...     spec, SonarModel(), "dempster-shafer", {"w_response": w, "w_no_response": 0 * w}
+        ... )
+        >>> grid.directions, round(float(grid.occupancy()[0, 2]), 4)
+        (4, 0.9502)
+        """
+        n = check_layers(method, spec, layers, half_life)
+        return cls.from_parts(GridParts(
+            spec=spec, sonar=sonar, method=get_rule(method).method, directions=n, layers=layers,
+            time=time, half_life=half_life,
+        ))  # fmt: skip
+
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
+        """The stored state as :meth:`from_layers` takes it: copies, not decayed.
+
+        The method's stored layers (float32 ``(n, rows, cols)``), then ``coverage_bits`` and
+        ``hits`` when kept and, with forgetting, ``t_last`` (each bin's reference time: its
+        value is as of that time, see :mod:`respgrid.fusion.forgetting`).
+        """
+        return {name: layer.copy() for name, layer in self.parts().layers.items()}
 
     # -- updates -------------------------------------------------------------------------
 

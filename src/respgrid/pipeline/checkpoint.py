@@ -50,6 +50,7 @@ from respgrid.errors import ConfigError, StateFormatError
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import STATE_KIND, TiledGrid, layers_from_state
 from respgrid.store.state import read_state, write_state
+from respgrid.store.tiled import tiled_state
 
 __all__ = [
     "BuildPlan",
@@ -232,7 +233,7 @@ def _fixed_meta(grid: ResponseGrid) -> dict[str, Any]:
 def grid_to_state(grid: AnyGrid) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
     """A grid's ``(meta, arrays)`` in the state-file layout (fixed or tiled; no copies)."""
     if isinstance(grid, TiledGrid):
-        return grid._meta(), grid.state_arrays()
+        return tiled_state(grid.parts())
     return _fixed_meta(grid), grid.state_arrays()
 
 

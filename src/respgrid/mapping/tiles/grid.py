@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
 from types import MappingProxyType
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,7 +17,14 @@ from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import Method
 from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory
-from respgrid.mapping.tiles.persistence import TiledPersistence, TileKey
+from respgrid.store.persistence import invalid_metadata
+from respgrid.store.tiled import (
+    TiledParts,
+    TileKey,
+    read_tiled_state,
+    tiled_parts_of,
+    write_tiled_state,
+)
 
 __all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
 
@@ -73,7 +82,7 @@ def cone_cell_bounds(
     return row0, row1, col0, col1
 
 
-class TiledGrid(TiledPersistence):
+class TiledGrid:
     """An unbounded response grid: tiles of ``tile_cells x tile_cells`` cells made on demand.
 
     Parameters
@@ -502,6 +511,76 @@ class TiledGrid(TiledPersistence):
         )
         grid.used, grid.skipped, grid.clipped = self.used, self.skipped, 0
         return grid
+
+    # -- state in and out (free functions of respgrid.store.tiled) ------------------------
+
+    def parts(self) -> TiledParts:
+        """The grid's full state as a value: lattice, settings, counts and each tile's layers
+        (views; :meth:`state_arrays` names copies)."""
+        t = self._template.parts()
+        return TiledParts(
+            resolution=self._res, sonar=t.sonar, method=t.method, directions=t.directions,
+            tile_cells=self._t, origin=self._origin, optional=t.optional,
+            half_life=t.half_life, extent=None if self._extent is None else list(self._extent),
+            tiles={key: tile.parts().layers for key, tile in self._tiles.items()},
+            used=self.used, skipped=self.skipped, time=self.time,
+        )  # fmt: skip
+
+    @classmethod
+    def from_parts(cls, parts: TiledParts) -> Self:
+        """A grid holding ``parts`` (the tiles' layers copied): the inverse of :meth:`parts`.
+
+        Raises
+        ------
+        ConfigError
+            Invalid settings, or tile layers that do not fit them.
+        """
+        grid = cls(
+            parts.resolution, parts.sonar, method=parts.method, directions=parts.directions,
+            tile_cells=parts.tile_cells, origin=parts.origin,
+            coverage="coverage_bits" in parts.optional, hits="hits" in parts.optional,
+            half_life=parts.half_life,
+        )  # fmt: skip
+        grid.used, grid.skipped, grid.time = parts.used, parts.skipped, parts.time
+        grid._extent = None if parts.extent is None else list(parts.extent)
+        t = grid._template
+        for key, layers in parts.tiles.items():
+            tile = ResponseGrid.from_layers(
+                grid.tile_spec(key), t.sonar, t.method, layers, time=grid.time,
+                half_life=t.half_life,
+            )  # fmt: skip
+            grid._adopt(key, tile)
+        return grid
+
+    def state_arrays(self) -> dict[str, NDArray[Any]]:
+        """The tiles' arrays, named ``tile_<ti>_<tj>/<layer>`` (the members of :meth:`save`)."""
+        return {
+            f"tile_{ti}_{tj}/{name}": arr
+            for (ti, tj), tile in sorted(self._tiles.items())
+            for name, arr in tile.state_arrays().items()
+        }
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Write every tile and the metadata to one versioned, checksummed state file."""
+        return write_tiled_state(path, self.parts(), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Self:
+        """Read a tiled state written by :meth:`save`.
+
+        Raises
+        ------
+        StateFormatError
+            Not a tiled state, corrupt, or with arrays that do not match the metadata.
+        """
+        with invalid_metadata(path):
+            return cls.from_parts(read_tiled_state(path))
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], source: str) -> Self:
+        """Rebuild from the ``(meta, arrays)`` of :func:`respgrid.store.state.read_state`."""
+        with invalid_metadata(source):
+            return cls.from_parts(tiled_parts_of(meta, arrays, source))
 
     # -- merging support -----------------------------------------------------------------
 
