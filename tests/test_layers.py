@@ -1,7 +1,7 @@
 """The architecture as a test: imports point down the layers of STYLE.md, never up.
 
-cli -> experiments -> {sim, evaluate, viz} -> {io, pipeline} -> mapping -> store -> fusion
--> core -> errors.
+cli -> experiments -> {sim, evaluate, viz, pipeline} -> io -> mapping -> store -> fusion
+-> core -> errors. (The build pipeline draws its picture with viz.)
 A module may import modules of its own layer or any lower one; nothing imports ``cli``.
 """
 
@@ -25,7 +25,7 @@ LEVELS = {
     "store": 3,
     "mapping": 4,
     "io": 5,
-    "pipeline": 5,
+    "pipeline": 6,
     "sim": 6,
     "evaluate": 6,
     "viz": 6,

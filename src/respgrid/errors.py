@@ -16,6 +16,7 @@ Any other exception is a bug and shows its traceback.
      +-- WorldFormatError     a simulator world file is invalid (names file, line, shape)
      +-- RigFormatError       a rig file is invalid (names file, sensor, field)
      +-- OutputExistsError    a writer refuses to overwrite an existing file
+     +-- OutputError          an output cannot be created where asked (a parent is a file, ...)
      +-- MissingDependencyError  an optional dependency (an extra) is not installed
 """
 
@@ -27,6 +28,7 @@ __all__ = [
     "LogFormatError",
     "MapFormatError",
     "MissingDependencyError",
+    "OutputError",
     "OutputExistsError",
     "ReadingError",
     "RespgridError",
@@ -74,6 +76,10 @@ class RigFormatError(RespgridError):
 
 class OutputExistsError(RespgridError, FileExistsError):
     """A writer was asked to write over an existing file without ``overwrite=True``."""
+
+
+class OutputError(RespgridError, OSError):
+    """An output cannot be written where it was asked: a parent is a file, no permission."""
 
 
 class MissingDependencyError(RespgridError, ImportError):

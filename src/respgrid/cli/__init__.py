@@ -1,7 +1,10 @@
 """The ``respgrid`` command line: one small function per subcommand, no algorithm code.
 
 Errors a user can act on (:class:`respgrid.errors.RespgridError`) print ``error: ...`` and
-exit with status 1; anything else is a bug and shows its traceback.
+exit with status 1; anything else is a bug and shows its traceback. Ctrl-C prints
+``interrupted`` and exits with status 130, after the command's output set
+(:mod:`respgrid.core.outputs`) removed what it had staged; a command for which Ctrl-C is
+the normal way to stop catches ``KeyboardInterrupt`` itself.
 """
 
 from __future__ import annotations
@@ -29,10 +32,30 @@ from respgrid.cli.options import (
     _add_scale_options,
     _transform,
     _waypoints,
+    join_negative_values,
 )
 from respgrid.errors import RespgridError
 
-__all__ = ["build_parser", "main"]
+__all__ = ["OUT_TABLE", "build_parser", "main"]
+
+#: What ``--out`` names, per command (``respgrid --help`` and the README show this table).
+OUT_TABLE = """\
+--out, by command:
+  build         PREFIX  PREFIX.npz, PREFIX.png; robot logs also PREFIX.yaml, PREFIX.pgm
+  export        PREFIX  map-server: PREFIX.yaml + PREFIX.pgm (scale: .png);
+                        png: PREFIX-occupancy.png, ...; diagnostics: PREFIX-coverage.png, ...
+  export --format rosbag
+                FOLDER  the ROS 2 bag folder
+  merge         FILE    the merged state; .npz is appended when missing
+  simulate      FOLDER  FOLDER/readings.csv, truth.npz, truth.png, summary.json
+  demo          FOLDER  FOLDER/figure2.png, truth.png, metrics.json, report.md
+  figures       FOLDER  FOLDER/NAME.png and NAME.json
+  rig show, world show
+                FILE    the PNG
+A PREFIX may not be empty, '.', '..' or end in '/' (maps/ -> give maps/lab). A FOLDER may
+be '.'. Outputs are written together at the end: after an error or Ctrl-C none is left.
+Negative numbers are taken as written: --bounds -1,-1,7,5.
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="respgrid",
         description="Response-grid sonar mapping for mobile robots (specular rooms).",
+        epilog=OUT_TABLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"respgrid {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -53,8 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
         "mapped together, in order",
     )
     build.add_argument(
-        "--out", required=True, help="output prefix: writes PREFIX.npz and PREFIX.png"
-    )
+        "--out", required=True, metavar="PREFIX",
+        help="output prefix: writes PREFIX.npz and PREFIX.png (robot logs: also PREFIX.yaml "
+        "and PREFIX.pgm); not a folder: maps/lab, not maps/",
+    )  # fmt: skip
     build.add_argument("--overwrite", action="store_true", help="replace existing output files")
     _add_map_options(build)
     _add_log_options(build)
@@ -71,7 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument(
         "--format", required=True, choices=("map-server", "png", "rosbag", "diagnostics")
     )
-    export.add_argument("--out", required=True, help="output prefix (rosbag: the bag folder)")
+    export.add_argument(
+        "--out", required=True, metavar="PREFIX",
+        help="output prefix (rosbag: the bag folder); see respgrid --help",
+    )  # fmt: skip
     export.add_argument(
         "--mode", choices=("trinary", "scale"), default="trinary",
         help="map-server and rosbag: trinary (default) or scale (undecided cells in grey)",
@@ -90,7 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     merge_cmd = sub.add_parser("merge", help="merge saved maps", description=cmd_merge.__doc__)
     merge_cmd.add_argument("states", nargs="+", help="state files (.npz) to merge")
-    merge_cmd.add_argument("--out", required=True, help="the merged state file (.npz)")
+    merge_cmd.add_argument(
+        "--out", required=True, metavar="FILE",
+        help="the merged state file; .npz is appended when missing (as build does)",
+    )  # fmt: skip
     merge_cmd.add_argument(
         "--transform", type=_transform, action="append", default=[],
         help="X,Y,YAW_DEG of a map's frame in the first map's frame, once per map",
@@ -186,12 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     try:
         return int(args.func(args))
     except RespgridError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        # The command's output set removed its staged files on the way out.
+        print("interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:
         # The reader of our output went away (respgrid ... | head): not an error of ours.
         with contextlib.suppress(OSError):

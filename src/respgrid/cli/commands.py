@@ -4,24 +4,43 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
-from respgrid.core.atomic import check_writable
+from respgrid.cli.options import check_bag_folder, check_folder, check_prefix
+from respgrid.core.atomic import check_place, check_writable
+from respgrid.core.outputs import OutputSet
 from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
 
 
+def _check_outputs(paths: list[Path], *, overwrite: bool, folder: bool = False) -> None:
+    """Refuse, before any work, outputs that exist (unless ``overwrite``) or cannot be made."""
+    for path in paths:
+        check_writable(path, overwrite=overwrite, folder=folder)
+        check_place(path)
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
-    from respgrid.io.export import ExportOptions, export_state
+    from respgrid.io.export import ExportOptions, export_grid, export_outputs
 
+    if args.format == "rosbag":
+        check_bag_folder(args.out)
+        args.out = args.out.rstrip("/") or args.out
+    else:
+        check_prefix(args.out, writes="PREFIX.yaml, PREFIX.pgm, ...")
     if args.format == "diagnostics":
-        from respgrid.viz.diagnostics import write_diagnostic_pngs
+        from respgrid.viz.diagnostics import diagnostic_outputs, write_diagnostic_pngs
 
         grid = ResponseGrid.load(args.state)
-        for path in write_diagnostic_pngs(grid, args.out, pool=args.pool, overwrite=args.overwrite):
+        _check_outputs(diagnostic_outputs(grid, args.out), overwrite=args.overwrite)
+        with OutputSet():
+            written = write_diagnostic_pngs(grid, args.out, pool=args.pool,
+                                            overwrite=args.overwrite)  # fmt: skip
+        for path in written:
             print(f"wrote      {path}")
         return 0
 
@@ -29,7 +48,12 @@ def cmd_export(args: argparse.Namespace) -> int:
         occupied=args.occupied_thresh, free=args.free_thresh, coverage=args.coverage,
         mode=args.mode, storage=args.storage, overwrite=args.overwrite,
     )  # fmt: skip
-    for path in export_state(args.state, args.format, args.out, options):
+    _check_outputs(export_outputs(args.format, args.out, args.mode), overwrite=args.overwrite,
+                   folder=args.format == "rosbag")  # fmt: skip
+    grid = ResponseGrid.load(args.state)
+    with OutputSet():
+        written = export_grid(grid, args.format, args.out, options)
+    for path in written:
         print(f"wrote      {path}")
     return 0
 
@@ -41,7 +65,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
     places each map's frame in the first's (0,0,0 for none)."""
     from respgrid.mapping.merge import Transform2D, is_exact, merge
 
-    out = check_writable(args.out, overwrite=args.overwrite)
+    check_prefix(args.out, writes="PREFIX.npz")
+    out = Path(args.out if args.out.endswith(".npz") else args.out + ".npz")
+    if out.name != Path(args.out).name:
+        print(f"note: --out {args.out}: writing {out} (.npz appended, as build does)",
+              file=sys.stderr)  # fmt: skip
+    _check_outputs([out], overwrite=args.overwrite)
     grids = [ResponseGrid.load(path) for path in args.states]
     transforms = None
     if args.transform:
@@ -52,7 +81,8 @@ def cmd_merge(args: argparse.Namespace) -> int:
             )
         transforms = [Transform2D.from_degrees(*t) for t in args.transform]
     merged = merge(*grids, transforms=transforms)
-    merged.save(out, overwrite=args.overwrite)
+    with OutputSet():
+        merged.save(out, overwrite=args.overwrite)
     spec = merged.spec
     for i, (path, grid) in enumerate(zip(args.states, grids, strict=True)):
         note = ""
@@ -77,10 +107,15 @@ def cmd_figures(args: argparse.Namespace) -> int:
     from respgrid.experiments.beyond import FIGURES, run_figure
 
     names = FIGURES if args.name == "all" else (args.name,)
+    check_folder(args.out)
+    check_place(Path(args.out) / f"{names[0]}.png")
     pyplot()  # fail before any work when the pictures cannot be drawn
-    for name in names:
-        numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
-        print(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
+    with OutputSet():
+        lines = []
+        for name in names:
+            numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+            lines.append(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
+    print("\n".join(lines))
     print(f"wrote      {Path(args.out)}/")
     return 0
 
@@ -125,10 +160,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """``respgrid demo``: simulate the paper's experiment and reproduce its Figure 2."""
     from respgrid.experiments.demo import DemoConfig, run_demo
 
+    check_folder(args.out)
     config = DemoConfig(
         out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
     )
-    run_demo(config)
+    check_place(config.out_dir / "report.md")
+    with OutputSet():
+        run_demo(config)
     return 0
 
 
@@ -139,9 +177,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     DIR/summary.json, and prints the readings per cause.
     """
     from respgrid.sim import EchoModel, OdometryModel, Trajectory, load_world, simulate
-    from respgrid.sim.output import format_summary, write_run
+    from respgrid.sim.output import RUN_FILES, format_summary, write_run
     from respgrid.sim.truth import default_spec
 
+    check_folder(args.out)
+    names = [n for n in RUN_FILES if not args.no_picture or n != "truth.png"]
+    _check_outputs([Path(args.out) / name for name in names], overwrite=args.overwrite)
     world = load_world(args.world)
     order = 0 if args.no_multipath else args.multipath_order
     echo = EchoModel.paper().replace(multipath_order=order)
@@ -172,7 +213,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     bar.close()
     spec = default_spec(world, args.resolution)
-    write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
+    with OutputSet():
+        write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
     print(format_summary(run))
     print(
         f"wrote      {Path(args.out)}/ (readings.csv, truth.npz, summary.json"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import re
 
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
@@ -32,6 +34,65 @@ def _bounds(text: str) -> tuple[float, float, float, float]:
     return values[0], values[1], values[2], values[3]
 
 
+def check_prefix(text: str, *, writes: str = "PREFIX.npz and PREFIX.png") -> None:
+    """Refuse an ``--out`` prefix that names no file: empty, ``.``, ``..`` or a folder/."""
+    base = os.path.basename(text)
+    if base in ("", ".", ".."):
+        example = "map" if not text.strip() else os.path.join(text, "map")
+        what = "is empty" if not text.strip() else "names a folder"
+        raise ConfigError(
+            f"--out {text!r} {what}, not a prefix: give a prefix such as {example!r} "
+            f"(writes {writes.replace('PREFIX', example)})"
+        )
+
+
+def check_folder(text: str) -> None:
+    """Refuse an empty ``--out`` folder (``.`` is the current folder)."""
+    if not text.strip():
+        raise ConfigError(f"--out {text!r} is empty: give a folder such as 'out' ('.' for here)")
+
+
+def check_bag_folder(text: str) -> None:
+    """Refuse an ``--out`` bag folder that is empty, ``.`` or ``..`` (a bag needs a new name)."""
+    base = os.path.basename(text.rstrip("/"))
+    if base in ("", ".", ".."):
+        example = "map_bag" if not text.strip() else os.path.join(text, "map_bag")
+        raise ConfigError(
+            f"--out {text!r} names no new folder: a ROS 2 bag is a folder of its own; "
+            f"give one such as {example!r}"
+        )
+
+
+#: Options whose value may start with a minus sign (a negative coordinate).
+NUMERIC_LIST_OPTIONS = ("--bounds", "--transform", "--path")
+_NUMERIC_START = re.compile(r"^-(\d|\.\d)")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--bounds -1,-1,7,5`` as ``--bounds=-1,-1,7,5``: argparse would take the value for an
+    option because it starts with a minus sign.
+
+    Examples
+    --------
+    >>> join_negative_values(["build", "a.csv", "--bounds", "-1,-1,7,5"])
+    ['build', 'a.csv', '--bounds=-1,-1,7,5']
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--":
+            out += argv[i:]
+            break
+        if arg in NUMERIC_LIST_OPTIONS and i + 1 < len(argv) and _NUMERIC_START.match(argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def _add_map_options(parser: argparse.ArgumentParser) -> None:
     """Method, grid and sonar-model options shared by every command that builds a map."""
     methods = ", ".join(m.value for m in Method)
@@ -47,7 +108,9 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bounds",
         type=_bounds,
-        help="XMIN,YMIN,XMAX,YMAX in metres (default: unbounded, tiles made as readings arrive)",
+        metavar="XMIN,YMIN,XMAX,YMAX",
+        help="in metres, negative values as written (--bounds -1,-1,7,5); "
+        "default: unbounded, tiles made as readings arrive",
     )
     parser.add_argument(
         "--margin",

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_text, check_writable
 from respgrid.core.grid import GridSpec
+from respgrid.core.outputs import make_folder
 from respgrid.core.sonar import SonarModel
 from respgrid.evaluate import dilate
 from respgrid.io.readings import Readings
@@ -105,7 +106,7 @@ def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: b
         "box-1 corner": _strongest_cell(grid, occupancy, (1.0, 1.1), 0.1),
         "hat-stand": _strongest_cell(grid, occupancy, (4.5, 3.0), 0.1),
     }
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     diagnostics_figure(
         grid, out / "diagnostics.png", cells=cells, overwrite=overwrite, pool=1,
         title=f"paper-lab, seed {seed}: what each cell tells",
@@ -211,7 +212,7 @@ def forgetting_reproduction(
         "removed_at_s": round(t_switch, 2), "end_s": round(float(log.t[-1]), 2),
         "runs": series,
     }  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     _forgetting_figure(out / "forgetting.png", numbers, finals, spec, overwrite)
     _write(out, "forgetting", numbers, overwrite)
     return numbers
@@ -347,7 +348,7 @@ def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool
             "extinguisher": (4.05, 0.0, 4.35, 0.25),
         }),
     }  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     _headline_figure(out / "headline.png", run, classic.occupancy, response.occupancy,
                      erased, numbers, overwrite)  # fmt: skip
     _write(out, "headline", numbers, overwrite)
@@ -442,7 +443,7 @@ def transform_losses(
                "resolution": spec.resolution, "transforms": rows}  # fmt: skip
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        make_folder(out)
         _write(out, "transforms", numbers, overwrite)
     return numbers
 

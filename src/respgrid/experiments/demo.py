@@ -23,6 +23,7 @@ import numpy as np
 
 from respgrid._version import __version__
 from respgrid.core.atomic import atomic_write_text
+from respgrid.core.outputs import make_folder
 from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
 from respgrid.experiments.claims import SENSOR_RATE_HZ, check_claims
@@ -99,7 +100,7 @@ def _variants(extended: bool) -> list[Variant]:
 
 
 def _prepare(out_dir: Path) -> list[str]:
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     return [name for name in OUTPUTS if (out_dir / name).exists()] + sorted(
         p.name for p in out_dir.glob("figure2-*.png")
     )

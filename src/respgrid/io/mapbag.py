@@ -6,31 +6,18 @@ does. ``rosbags`` is imported only inside the functions (``pip install 'respgrid
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.atomic import atomic_folder, check_writable
 from respgrid.core.grid import GridSpec
-from respgrid.errors import BagFormatError, ConfigError, OutputExistsError
+from respgrid.errors import BagFormatError, ConfigError
 from respgrid.io.rosbag import OCCUPANCY_GRID, bag_topics, open_bag, quaternion_yaw
 
 __all__ = ["read_occupancy_grid_bag", "write_occupancy_grid_bag"]
-
-
-def _replace_dir(built: Path, target: Path) -> None:
-    """Move ``built`` to ``target``, replacing it (the caller checked ``overwrite``)."""
-    if target.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
-        os.replace(target, old / target.name)
-        os.replace(built, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(built, target)
 
 
 def write_occupancy_grid_bag(
@@ -84,8 +71,7 @@ def write_occupancy_grid_bag(
         )
     if storage not in ("sqlite3", "mcap"):
         raise ConfigError(f"storage must be 'sqlite3' or 'mcap' (got {storage!r})")
-    if target.exists() and not overwrite:
-        raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
+    check_writable(target, overwrite=overwrite, folder=True)
     try:
         from rosbags.interfaces import (
             Qos,
@@ -123,19 +109,13 @@ def write_occupancy_grid_bag(
         ),
         data=np.ascontiguousarray(grid.reshape(-1)),
     )  # fmt: skip
-    target.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        built = work / target.name
+    with atomic_folder(target, overwrite=overwrite) as built:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         with Writer(built, version=8, storage_plugin=plugin) as writer:
             conn = writer.add_connection(
                 "/map", OCCUPANCY_GRID, typestore=ts, offered_qos_profiles=[latched]
             )
             writer.write(conn, 1, ts.serialize_cdr(message, OCCUPANCY_GRID))
-        _replace_dir(built, target)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     return target
 
 

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid._version import __version__
 from respgrid.core.grid import GridSpec
+from respgrid.core.outputs import outside_set
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
 from respgrid.mapping.mapper import ResponseGrid
@@ -273,7 +274,8 @@ def save_checkpoint(path: str | Path, grid: AnyGrid, *, done: int, fingerprint: 
         "fingerprint": fingerprint,
         "grid_meta": grid_meta,
     }
-    return write_state(path, meta, arrays, overwrite=True)
+    with outside_set():  # a checkpoint is no output: written at once, kept on failure
+        return write_state(path, meta, arrays, overwrite=True)
 
 
 def _fixed_from_state(

@@ -1,0 +1,408 @@
+"""The build pipeline: inputs -> readings -> grid -> outputs.
+
+What ``respgrid build`` does, as a library: :func:`read_inputs` reads every input (readings
+CSVs, log specs, column logs, ROS bags) into one batch of map-frame readings;
+:func:`build` makes the configured grid (:func:`make_grid`) and applies the readings with
+the method's grid step (:func:`grid_step`: in chunks with checkpoints, or sharded on a Dask
+fleet); :func:`write_outputs` writes the state file, the picture and, for robot logs, the
+map_server pair, as one output set (:mod:`respgrid.core.outputs`). The CLI parses
+arguments into a :class:`BuildConfig` and prints; a live node makes its grid with
+:func:`make_grid` and feeds it itself.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> d = pathlib.Path(tempfile.mkdtemp())
+>>> _ = (d / "run.csv").write_text("t,x,y,theta,range\\n0,1,1,0,2\\n1,1,1,1.5,1\\n")
+>>> config = BuildConfig(inputs=(d / "run.csv",), grid=GridRecipe(resolution=0.1))
+>>> result = build(config)
+>>> result.grid.used, result.grid.spec.shape
+(2, (30, 40))
+>>> sorted(p.name for p in write_outputs(result, d / "map").values())
+['map.npz', 'map.png']
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from respgrid.core.atomic import check_place, check_writable
+from respgrid.core.grid import GridSpec
+from respgrid.core.outputs import OutputSet
+from respgrid.core.sonar import SonarModel
+from respgrid.errors import ConfigError
+from respgrid.io.logs import LogOptions
+from respgrid.io.readings import Readings
+from respgrid.io.robotlog import RobotLog
+from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.tiles import GridRecipe, TiledGrid
+from respgrid.pipeline.checkpoint import (
+    DEFAULT_CHUNK,
+    BuildPlan,
+    CheckpointPolicy,
+    ReadingBatch,
+    build_in_chunks,
+    input_fingerprint,
+    load_checkpoint,
+)
+from respgrid.pipeline.fleet import FleetOptions, FleetReport, build_fleet
+
+__all__ = [
+    "BuildConfig",
+    "BuildResult",
+    "Checkpoints",
+    "Inputs",
+    "build",
+    "grid_step",
+    "is_log",
+    "make_grid",
+    "planned_outputs",
+    "read_inputs",
+    "with_suffix",
+    "write_outputs",
+]
+
+AnyGrid = ResponseGrid | TiledGrid
+#: ``say(text)``: a line for the user (stderr in the CLI).
+Say = Callable[[str], None]
+#: ``progress(done, total)``: readings applied so far, of ``total``.
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Checkpoints:
+    """Checkpoints of a one-process build (see :mod:`respgrid.pipeline.checkpoint`).
+
+    Parameters
+    ----------
+    path : Path
+        The checkpoint file.
+    every_readings, every_seconds : int, float or None
+        How often to write it; neither: never (only ``resume`` reads it).
+    resume : bool
+        Continue from ``path`` when it exists.
+    """
+
+    path: Path
+    every_readings: int | None = None
+    every_seconds: float | None = None
+    resume: bool = False
+
+    @property
+    def policy(self) -> CheckpointPolicy | None:
+        """When to write checkpoints, or None."""
+        if self.every_readings is None and self.every_seconds is None:
+            return None
+        return CheckpointPolicy(
+            path=self.path, every_readings=self.every_readings, every_seconds=self.every_seconds
+        )
+
+    @property
+    def active(self) -> bool:
+        """Whether the build writes or reads a checkpoint at all."""
+        return self.resume or self.policy is not None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BuildConfig:
+    """Everything a build needs: its inputs, how to read them, the grid and how to build it.
+
+    Parameters
+    ----------
+    inputs : tuple of Path
+        Readings CSVs, log specs (``.toml``), ROS bags or column logs; mapped as one log, in
+        this order.
+    grid : GridRecipe
+        The grid: fixed over ``grid.bounds``, else tiled and grown to every cone.
+    log : LogOptions
+        How robot logs and bags are read (a rig or poses make every input a robot log).
+    margin : float
+        Unbounded maps: border in metres kept around the explored extent, >= 0.
+    checkpoints : Checkpoints or None
+        One-process builds: write and resume checkpoints.
+    fleet : FleetOptions or None
+        Build on a Dask cluster instead of this process (no checkpoints then).
+    chunk : int
+        Readings per ``update_many`` call of a one-process build.
+    """
+
+    inputs: tuple[Path, ...]
+    grid: GridRecipe
+    log: LogOptions = field(default_factory=LogOptions)
+    margin: float = 0.5
+    checkpoints: Checkpoints | None = None
+    fleet: FleetOptions | None = None
+    chunk: int = DEFAULT_CHUNK
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inputs", tuple(Path(p) for p in self.inputs))
+        if not self.inputs:
+            raise ConfigError("a build needs at least one input")
+        if not (math.isfinite(self.margin) and self.margin >= 0.0):
+            raise ConfigError(f"--margin must be a finite length >= 0 m (got {self.margin:g})")
+        if self.fleet is not None and self.checkpoints is not None and self.checkpoints.active:
+            raise ConfigError(
+                "--checkpoint-every/--checkpoint-seconds/--resume apply to one-process builds; "
+                "a fleet build (--workers/--scheduler) recomputes lost shards itself"
+            )
+
+    @property
+    def has_log(self) -> bool:
+        """Whether some input is a robot log (then the outputs include map_server files)."""
+        return any(is_log(path, self.log) for path in self.inputs)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class Inputs:
+    """The readings of every input, in order, with their sensor models and the logs read."""
+
+    readings: Readings
+    models: Sequence[SonarModel] | None
+    logs: tuple[RobotLog, ...]
+
+    def batch(self) -> ReadingBatch:
+        """The readings as the grid steps take them."""
+        rd = self.readings
+        return ReadingBatch(x=rd.x, y=rd.y, theta=rd.theta, r=rd.r, t=rd.t, models=self.models)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class BuildResult:
+    """A finished build: the fixed grid, the inputs and what the build did."""
+
+    config: BuildConfig
+    grid: ResponseGrid
+    inputs: Inputs
+    seconds: float
+    fleet: FleetReport | None = None
+
+
+def with_suffix(prefix: str | Path, suffix: str) -> Path:
+    """``prefix`` with ``suffix`` appended to its name (``maps/lab`` -> ``maps/lab.npz``)."""
+    path = Path(prefix)
+    return path.with_name(path.name + suffix)
+
+
+def is_log(path: Path, log: LogOptions) -> bool:
+    """Whether ``path`` is read as a robot log (a spec, a bag, or columns with a rig/poses)."""
+    from respgrid.io.logs import log_kind
+
+    return log_kind(path) != "columns" or log.rig is not None or log.poses is not None
+
+
+def read_inputs(config: BuildConfig) -> Inputs:
+    """Read every input (in order) into one batch of readings and their sonar models.
+
+    Raises
+    ------
+    ConfigError
+        An input holds no readings.
+    LogFormatError
+        An input cannot be read (the message names file and line).
+    """
+    from respgrid.io.logs import read_log, sonar_models
+    from respgrid.io.readings import read_readings_csv
+
+    sonar = config.grid.sonar
+    parts: list[tuple[Readings, list[SonarModel] | None]] = []
+    logs: list[RobotLog] = []
+    for path in config.inputs:
+        if is_log(path, config.log):
+            log = read_log(path, config.log)
+            logs.append(log)
+            parts.append((log.readings, sonar_models(log, sonar)))
+        else:
+            parts.append((read_readings_csv(path), None))
+        if not len(parts[-1][0]):
+            raise ConfigError(f"{path}: no readings to map")
+    if len(parts) == 1:
+        return Inputs(readings=parts[0][0], models=parts[0][1], logs=tuple(logs))
+    rd = [p[0] for p in parts]
+    has_t = all(r.t is not None for r in rd)
+    readings = Readings(
+        x=np.concatenate([r.x for r in rd]), y=np.concatenate([r.y for r in rd]),
+        theta=np.concatenate([r.theta for r in rd]), r=np.concatenate([r.r for r in rd]),
+        t=np.concatenate([r.t for r in rd if r.t is not None]) if has_t else None,
+    )  # fmt: skip
+    models = None
+    if any(p[1] is not None for p in parts):
+        models = [m for r, ms in parts for m in (ms if ms is not None else [sonar] * len(r))]
+    return Inputs(readings=readings, models=models, logs=tuple(logs))
+
+
+def make_grid(config: BuildConfig) -> AnyGrid:
+    """The empty grid a build starts from: fixed over the bounds, else tiled (unbounded)."""
+    return config.grid.make()
+
+
+def _fingerprint(batch: ReadingBatch, recipe: GridRecipe) -> str:
+    codes: dict[SonarModel, int] = {}
+    per_reading = None
+    if batch.models is not None:
+        per_reading = np.array([codes.setdefault(m, len(codes)) for m in batch.models])
+    options = {"grid": recipe.describe(), "models": [m.to_dict() for m in codes]}
+    return input_fingerprint(
+        [batch.x, batch.y, batch.theta, batch.r, batch.t, per_reading], options
+    )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Reporters:
+    say: Say
+    progress: ProgressFn | None
+
+
+#: A grid step: the readings, the build's settings and its reporters -> the grid built
+#: (fixed or tiled) and the fleet's report (None when built on this process).
+GridStep = Callable[[ReadingBatch, BuildConfig, _Reporters], tuple[AnyGrid, FleetReport | None]]
+
+
+def fuse(
+    batch: ReadingBatch, config: BuildConfig, report: _Reporters
+) -> tuple[AnyGrid, FleetReport | None]:
+    """The fusion methods' step: the readings one after the other into :func:`make_grid`'s
+    grid, in chunks with checkpoints (resuming one when asked), or sharded on a fleet."""
+    if config.fleet is not None:
+        merged, fleet = build_fleet(batch, config.grid, config.fleet)
+        report.say(fleet.text())
+        return merged, fleet
+    plan = BuildPlan(chunk=config.chunk)
+    grid: AnyGrid | None = None
+    cp = config.checkpoints
+    if cp is not None and cp.active:
+        fingerprint = _fingerprint(batch, config.grid)
+        plan = BuildPlan(fingerprint=fingerprint, policy=cp.policy, chunk=config.chunk)
+        if cp.resume and cp.path.exists():
+            saved = load_checkpoint(cp.path, fingerprint=fingerprint)
+            report.say(f"resuming   {cp.path}: {saved.done} of {len(batch)} readings done")
+            grid = saved.grid
+            plan = BuildPlan(
+                fingerprint=fingerprint, policy=cp.policy, start=saved.done, chunk=config.chunk
+            )
+        elif cp.resume:
+            report.say(f"resuming   no checkpoint at {cp.path}; starting from the first reading")
+    if grid is None:
+        grid = make_grid(config)
+    total, done = len(batch), plan.start
+    progress = report.progress
+    if progress is not None:
+        progress(done, total)
+
+    def advance(count: int) -> None:
+        nonlocal done
+        done += count
+        if progress is not None:
+            progress(done, total)
+
+    build_in_chunks(grid, batch, plan, progress=advance)
+    return grid, None
+
+
+def grid_step(method: str) -> GridStep:
+    """The step that builds the grid for ``method``.
+
+    The three fusion methods update the grid reading by reading (:func:`fuse`). A batch
+    method, one that needs every reading at once, returns its own step here, keyed by its
+    name; the rest of the pipeline (inputs, the margin, outputs) stays as it is.
+    """
+    return fuse
+
+
+def _as_fixed(grid: AnyGrid, margin: float) -> ResponseGrid:
+    """A tiled grid as a fixed one over its explored extent plus ``margin`` metres of border."""
+    if isinstance(grid, ResponseGrid):
+        return grid
+    extent = grid.extent()
+    pad = round(margin / extent.resolution)
+    ox, oy = extent.origin
+    spec = GridSpec(
+        resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
+        origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
+    )  # fmt: skip
+    return grid.to_grid(spec)
+
+
+def build(
+    config: BuildConfig, *, progress: ProgressFn | None = None, say: Say | None = None
+) -> BuildResult:
+    """Read the inputs and build the map (see the module); nothing is written but checkpoints.
+
+    Parameters
+    ----------
+    config : BuildConfig
+        What to build.
+    progress : callable, optional
+        ``progress(done, total)`` after each chunk of readings (one-process builds).
+    say : callable, optional
+        ``say(line)`` for what the user should know: resuming, the fleet's report.
+
+    Raises
+    ------
+    RespgridError
+        Unreadable inputs, invalid settings, a checkpoint of another build, ...
+    """
+    reporters = _Reporters(say=say or (lambda text: None), progress=progress)
+    inputs = read_inputs(config)
+    start = time.perf_counter()
+    grid, fleet = grid_step(config.grid.method)(inputs.batch(), config, reporters)
+    fixed = _as_fixed(grid, config.margin)
+    return BuildResult(
+        config=config, grid=fixed, inputs=inputs, seconds=time.perf_counter() - start,
+        fleet=fleet,
+    )  # fmt: skip
+
+
+def planned_outputs(config: BuildConfig, prefix: str | Path) -> dict[str, Path]:
+    """The files a build with ``prefix`` writes, by role: ``state``, ``picture`` and, for
+    robot logs, ``map_server`` and ``map_image``."""
+    outputs = {"state": with_suffix(prefix, ".npz"), "picture": with_suffix(prefix, ".png")}
+    if config.has_log:
+        outputs["map_server"] = with_suffix(prefix, ".yaml")
+        outputs["map_image"] = with_suffix(prefix, ".pgm")
+    return outputs
+
+
+def check_outputs(outputs: dict[str, Path], *, overwrite: bool) -> None:
+    """Refuse, before any work, outputs that exist (unless ``overwrite``) or cannot be made."""
+    for path in outputs.values():
+        check_writable(path, overwrite=overwrite)
+        check_place(path)
+
+
+def write_outputs(
+    result: BuildResult, prefix: str | Path, *, overwrite: bool = False
+) -> dict[str, Path]:
+    """Write the build's outputs as one set (:func:`planned_outputs`); return them by role.
+
+    All or none: on any error (or Ctrl-C) while writing, none of them is left. A finished
+    build's checkpoint is removed once the outputs are in place.
+    """
+    from respgrid.io.export import ExportOptions, export_grid
+    from respgrid.viz.maps import write_map_png
+
+    config, grid = result.config, result.grid
+    outputs = planned_outputs(config, prefix)
+    with OutputSet():
+        grid.save(outputs["state"], overwrite=overwrite)
+        names = ", ".join(path.name for path in config.inputs)
+        paths = [log.path for log in result.inputs.logs if log.path is not None]
+        path_xy = (result.inputs.readings.x, result.inputs.readings.y)
+        if paths and len(paths) == len(config.inputs):  # draw the robot, not each sensor
+            robot = np.concatenate(paths)
+            path_xy = (robot[:, 0], robot[:, 1])
+        write_map_png(
+            outputs["picture"], grid.occupancy(), grid.spec, grid.method.value, path_xy=path_xy,
+            title=f"{grid.method.value}, n = {grid.directions}: {names}", overwrite=overwrite,
+        )  # fmt: skip
+        if "map_server" in outputs:
+            export_grid(grid, "map-server", Path(prefix), ExportOptions(overwrite=overwrite))
+    cp = config.checkpoints
+    if cp is not None and cp.active and cp.path.exists():
+        cp.path.unlink()  # the outputs are written: the build is complete
+    return outputs
