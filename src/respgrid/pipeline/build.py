@@ -17,7 +17,7 @@ Examples
 >>> config = BuildConfig(inputs=(d / "run.csv",), grid=GridRecipe(resolution=0.1))
 >>> result = build(config)
 >>> result.grid.used, result.grid.spec.shape
-(2, (30, 40))
+(2, (25, 32))
 >>> sorted(p.name for p in write_outputs(result, d / "map").values())
 ['map.npz', 'map.png']
 """
