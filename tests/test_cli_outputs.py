@@ -348,3 +348,14 @@ def test_help_shows_the_out_table_and_the_bounds_form(capsys: pytest.CaptureFixt
 def test_readme_shows_the_out_table() -> None:
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     assert OUT_TABLE.split("\nA PREFIX")[0] in readme
+
+
+def test_picture_commands_refuse_an_out_that_names_no_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["rig", "show", "p3dx", "--out", ""]) == 1
+    assert capsys.readouterr().err == "error: --out '' names no file: give one such as 'rig.png'\n"
+    assert main(["world", "show", "paper-lab", "--out", f"{tmp_path}/"]) == 1
+    assert capsys.readouterr().err == (
+        f"error: --out '{tmp_path}/' names no file: give one such as '{tmp_path}/world.png'\n"
+    )

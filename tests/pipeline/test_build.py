@@ -103,7 +103,7 @@ def test_an_empty_input_is_an_error(tmp_path: Path) -> None:
 def test_config_validates() -> None:
     recipe = GridRecipe(resolution=0.1)
     with pytest.raises(ConfigError, match=r"a build needs at least one input"):
-        BuildConfig(inputs=(), grid=recipe)
+        build(BuildConfig(inputs=(), grid=recipe))
     with pytest.raises(ConfigError, match=r"--margin must be a finite length >= 0 m \(got -1\)"):
         BuildConfig(inputs=(Path("a"),), grid=recipe, margin=-1.0)
     with pytest.raises(ConfigError, match=r"apply to one-process builds"):

@@ -52,16 +52,21 @@ def _log_options(args: argparse.Namespace) -> LogOptions:
     )  # fmt: skip
 
 
-def _config(args: argparse.Namespace) -> BuildConfig:
-    """The build the arguments describe (``--bounds``: fixed, else tiled and unbounded)."""
+def recipe_from_args(args: argparse.Namespace) -> GridRecipe:
+    """The grid the map options describe (``--bounds``: fixed, else tiled and unbounded)."""
     bounds = None
     if args.bounds is not None:
         bounds = GridSpec.from_bounds(*args.bounds, resolution=args.resolution)
-    recipe = GridRecipe(
+    return GridRecipe(
         resolution=args.resolution, sonar=_sonar_from_args(args), method=args.method,
-        directions=args.directions, tile_cells=args.tile_cells, bounds=bounds,
+        directions=args.directions, tile_cells=getattr(args, "tile_cells", 256), bounds=bounds,
         half_life=args.half_life,
     )  # fmt: skip
+
+
+def _config(args: argparse.Namespace) -> BuildConfig:
+    """The build the arguments describe."""
+    recipe = recipe_from_args(args)
     fleet = None
     if args.workers is not None or args.scheduler is not None:
         from respgrid.pipeline.fleet import FleetOptions

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from respgrid.cli.options import check_bag_folder, check_folder, check_prefix
+from respgrid.cli.options import check_bag_folder, check_file, check_folder, check_prefix
 from respgrid.core.atomic import check_place, check_writable
 from respgrid.core.outputs import OutputSet
 from respgrid.core.progress import Progress
@@ -143,6 +143,7 @@ def cmd_rig_show(args: argparse.Namespace) -> int:
     from respgrid.io.rigs import load_rig
     from respgrid.viz.rigs import draw_rig
 
+    check_file(args.out, "rig.png")
     rig = load_rig(args.rig)
     path = draw_rig(rig, args.out, overwrite=args.overwrite)
     for i, s in enumerate(rig.sensors):
@@ -228,6 +229,7 @@ def cmd_world_show(args: argparse.Namespace) -> int:
     from respgrid.sim import load_world
     from respgrid.viz.worlds import save_world_png
 
+    check_file(args.out, "world.png")
     world = load_world(args.world)
     path = save_world_png(world, args.out, overwrite=args.overwrite)
     g = world.geometry

@@ -46,6 +46,14 @@ def check_prefix(text: str, *, writes: str = "PREFIX.npz and PREFIX.png") -> Non
         )
 
 
+def check_file(text: str, example: str) -> None:
+    """Refuse an ``--out`` file that is empty, ``.``, ``..`` or ends in a slash."""
+    base = os.path.basename(text)
+    if base in ("", ".", ".."):
+        suggestion = example if not text.strip() else os.path.join(text, example)
+        raise ConfigError(f"--out {text!r} names no file: give one such as {suggestion!r}")
+
+
 def check_folder(text: str) -> None:
     """Refuse an empty ``--out`` folder (``.`` is the current folder)."""
     if not text.strip():

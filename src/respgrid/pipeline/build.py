@@ -117,7 +117,7 @@ class BuildConfig:
     ----------
     inputs : tuple of Path
         Readings CSVs, log specs (``.toml``), ROS bags or column logs; mapped as one log, in
-        this order.
+        this order. Empty for a grid fed by other means (a live node: :func:`make_grid`).
     grid : GridRecipe
         The grid: fixed over ``grid.bounds``, else tiled and grown to every cone.
     log : LogOptions
@@ -142,8 +142,6 @@ class BuildConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "inputs", tuple(Path(p) for p in self.inputs))
-        if not self.inputs:
-            raise ConfigError("a build needs at least one input")
         if not (math.isfinite(self.margin) and self.margin >= 0.0):
             raise ConfigError(f"--margin must be a finite length >= 0 m (got {self.margin:g})")
         if self.fleet is not None and self.checkpoints is not None and self.checkpoints.active:
@@ -209,6 +207,8 @@ def read_inputs(config: BuildConfig) -> Inputs:
     from respgrid.io.logs import read_log, sonar_models
     from respgrid.io.readings import read_readings_csv
 
+    if not config.inputs:
+        raise ConfigError("a build needs at least one input")
     sonar = config.grid.sonar
     parts: list[tuple[Readings, list[SonarModel] | None]] = []
     logs: list[RobotLog] = []
@@ -237,7 +237,15 @@ def read_inputs(config: BuildConfig) -> Inputs:
 
 
 def make_grid(config: BuildConfig) -> AnyGrid:
-    """The empty grid a build starts from: fixed over the bounds, else tiled (unbounded)."""
+    """The empty grid a build starts from: fixed over the bounds, else tiled (unbounded).
+
+    What a live node calls to make the grid the build options describe, then feeds it.
+
+    Examples
+    --------
+    >>> make_grid(BuildConfig(inputs=(), grid=GridRecipe(resolution=0.05, tile_cells=64)))
+    TiledGrid(0 tiles of 64 x 64 cells of 0.05 m, method='bayes', directions=8, used=0)
+    """
     return config.grid.make()
 
 
