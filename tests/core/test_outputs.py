@@ -5,6 +5,8 @@ from __future__ import annotations
 import doctest
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -121,11 +123,10 @@ def _manifest(tmp_path: Path, pid: int, outputs: list[Path], temporaries: list[P
 
 
 def _dead_pid() -> int:
-    pid = os.fork()
-    if pid == 0:
-        os._exit(0)
-    os.waitpid(pid, 0)
-    return pid
+    """The pid of a process that has exited (and been reaped)."""
+    code = "import os; print(os.getpid())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return int(out.stdout)
 
 
 def test_a_dead_runs_partial_set_is_named_and_replaced(
@@ -207,3 +208,51 @@ def test_folders_are_staged_and_replace_old_ones(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError):
         failing()
     assert _names(tmp_path) == ["bag"]
+
+
+def test_a_manifest_that_cannot_be_written_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(src: object, dst: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    def command() -> None:
+        with OutputSet():
+            atomic_write_text(tmp_path / "a.txt", "a")
+            monkeypatch.setattr(respgrid.core.outputs.os, "replace", refuse)
+
+    with pytest.raises(OutputError, match=r"cannot write the outputs' manifest in .*: No space"):
+        command()
+    monkeypatch.undo()
+    assert _names(tmp_path) == []
+
+
+def test_a_failed_rename_leaves_a_set_the_next_run_replaces(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    real, calls = respgrid.core.outputs._rename, []
+
+    def second_fails(temporary: Path, target: Path) -> None:
+        calls.append(target)
+        if len(calls) == 2:
+            raise OSError(5, "Input/output error")
+        real(temporary, target)
+
+    def command() -> None:
+        with OutputSet():
+            atomic_write_text(tmp_path / "a.txt", "a")
+            atomic_write_text(tmp_path / "b.txt", "b")
+
+    monkeypatch.setattr(respgrid.core.outputs, "_rename", second_fails)
+    with pytest.raises(OutputError, match=r"cannot put .*b.txt in place \(Input/output error\)"):
+        command()
+    monkeypatch.undo()
+    assert "a.txt" in _names(tmp_path)
+    # This process is alive, so its own manifest still protects a.txt; a new process would
+    # find it stale. Pretend to be that process: the manifest names another, dead pid.
+    manifest = next(p for p in tmp_path.iterdir() if p.name.startswith(MANIFEST_PREFIX))
+    data = json.loads(manifest.read_text())
+    manifest.write_text(json.dumps({**data, "pid": _dead_pid()}))
+    command()
+    assert _names(tmp_path) == ["a.txt", "b.txt"]
+    assert "note: a.txt is the incomplete output set" in capsys.readouterr().err

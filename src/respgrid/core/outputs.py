@@ -53,7 +53,7 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Any
 
-from respgrid.errors import OutputExistsError
+from respgrid.errors import OutputError, OutputExistsError
 
 __all__ = [
     "MANIFEST_PREFIX",
@@ -248,18 +248,28 @@ class OutputSet:
         """Rename every staged temporary over its target (see the module for the steps)."""
         if not self._staged:
             return
-        for staged in self._staged:
-            target = staged.target
-            if (
-                target.exists() and target.absolute() not in self._replace
-                and not replaceable_partial(target)
-            ):  # fmt: skip
-                self.discard()
-                raise OutputExistsError(f"{target} appeared while writing; not replaced")
-        with _deferred_interrupt():
-            manifest = self._write_manifest()
+        try:
             for staged in self._staged:
-                _rename(staged.temporary, staged.target)
+                target = staged.target
+                if (
+                    target.exists() and target.absolute() not in self._replace
+                    and not replaceable_partial(target)
+                ):  # fmt: skip
+                    raise OutputExistsError(f"{target} appeared while writing; not replaced")
+            manifest = self._write_manifest()
+        except BaseException:
+            self.discard()
+            raise
+        with _deferred_interrupt():
+            for staged in self._staged:
+                try:
+                    _rename(staged.temporary, staged.target)
+                except OSError as exc:
+                    raise OutputError(
+                        f"cannot put {staged.target} in place ({exc.strerror or exc}); the "
+                        f"outputs renamed so far are an incomplete set (manifest {manifest}), "
+                        "which the next run replaces"
+                    ) from None
             for staged in self._staged:
                 forget_partial(staged.target)
                 if staged.scratch is not None:
@@ -281,8 +291,14 @@ class OutputSet:
         }
         path = folder / f"{MANIFEST_PREFIX}{os.getpid()}-{secrets.token_hex(4)}.json"
         partial = path.with_name(path.name + ".tmp")
-        partial.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-        os.replace(partial, path)
+        try:
+            partial.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+            os.replace(partial, path)
+        except OSError as exc:
+            partial.unlink(missing_ok=True)
+            raise OutputError(
+                f"cannot write the outputs' manifest in {folder}: {exc.strerror or exc}"
+            ) from None
         return path
 
 

@@ -37,8 +37,9 @@ from respgrid.core.grid import GridSpec
 from respgrid.core.outputs import OutputSet
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
-from respgrid.io.logs import LogOptions
-from respgrid.io.readings import Readings
+from respgrid.io.export import ExportOptions, export_grid
+from respgrid.io.logs import LogOptions, log_kind, read_log, sonar_models
+from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
@@ -189,8 +190,6 @@ def with_suffix(prefix: str | Path, suffix: str) -> Path:
 
 def is_log(path: Path, log: LogOptions) -> bool:
     """Whether ``path`` is read as a robot log (a spec, a bag, or columns with a rig/poses)."""
-    from respgrid.io.logs import log_kind
-
     return log_kind(path) != "columns" or log.rig is not None or log.poses is not None
 
 
@@ -204,9 +203,6 @@ def read_inputs(config: BuildConfig) -> Inputs:
     LogFormatError
         An input cannot be read (the message names file and line).
     """
-    from respgrid.io.logs import read_log, sonar_models
-    from respgrid.io.readings import read_readings_csv
-
     if not config.inputs:
         raise ConfigError("a build needs at least one input")
     sonar = config.grid.sonar
@@ -391,8 +387,7 @@ def write_outputs(
     All or none: on any error (or Ctrl-C) while writing, none of them is left. A finished
     build's checkpoint is removed once the outputs are in place.
     """
-    from respgrid.io.export import ExportOptions, export_grid
-    from respgrid.viz.maps import write_map_png
+    from respgrid.viz.maps import write_map_png  # matplotlib, imported when drawing
 
     config, grid = result.config, result.grid
     outputs = planned_outputs(config, prefix)
