@@ -77,12 +77,17 @@ def test_build_interrupted_while_writing_leaves_no_output(
 
 def test_ctrl_c_during_a_build_exits_130_with_no_outputs(tmp_path: Path) -> None:
     csv = _csv(tmp_path / "run.csv", count=400_000)
+    # --resume without a checkpoint says "resuming ..." on stderr just before the readings
+    # are applied: the moment to press Ctrl-C (no checkpoint is written without a policy).
     proc = subprocess.Popen(
         [sys.executable, "-m", "respgrid.cli", "build", str(csv), "--out", str(tmp_path / "m"),
-         "--resolution", "0.02"],
+         "--resolution", "0.02", "--resume"],
         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(4.0)  # reading the input and compiling: well inside the build
+    assert proc.stderr is not None
+    first = proc.stderr.readline()
+    assert first.startswith("resuming   no checkpoint at"), first
+    time.sleep(0.5)
     assert proc.poll() is None, "the build finished before Ctrl-C"
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
