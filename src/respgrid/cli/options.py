@@ -38,7 +38,7 @@ def check_prefix(text: str, *, writes: str = "PREFIX.npz and PREFIX.png") -> Non
     """Refuse an ``--out`` prefix that names no file: empty, ``.``, ``..`` or a folder/."""
     base = os.path.basename(text)
     if base in ("", ".", ".."):
-        example = "map" if not text.strip() else os.path.join(text, "map")
+        example = "map" if not text.strip() else os.path.join(os.path.normpath(text), "map")
         what = "is empty" if not text.strip() else "names a folder"
         raise ConfigError(
             f"--out {text!r} {what}, not a prefix: give a prefix such as {example!r} "
@@ -50,7 +50,7 @@ def check_file(text: str, example: str) -> None:
     """Refuse an ``--out`` file that is empty, ``.``, ``..`` or ends in a slash."""
     base = os.path.basename(text)
     if base in ("", ".", ".."):
-        suggestion = example if not text.strip() else os.path.join(text, example)
+        suggestion = example if not text.strip() else os.path.join(os.path.normpath(text), example)
         raise ConfigError(f"--out {text!r} names no file: give one such as {suggestion!r}")
 
 
@@ -64,7 +64,7 @@ def check_bag_folder(text: str) -> None:
     """Refuse an ``--out`` bag folder that is empty, ``.`` or ``..`` (a bag needs a new name)."""
     base = os.path.basename(text.rstrip("/"))
     if base in ("", ".", ".."):
-        example = "map_bag" if not text.strip() else os.path.join(text, "map_bag")
+        example = "map_bag" if not text.strip() else os.path.join(os.path.normpath(text), "map_bag")
         raise ConfigError(
             f"--out {text!r} names no new folder: a ROS 2 bag is a folder of its own; "
             f"give one such as {example!r}"
