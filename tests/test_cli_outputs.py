@@ -31,10 +31,15 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 def _csv(path: Path, count: int = 400, seed: int = 0) -> Path:
     rng = np.random.default_rng(seed)
     walk = np.cumsum(rng.normal(0.0, 0.02, (count, 2)), axis=0) + 2.0
-    rows = np.column_stack([
-        np.arange(count) * 0.01, walk[:, 0], walk[:, 1], rng.uniform(0, 2 * np.pi, count),
-        rng.uniform(0.3, 4.0, count),
-    ])  # fmt: skip
+    rows = np.column_stack(
+        [
+            np.arange(count) * 0.01,
+            walk[:, 0],
+            walk[:, 1],
+            rng.uniform(0, 2 * np.pi, count),
+            rng.uniform(0.3, 4.0, count),
+        ]
+    )
     np.savetxt(path, rows, delimiter=",", header="t,x,y,theta,range", comments="", fmt="%.9g")
     return path
 
@@ -52,9 +57,11 @@ def _env() -> dict[str, str]:
 
 @pytest.mark.parametrize("fault", [KeyboardInterrupt, ConfigError])
 def test_build_interrupted_while_writing_leaves_no_output(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
     fault: type[BaseException],
-) -> None:  # fmt: skip
+) -> None:
     csv = _csv(tmp_path / "run.csv")
     import respgrid.viz.maps
 
@@ -80,10 +87,23 @@ def test_ctrl_c_during_a_build_exits_130_with_no_outputs(tmp_path: Path) -> None
     # --resume without a checkpoint says "resuming ..." on stderr just before the readings
     # are applied: the moment to press Ctrl-C (no checkpoint is written without a policy).
     proc = subprocess.Popen(
-        [sys.executable, "-m", "respgrid.cli", "build", str(csv), "--out", str(tmp_path / "m"),
-         "--resolution", "0.02", "--resume"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "respgrid.cli",
+            "build",
+            str(csv),
+            "--out",
+            str(tmp_path / "m"),
+            "--resolution",
+            "0.02",
+            "--resume",
+        ],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert proc.stderr is not None
     first = proc.stderr.readline()
     assert first.startswith("resuming   no checkpoint at"), first
@@ -100,12 +120,23 @@ def test_ctrl_c_during_a_build_exits_130_with_no_outputs(tmp_path: Path) -> None
 
 def test_ctrl_c_keeps_the_checkpoint_and_says_resume(tmp_path: Path) -> None:
     csv = _csv(tmp_path / "run.csv", count=40_000)
-    args = ["build", str(csv), "--out", str(tmp_path / "m"), "--resolution", "0.05",
-            "--checkpoint-every", "100"]  # fmt: skip
+    args = [
+        "build",
+        str(csv),
+        "--out",
+        str(tmp_path / "m"),
+        "--resolution",
+        "0.05",
+        "--checkpoint-every",
+        "100",
+    ]
     proc = subprocess.Popen(
         [sys.executable, "-m", "respgrid.cli", *args],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     checkpoint = tmp_path / "m.checkpoint.npz"
     deadline = time.monotonic() + 120
     while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
@@ -142,8 +173,11 @@ def test_sigkill_between_two_renames_then_the_next_run_replaces_the_partial_set(
     args = ["build", str(csv), "--out", str(tmp_path / "m"), "--resolution", "0.1"]
     proc = subprocess.run(
         [sys.executable, "-c", _KILL_AT_SECOND_RENAME, *args],
-        env=_env(), capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        env=_env(),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == -signal.SIGKILL
     left = _names(tmp_path)
     assert "m.npz" in left
@@ -152,8 +186,11 @@ def test_sigkill_between_two_renames_then_the_next_run_replaces_the_partial_set(
     # No --overwrite: the partial set is named and replaced, not refused as "exists".
     proc = subprocess.run(
         [sys.executable, "-m", "respgrid.cli", *args],
-        env=_env(), capture_output=True, text=True, check=False,
-    )  # fmt: skip
+        env=_env(),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "note: m.npz is the incomplete output set of an interrupted run" in proc.stderr
     assert "m.png not written" in proc.stderr
@@ -167,9 +204,13 @@ def test_a_manifest_of_a_running_process_still_protects_the_outputs(
     csv = _csv(tmp_path / "run.csv")
     (tmp_path / "m.npz").write_bytes(b"someone else's")
     manifest = {
-        "format": "respgrid-outputs", "version": 1, "pid": os.getpid(),
-        "host": os.uname().nodename, "outputs": [str(tmp_path / "m.npz")], "temporaries": [],
-    }  # fmt: skip
+        "format": "respgrid-outputs",
+        "version": 1,
+        "pid": os.getpid(),
+        "host": os.uname().nodename,
+        "outputs": [str(tmp_path / "m.npz")],
+        "temporaries": [],
+    }
     (tmp_path / f"{MANIFEST_PREFIX}1-ab.json").write_text(json.dumps(manifest))
     assert main(["build", str(csv), "--out", str(tmp_path / "m")]) == 1
     assert "m.npz exists; pass overwrite (--overwrite)" in capsys.readouterr().err
@@ -236,18 +277,27 @@ def test_export_and_merge_write_all_or_nothing(
 @pytest.mark.parametrize(
     ("out", "message"),
     [
-        ("", r"--out '' is empty, not a prefix: give a prefix such as 'map' "
-             r"\(writes map.npz and map.png\)"),
+        (
+            "",
+            r"--out '' is empty, not a prefix: give a prefix such as 'map' "
+            r"\(writes map.npz and map.png\)",
+        ),
         (".", r"--out '.' names a folder, not a prefix: give a prefix such as './map'"),
         ("..", r"--out '..' names a folder, not a prefix: give a prefix such as '../map'"),
-        ("newdir/", r"--out 'newdir/' names a folder, not a prefix: give a prefix such as "
-                    r"'newdir/map'"),
+        (
+            "newdir/",
+            r"--out 'newdir/' names a folder, not a prefix: give a prefix such as "
+            r"'newdir/map'",
+        ),
     ],
-)  # fmt: skip
+)
 def test_build_refuses_prefixes_that_name_no_file(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
-    out: str, message: str,
-) -> None:  # fmt: skip
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    out: str,
+    message: str,
+) -> None:
     csv = _csv(tmp_path / "run.csv")
     monkeypatch.chdir(tmp_path)
     assert main(["build", str(csv), "--out", out]) == 1
@@ -335,8 +385,19 @@ def test_negative_bounds_as_written(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main([*args, "--bounds", "-1,-1.5,7,5"]) == 0
     assert "x -1.00..7.00 m, y -1.50..5.00 m" in capsys.readouterr().out
     assert ResponseGrid.load(tmp_path / "m.npz").spec.origin == (-1.0, -1.5)
-    assert main(["merge", str(tmp_path / "m.npz"), "--out", str(tmp_path / "t"),
-                 "--transform", "-0.5,-1,90"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "merge",
+                str(tmp_path / "m.npz"),
+                "--out",
+                str(tmp_path / "t"),
+                "--transform",
+                "-0.5,-1,90",
+            ]
+        )
+        == 0
+    )
 
 
 def test_help_shows_the_out_table_and_the_bounds_form(capsys: pytest.CaptureFixture[str]) -> None:

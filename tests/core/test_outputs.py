@@ -115,10 +115,18 @@ def test_overwrite_replaces_within_a_set(tmp_path: Path) -> None:
 
 def _manifest(tmp_path: Path, pid: int, outputs: list[Path], temporaries: list[Path]) -> Path:
     path = tmp_path / f"{MANIFEST_PREFIX}{pid}-0000.json"
-    path.write_text(json.dumps({
-        "format": "respgrid-outputs", "version": 1, "pid": pid, "host": os.uname().nodename,
-        "outputs": [str(p) for p in outputs], "temporaries": [str(p) for p in temporaries],
-    }))  # fmt: skip
+    path.write_text(
+        json.dumps(
+            {
+                "format": "respgrid-outputs",
+                "version": 1,
+                "pid": pid,
+                "host": os.uname().nodename,
+                "outputs": [str(p) for p in outputs],
+                "temporaries": [str(p) for p in temporaries],
+            }
+        )
+    )
     return path
 
 

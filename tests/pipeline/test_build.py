@@ -34,10 +34,15 @@ SONAR = SonarModel(max_range=5.0)
 def _csv(path: Path, count: int = 500, seed: int = 0) -> Path:
     rng = np.random.default_rng(seed)
     walk = np.cumsum(rng.normal(0.0, 0.02, (count, 2)), axis=0) + 1.0
-    rows = np.column_stack([
-        np.arange(count) * 0.01, walk[:, 0], walk[:, 1], rng.uniform(0, 2 * np.pi, count),
-        rng.uniform(0.3, 4.0, count),
-    ])  # fmt: skip
+    rows = np.column_stack(
+        [
+            np.arange(count) * 0.01,
+            walk[:, 0],
+            walk[:, 1],
+            rng.uniform(0, 2 * np.pi, count),
+            rng.uniform(0.3, 4.0, count),
+        ]
+    )
     np.savetxt(path, rows, delimiter=",", header="t,x,y,theta,range", comments="", fmt="%.9g")
     return path
 
@@ -50,9 +55,18 @@ def test_module_examples_run() -> None:
 
 def test_make_grid_is_fixed_with_bounds_and_tiled_without() -> None:
     bounds = GridSpec.from_bounds(-1.0, -1.0, 3.0, 2.0, resolution=0.05)
-    fixed = make_grid(BuildConfig(inputs=(Path("x"),), grid=GridRecipe(
-        resolution=0.05, sonar=SONAR, method="winner-take-all", directions=4, bounds=bounds,
-    )))  # fmt: skip
+    fixed = make_grid(
+        BuildConfig(
+            inputs=(Path("x"),),
+            grid=GridRecipe(
+                resolution=0.05,
+                sonar=SONAR,
+                method="winner-take-all",
+                directions=4,
+                bounds=bounds,
+            ),
+        )
+    )
     assert isinstance(fixed, ResponseGrid)
     assert (fixed.spec, fixed.method.value, fixed.directions) == (bounds, "winner-take-all", 4)
     tiled = make_grid(BuildConfig(inputs=(Path("x"),), grid=GridRecipe(resolution=0.05)))
@@ -68,9 +82,14 @@ def test_build_equals_the_cli_build_bit_for_bit(tmp_path: Path) -> None:
     csv = _csv(tmp_path / "run.csv")
     args = ["--method", "dempster-shafer", "--resolution", "0.05", "--max-range", "5"]
     assert main(["build", str(csv), "--out", str(tmp_path / "cli"), *args]) == 0
-    config = BuildConfig(inputs=(csv,), grid=GridRecipe(
-        resolution=0.05, sonar=SonarModel(max_range=5.0), method="dempster-shafer",
-    ))  # fmt: skip
+    config = BuildConfig(
+        inputs=(csv,),
+        grid=GridRecipe(
+            resolution=0.05,
+            sonar=SonarModel(max_range=5.0),
+            method="dempster-shafer",
+        ),
+    )
     seen: list[tuple[int, int]] = []
     result = build(config, progress=lambda done, total: seen.append((done, total)))
     assert seen[0] == (0, 500)
@@ -108,9 +127,11 @@ def test_config_validates() -> None:
         BuildConfig(inputs=(Path("a"),), grid=recipe, margin=-1.0)
     with pytest.raises(ConfigError, match=r"apply to one-process builds"):
         BuildConfig(
-            inputs=(Path("a"),), grid=recipe, fleet=FleetOptions(workers=2),
+            inputs=(Path("a"),),
+            grid=recipe,
+            fleet=FleetOptions(workers=2),
             checkpoints=Checkpoints(path=Path("c.npz"), resume=True),
-        )  # fmt: skip
+        )
     quiet = Checkpoints(path=Path("c.npz"))
     assert (quiet.policy, quiet.active) == (None, False)
     assert Checkpoints(path=Path("c.npz"), every_readings=5).active
@@ -120,9 +141,11 @@ def test_a_resumed_build_says_so_and_removes_its_checkpoint(tmp_path: Path) -> N
     csv = _csv(tmp_path / "run.csv")
     checkpoint = tmp_path / "m.checkpoint.npz"
     config = BuildConfig(
-        inputs=(csv,), grid=GridRecipe(resolution=0.1), chunk=100,
+        inputs=(csv,),
+        grid=GridRecipe(resolution=0.1),
+        chunk=100,
         checkpoints=Checkpoints(path=checkpoint, every_readings=100, resume=True),
-    )  # fmt: skip
+    )
     said: list[str] = []
     result = build(config, say=said.append)
     assert said == [f"resuming   no checkpoint at {checkpoint}; starting from the first reading"]

@@ -252,9 +252,10 @@ class OutputSet:
             for staged in self._staged:
                 target = staged.target
                 if (
-                    target.exists() and target.absolute() not in self._replace
+                    target.exists()
+                    and target.absolute() not in self._replace
                     and not replaceable_partial(target)
-                ):  # fmt: skip
+                ):
                     raise OutputExistsError(f"{target} appeared while writing; not replaced")
             manifest = self._write_manifest()
         except BaseException:

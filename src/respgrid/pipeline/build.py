@@ -222,10 +222,12 @@ def read_inputs(config: BuildConfig) -> Inputs:
     rd = [p[0] for p in parts]
     has_t = all(r.t is not None for r in rd)
     readings = Readings(
-        x=np.concatenate([r.x for r in rd]), y=np.concatenate([r.y for r in rd]),
-        theta=np.concatenate([r.theta for r in rd]), r=np.concatenate([r.r for r in rd]),
+        x=np.concatenate([r.x for r in rd]),
+        y=np.concatenate([r.y for r in rd]),
+        theta=np.concatenate([r.theta for r in rd]),
+        r=np.concatenate([r.r for r in rd]),
         t=np.concatenate([r.t for r in rd if r.t is not None]) if has_t else None,
-    )  # fmt: skip
+    )
     models = None
     if any(p[1] is not None for p in parts):
         models = [m for r, ms in parts for m in (ms if ms is not None else [sonar] * len(r))]
@@ -326,9 +328,10 @@ def _as_fixed(grid: AnyGrid, margin: float) -> ResponseGrid:
     pad = round(margin / extent.resolution)
     ox, oy = extent.origin
     spec = GridSpec(
-        resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
+        resolution=extent.resolution,
+        shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
         origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
-    )  # fmt: skip
+    )
     return grid.to_grid(spec)
 
 
@@ -357,9 +360,12 @@ def build(
     grid, fleet = grid_step(config.grid.method)(inputs.batch(), config, reporters)
     fixed = _as_fixed(grid, config.margin)
     return BuildResult(
-        config=config, grid=fixed, inputs=inputs, seconds=time.perf_counter() - start,
+        config=config,
+        grid=fixed,
+        inputs=inputs,
+        seconds=time.perf_counter() - start,
         fleet=fleet,
-    )  # fmt: skip
+    )
 
 
 def planned_outputs(config: BuildConfig, prefix: str | Path) -> dict[str, Path]:
@@ -400,9 +406,14 @@ def write_outputs(
             robot = np.concatenate(paths)
             path_xy = (robot[:, 0], robot[:, 1])
         write_map_png(
-            outputs["picture"], grid.occupancy(), grid.spec, grid.method.value, path_xy=path_xy,
-            title=f"{grid.method.value}, n = {grid.directions}: {names}", overwrite=overwrite,
-        )  # fmt: skip
+            outputs["picture"],
+            grid.occupancy(),
+            grid.spec,
+            grid.method.value,
+            path_xy=path_xy,
+            title=f"{grid.method.value}, n = {grid.directions}: {names}",
+            overwrite=overwrite,
+        )
         if "map_server" in outputs:
             export_grid(grid, "map-server", Path(prefix), ExportOptions(overwrite=overwrite))
     cp = config.checkpoints

@@ -262,8 +262,11 @@ def parts_of(meta: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]], source
         used, skipped, clipped = (int(counts[k]) for k in ("used", "skipped", "clipped"))
         time = None if meta.get("time") is None else float(meta["time"])
         half_life = meta.get("half_life")
-        optional = {"coverage_bits": bool(meta["coverage"]), "hits": bool(meta["hits"]),
-                    "t_last": half_life is not None}  # fmt: skip
+        optional = {
+            "coverage_bits": bool(meta["coverage"]),
+            "hits": bool(meta["hits"]),
+            "t_last": half_life is not None,
+        }
     except (KeyError, TypeError, ValueError) as exc:
         raise StateFormatError(f"{source}: incomplete or invalid metadata: {exc}") from None
     except ConfigError as exc:
@@ -278,7 +281,14 @@ def parts_of(meta: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]], source
             got = arrays[name].shape if name in arrays else "missing"
             raise StateFormatError(f"{source}: array {name!r} should have shape {shape}, got {got}")
     return GridParts(
-        spec=spec, sonar=sonar, method=method, directions=directions,
-        layers={name: arrays[name] for name in layout}, used=used, skipped=skipped,
-        clipped=clipped, time=time, half_life=half_life,
-    )  # fmt: skip
+        spec=spec,
+        sonar=sonar,
+        method=method,
+        directions=directions,
+        layers={name: arrays[name] for name in layout},
+        used=used,
+        skipped=skipped,
+        clipped=clipped,
+        time=time,
+        half_life=half_life,
+    )

@@ -148,9 +148,14 @@ def tiled_parts_of(
         origin = (float(meta["origin"][0]), float(meta["origin"][1]))
         half_life = None if meta.get("half_life") is None else float(meta["half_life"])
         optional = frozenset(
-            name for name, kept in (("coverage_bits", meta["coverage"]), ("hits", meta["hits"]),
-                                    ("t_last", half_life is not None)) if kept
-        )  # fmt: skip
+            name
+            for name, kept in (
+                ("coverage_bits", meta["coverage"]),
+                ("hits", meta["hits"]),
+                ("t_last", half_life is not None),
+            )
+            if kept
+        )
         keys = [(int(k[0]), int(k[1])) for k in meta["tiles"]]
         counts = meta["counts"]
         used, skipped = int(counts["used"]), int(counts["skipped"])
@@ -175,7 +180,17 @@ def tiled_parts_of(
     if extra:
         raise StateFormatError(f"{source}: unexpected arrays {extra[:3]} in a tiled state")
     return TiledParts(
-        resolution=resolution, sonar=sonar, method=method, directions=directions,
-        tile_cells=tile_cells, origin=origin, optional=optional, half_life=half_life,
-        tiles=tiles, extent=box, used=used, skipped=skipped, time=time,
-    )  # fmt: skip
+        resolution=resolution,
+        sonar=sonar,
+        method=method,
+        directions=directions,
+        tile_cells=tile_cells,
+        origin=origin,
+        optional=optional,
+        half_life=half_life,
+        tiles=tiles,
+        extent=box,
+        used=used,
+        skipped=skipped,
+        time=time,
+    )
