@@ -14,7 +14,6 @@ from respgrid.cli.options import _sonar_from_args, check_prefix
 from respgrid.core.grid import GridSpec
 from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
-from respgrid.fusion import Method
 from respgrid.io.logs import LogOptions
 from respgrid.io.readings import Readings
 from respgrid.mapping.mapper import ResponseGrid
@@ -130,14 +129,7 @@ def _print_summary(
     spec = grid.spec
     xmin, ymin, xmax, ymax = spec.bounds
     no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
-    occupancy = grid.occupancy()
-    if grid.method == Method.WINNER_TAKE_ALL:
-        occupied = int(np.sum(occupancy > 0))
-        occ_text = f"{occupied} cells with belief > 0 (max {occupancy.max():.3g} 1/m)"
-    else:
-        threshold = 0.5 if grid.method == Method.BAYES else 0.3
-        occupied = int(np.sum(occupancy > threshold))
-        occ_text = f"{occupied} cells above {threshold}"
+    occ_text = grid.rule.summary(grid.occupancy())
     rate = grid.used / seconds if seconds > 0 else float("inf")
     lines = [
         f"input      {source}: {len(readings)} readings ({no_echo} no echo)",

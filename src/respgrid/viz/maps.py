@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_bytes
 from respgrid.core.grid import GridSpec
-from respgrid.fusion import winner_take_all as wta
+from respgrid.fusion import rule_for
 from respgrid.viz import pyplot
 
 __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
@@ -31,9 +31,7 @@ __all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
 
 def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.float64]:
     """Occupancy mapped to [0, 1] for display (1 = occupied), by the rules above."""
-    if method == "winner-take-all":
-        return wta.normalised(occupancy)
-    return np.clip(occupancy, 0.0, 1.0)
+    return rule_for(method).display_values(occupancy)
 
 
 def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: int = 110) -> Path:
@@ -46,16 +44,24 @@ def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: i
 
 
 def draw_map(
-    ax: Any, occupancy: NDArray[np.float64], spec: GridSpec, method: str,
+    ax: Any,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
     path_xy: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-) -> Any:  # fmt: skip
+) -> Any:
     """Draw one map into a matplotlib axes; return the image artist."""
     xmin, ymin, xmax, ymax = spec.bounds
     values = display_values(occupancy, method)
     image = ax.imshow(
-        values, origin="lower", extent=(xmin, xmax, ymin, ymax), cmap="gray_r",
-        vmin=0.0, vmax=1.0, interpolation="nearest",
-    )  # fmt: skip
+        values,
+        origin="lower",
+        extent=(xmin, xmax, ymin, ymax),
+        cmap="gray_r",
+        vmin=0.0,
+        vmax=1.0,
+        interpolation="nearest",
+    )
     if path_xy is not None and len(path_xy[0]):
         ax.plot(path_xy[0], path_xy[1], linestyle=":", color="tab:red", linewidth=1.2)
     ax.set_aspect("equal")
@@ -65,10 +71,13 @@ def draw_map(
 
 
 def map_figure(
-    occupancy: NDArray[np.float64], spec: GridSpec, method: str, *,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
+    *,
     path_xy: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     title: str | None = None,
-) -> Any:  # fmt: skip
+) -> Any:
     """A figure of one map with a colour bar."""
     plt = pyplot()
 
@@ -77,7 +86,7 @@ def map_figure(
     width = 7.0
     fig, ax = plt.subplots(figsize=(width, max(2.5, min(12.0, width * aspect + 0.8))))
     image = draw_map(ax, occupancy, spec, method, path_xy)
-    label = {"bayes": "p(O)", "dempster-shafer": "Sup(O)"}.get(method, "Bel(O) / p99.5")
+    label = rule_for(method).label
     fig.colorbar(image, ax=ax, label=label + " (darker = occupied)", shrink=0.8)
     if title:
         ax.set_title(title)
@@ -85,10 +94,15 @@ def map_figure(
 
 
 def write_map_png(
-    path: str | Path, occupancy: NDArray[np.float64], spec: GridSpec, method: str, *,
-    path_xy: Sequence[NDArray[np.float64]] | None = None, title: str | None = None,
+    path: str | Path,
+    occupancy: NDArray[np.float64],
+    spec: GridSpec,
+    method: str,
+    *,
+    path_xy: Sequence[NDArray[np.float64]] | None = None,
+    title: str | None = None,
     overwrite: bool = False,
-) -> Path:  # fmt: skip
+) -> Path:
     """Write the picture of one map to ``path`` (PNG)."""
     xy = None if path_xy is None else (np.asarray(path_xy[0]), np.asarray(path_xy[1]))
     fig = map_figure(occupancy, spec, method, path_xy=xy, title=title)
