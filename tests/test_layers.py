@@ -41,7 +41,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "fusion": {"core", "errors"},
         "store": {"_version", "core", "errors", "fusion"},
         "mapping": {"_version", "core", "errors", "fusion", "store"},
-        "pipeline": {"_version", "core", "errors", "mapping", "store"},
+        "pipeline": {"_version", "core", "errors", "fusion", "io", "mapping", "store", "viz"},
         "io": {"core", "errors", "fusion", "mapping"},
         "evaluate": {"errors", "fusion", "mapping"},
         "viz": {"core", "errors", "fusion", "io", "mapping"},
@@ -63,7 +63,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         },
     },
     "respgrid.core": {
-        "atomic": set(),
+        "outputs": set(),  # the output set that atomic writers stage into
+        "atomic": {"outputs"},
         "cone": set(),
         "grid": set(),
         "progress": set(),
@@ -82,6 +83,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.store": {
         "state": set(),
         "persistence": {"state"},
+        "tiled": {"persistence", "state"},
     },
     "respgrid.mapping": {
         "batching": set(),
@@ -99,6 +101,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.pipeline": {
         "checkpoint": set(),
         "fleet": {"checkpoint"},
+        "build": {"checkpoint", "fleet"},
     },
     "respgrid.io": {
         "readings": set(),
@@ -144,7 +147,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.cli": {
         "options": set(),
         "build": {"options"},
-        "commands": set(),
+        "commands": {"options"},
         "__main__": {INIT},
     },
 }

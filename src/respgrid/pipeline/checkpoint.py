@@ -45,11 +45,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid._version import __version__
 from respgrid.core.grid import GridSpec
+from respgrid.core.outputs import outside_set
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import STATE_KIND, TiledGrid, layers_from_state
 from respgrid.store.state import read_state, write_state
+from respgrid.store.tiled import tiled_state
 
 __all__ = [
     "BuildPlan",
@@ -232,7 +234,7 @@ def _fixed_meta(grid: ResponseGrid) -> dict[str, Any]:
 def grid_to_state(grid: AnyGrid) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
     """A grid's ``(meta, arrays)`` in the state-file layout (fixed or tiled; no copies)."""
     if isinstance(grid, TiledGrid):
-        return grid._meta(), grid.state_arrays()
+        return tiled_state(grid.parts())
     return _fixed_meta(grid), grid.state_arrays()
 
 
@@ -272,7 +274,8 @@ def save_checkpoint(path: str | Path, grid: AnyGrid, *, done: int, fingerprint: 
         "fingerprint": fingerprint,
         "grid_meta": grid_meta,
     }
-    return write_state(path, meta, arrays, overwrite=True)
+    with outside_set():  # a checkpoint is no output: written at once, kept on failure
+        return write_state(path, meta, arrays, overwrite=True)
 
 
 def _fixed_from_state(
