@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from respgrid.checkpoint import load_checkpoint
 
 from respgrid import GridSpec, ResponseGrid, SonarModel, TiledGrid
-from respgrid.checkpoint import load_checkpoint
 from respgrid.cli import main
 
 GOLDEN = Path(__file__).parent / "data" / "golden-0.1"

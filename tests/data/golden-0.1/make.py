@@ -21,10 +21,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from respgrid.checkpoint import save_checkpoint
 
 import respgrid
 from respgrid import GridSpec, ResponseGrid, SonarModel, TiledGrid
-from respgrid.checkpoint import save_checkpoint
 
 HERE = Path(__file__).resolve().parent
 SEED = 20261216
