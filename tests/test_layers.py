@@ -41,7 +41,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "fusion": {"core", "errors"},
         "store": {"_version", "core", "errors", "fusion"},
         "mapping": {"_version", "core", "errors", "fusion", "store"},
-        "pipeline": {"_version", "core", "errors", "mapping", "store"},
+        "pipeline": {"_version", "core", "errors", "fusion", "io", "mapping", "store", "viz"},
         "io": {"core", "errors", "fusion", "mapping"},
         "evaluate": {"errors", "fusion", "mapping"},
         "viz": {"core", "errors", "fusion", "io", "mapping"},
@@ -65,7 +65,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         },
     },
     "respgrid.core": {
-        "atomic": set(),
+        "outputs": set(),  # the output set that atomic writers stage into
+        "atomic": {"outputs"},
         "cone": set(),
         "grid": set(),
         "progress": set(),
@@ -84,6 +85,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.store": {
         "state": set(),
         "persistence": {"state"},
+        "tiled": {"persistence", "state"},
     },
     "respgrid.mapping": {
         "batching": set(),
@@ -101,6 +103,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.pipeline": {
         "checkpoint": set(),
         "fleet": {"checkpoint"},
+        "build": {"checkpoint", "fleet"},
     },
     "respgrid.io": {
         "readings": set(),
@@ -154,7 +157,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "options": set(),
         "build": {"options"},
         "live": {"build", "options"},
-        "commands": set(),
+        "commands": {"options"},
         "__main__": {INIT},
     },
 }

@@ -5,13 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from respgrid.cli.build import _recipe
+from respgrid.cli.build import recipe_from_args
 from respgrid.cli.options import (
     _add_map_options,
     _add_robot_options,
     _add_tile_option,
     _positive_float,
-    _sonar_from_args,
 )
 from respgrid.errors import ConfigError
 
@@ -101,7 +100,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             "map live with bayes, dempster-shafer or winner-take-all, or map the bag "
             "afterwards with respgrid build"
         )
-    sonar = _sonar_from_args(args)
+    recipe = recipe_from_args(args)
     feed = FeedOptions(
         rig=None if args.rig is None else load_rig(args.rig),
         robot_frame=args.robot_frame,
@@ -112,7 +111,7 @@ def cmd_live(args: argparse.Namespace) -> int:
     )
     options = NodeOptions(
         feed=feed,
-        map=MapOptions(recipe=_recipe(args, sonar), margin=args.margin, mode=args.mode),
+        map=MapOptions(recipe=recipe, margin=args.margin, mode=args.mode),
         sonar_topics=tuple(args.sonar_topic or ("/RosAria/sonar",)),
         odom_topic=args.odom_topic,
         pose_source=args.pose_source,
