@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from respgrid.cli.options import _sonar_from_args
+from respgrid.cli.options import _sonar_from_args, _warn
 from respgrid.core.atomic import check_writable
 from respgrid.core.grid import GridSpec
 from respgrid.core.progress import Progress
@@ -21,6 +21,7 @@ from respgrid.errors import ConfigError
 from respgrid.fusion import Method
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
+from respgrid.io.sanity import check_readings, duplicate_inputs, plan_for
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
 from respgrid.pipeline.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
@@ -179,6 +180,7 @@ def _read_inputs(
 
     parts: list[tuple[Readings, list[SonarModel] | None]] = []
     logs: list[RobotLog] = []
+    _warn(duplicate_inputs(args.input))
     for name in args.input:
         path = Path(name)
         if _is_log(path, args):
@@ -189,6 +191,11 @@ def _read_inputs(
             parts.append((_load_readings(path, args), None))
         if not len(parts[-1][0]):
             raise ConfigError(f"{name}: no readings to map")
+        _warn(
+            check_readings(
+                parts[-1][0], name, plan_for(_recipe(args, sonar), parts[-1][1], args.margin)
+            )
+        )
     if len(parts) == 1:
         return parts[0][0], parts[0][1], logs
     rd = [p[0] for p in parts]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
@@ -204,3 +205,9 @@ def _waypoints(text: str) -> list[tuple[float, float]]:
     if not points or any(len(p) != 2 for p in points):
         raise argparse.ArgumentTypeError(f"expected waypoints 'X,Y X,Y ...' (got {text!r})")
     return [(p[0], p[1]) for p in points]
+
+
+def _warn(warnings: list[str]) -> None:
+    """Print each warning as ``warning: ...`` on stderr (the command goes on)."""
+    for text in warnings:
+        print(f"warning: {text}", file=sys.stderr)

@@ -39,7 +39,9 @@ REQUIRED_COLUMNS = ("x", "y", "theta", "range")
 class Readings:
     """A batch of readings as equal-length arrays (map frame, SI units).
 
-    ``t``, ``sensor`` and ``cause`` are optional (``None`` when the source has none).
+    ``t``, ``sensor`` and ``cause`` are optional (``None`` when the source has none);
+    ``line`` is each reading's line number in the file it was read from (``None`` when it
+    came from no text file), for messages that name a line.
     """
 
     x: NDArray[np.float64]
@@ -49,10 +51,11 @@ class Readings:
     t: NDArray[np.float64] | None = None
     sensor: NDArray[np.str_] | None = None
     cause: NDArray[np.str_] | None = None
+    line: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.x)
-        for name in ("y", "theta", "r", "t", "sensor", "cause"):
+        for name in ("y", "theta", "r", "t", "sensor", "cause", "line"):
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise LogFormatError(f"readings: {name} has {len(value)} values, x has {n}")
@@ -69,6 +72,7 @@ class Readings:
         return Readings(
             x=self.x[mask], y=self.y[mask], theta=self.theta[mask], r=self.r[mask],
             t=pick(self.t), sensor=pick(self.sensor), cause=pick(self.cause),  # type: ignore[arg-type]
+            line=pick(self.line),  # type: ignore[arg-type]
         )  # fmt: skip
 
 
@@ -118,10 +122,12 @@ def read_readings_csv(path: str | Path) -> Readings:
     texts: dict[str, list[str]] = {"sensor": [], "cause": []}
     has_t = "t" in index
     t_empty = 0
+    lines: list[int] = []
     for line, row in enumerate(rows, start=header_line + 1):
         if not row or not any(cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
             continue
         where = f"{source}:{line}"
+        lines.append(line)
         if len(row) != width:
             raise LogFormatError(
                 f"{where}: expected {width} columns ({','.join(header)}), got {len(row)}"
@@ -164,6 +170,7 @@ def read_readings_csv(path: str | Path) -> Readings:
         t=t_array,
         sensor=np.array(texts["sensor"]) if "sensor" in index else None,
         cause=np.array(texts["cause"]) if "cause" in index else None,
+        line=np.array(lines, dtype=np.int64),
     )
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid.core.grid import GridSpec
+from respgrid.core.memory import require_memory
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import Method
@@ -71,6 +72,10 @@ def cone_cell_bounds(
     row0 = np.ceil((ymin - oy) / resolution - 0.5 - _BBOX_SLACK).astype(np.int64)
     row1 = np.floor((ymax - oy) / resolution - 0.5 + _BBOX_SLACK).astype(np.int64)
     return row0, row1, col0, col1
+
+
+# Cell indices are int64 computed from float64: past 2^53 they are no longer exact.
+_MAX_CELL_INDEX = float(2**53)
 
 
 class TiledGrid(TiledPersistence):
@@ -342,6 +347,15 @@ class TiledGrid(TiledPersistence):
         models: tuple[list[SonarModel], NDArray[np.intp]],
     ) -> None:  # fmt: skip
         xs, ys, ths, rs = readings
+        reach = (np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
+                 + cones[1]) / self._res  # fmt: skip
+        if idx.size and not bool(reach.max() < _MAX_CELL_INDEX):
+            i = int(idx[int(np.argmax(reach))])
+            raise ReadingError(
+                f"reading {i}: sensor at ({xs[i]:g}, {ys[i]:g}) m is {reach.max():.3g} cells of "
+                f"{self._res} m from the grid's origin {self._origin}, beyond any grid "
+                f"({_MAX_CELL_INDEX:.3g} cells); check the coordinates' units"
+            )
         row0, row1, col0, col1 = cone_cell_bounds(
             (xs[idx], ys[idx], ths[idx], cones[0], cones[1]), self._origin, self._res
         )
@@ -490,6 +504,15 @@ class TiledGrid(TiledPersistence):
         """
         spec = self.extent() if spec is None else spec
         t = self._template
+        # the layers, then their copy in from_layers, then the occupancy raster
+        per_cell = 2 * (t.state_bytes_per_cell + t.extra_bytes_per_cell) + 4
+        require_memory(
+            float(spec.rows) * float(spec.cols) * per_cell,
+            f"the {spec.rows} x {spec.cols} raster of the tiled map ({spec.resolution} m cells, "
+            f"{t.method.value}, n = {t.directions})",
+            "use coarser cells (--resolution), a smaller --margin, or map a part (--bounds)",
+            elements=float(t.directions) * spec.rows * spec.cols,
+        )
         full = {
             name: np.broadcast_to(arr, (*arr.shape[:-2], *spec.shape)).copy()
             for name, arr in t.state_arrays().items()  # a 1 x 1 grid: the initial values
