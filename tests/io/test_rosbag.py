@@ -234,8 +234,26 @@ def test_cloud_larger_than_rig(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
     with pytest.raises(BagFormatError, match=r"has 4 points but rig 'trio' has 3 sensors"):
         read_bag(bag, BagOptions(rig=TRIO))
-    # The default rig is the Pioneer's 16-sonar ring.
-    assert read_bag(bag).summary.sensors[:2] == ("s0", "s1")
+    # The default rig is the Pioneer's 16-sonar ring: 4 points are another robot's.
+    with pytest.raises(
+        BagFormatError,
+        match=r"has 4 points but the default rig 'p3dx' has 16 sensors; pass the robot's rig",
+    ):
+        read_bag(bag)
+
+
+def test_cloud_smaller_than_rig(tmp_path: Path) -> None:
+    """A RosAria bag of 8-sonar clouds read with a 16-sonar rig: refused, not a garbage map."""
+    ts = typestore("ros1")
+    messages = [
+        ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
+        ("/RosAria/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)] * 2)),
+    ]
+    bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
+    with pytest.raises(BagFormatError, match=r"has 2 points but rig 'trio' has 3 sensors"):
+        read_bag(bag, BagOptions(rig=TRIO))
+    with pytest.raises(BagFormatError, match=r"has 2 points but the default rig 'p3dx' has 16"):
+        read_bag(bag)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -469,13 +487,13 @@ def test_one_cloud_at_a_time(tmp_path: Path) -> None:
     ts = typestore("ros1")
     messages = [
         ("/odom", ODOM, 1.0, odometry(ts, 1, 0, 0, 0)),
-        ("/a/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)])),
-        ("/b/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)])),
+        ("/a/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)] * 3)),
+        ("/b/sonar", CLOUD, 1.0, point_cloud(ts, 1.0, [(1.0, 0.0)] * 3)),
     ]
     bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
     with pytest.raises(BagFormatError, match=r"give one sonar cloud, not 2 \(/a/sonar, /b/sonar\)"):
         read_bag(bag, BagOptions(rig=TRIO))
-    assert read_bag(bag, BagOptions(rig=TRIO, topics=("/b/sonar",))).summary.readings == 1
+    assert read_bag(bag, BagOptions(rig=TRIO, topics=("/b/sonar",))).summary.readings == 3
 
 
 def test_range_at_max_range_is_no_echo(tmp_path: Path) -> None:

@@ -464,9 +464,10 @@ def _cloud_readings(
     absent = 0
     for t, points in data.clouds:
         n = points.shape[0]
-        if n > len(rig.sensors):
+        if n != len(rig.sensors):  # one point per transducer, in the rig's order
+            which = f"rig {rig.name!r}" if options.rig is not None else "the default rig 'p3dx'"
             raise BagFormatError(
-                f"{path}: a sonar cloud at t = {t:.3f} s has {n} points but rig {rig.name!r} has "
+                f"{path}: a sonar cloud at t = {t:.3f} s has {n} points but {which} has "
                 f"{len(rig.sensors)} sensors; pass the robot's rig (--rig)"
             )
         missing = (points[:, 0] == 0.0) & (points[:, 1] == 0.0)
@@ -508,7 +509,7 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     ------
     BagFormatError
         Unreadable bag, missing topic, unread message type, no sonar or pose topic, a sensor
-        frame with no pose, a cloud with more points than the rig has sensors.
+        frame with no pose, a cloud whose point count is not the rig's sensor count.
     """
     source = Path(path)
     opts = BagOptions() if options is None else options
