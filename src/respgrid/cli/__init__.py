@@ -30,6 +30,7 @@ from respgrid.cli.options import (
     _transform,
     _waypoints,
 )
+from respgrid.core.text import printable
 from respgrid.errors import RespgridError
 
 __all__ = ["build_parser", "main"]
@@ -190,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except RespgridError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(exc)}", file=sys.stderr)
         return 1
     except BrokenPipeError:
         # The reader of our output went away (respgrid ... | head): not an error of ours.

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from respgrid.core.atomic import check_writable
 from respgrid.core.progress import Progress
+from respgrid.core.text import printable
 from respgrid.errors import ConfigError
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
@@ -113,7 +114,7 @@ def cmd_rig_show(args: argparse.Namespace) -> int:
     for i, s in enumerate(rig.sensors):
         yaw = math.degrees(s.yaw)
         print(
-            f"{i:3d} {s.name:>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
+            f"{i:3d} {printable(s.name):>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
             f"  beam {math.degrees(s.beam_width):g} deg  {s.min_range:g}..{s.max_range:g} m"
             + (f"  rotating, {s.steps} steps" if s.rotating else "")
         )

@@ -7,6 +7,7 @@ import math
 import sys
 
 from respgrid.core.sonar import SonarModel
+from respgrid.core.text import printable
 from respgrid.errors import ConfigError
 from respgrid.fusion import Method
 
@@ -210,4 +211,4 @@ def _waypoints(text: str) -> list[tuple[float, float]]:
 def _warn(warnings: list[str]) -> None:
     """Print each warning as ``warning: ...`` on stderr (the command goes on)."""
     for text in warnings:
-        print(f"warning: {text}", file=sys.stderr)
+        print(f"warning: {printable(text)}", file=sys.stderr)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.text import printable
 from respgrid.io.readings import Readings
 from respgrid.io.rigs import Rig
 
@@ -55,10 +56,10 @@ class LogSummary:
         def share(count: int, total: int) -> str:
             return f"{count} ({100.0 * count / total:.1f} %)" if total else f"{count}"
 
-        out = [f"{self.source}: {self.kind}"]
+        out = [f"{printable(self.source)}: {self.kind}"]
         for name, msgtype, count in self.topics:
-            out.append(f"  topic {name} [{msgtype}]: {count} messages")
-        out.append(f"  sensors: {len(self.sensors)} ({', '.join(self.sensors)})")
+            out.append(f"  topic {printable(name)} [{printable(msgtype)}]: {count} messages")
+        out.append(f"  sensors: {len(self.sensors)} ({', '.join(map(printable, self.sensors))})")
         out.append(f"  duration: {self.duration:.3f} s ({self.start:.3f} .. {self.end:.3f})")
         seen = self.readings + self.stale_repeats + self.no_pose
         out.append(f"  readings: {self.readings}")
@@ -70,7 +71,7 @@ class LogSummary:
         out.append(f"  stale repeats dropped: {share(self.stale_repeats, seen)}")
         out.append(f"  skipped, no pose within tolerance: {share(self.no_pose, seen)}")
         for reason, count in self.skipped:
-            out.append(f"  skipped, {reason}: {count}")
+            out.append(f"  skipped, {printable(reason)}: {count}")
         return out
 
 

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.text import printable
 from respgrid.errors import BagFormatError, ConfigError, RigFormatError
 from respgrid.io.bagcheck import check_mcap_sizes, check_ros1_sizes
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount, readings_from_robot_poses
@@ -222,15 +223,15 @@ def bag_topics(path: str | Path) -> list[BagTopic]:
 def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str, str]:
     """topic -> msgtype of what to read, by the options."""
     by_name = {t.name: t.msgtype for t in topics}
-    listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics) or "none"
+    listing = ", ".join(f"{printable(t.name)} [{printable(t.msgtype)}]" for t in topics) or "none"
     chosen: dict[str, str] = {}
     for name in options.topics:
         if name not in by_name:
             raise BagFormatError(f"{path}: no topic {name!r}; the bag has: {listing}")
         if by_name[name] not in READ_TYPES:
             raise BagFormatError(
-                f"{path}: topic {name!r} is a {by_name[name]}, which respgrid does not read; "
-                f"it reads {', '.join(READ_TYPES)}"
+                f"{path}: topic {name!r} is a {printable(by_name[name])}, which respgrid does "
+                f"not read; it reads {', '.join(READ_TYPES)}"
             )
         chosen[name] = by_name[name]
     if not any(m in _SONARS for m in chosen.values()):
@@ -251,11 +252,12 @@ def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str
     clouds = [n for n, m in chosen.items() if m in CLOUDS]
     if len(clouds) > 1:
         raise BagFormatError(
-            f"{path}: give one sonar cloud, not {len(clouds)} ({', '.join(clouds)})"
+            f"{path}: give one sonar cloud, not {len(clouds)} ({', '.join(map(printable, clouds))})"
         )
     poses = [n for n, m in chosen.items() if m in (ODOMETRY, TF)]
     if len(poses) > 1:
-        raise BagFormatError(f"{path}: give one pose topic, not {len(poses)} ({', '.join(poses)})")
+        named = ", ".join(map(printable, poses))
+        raise BagFormatError(f"{path}: give one pose topic, not {len(poses)} ({named})")
     if not poses:
         odometry = [t.name for t in topics if t.msgtype == ODOMETRY]
         if len(odometry) == 1:
@@ -423,7 +425,7 @@ def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, 
                     if rig_mount is not None:
                         break
             if placed is None and rig_mount is None:
-                known = ", ".join(sorted(data.static)) or "none"
+                known = ", ".join(printable(f) for f in sorted(data.static)) or "none"
                 raise BagFormatError(
                     f"{path}: topic {topic!r}: no pose for sensor frame {frame!r}: not in "
                     f"/tf_static (frames there: {known}) and no rig sensor of that name; "
