@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import io
 import math
-import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_bytes, atomic_write_text, check_writable
@@ -51,6 +51,7 @@ __all__ = [
     "OCCUPIED_PIXEL",
     "UNKNOWN_PIXEL",
     "MapServerMap",
+    "map_server_yaml",
     "occupancy_grid_values",
     "read_map_server",
     "write_map_server",
@@ -172,67 +173,119 @@ def occupancy_grid_values(m: MapServerMap) -> NDArray[np.int8]:
     return values
 
 
-# ---------------------------------------------------------------------------- YAML subset
+# ---------------------------------------------------------------------------- YAML
 
-_KEY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*)$")
 _REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+# Digits kept in the origin and resolution written: the grid's own arithmetic leaves float
+# noise (-1.2000000000000002) that map_server users read as a bug; 12 significant digits are
+# 1e-5 m at 1e7 m, far below any cell.
+_DIGITS = 12
 
 
-def _strip_comment(line: str) -> str:
-    quote = ""
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = ""
-        elif ch in "\"'":
-            quote = ch
-        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
-            return line[:i]
-    return line
+def _yaml_error(exc: yaml.YAMLError, source: str) -> MapFormatError:
+    """Our message for PyYAML's: file and line, and what was expected."""
+    context = str(getattr(exc, "context", "") or "")
+    mark = getattr(exc, "context_mark", None) or getattr(exc, "problem_mark", None)
+    where = source if mark is None else f"{source}:{mark.line + 1}"
+    problem = str(getattr(exc, "problem", "") or exc)
+    if "quoted scalar" in context:
+        return MapFormatError(f"{where}: unterminated quoted string ({problem})")
+    if "flow sequence" in context:
+        return MapFormatError(f"{where}: expected a one-line list [a, b, c] ({problem})")
+    return MapFormatError(
+        f"{where}: expected a top-level 'key: value' line of a map_server YAML ({problem})"
+    )
 
 
-def _scalar(text: str, where: str) -> str | float | list[float]:
-    text = text.strip()
-    if not text:
-        raise MapFormatError(f"{where}: expected a value, got nothing")
-    if text[0] in "\"'":
-        if len(text) < 2 or text[-1] != text[0]:
-            raise MapFormatError(f"{where}: unterminated quoted string {text!r}")
-        return text[1:-1]
-    if text.startswith("["):
-        if not text.endswith("]"):
-            raise MapFormatError(f"{where}: expected a one-line list [a, b, c], got {text!r}")
-        items = [s.strip() for s in text[1:-1].split(",")]
+def _scalar(node: yaml.Node, where: str) -> str | float | list[float]:
+    """A value as the reader uses it: a string, a number, or a list of numbers."""
+    if isinstance(node, yaml.ScalarNode):
+        if node.style in ("'", '"'):
+            return str(node.value)  # quoted: a string, whatever it looks like
+        text = str(node.value).strip()
+        if text in ("", "~", "null", "Null", "NULL"):
+            raise MapFormatError(f"{where}: expected a value, got nothing")
         try:
-            return [float(s) for s in items]
+            return float(text)  # YAML 1.1 reads 5e-2 as a string; map_server's loader does not
         except ValueError:
-            raise MapFormatError(f"{where}: expected a list of numbers, got {text!r}") from None
-    try:
-        return float(text)
-    except ValueError:
-        return text
+            return text
+    if isinstance(node, yaml.SequenceNode):
+        items = node.value
+        if not all(isinstance(i, yaml.ScalarNode) for i in items):
+            raise MapFormatError(f"{where}: expected a list of numbers, got a nested value")
+        try:
+            return [float(i.value) for i in items]
+        except ValueError:
+            raw = ", ".join(str(i.value) for i in items)
+            raise MapFormatError(f"{where}: expected a list of numbers, got [{raw!r}]") from None
+    raise MapFormatError(f"{where}: expected a value, got a mapping")
 
 
 def _parse_yaml(text: str, source: str) -> tuple[dict[str, Any], dict[str, int]]:
+    """The top-level keys of a map_server YAML, with the line of each (PyYAML's safe parser)."""
+    try:
+        loader = yaml.SafeLoader(text)
+        try:
+            node = loader.get_single_node()
+        finally:
+            loader.dispose()
+    except yaml.YAMLError as exc:
+        raise _yaml_error(exc, source) from None
+    except RecursionError:
+        raise MapFormatError(f"{source}: not a map_server YAML: nested too deeply") from None
     values: dict[str, Any] = {}
     lines: dict[str, int] = {}
-    for number, raw in enumerate(text.splitlines(), start=1):
-        line = _strip_comment(raw).rstrip()
-        if not line.strip() or line.strip() in ("---", "..."):
-            continue
+    if node is None:
+        return values, lines
+    if not isinstance(node, yaml.MappingNode):
+        line = node.start_mark.line + 1
+        raise MapFormatError(
+            f"{source}:{line}: expected a top-level 'key: value' line of a map_server YAML"
+        )
+    for key_node, value_node in node.value:
+        number = key_node.start_mark.line + 1
         where = f"{source}:{number}"
-        match = _KEY.match(line)
-        if match is None or raw[:1].isspace():
-            raise MapFormatError(
-                f"{where}: expected a top-level 'key: value' line of a map_server YAML, "
-                f"got {raw.strip()!r}"
-            )
-        key, rest = match.groups()
+        if not isinstance(key_node, yaml.ScalarNode):
+            raise MapFormatError(f"{where}: expected a 'key: value' line, got a complex key")
+        key = str(key_node.value)
         if key in values:
             raise MapFormatError(f"{where}: key {key!r} repeated (first on line {lines[key]})")
-        values[key] = _scalar(rest, where)
+        values[key] = _scalar(value_node, where)
         lines[key] = number
     return values, lines
+
+
+def _round(value: float) -> float:
+    return float(f"{value:.{_DIGITS}g}")
+
+
+def map_server_yaml(image: str, spec: GridSpec, mode: str) -> str:
+    """The map_server YAML of an image named ``image`` over ``spec``, by a real YAML emitter.
+
+    Names are quoted as YAML needs (``'lab #2.pgm'``, escapes for control characters), and
+    the origin and resolution are rounded to 12 significant digits (no float noise).
+
+    Examples
+    --------
+    >>> spec = GridSpec(resolution=0.05, shape=(2, 3), origin=(-1.2000000000000002, 0.1))
+    >>> print(map_server_yaml("lab #2.pgm", spec, "trinary"), end="")
+    image: 'lab #2.pgm'
+    mode: trinary
+    resolution: 0.05
+    origin: [-1.2, 0.1, 0.0]
+    negate: 0
+    occupied_thresh: 0.65
+    free_thresh: 0.196
+    """
+    ox, oy = spec.origin
+    document = {
+        "image": image, "mode": mode, "resolution": _round(spec.resolution),
+        "origin": [_round(ox), _round(oy), 0.0], "negate": 0,
+        "occupied_thresh": WRITE_OCCUPIED_THRESH, "free_thresh": WRITE_FREE_THRESH,
+    }  # fmt: skip
+    return yaml.safe_dump(
+        document, sort_keys=False, default_flow_style=None, allow_unicode=True, width=1 << 20
+    )
 
 
 def _number(values: dict[str, Any], lines: dict[str, int], key: str, source: str) -> float:
@@ -535,20 +588,11 @@ def write_map_server(
         data = _pgm_bytes(np.ascontiguousarray(np.flipud(grey)))
     else:
         data = _png_bytes(np.ascontiguousarray(np.flipud(_scale_image(m))))
-    ox, oy = m.spec.origin
-    yaml = (
-        f"image: {image_path.name}\n"
-        f"mode: {mode}\n"
-        f"resolution: {m.spec.resolution!r}\n"
-        f"origin: [{ox!r}, {oy!r}, 0.0]\n"
-        "negate: 0\n"
-        f"occupied_thresh: {WRITE_OCCUPIED_THRESH}\n"
-        f"free_thresh: {WRITE_FREE_THRESH}\n"
-    )
+    text = map_server_yaml(image_path.name, m.spec, mode)
     existed = image_path.exists()
     atomic_write_bytes(image_path, data, overwrite=overwrite)
     try:
-        atomic_write_text(target, yaml, overwrite=overwrite)
+        atomic_write_text(target, text, overwrite=overwrite)
     except BaseException:
         if not existed:
             image_path.unlink(missing_ok=True)

@@ -234,7 +234,7 @@ def check_extent(readings: Readings, source: str, plan: MapPlan) -> list[str]:
     ConfigError
         The raster over the readings does not fit in memory; names the two farthest lines.
     """
-    warnings = []
+    warnings: list[str] = []
     x, y = readings.x, readings.y
     if not len(x):
         return warnings
