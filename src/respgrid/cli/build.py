@@ -18,10 +18,10 @@ from respgrid.core.grid import GridSpec
 from respgrid.core.progress import Progress
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError
-from respgrid.fusion import Method
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
 from respgrid.io.sanity import check_readings, duplicate_inputs, plan_for
+from respgrid.mapping.freespace import occupied_summary
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
 from respgrid.pipeline.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
@@ -267,13 +267,7 @@ def _print_summary(
     xmin, ymin, xmax, ymax = spec.bounds
     no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
     occupancy = grid.occupancy()
-    if grid.method == Method.WINNER_TAKE_ALL:
-        occupied = int(np.sum(occupancy > 0))
-        occ_text = f"{occupied} cells with belief > 0 (max {occupancy.max():.3g} 1/m)"
-    else:
-        threshold = 0.5 if grid.method == Method.BAYES else 0.3
-        occupied = int(np.sum(occupancy > threshold))
-        occ_text = f"{occupied} cells above {threshold}"
+    occ_text = occupied_summary(grid.method.value, occupancy)
     rate = grid.used / seconds if seconds > 0 else float("inf")
     lines = [
         f"input      {source}: {len(readings)} readings ({no_echo} no echo)",

@@ -40,7 +40,7 @@ from respgrid.io.mapserver import (
     occupancy_grid_values,
     write_map_server,
 )
-from respgrid.mapping.freespace import FreeSpaceThresholds, classify
+from respgrid.mapping.freespace import FreeSpaceThresholds, check_threshold_range, classify
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = [
@@ -227,6 +227,7 @@ def export_grid(
     th = FreeSpaceThresholds.for_method(
         grid.method.value, occupied=opts.occupied, free=opts.free, coverage=opts.coverage
     )
+    check_threshold_range(grid.method.value, th, grid.sonar.min_range)
     if fmt == "map-server":
         m = free_space_map(grid, th, mode=opts.mode)
         yaml_path, image_path = write_map_server(

@@ -149,3 +149,52 @@ def classify(
     occupied = occ > th.occupied
     free = ~occupied & (occ < th.free) & (cov >= th.coverage)
     return CellClasses(occupied=occupied, free=free, unknown=~(occupied | free))
+
+
+def check_threshold_range(method: str, thresholds: FreeSpaceThresholds, min_range: float) -> None:
+    """Refuse thresholds outside the range of ``method``'s occupancy (no cell could pass them).
+
+    Bayes and Dempster-Shafer occupancies are probabilities or beliefs in [0, 1];
+    winner-take-all's is a response in 1/m, in (0, 1/min_range] (eq. 24-25: ``1 / s`` with
+    ``s >= min_range``).
+
+    Raises
+    ------
+    ConfigError
+        The occupied or free threshold is outside the range.
+
+    Examples
+    --------
+    >>> check_threshold_range("bayes", FreeSpaceThresholds(occupied=2.0, free=0.5), 0.1)
+    Traceback (most recent call last):
+    ...
+    respgrid.errors.ConfigError: occupied threshold 2 is outside [0, 1], the range of bayes ...
+    """
+    key = str(getattr(method, "value", method))
+    for name in ("occupied", "free"):
+        value = getattr(thresholds, name)
+        if key == "winner-take-all":
+            top = 1.0 / min_range if min_range > 0 else math.inf
+            ok, span = 0.0 < value <= top, f"(0, 1/min_range] = (0, {top:g}] 1/m"
+        else:
+            ok, span = 0.0 <= value <= 1.0, "[0, 1]"
+        if not ok:
+            raise ConfigError(
+                f"{name} threshold {value:g} is outside {span}, the range of {key} occupancy: "
+                "no cell could pass it"
+            )
+
+
+def occupied_summary(method: str, occupancy: ArrayLike) -> str:
+    """How many cells the export calls occupied, and by which threshold (for summaries).
+
+    Examples
+    --------
+    >>> occupied_summary("bayes", [[0.9, 0.6], [0.1, 0.7]])
+    '2 cells above 0.65 (the occupied threshold of export)'
+    """
+    th = FreeSpaceThresholds.for_method(method)
+    values = np.asarray(occupancy)
+    count = int(np.count_nonzero(values > th.occupied))
+    unit = " 1/m" if str(getattr(method, "value", method)) == "winner-take-all" else ""
+    return f"{count} cells above {th.occupied:g}{unit} (the occupied threshold of export)"

@@ -429,7 +429,13 @@ class TiledGrid(TiledPersistence):
             No reading has been applied yet.
         """
         if self._extent is None:
-            raise ConfigError("the tiled grid is empty: no reading has been applied yet")
+            why = (
+                f"; no cone of the {self.used} applied holds the centre of a {self._res:g} m "
+                "cell: use smaller cells"
+                if self.used
+                else f" ({self.skipped} skipped as invalid or ignored)"
+            )
+            raise ConfigError(f"the tiled grid is empty: no reading has touched a cell yet{why}")
         row0, row1, col0, col1 = self._extent
         ox, oy = self._origin
         return GridSpec(
