@@ -27,6 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.arrays import reading_array
 from respgrid.core.cone import BLOCK_ROWS
 from respgrid.core.grid import GridSpec, direction_bin
 from respgrid.core.sonar import SonarModel
@@ -333,17 +334,17 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         UpdateSummary
             ``(used, skipped, clipped)`` for this batch.
         """
-        xs = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)))
-        ys = np.ascontiguousarray(np.atleast_1d(np.asarray(y, dtype=np.float64)))
-        ths = np.ascontiguousarray(np.atleast_1d(np.asarray(theta, dtype=np.float64)))
-        rs = np.ascontiguousarray(np.atleast_1d(np.asarray(r, dtype=np.float64)))
+        xs = reading_array(x, "x")
+        ys = reading_array(y, "y", xs.shape[0])
+        ths = reading_array(theta, "theta", xs.shape[0])
+        rs = reading_array(r, "r", xs.shape[0])
         count = xs.shape[0]
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
         ts = None
         if t is not None:
-            ts = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=np.float64)))
+            ts = reading_array(t, "t", xs.shape[0])
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
             finite_t = ts[np.isfinite(ts)]

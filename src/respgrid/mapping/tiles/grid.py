@@ -10,6 +10,7 @@ from types import MappingProxyType
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.arrays import reading_array
 from respgrid.core.grid import GridSpec
 from respgrid.core.memory import require_memory
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
@@ -272,17 +273,17 @@ class TiledGrid(TiledPersistence):
         Every valid reading's cone goes to the tiles it overlaps, which are allocated on
         first use. ``clipped`` is always 0: no cone reaches off an unbounded map.
         """
-        xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
-        ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
-        ths = np.atleast_1d(np.asarray(theta, dtype=np.float64))
-        rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+        xs = reading_array(x, "x")
+        ys = reading_array(y, "y", xs.shape[0])
+        ths = reading_array(theta, "theta", xs.shape[0])
+        rs = reading_array(r, "r", xs.shape[0])
         count = xs.shape[0]
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
         ts = None
         if t is not None:
-            ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            ts = reading_array(t, "t", xs.shape[0])
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
         models, codes = self._model_codes(sonar, count)
@@ -347,8 +348,9 @@ class TiledGrid(TiledPersistence):
         models: tuple[list[SonarModel], NDArray[np.intp]],
     ) -> None:  # fmt: skip
         xs, ys, ths, rs = readings
-        reach = (np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
-                 + cones[1]) / self._res  # fmt: skip
+        with np.errstate(over="ignore", invalid="ignore"):
+            reach = (np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
+                     + cones[1]) / self._res  # fmt: skip
         if idx.size and not bool(reach.max() < _MAX_CELL_INDEX):
             i = int(idx[int(np.argmax(reach))])
             raise ReadingError(
