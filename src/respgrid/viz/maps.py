@@ -16,7 +16,7 @@ from __future__ import annotations
 import io
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +26,70 @@ from respgrid.core.grid import GridSpec
 from respgrid.fusion import winner_take_all as wta
 from respgrid.viz import pyplot
 
-__all__ = ["display_values", "figure_to_png", "map_figure", "write_map_png"]
+__all__ = ["DrawablePath", "display_values", "drawable_path", "figure_to_png", "map_figure",
+           "write_map_png"]  # fmt: skip
+
+# A drawn path keeps at most this many vertices (or points): more add nothing at the
+# picture's ~800 pixels, and a long jumping path overflows Agg's cell blocks.
+MAX_PATH_VERTICES = 20_000
+# Pixels of the picture's longer side that a path is simplified to (one vertex per pixel).
+PATH_PIXELS = 1000
+# A step longer than this many pixels is a jump (a relocalisation, another robot): not drawn.
+JUMP_PIXELS = 40
+
+
+class DrawablePath(NamedTuple):
+    """A sensor path ready to draw: NaN-separated line segments, or points when it jumps."""
+
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    as_points: bool
+
+
+def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec) -> DrawablePath:
+    """The path ``(x, y)`` simplified to what a picture of ``spec`` can show.
+
+    Consecutive positions within one picture pixel (``PATH_PIXELS`` along the longer side)
+    are merged, steps longer than ``JUMP_PIXELS`` pixels break the line (NaN) instead of
+    crossing the map, and a path that is mostly jumps (random poses, several robots) is
+    drawn as its distinct pixels. At most ``MAX_PATH_VERTICES`` remain, so no path can
+    overflow the renderer.
+
+    Examples
+    --------
+    >>> spec = GridSpec(resolution=0.1, shape=(100, 100))
+    >>> p = drawable_path(np.linspace(0, 10, 100_000), np.full(100_000, 5.0), spec)
+    >>> len(p.x) <= PATH_PIXELS + 1, p.as_points
+    (True, False)
+    """
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    xmin, ymin, xmax, ymax = spec.bounds
+    pixel = max(xmax - xmin, ymax - ymin) / PATH_PIXELS
+    if x.size == 0:
+        return DrawablePath(x=x, y=y, as_points=False)
+    qx = np.floor((x - xmin) / pixel)
+    qy = np.floor((y - ymin) / pixel)
+    moved = np.r_[True, (qx[1:] != qx[:-1]) | (qy[1:] != qy[:-1])]
+    x, y, qx, qy = x[moved], y[moved], qx[moved], qy[moved]
+    jump = np.hypot(np.diff(x), np.diff(y)) > JUMP_PIXELS * pixel
+    if np.count_nonzero(jump) > max(100, x.size // 10):
+        cells = np.unique(np.stack([qx, qy], axis=1), axis=0)
+        step = max(1, len(cells) // MAX_PATH_VERTICES + (len(cells) % MAX_PATH_VERTICES > 0))
+        cells = cells[::step]
+        return DrawablePath(
+            x=xmin + (cells[:, 0] + 0.5) * pixel, y=ymin + (cells[:, 1] + 0.5) * pixel,
+            as_points=True,
+        )  # fmt: skip
+    if x.size > MAX_PATH_VERTICES:
+        keep = np.linspace(0, x.size - 1, MAX_PATH_VERTICES).astype(np.intp)
+        x, y = x[keep], y[keep]
+        jump = np.hypot(np.diff(x), np.diff(y)) > JUMP_PIXELS * pixel
+    breaks = np.flatnonzero(jump) + 1
+    return DrawablePath(
+        x=np.insert(x, breaks, np.nan), y=np.insert(y, breaks, np.nan), as_points=False
+    )
 
 
 def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.float64]:
@@ -57,7 +120,11 @@ def draw_map(
         vmin=0.0, vmax=1.0, interpolation="nearest",
     )  # fmt: skip
     if path_xy is not None and len(path_xy[0]):
-        ax.plot(path_xy[0], path_xy[1], linestyle=":", color="tab:red", linewidth=1.2)
+        path = drawable_path(path_xy[0], path_xy[1], spec)
+        if path.as_points:
+            ax.plot(path.x, path.y, linestyle="none", marker=",", color="tab:red")
+        else:
+            ax.plot(path.x, path.y, linestyle=":", color="tab:red", linewidth=1.2)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
