@@ -140,10 +140,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     DIR/summary.json, and prints the readings per cause.
     """
     from respgrid.sim import EchoModel, OdometryModel, Trajectory, load_world, simulate
-    from respgrid.sim.output import format_summary, write_run
+    from respgrid.sim.output import check_run_outputs, format_summary, write_run
     from respgrid.sim.truth import default_spec
 
     world = load_world(args.world)
+    spec = default_spec(world, args.resolution)
+    check_run_outputs(args.out, spec, picture=not args.no_picture, overwrite=args.overwrite)
     order = 0 if args.no_multipath else args.multipath_order
     echo = EchoModel.paper().replace(multipath_order=order)
     if args.margin_db is not None:
@@ -172,7 +174,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         progress=advance,
     )
     bar.close()
-    spec = default_spec(world, args.resolution)
     write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
     print(format_summary(run))
     print(

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-from respgrid.errors import OutputExistsError
+from respgrid.errors import ConfigError, OutputExistsError
 
 __all__ = [
     "atomic_output",
@@ -21,8 +21,28 @@ __all__ = [
 
 
 def check_writable(path: str | Path, *, overwrite: bool) -> Path:
-    """Refuse an existing ``path`` unless ``overwrite``; return it as a ``Path``."""
+    """Refuse an existing ``path`` unless ``overwrite``; return it as a ``Path``.
+
+    Also refused before any work: a path with no file name, and a path under a file (its
+    nearest existing ancestor must be a folder this process can write into).
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false, or it is a directory.
+    ConfigError
+        No file name, or no folder to create it in.
+    """
     target = Path(path)
+    if not str(path) or target.name in ("", ".", ".."):
+        raise ConfigError(f"output {str(path)!r} has no file name")
+    ancestor = target.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise ConfigError(f"cannot write {target}: {ancestor} is a file, not a folder")
+    if ancestor.is_dir() and not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write {target}: no permission to write into {ancestor}")
     if target.exists() and not overwrite:
         raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
     if target.exists() and target.is_dir():
@@ -53,8 +73,11 @@ def atomic_output(path: str | Path, *, overwrite: bool = False) -> Iterator[IO[b
     b'ok'
     """
     target = check_writable(path, overwrite=overwrite)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:  # a read-only or special file system (/proc), a full disk
+        raise ConfigError(f"cannot write {target}: {exc.strerror or exc}") from None
     try:
         # mkstemp creates the file 0600; give it the mode an ordinary open() would.
         os.fchmod(fd, 0o666 & ~_umask())

@@ -21,11 +21,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.memory import require_memory
 from respgrid.errors import ConfigError
 from respgrid.io.rigs import Rig
 from respgrid.sim.world import RobotPath
 
 __all__ = ["MotionMode", "OdometryModel", "Plan", "Trajectory", "odometry_poses"]
+
+
+# Peak bytes a simulated reading takes (plan, echoes, readings), for the memory check.
+_BYTES_PER_READING = 512
 
 
 class MotionMode(enum.StrEnum):
@@ -147,6 +152,14 @@ class Trajectory:
                 cycle_sensor.append(i)
                 cycle_head.append(2.0 * math.pi * k / count if mount.rotating else 0.0)
         per_cycle = len(cycle_sensor)
+        cycles_asked = self.sweeps if self.sweeps is not None else 30
+        if self.mode == MotionMode.STOPS or self.sweeps is not None:
+            # the plan, the echoes and the readings: a few hundred bytes per reading
+            require_memory(
+                float(cycles_asked) * per_cycle * _BYTES_PER_READING,
+                f"{cycles_asked} sweeps of {per_cycle} readings",
+                "use fewer sweeps (--sweeps, or the world's [robot] sweeps)",
+            )
         sensors = np.array(cycle_sensor, dtype=np.int64)
         heads = np.array(cycle_head, dtype=np.float64)
         length = self.length

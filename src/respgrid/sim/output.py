@@ -21,10 +21,11 @@ from pathlib import Path
 
 from respgrid.core.atomic import atomic_write_text, check_writable
 from respgrid.core.grid import GridSpec
+from respgrid.errors import ConfigError
 from respgrid.io.readings import write_readings_csv
 from respgrid.sim.kernel import CAUSES
 from respgrid.sim.simulate import SimRun
-from respgrid.sim.truth import Truth, default_spec
+from respgrid.sim.truth import Truth, check_truth_memory, default_spec
 
 __all__ = ["RUN_FILES", "cause_summary", "format_summary", "write_run"]
 
@@ -53,6 +54,27 @@ def format_summary(run: SimRun) -> str:
     lines = [f"{len(run)} readings in {run.world.name} with rig {run.rig.name}:"]
     lines += [f"  {c:<9} {counts[c]:>8}  {100.0 * counts[c] / n:5.1f} %" for c in CAUSES]
     return "\n".join(lines)
+
+
+def check_run_outputs(
+    out_dir: str | Path, spec: GridSpec, *, picture: bool = True, overwrite: bool = False
+) -> None:
+    """Refuse, before simulating, outputs that could not be written or a truth too large.
+
+    Raises
+    ------
+    OutputExistsError
+        An output exists and ``overwrite`` is false.
+    ConfigError
+        ``out_dir`` is a file or cannot be written into; the truth grid does not fit.
+    """
+    folder = Path(out_dir)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"--out {folder} is a file; simulate writes into a folder")
+    for name in RUN_FILES:
+        if picture or name != "truth.png":
+            check_writable(folder / name, overwrite=overwrite)
+    check_truth_memory(spec)
 
 
 def write_run(

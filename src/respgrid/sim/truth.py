@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_bytes
 from respgrid.core.grid import GridSpec
+from respgrid.core.memory import require_memory
 from respgrid.errors import MapFormatError
 from respgrid.sim.geometry import CORNER, point_in_polygon
 from respgrid.sim.physics import EchoModel
@@ -122,6 +123,10 @@ class Truth:
         )
 
 
+# Bytes per cell of the truth arrays, their temporaries and the picture.
+_TRUTH_BYTES_PER_CELL = 48
+
+
 def default_spec(world: World, resolution: float = 0.04) -> GridSpec:
     """The world's bounds plus a margin of 5 cells, at ``resolution`` (default 4 cm)."""
     xmin, ymin, xmax, ymax = world.bounds
@@ -139,8 +144,25 @@ def _mark(
     out[row[inside], col[inside]] = True
 
 
+def check_truth_memory(spec: GridSpec) -> None:
+    """Refuse, before any work, a truth grid that does not fit in memory.
+
+    Raises
+    ------
+    ConfigError
+        The truth arrays (and their picture) over ``spec`` need more than is available.
+    """
+    require_memory(
+        float(spec.rows) * float(spec.cols) * _TRUTH_BYTES_PER_CELL,
+        f"the {spec.rows} x {spec.cols} truth grid of {spec.resolution:g} m cells",
+        "use coarser cells (--resolution, default 0.04)",
+        elements=float(spec.rows) * float(spec.cols),
+    )
+
+
 def occupied_cells(world: World, spec: GridSpec) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """``(occupied, interior)``: cells a surface passes through, and cells inside solids."""
+    check_truth_memory(spec)
     occupied = np.zeros(spec.shape, dtype=bool)
     step = 0.25 * spec.resolution
     for line in world.polylines:

@@ -108,6 +108,11 @@ BUILTIN_MATERIALS: dict[str, Material] = {
 }
 
 
+# A simulator world is a building, not a continent: coordinates beyond this (metres) are
+# a unit error, and their squares overflow the ray geometry.
+MAX_COORDINATE = 1e6
+
+
 def _points(name: str, points: Any, minimum: int) -> NDArray[np.float64]:
     array = np.asarray(points, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != 2 or array.shape[0] < minimum:
@@ -117,6 +122,11 @@ def _points(name: str, points: Any, minimum: int) -> NDArray[np.float64]:
         )
     if not np.isfinite(array).all():
         raise WorldFormatError(f"{name}: points must be finite")
+    if np.abs(array).max() > MAX_COORDINATE:
+        raise WorldFormatError(
+            f"{name}: points must lie within {MAX_COORDINATE:g} m of the origin (got "
+            f"{np.abs(array).max():g} m); is the unit metres?"
+        )
     steps = np.diff(np.vstack([array, array[:1]]) if minimum >= 3 else array, axis=0)
     if (np.hypot(steps[:, 0], steps[:, 1]) < 1e-6).any():
         raise WorldFormatError(f"{name}: two consecutive points coincide (zero-length side)")
@@ -172,12 +182,19 @@ class Circle:
     material: str = "wood"
 
     def __post_init__(self) -> None:
-        if len(self.centre) != 2 or not all(math.isfinite(v) for v in self.centre):
+        if len(self.centre) != 2 or not all(
+            math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.centre
+        ):
             raise WorldFormatError(
-                f"{self.name}: centre must be a finite [x, y] (got {self.centre})"
+                f"{self.name}: centre must be a finite [x, y] within {MAX_COORDINATE:g} m of the "
+                f"origin (got {self.centre})"
             )
         if not (math.isfinite(self.radius) and self.radius > 0.0):
             raise WorldFormatError(f"{self.name}: radius must be > 0 m (got {self.radius})")
+        if self.radius > MAX_COORDINATE:
+            raise WorldFormatError(
+                f"{self.name}: radius must be at most {MAX_COORDINATE:g} m (got {self.radius})"
+            )
         object.__setattr__(self, "centre", (float(self.centre[0]), float(self.centre[1])))
 
 
