@@ -97,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="X,Y,YAW_DEG of a map's frame in the first map's frame, once per map",
     )  # fmt: skip
     merge_cmd.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    merge_cmd.add_argument(
+        "--allow-duplicates", action="store_true",
+        help="merge maps holding the same state (refused by default: evidence counted twice)",
+    )  # fmt: skip
     merge_cmd.set_defaults(func=cmd_merge)
 
     figures = sub.add_parser(

@@ -40,10 +40,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
     and sensor model (Bayes: log-odds added, minus the prior k - 1 times; Dempster-Shafer:
     weights added; winner-take-all: maximum). ``--transform X,Y,YAW_DEG`` once per input
     places each map's frame in the first's (0,0,0 for none)."""
+    from respgrid.io.sanity import duplicate_maps
     from respgrid.mapping.merge import Transform2D, is_exact, merge
 
     out = check_writable(args.out, overwrite=args.overwrite)
     grids = [ResponseGrid.load(path) for path in args.states]
+    duplicate_maps(grids, args.states, allow=args.allow_duplicates)
     transforms = None
     if args.transform:
         if len(args.transform) != len(grids):
