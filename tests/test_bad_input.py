@@ -28,8 +28,11 @@ from respgrid.mapping.tiles import TiledGrid
 
 def test_require_memory_names_size_and_setting() -> None:
     require_memory(1e3, "a small array", "nothing")
-    with pytest.raises(ConfigError, match=r"^a raster needs 1e\+21 GB, more than the .* GB of "
-                       r"memory available; use coarser cells$"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"^a raster needs 1e\+21 GB, more than the .* GB of "
+        r"memory available; use coarser cells$",
+    ):
         require_memory(1e30, "a raster", "use coarser cells")
     with pytest.raises(ConfigError, match=r"needs an unbounded number of bytes"):
         require_memory(float("inf"), "a raster", "use coarser cells")
@@ -117,9 +120,12 @@ def test_tiled_final_raster_is_checked_before_it_is_made() -> None:
     grid = TiledGrid(0.04)
     grid.update_many([0.0, 1e5], [0.0, 0.0], [0.0, 0.0], [1.0, 1.0])
     huge = GridSpec(resolution=0.04, shape=(10**6, 10**7), origin=grid.extent().origin)
-    with pytest.raises(ConfigError, match=r"the 1000000 x 10000000 raster of the tiled map .* "
-                       r"needs .* GB, more than .*; use coarser cells \(--resolution\), a "
-                       r"smaller --margin, or map a part \(--bounds\)"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"the 1000000 x 10000000 raster of the tiled map .* "
+        r"needs .* GB, more than .*; use coarser cells \(--resolution\), a "
+        r"smaller --margin, or map a part \(--bounds\)",
+    ):
         grid.to_grid(huge)
 
 
@@ -192,8 +198,7 @@ def test_a_jumping_path_draws(tmp_path: Path) -> None:
     path = drawable_path(x, y, spec)
     assert path.as_points
     assert len(path.x) <= MAX_PATH_VERTICES
-    out = write_map_png(tmp_path / "m.png", np.full(spec.shape, 0.5), spec, "bayes",
-                        path_xy=(x, y))  # fmt: skip
+    out = write_map_png(tmp_path / "m.png", np.full(spec.shape, 0.5), spec, "bayes", path_xy=(x, y))
     assert out.read_bytes().startswith(b"\x89PNG")
     # A smooth path stays a line, simplified to the picture's pixels, broken at one jump.
     t = np.linspace(0, 1, 1_000_000)

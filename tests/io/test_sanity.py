@@ -33,10 +33,12 @@ PLAN = MapPlan(resolution=0.04, max_range=10.0, bytes_per_cell=94)
 def _rd(x: list[float], y: list[float], theta: list[float], r: list[float]) -> Readings:
     n = len(x)
     return Readings(
-        x=np.array(x, dtype=float), y=np.array(y, dtype=float),
-        theta=np.array(theta, dtype=float), r=np.array(r, dtype=float),
+        x=np.array(x, dtype=float),
+        y=np.array(y, dtype=float),
+        theta=np.array(theta, dtype=float),
+        r=np.array(r, dtype=float),
         line=np.arange(2, n + 2),
-    )  # fmt: skip
+    )
 
 
 def test_readings_csv_keeps_line_numbers(tmp_path: Path) -> None:
@@ -101,9 +103,10 @@ def test_an_extent_no_raster_holds_names_the_two_farthest_lines(far: float, axis
     x, y = ([0.0, 1.0, far], [0.0, 0.0, 0.0]) if axis == "x" else ([0.0] * 3, [0.0, 1.0, far])
     rd = _rd(x, y, [0, 0, 0], [1, 1, 1])
     with pytest.raises(
-        ConfigError, match=rf"run\.csv:2 \({axis} = 0 m\) and run\.csv:4 \({axis} = .*\) are .* m "
-        r"apart: the map over them, .* cells of 0\.04 m, needs .*; check the units"
-    ):  # fmt: skip
+        ConfigError,
+        match=rf"run\.csv:2 \({axis} = 0 m\) and run\.csv:4 \({axis} = .*\) are .* m "
+        r"apart: the map over them, .* cells of 0\.04 m, needs .*; check the units",
+    ):
         check_extent(rd, "run.csv", PLAN)
 
 
