@@ -208,3 +208,11 @@ def test_a_jumping_path_draws(tmp_path: Path) -> None:
     assert not smooth.as_points
     assert int(np.isnan(smooth.x).sum()) == 1
     assert len(smooth.x) < 5000
+
+
+@pytest.mark.parametrize(
+    ("bounds", "resolution"), [((0, 0, 1, 1), 1e-300), ((0, 0, 1e308, 1e308), 0.04)]
+)
+def test_bounds_beyond_any_grid(bounds: tuple[float, ...], resolution: float) -> None:
+    with pytest.raises(ConfigError, match=r"cells, beyond any grid; use coarser cells or smaller"):
+        GridSpec.from_bounds(*bounds, resolution=resolution)

@@ -81,7 +81,8 @@ def test_readings_100_km_apart(
     _error(
         ["build", str(csv), "--out", str(tmp_path / "m"), "--margin", margin],
         capsys,
-        r"are 1e\+05 m apart: the map over them, .* needs .* GB, more than the .* GB of memory "
+        r"are 1e\+05 m apart: the map over them and .* m around .* needs .* GB, more than "
+        r"the .* GB of memory "
         r"available; check the units of x and y, use coarser cells \(--resolution\)",
     )
 

@@ -105,7 +105,8 @@ def test_an_extent_no_raster_holds_names_the_two_farthest_lines(far: float, axis
     with pytest.raises(
         ConfigError,
         match=rf"run\.csv:2 \({axis} = 0 m\) and run\.csv:4 \({axis} = .*\) are .* m "
-        r"apart: the map over them, .* cells of 0\.04 m, needs .*; check the units",
+        r"apart: the map over them and 10 m around \(the max range 10 m and the margin 0 m\), "
+        r".* cells of 0\.04 m, needs .*; check the units",
     ):
         check_extent(rd, "run.csv", PLAN)
 

@@ -109,6 +109,10 @@ def bin_centres(directions: int) -> NDArray[np.float64]:
     return (np.arange(directions, dtype=np.float64) + 0.5) * (TWO_PI / directions)
 
 
+# The most cells along one side of a grid: beyond it cell indices are no longer exact in float64.
+_MAX_SIDE = float(2**53)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class GridSpec:
     """A regular 2-D grid: cell size, shape and where it lies in the map frame.
@@ -167,8 +171,15 @@ class GridSpec:
             )
         if not (math.isfinite(resolution) and resolution > 0.0):
             raise ConfigError(f"resolution must be a finite length > 0 m (got {resolution})")
-        cols = max(1, math.ceil((xmax - xmin) / resolution - 1e-9))
-        rows = max(1, math.ceil((ymax - ymin) / resolution - 1e-9))
+        fcols, frows = (xmax - xmin) / resolution, (ymax - ymin) / resolution
+        if not (fcols < _MAX_SIDE and frows < _MAX_SIDE):  # inf or beyond exact integers
+            raise ConfigError(
+                f"bounds x {xmin:g}..{xmax:g}, y {ymin:g}..{ymax:g} m at {resolution:g} m cells "
+                f"are {frows:.3g} x {fcols:.3g} cells, beyond any grid; use coarser cells or "
+                "smaller bounds"
+            )
+        cols = max(1, math.ceil(fcols - 1e-9))
+        rows = max(1, math.ceil(frows - 1e-9))
         return cls(resolution=resolution, shape=(rows, cols), origin=(xmin, ymin))
 
     @property

@@ -261,9 +261,11 @@ def check_extent(readings: Readings, source: str, plan: MapPlan) -> list[str]:
         rows * cols * plan.bytes_per_cell,
         f"{locate(readings, source, a)} ({axis} = {along[a]:g} m) and "
         f"{locate(readings, source, b)} ({axis} = {along[b]:g} m) are "
-        f"{max(span_x, span_y):.3g} m apart: the map over them, {rows:.3g} x {cols:.3g} cells "
-        f"of {plan.resolution:g} m,",
-        "check the units of x and y, use coarser cells (--resolution), or map a part (--bounds)",
+        f"{max(span_x, span_y):.3g} m apart: the map over them and {pad / 2:.3g} m around "
+        f"(the max range {plan.max_range:g} m and the margin {plan.margin:g} m), "
+        f"{rows:.3g} x {cols:.3g} cells of {plan.resolution:g} m,",
+        "check the units of x and y, use coarser cells (--resolution), a smaller max range or "
+        "margin, or map a part (--bounds)",
         elements=rows * cols,
     )
     return warnings
