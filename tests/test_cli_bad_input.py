@@ -425,3 +425,20 @@ def test_any_command_line_ends_cleanly(
         assert err.startswith(("error: ", "warning: ")), (filled, err)
         assert re.search(r"^error: ", err, re.M), (filled, err)
         assert not any(out.rglob("*")), (filled, sorted(out.rglob("*")))  # no partial output
+
+
+def test_an_unforeseen_memory_error_is_still_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import respgrid.cli.build as build
+
+    def no_memory(*args: object, **kwargs: object) -> None:
+        raise MemoryError("Unable to allocate 7.45 GiB for an array")
+
+    monkeypatch.setattr(build, "_build_map", no_memory)
+    csv = _room(tmp_path)
+    _error(
+        ["build", str(csv), "--out", str(tmp_path / "m")],
+        capsys,
+        r"^error: out of memory \(Unable to allocate 7\.45 GiB for an array\); use coarser cells",
+    )

@@ -197,6 +197,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RespgridError as exc:
         print(f"error: {printable(exc)}", file=sys.stderr)
         return 1
+    except MemoryError as exc:  # an allocation no up-front check foresaw: still no traceback
+        detail = printable(exc) or "an allocation failed"
+        print(
+            f"error: out of memory ({detail}); use coarser cells (--resolution), smaller "
+            "--bounds, or fewer readings or sweeps",
+            file=sys.stderr,
+        )
+        return 1
     except BrokenPipeError:
         # The reader of our output went away (respgrid ... | head): not an error of ours.
         with contextlib.suppress(OSError):
