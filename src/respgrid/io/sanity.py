@@ -302,13 +302,28 @@ def _digest(path: Path) -> str | None:
 
 
 def duplicate_inputs(names: Sequence[str]) -> list[str]:
-    """Warnings for inputs given twice: the same file (by path or by content), mapped twice."""
+    """Warnings for inputs given twice: the same file (by path or by content), mapped twice.
+
+    Contents are compared (SHA-256) only between files of the same size, so a large bag is
+    read here only when another input has exactly its size.
+    """
+    paths = [Path(name) for name in names]
+    file_sizes: list[int] = []
+    sizes: dict[int, int] = {}
+    for path in paths:
+        try:
+            size = path.stat().st_size if path.is_file() else -1
+        except OSError:
+            size = -1
+        file_sizes.append(size)
+        if size >= 0:
+            sizes[size] = sizes.get(size, 0) + 1
     seen: dict[object, str] = {}
     warnings = []
-    for name in names:
-        path = Path(name)
+    for name, path, size in zip(names, paths, file_sizes, strict=True):
         try:
-            key: object = _digest(path) or path.resolve()
+            same_size = sizes.get(size, 0) > 1
+            key: object = (_digest(path) if same_size else None) or path.resolve()
         except OSError:
             continue  # the reader names what is wrong with it
         if key in seen:
