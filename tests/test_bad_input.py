@@ -216,3 +216,15 @@ def test_a_jumping_path_draws(tmp_path: Path) -> None:
 def test_bounds_beyond_any_grid(bounds: tuple[float, ...], resolution: float) -> None:
     with pytest.raises(ConfigError, match=r"cells, beyond any grid; use coarser cells or smaller"):
         GridSpec.from_bounds(*bounds, resolution=resolution)
+
+
+def test_a_short_smooth_path_is_drawn_as_it_is() -> None:
+    from respgrid.viz.maps import drawable_path
+
+    spec = GridSpec(resolution=0.04, shape=(100, 100))
+    x = np.array([0.5, 0.51, np.nan, 2.0, 3.9])
+    y = np.array([0.5, 0.5, np.nan, 2.0, 3.9])
+    path = drawable_path(x, y, spec)
+    assert path.x is x
+    assert path.y is y
+    assert not path.as_points

@@ -45,7 +45,6 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     out = check_writable(args.out, overwrite=args.overwrite)
     grids = [ResponseGrid.load(path) for path in args.states]
-    duplicate_maps(grids, args.states, allow=args.allow_duplicates)
     transforms = None
     if args.transform:
         if len(args.transform) != len(grids):
@@ -54,6 +53,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
                 "(give one per map, 0,0,0 for a map already in the first's frame)"
             )
         transforms = [Transform2D.from_degrees(*t) for t in args.transform]
+    duplicate_maps(grids, args.states, allow=args.allow_duplicates)
     merged = merge(*grids, transforms=transforms)
     merged.save(out, overwrite=args.overwrite)
     spec = merged.spec

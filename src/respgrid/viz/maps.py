@@ -49,8 +49,9 @@ class DrawablePath(NamedTuple):
 def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec) -> DrawablePath:
     """The path ``(x, y)`` simplified to what a picture of ``spec`` can show.
 
-    Consecutive positions within one picture pixel (``PATH_PIXELS`` along the longer side)
-    are merged, steps longer than ``JUMP_PIXELS`` pixels break the line (NaN) instead of
+    A path of at most ``MAX_PATH_VERTICES`` that does not mostly jump is kept as it is.
+    Otherwise consecutive positions within one picture pixel (``PATH_PIXELS`` along the
+    longer side) are merged, steps longer than ``JUMP_PIXELS`` pixels break the line (NaN) instead of
     crossing the map, and a path that is mostly jumps (random poses, several robots) is
     drawn as its distinct pixels. At most ``MAX_PATH_VERTICES`` remain, so no path can
     overflow the renderer.
@@ -63,12 +64,17 @@ def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec
     (True, False)
     """
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    raw_x, raw_y = x, y
     ok = np.isfinite(x) & np.isfinite(y)
     x, y = x[ok], y[ok]
     xmin, ymin, xmax, ymax = spec.bounds
     pixel = max(xmax - xmin, ymax - ymin) / PATH_PIXELS
     if x.size == 0:
         return DrawablePath(x=x, y=y, as_points=False)
+    if raw_x.size <= MAX_PATH_VERTICES:
+        raw_jumps = np.count_nonzero(np.hypot(np.diff(x), np.diff(y)) > JUMP_PIXELS * pixel)
+        if raw_jumps <= max(100, x.size // 10):  # draws as it is: keep the picture unchanged
+            return DrawablePath(x=raw_x, y=raw_y, as_points=False)
     qx = np.floor((x - xmin) / pixel)
     qy = np.floor((y - ymin) / pixel)
     moved = np.r_[True, (qx[1:] != qx[:-1]) | (qy[1:] != qy[:-1])]
