@@ -51,8 +51,8 @@ def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec
 
     A path of at most ``MAX_PATH_VERTICES`` that does not mostly jump is kept as it is.
     Otherwise consecutive positions within one picture pixel (``PATH_PIXELS`` along the
-    longer side) are merged, steps longer than ``JUMP_PIXELS`` pixels break the line (NaN) instead of
-    crossing the map, and a path that is mostly jumps (random poses, several robots) is
+    longer side) are merged, steps longer than ``JUMP_PIXELS`` pixels break the line (NaN)
+    instead of crossing the map, and a path that is mostly jumps (random poses, several robots) is
     drawn as its distinct pixels. At most ``MAX_PATH_VERTICES`` remain, so no path can
     overflow the renderer.
 
