@@ -245,7 +245,7 @@ def test_image_paths_relative_and_absolute_are_read_and_anything_else_refused(
         "dir.yaml": (str(tmp_path / "images"), r"not a regular file"),
         "none.yaml": ("nowhere.pgm", r"map image not found"),
         "text.yaml": (str(tmp_path / "maps" / "rel.yaml"), r"not a readable image|Pillow"),
-        "nul.yaml": ("a\0b.pgm", r"cannot read map image: embedded null byte"),
+        "nul.yaml": ("a\0b.pgm", r"character '\\x00' at offset \d+ is not allowed in YAML"),
     }
     before = sorted(p.name for p in tmp_path.rglob("*"))
     for name, (image, message) in refused.items():

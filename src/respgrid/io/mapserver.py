@@ -184,6 +184,12 @@ _DIGITS = 12
 
 def _yaml_error(exc: yaml.YAMLError, source: str) -> MapFormatError:
     """Our message for PyYAML's: file and line, and what was expected."""
+    if isinstance(exc, yaml.reader.ReaderError):
+        char = exc.character if isinstance(exc.character, str) else chr(exc.character)
+        return MapFormatError(
+            f"{source}: character {char!r} at offset {exc.position} is not allowed in YAML "
+            "(a control character or NUL)"
+        )
     context = str(getattr(exc, "context", "") or "")
     mark = getattr(exc, "context_mark", None) or getattr(exc, "problem_mark", None)
     where = source if mark is None else f"{source}:{mark.line + 1}"
