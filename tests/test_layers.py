@@ -65,6 +65,9 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         },
     },
     "respgrid.core": {
+        "arrays": set(),  # reading arrays checked at the API's edge
+        "memory": set(),  # allocations checked before they are made
+        "text": set(),  # names made printable (control characters escaped)
         "outputs": set(),  # the output set that atomic writers stage into
         "atomic": {"outputs"},
         "cone": set(),
@@ -119,6 +122,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "mapbag": {"rosbag"},
         "logs": {"logspec", "rigs", "robotlog", "rosbag", "textlog"},
         "export": {"mapbag", "mapserver"},
+        "sanity": {"readings"},
     },
     "respgrid.viz": {
         INIT: set(),

@@ -35,6 +35,7 @@ from respgrid.cli.options import (
     _waypoints,
     join_negative_values,
 )
+from respgrid.core.text import printable
 from respgrid.errors import RespgridError
 
 __all__ = ["OUT_TABLE", "build_parser", "main"]
@@ -132,6 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="X,Y,YAW_DEG of a map's frame in the first map's frame, once per map",
     )  # fmt: skip
     merge_cmd.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    merge_cmd.add_argument(
+        "--allow-duplicates", action="store_true",
+        help="merge maps holding the same state (refused by default: evidence counted twice)",
+    )  # fmt: skip
     merge_cmd.set_defaults(func=cmd_merge)
 
     figures = sub.add_parser(
@@ -226,7 +231,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except RespgridError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(exc)}", file=sys.stderr)
+        return 1
+    except MemoryError as exc:  # an allocation no up-front check foresaw: still no traceback
+        detail = printable(exc) or "an allocation failed"
+        print(
+            f"error: out of memory ({detail}); use coarser cells (--resolution), smaller "
+            "--bounds, or fewer readings or sweeps",
+            file=sys.stderr,
+        )
         return 1
     except KeyboardInterrupt:
         # The command's output set removed its staged files on the way out.

@@ -16,6 +16,7 @@ from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
 from respgrid.io.logs import LogOptions
 from respgrid.io.readings import Readings
+from respgrid.mapping.freespace import occupied_summary
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe
 from respgrid.pipeline.build import (
@@ -129,7 +130,7 @@ def _print_summary(
     spec = grid.spec
     xmin, ymin, xmax, ymax = spec.bounds
     no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
-    occ_text = grid.rule.summary(grid.occupancy())
+    occ_text = occupied_summary(grid.method.value, grid.occupancy())
     rate = grid.used / seconds if seconds > 0 else float("inf")
     lines = [
         f"input      {source}: {len(readings)} readings ({no_echo} no echo)",

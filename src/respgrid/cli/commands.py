@@ -11,6 +11,7 @@ from respgrid.cli.options import check_bag_folder, check_file, check_folder, che
 from respgrid.core.atomic import check_place, check_writable
 from respgrid.core.outputs import OutputSet
 from respgrid.core.progress import Progress
+from respgrid.core.text import printable
 from respgrid.errors import ConfigError
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.viz import pyplot
@@ -63,6 +64,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
     and sensor model (Bayes: log-odds added, minus the prior k - 1 times; Dempster-Shafer:
     weights added; winner-take-all: maximum). ``--transform X,Y,YAW_DEG`` once per input
     places each map's frame in the first's (0,0,0 for none)."""
+    from respgrid.io.sanity import duplicate_maps
     from respgrid.mapping.merge import Transform2D, is_exact, merge
 
     check_prefix(args.out, writes="PREFIX.npz")
@@ -80,6 +82,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
                 "(give one per map, 0,0,0 for a map already in the first's frame)"
             )
         transforms = [Transform2D.from_degrees(*t) for t in args.transform]
+    duplicate_maps(grids, args.states, allow=args.allow_duplicates)
     merged = merge(*grids, transforms=transforms)
     with OutputSet():
         merged.save(out, overwrite=args.overwrite)
@@ -149,7 +152,7 @@ def cmd_rig_show(args: argparse.Namespace) -> int:
     for i, s in enumerate(rig.sensors):
         yaw = math.degrees(s.yaw)
         print(
-            f"{i:3d} {s.name:>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
+            f"{i:3d} {printable(s.name):>12}  x {s.x:+.3f} m  y {s.y:+.3f} m  yaw {yaw:+7.1f} deg"
             f"  beam {math.degrees(s.beam_width):g} deg  {s.min_range:g}..{s.max_range:g} m"
             + (f"  rotating, {s.steps} steps" if s.rotating else "")
         )
@@ -178,13 +181,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     DIR/summary.json, and prints the readings per cause.
     """
     from respgrid.sim import EchoModel, OdometryModel, Trajectory, load_world, simulate
-    from respgrid.sim.output import RUN_FILES, format_summary, write_run
+    from respgrid.sim.output import RUN_FILES, check_run_outputs, format_summary, write_run
     from respgrid.sim.truth import default_spec
 
     check_folder(args.out)
     names = [n for n in RUN_FILES if not args.no_picture or n != "truth.png"]
     _check_outputs([Path(args.out) / name for name in names], overwrite=args.overwrite)
     world = load_world(args.world)
+    spec = default_spec(world, args.resolution)
+    check_run_outputs(args.out, spec, picture=not args.no_picture, overwrite=args.overwrite)
     order = 0 if args.no_multipath else args.multipath_order
     echo = EchoModel.paper().replace(multipath_order=order)
     if args.margin_db is not None:
@@ -213,7 +218,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         progress=advance,
     )
     bar.close()
-    spec = default_spec(world, args.resolution)
     with OutputSet():
         write_run(run, args.out, spec=spec, picture=not args.no_picture, overwrite=args.overwrite)
     print(format_summary(run))

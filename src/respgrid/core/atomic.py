@@ -21,7 +21,7 @@ from respgrid.core.outputs import (
     make_folder,
     replaceable_partial,
 )
-from respgrid.errors import OutputError, OutputExistsError
+from respgrid.errors import ConfigError, OutputError, OutputExistsError
 
 __all__ = [
     "atomic_folder",
@@ -42,6 +42,8 @@ def check_writable(path: str | Path, *, overwrite: bool, folder: bool = False) -
     ``folder``: the output is a folder (a ROS 2 bag), not a file.
     """
     target = Path(path)
+    if not str(path) or target.name in ("", ".", ".."):
+        raise ConfigError(f"output {str(path)!r} has no file name")
     if target.exists() and not overwrite and not replaceable_partial(target):
         raise OutputExistsError(f"{target} exists; pass overwrite (--overwrite) to replace it")
     if target.exists() and target.is_dir() != folder:

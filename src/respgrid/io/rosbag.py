@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.text import printable
 from respgrid.errors import BagFormatError, ConfigError
 from respgrid.io.bagcheck import check_mcap_sizes, check_ros1_sizes
 from respgrid.io.rigs import BUILTIN_RIGS, Rig, SensorMount
@@ -241,15 +242,15 @@ def bag_topics(path: str | Path) -> list[BagTopic]:
 def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str, str]:
     """topic -> msgtype of what to read, by the options."""
     by_name = {t.name: t.msgtype for t in topics}
-    listing = ", ".join(f"{t.name} [{t.msgtype}]" for t in topics) or "none"
+    listing = ", ".join(f"{printable(t.name)} [{printable(t.msgtype)}]" for t in topics) or "none"
     chosen: dict[str, str] = {}
     for name in options.topics:
         if name not in by_name:
             raise BagFormatError(f"{path}: no topic {name!r}; the bag has: {listing}")
         if by_name[name] not in READ_TYPES:
             raise BagFormatError(
-                f"{path}: topic {name!r} is a {by_name[name]}, which respgrid does not read; "
-                f"it reads {', '.join(READ_TYPES)}"
+                f"{path}: topic {name!r} is a {printable(by_name[name])}, which respgrid does "
+                f"not read; it reads {', '.join(READ_TYPES)}"
             )
         chosen[name] = by_name[name]
     if not any(m in _SONARS for m in chosen.values()):
@@ -270,11 +271,12 @@ def _select(path: Path, topics: list[BagTopic], options: BagOptions) -> dict[str
     clouds = [n for n, m in chosen.items() if m in CLOUDS]
     if len(clouds) > 1:
         raise BagFormatError(
-            f"{path}: give one sonar cloud, not {len(clouds)} ({', '.join(clouds)})"
+            f"{path}: give one sonar cloud, not {len(clouds)} ({', '.join(map(printable, clouds))})"
         )
     poses = [n for n, m in chosen.items() if m in (ODOMETRY, TF)]
     if len(poses) > 1:
-        raise BagFormatError(f"{path}: give one pose topic, not {len(poses)} ({', '.join(poses)})")
+        named = ", ".join(map(printable, poses))
+        raise BagFormatError(f"{path}: give one pose topic, not {len(poses)} ({named})")
     if not poses:
         odometry = [t.name for t in topics if t.msgtype == ODOMETRY]
         if len(odometry) == 1:
@@ -459,8 +461,8 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     ------
     BagFormatError
         Unreadable bag, missing topic, unread message type, no sonar or pose topic, a sensor
-        frame with no pose, a cloud with more points than the rig has sensors, no chain of
-        transforms up to ``map_frame``.
+        frame with no pose, a cloud whose point count is not the rig's sensor count, no
+        chain of transforms up to ``map_frame``.
     """
     source = Path(path)
     opts = BagOptions() if options is None else options

@@ -186,9 +186,11 @@ class CloudFilter:
     --------
     >>> from respgrid.io.rigs import BUILTIN_RIGS
     >>> cloud = CloudFilter(BUILTIN_RIGS["p3dx"])
-    >>> [round(r, 6) for r in cloud.readings(np.array([[0.069, 1.136]]), where="t = 0")[1]]
+    >>> points = np.zeros((16, 2))  # (0, 0): a transducer that did not report
+    >>> points[0] = (0.069, 1.136)
+    >>> [round(r, 6) for r in cloud.readings(points, where="t = 0")[1]]
     [1.0]
-    >>> len(cloud.readings(np.array([[0.069, 1.136]]), where="t = 1")[0]), cloud.stale
+    >>> len(cloud.readings(points, where="t = 1")[0]), cloud.stale
     (0, 1)
     """
 
@@ -208,10 +210,12 @@ class CloudFilter:
         Raises
         ------
         BagFormatError
-            More points than the rig has sensors (``where`` names the cloud).
+            A point count other than the rig's sensor count (``where`` names the cloud): one
+            point per transducer, in the rig's order, so a cloud of another size comes from
+            another robot (an 8-sonar ring read with the 16-sonar default rig, say).
         """
         n = points.shape[0]
-        if n > len(self.rig.sensors):
+        if n != len(self.rig.sensors):
             raise BagFormatError(
                 f"a sonar cloud at {where} has {n} points but rig {self.rig.name!r} has "
                 f"{len(self.rig.sensors)} sensors; pass the robot's rig (--rig)"

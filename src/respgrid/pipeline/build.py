@@ -35,11 +35,13 @@ import numpy as np
 from respgrid.core.atomic import check_place, check_writable
 from respgrid.core.outputs import OutputSet
 from respgrid.core.sonar import SonarModel
+from respgrid.core.text import printable
 from respgrid.errors import ConfigError
 from respgrid.io.export import ExportOptions, export_grid
 from respgrid.io.logs import LogOptions, log_kind, read_log, sonar_models
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
+from respgrid.io.sanity import check_readings, duplicate_inputs, plan_for
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
 from respgrid.pipeline.checkpoint import (
@@ -192,8 +194,12 @@ def is_log(path: Path, log: LogOptions) -> bool:
     return log_kind(path) != "columns" or log.rig is not None or log.poses is not None
 
 
-def read_inputs(config: BuildConfig) -> Inputs:
+def read_inputs(config: BuildConfig, *, say: Say | None = None) -> Inputs:
     """Read every input (in order) into one batch of readings and their sonar models.
+
+    Each input's readings pass the sanity checks of :mod:`respgrid.io.sanity` (degrees for
+    radians, ranges in mm, an extent no grid holds, ...): ``say("warning: ...")`` for what
+    may still map, an error for what cannot; an input given twice is a warning.
 
     Raises
     ------
@@ -205,6 +211,8 @@ def read_inputs(config: BuildConfig) -> Inputs:
     if not config.inputs:
         raise ConfigError("a build needs at least one input")
     sonar = config.grid.sonar
+    warn = _warner(say)
+    warn(duplicate_inputs([str(path) for path in config.inputs]))
     parts: list[tuple[Readings, list[SonarModel] | None]] = []
     logs: list[RobotLog] = []
     for path in config.inputs:
@@ -216,6 +224,8 @@ def read_inputs(config: BuildConfig) -> Inputs:
             parts.append((read_readings_csv(path), None))
         if not len(parts[-1][0]):
             raise ConfigError(f"{path}: no readings to map")
+        plan = plan_for(config.grid, parts[-1][1], config.margin)
+        warn(check_readings(parts[-1][0], str(path), plan))
     if len(parts) == 1:
         return Inputs(readings=parts[0][0], models=parts[0][1], logs=tuple(logs))
     rd = [p[0] for p in parts]
@@ -231,6 +241,15 @@ def read_inputs(config: BuildConfig) -> Inputs:
     if any(p[1] is not None for p in parts):
         models = [m for r, ms in parts for m in (ms if ms is not None else [sonar] * len(r))]
     return Inputs(readings=readings, models=models, logs=tuple(logs))
+
+
+def _warner(say: Say | None) -> Callable[[list[str]], None]:
+    def warn(warnings: list[str]) -> None:
+        for text in warnings:
+            if say is not None:
+                say(f"warning: {printable(text)}")
+
+    return warn
 
 
 def make_grid(config: BuildConfig) -> AnyGrid:
@@ -346,7 +365,7 @@ def build(
         Unreadable inputs, invalid settings, a checkpoint of another build, ...
     """
     reporters = _Reporters(say=say or (lambda text: None), progress=progress)
-    inputs = read_inputs(config)
+    inputs = read_inputs(config, say=reporters.say)
     start = time.perf_counter()
     grid, fleet = grid_step(config.grid.method)(inputs.batch(), config, reporters)
     fixed = _as_fixed(grid, config.margin)

@@ -12,7 +12,9 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from respgrid.core.arrays import reading_array
 from respgrid.core.grid import GridSpec
+from respgrid.core.memory import require_memory
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import FusionRule, Method
@@ -80,6 +82,10 @@ def cone_cell_bounds(
     row0 = np.ceil((ymin - oy) / resolution - 0.5 - _BBOX_SLACK).astype(np.int64)
     row1 = np.floor((ymax - oy) / resolution - 0.5 + _BBOX_SLACK).astype(np.int64)
     return row0, row1, col0, col1
+
+
+# Cell indices are int64 computed from float64: past 2^53 they are no longer exact.
+_MAX_CELL_INDEX = float(2**53)
 
 
 class TiledGrid:
@@ -306,17 +312,17 @@ class TiledGrid:
         Every valid reading's cone goes to the tiles it overlaps, which are allocated on
         first use. ``clipped`` is always 0: no cone reaches off an unbounded map.
         """
-        xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
-        ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
-        ths = np.atleast_1d(np.asarray(theta, dtype=np.float64))
-        rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+        xs = reading_array(x, "x")
+        ys = reading_array(y, "y", xs.shape[0])
+        ths = reading_array(theta, "theta", xs.shape[0])
+        rs = reading_array(r, "r", xs.shape[0])
         count = xs.shape[0]
         for name, arr in (("y", ys), ("theta", ths), ("r", rs)):
             if arr.shape != (count,):
                 raise ConfigError(f"update_many: {name} has shape {arr.shape}, x has ({count},)")
         ts = None
         if t is not None:
-            ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            ts = reading_array(t, "t", xs.shape[0])
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
         models, codes = self._model_codes(sonar, count)
@@ -387,6 +393,16 @@ class TiledGrid:
         models: tuple[list[SonarModel], NDArray[np.intp]],
     ) -> None:
         xs, ys, ths, rs = readings
+        with np.errstate(over="ignore", invalid="ignore"):
+            reach = (np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
+                     + cones[1]) / self._res  # fmt: skip
+        if idx.size and not bool(reach.max() < _MAX_CELL_INDEX):
+            i = int(idx[int(np.argmax(reach))])
+            raise ReadingError(
+                f"reading {i}: sensor at ({xs[i]:g}, {ys[i]:g}) m is {reach.max():.3g} cells of "
+                f"{self._res} m from the grid's origin {self._origin}, beyond any grid "
+                f"({_MAX_CELL_INDEX:.3g} cells); check the coordinates' units"
+            )
         row0, row1, col0, col1 = cone_cell_bounds(
             (xs[idx], ys[idx], ths[idx], cones[0], cones[1]), self._origin, self._res
         )
@@ -465,7 +481,13 @@ class TiledGrid:
             No reading has been applied yet.
         """
         if self._extent is None:
-            raise ConfigError("the tiled grid is empty: no reading has been applied yet")
+            why = (
+                f"; no cone of the {self.used} applied holds the centre of a {self._res:g} m "
+                "cell: use smaller cells"
+                if self.used
+                else f" ({self.skipped} skipped as invalid or ignored)"
+            )
+            raise ConfigError(f"the tiled grid is empty: no reading has touched a cell yet{why}")
         row0, row1, col0, col1 = self._extent
         ox, oy = self._origin
         return GridSpec(
@@ -562,6 +584,15 @@ class TiledGrid:
         """
         spec = self.extent() if spec is None else spec
         t = self._template
+        # the layers, then their copy in from_layers, then the occupancy raster
+        per_cell = 2 * (t.state_bytes_per_cell + t.extra_bytes_per_cell) + 4
+        require_memory(
+            float(spec.rows) * float(spec.cols) * per_cell,
+            f"the {spec.rows} x {spec.cols} raster of the tiled map ({spec.resolution} m cells, "
+            f"{t.method.value}, n = {t.directions})",
+            "use coarser cells (--resolution), a smaller --margin, or map a part (--bounds)",
+            elements=float(t.directions) * spec.rows * spec.cols,
+        )
         full = {
             name: np.broadcast_to(arr, (*arr.shape[:-2], *spec.shape)).copy()
             for name, arr in t.state_arrays().items()  # a 1 x 1 grid: the initial values
