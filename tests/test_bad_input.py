@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from respgrid.core.arrays import reading_array
-from respgrid.core.atomic import atomic_write_text, check_writable
+from respgrid.core.atomic import atomic_write_text, check_place, check_writable
 from respgrid.core.grid import GridSpec
 from respgrid.core.memory import format_bytes, require_memory
 from respgrid.core.progress import Progress
 from respgrid.core.text import printable
-from respgrid.errors import ConfigError, ReadingError
+from respgrid.errors import ConfigError, OutputError, ReadingError
 from respgrid.mapping.freespace import (
     FreeSpaceThresholds,
     check_threshold_range,
@@ -173,19 +173,19 @@ def test_summary_counts_by_the_export_threshold() -> None:
 def test_output_paths_refused_before_work(tmp_path: Path) -> None:
     afile = tmp_path / "afile"
     afile.write_text("x")
-    with pytest.raises(ConfigError, match=r"cannot write .*afile/deeper/m\.npz: .*afile is a file"):
-        check_writable(afile / "deeper" / "m.npz", overwrite=False)
+    with pytest.raises(OutputError, match=r"cannot write .*afile/deeper/m\.npz: .*afile is a file"):
+        check_place(afile / "deeper" / "m.npz")
     with pytest.raises(ConfigError, match=r"output '' has no file name"):
         check_writable("", overwrite=False)
     with pytest.raises(ConfigError, match=r"output '\.\.' has no file name"):
         check_writable("..", overwrite=False)
-    with pytest.raises(ConfigError, match=r"cannot write /proc/respgrid-test\.txt: "):
+    with pytest.raises(OutputError, match=r"cannot write /proc/respgrid-test\.txt: "):
         atomic_write_text("/proc/respgrid-test.txt", "x")
     if os.geteuid() != 0:  # root may write anywhere
         locked = tmp_path / "locked"
         locked.mkdir(mode=0o500)
-        with pytest.raises(ConfigError, match=r"no permission to write into"):
-            check_writable(locked / "m.npz", overwrite=False)
+        with pytest.raises(OutputError, match=r"cannot create files in"):
+            check_place(locked / "m.npz")
 
 
 def test_a_jumping_path_draws(tmp_path: Path) -> None:

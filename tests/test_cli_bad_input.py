@@ -137,7 +137,7 @@ def test_simulate_out_an_existing_file(tmp_path: Path, capsys: pytest.CaptureFix
     _error(
         ["simulate", "mirror-hallway", "--out", str(tmp_path / "afile")],
         capsys,
-        r"--out .*afile is a file; simulate writes into a folder",
+        r"cannot write .*afile/readings\.csv: .*afile is a file, not a folder",
     )
 
 
@@ -435,7 +435,7 @@ def test_an_unforeseen_memory_error_is_still_an_error(
     def no_memory(*args: object, **kwargs: object) -> None:
         raise MemoryError("Unable to allocate 7.45 GiB for an array")
 
-    monkeypatch.setattr(build, "_build_map", no_memory)
+    monkeypatch.setattr(build, "build", no_memory)  # the pipeline's build, as the CLI calls it
     csv = _room(tmp_path)
     _error(
         ["build", str(csv), "--out", str(tmp_path / "m")],

@@ -237,7 +237,7 @@ def test_cloud_larger_than_rig(tmp_path: Path) -> None:
     # The default rig is the Pioneer's 16-sonar ring: 4 points are another robot's.
     with pytest.raises(
         BagFormatError,
-        match=r"has 4 points but the default rig 'p3dx' has 16 sensors; pass the robot's rig",
+        match=r"has 4 points but rig 'p3dx' has 16 sensors; pass the robot's rig \(--rig\)",
     ):
         read_bag(bag)
 
@@ -252,7 +252,7 @@ def test_cloud_smaller_than_rig(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "a.bag", "ros1", ts, messages)
     with pytest.raises(BagFormatError, match=r"has 2 points but rig 'trio' has 3 sensors"):
         read_bag(bag, BagOptions(rig=TRIO))
-    with pytest.raises(BagFormatError, match=r"has 2 points but the default rig 'p3dx' has 16"):
+    with pytest.raises(BagFormatError, match=r"has 2 points but rig 'p3dx' has 16 sensors"):
         read_bag(bag)
 
 
