@@ -35,9 +35,25 @@ from respgrid.core.cone import (
     ROW_EMPTY,
     ROW_EXACT,
     ROW_FIELDS,
+    Cone,
     cone_setup,
     row_block,
     row_spans,
+)
+from respgrid.core.params import (
+    BIN,
+    COS_A,
+    COS_B,
+    D_ARC,
+    D_FRONT,
+    FRONT_INCLUSIVE,
+    R_FRONT,
+    R_OUTER,
+    RMIN,
+    SIN_A,
+    SIN_B,
+    X,
+    Y,
 )
 from respgrid.fusion import kernels
 
@@ -53,12 +69,13 @@ def numpy_apply(
     state_a: NDArray[np.float32],
     state_b: NDArray[np.float32],
 ) -> None:
-    """Apply readings (rows of ``kernels.PARAM_COLUMNS``) with numpy, one cone at a time."""
+    """Apply readings (rows of ``respgrid.core.params.PARAM_COLUMNS``) with numpy, one cone
+    at a time."""
     ox, oy, res = grid
     rows, cols = state_a.shape[1:]
     for p in params:
-        sx, sy, _, _, rmin, r_front, r_outer, incl, b, d_front, d_arc = p[:11]
-        b = int(b)
+        sx, sy, rmin, r_front, r_outer = p[X], p[Y], p[RMIN], p[R_FRONT], p[R_OUTER]
+        incl, b, d_front, d_arc = p[FRONT_INCLUSIVE], int(p[BIN]), p[D_FRONT], p[D_ARC]
         r0 = max(math.floor((sy - r_outer - oy) / res) - 1, 0)
         r1 = min(math.ceil((sy + r_outer - oy) / res) + 1, rows - 1)
         c0 = max(math.floor((sx - r_outer - ox) / res) - 1, 0)
@@ -68,7 +85,7 @@ def numpy_apply(
         dy = (oy + (np.arange(r0, r1 + 1) + 0.5) * res - sy)[:, None]
         dx = (ox + (np.arange(c0, c1 + 1) + 0.5) * res - sx)[None, :]
         d2 = dx * dx + dy * dy
-        ca, sa, cb, sb = p[11:15]  # the edges' cos and sin, as the kernels take them
+        ca, sa, cb, sb = p[COS_A], p[SIN_A], p[COS_B], p[SIN_B]  # as the kernels take them
         inside = (cb * dy - sb * dx >= 0.0) & (dx * sa - dy * ca >= 0.0) & (d2 <= r_outer**2)
         inside &= ~(d2 < rmin * rmin)
         rf = max(r_front, rmin)
@@ -113,7 +130,19 @@ def _row_intervals(
     out = np.empty((cap, 8), dtype=np.int32)
     n = 0
     for i in range(params.shape[0]):
-        r0, r1 = cone_setup(params, i, grid, rows, geom)
+        cone = Cone(
+            params[i, X],
+            params[i, Y],
+            params[i, COS_A],
+            params[i, SIN_A],
+            params[i, COS_B],
+            params[i, SIN_B],
+            params[i, RMIN],
+            params[i, R_FRONT],
+            params[i, R_OUTER],
+            params[i, FRONT_INCLUSIVE],
+        )
+        r0, r1 = cone_setup(cone, grid, rows, geom)
         for q in range(r0, r1 + 1, BLOCK_ROWS):
             row_block(geom, grid, cols, q, blk)
             for k in range(min(BLOCK_ROWS, r1 - q + 1)):
@@ -146,30 +175,34 @@ def _row_intervals(
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _adds(
-    ivals: NDArray[np.int32], begin: int, end: int, params: NDArray[np.float64],
+    ivals: NDArray[np.int32],
+    begin: int,
+    end: int,
+    params: NDArray[np.float64],
     state: NDArray[np.float32],
-) -> None:  # fmt: skip
+) -> None:
     rows = state.shape[1]
     cols = state.shape[2]
     flat = state.reshape(state.size)
-    cov = (np.zeros(1, dtype=np.uint8), np.uint64(0), np.uint8(0))  # no coverage layer
+    cov = kernels.Cover(np.zeros(1, dtype=np.uint8), np.uint64(0), np.uint8(0))  # no coverage
     for j in range(begin, end):
         i, row = int(ivals[j, 0]), int(ivals[j, 1])
-        b = int(params[i, 8])
+        b = int(params[i, BIN])
         base = np.uint64((b * rows + row) * cols)
-        cells = (
-            int(ivals[j, 2]), int(ivals[j, 3]), int(ivals[j, 4]), int(ivals[j, 5]),
-            int(ivals[j, 6]), int(ivals[j, 7]), cols,
-        )  # fmt: skip
-        deltas = (np.float32(params[i, 9]), np.float32(params[i, 10]))
+        lo, hi, f_lo, f_hi = int(ivals[j, 2]), int(ivals[j, 3]), int(ivals[j, 4]), int(ivals[j, 5])
+        m_lo, m_hi = int(ivals[j, 6]), int(ivals[j, 7])
+        cells = kernels.Cells(lo, hi, f_lo, f_hi, m_lo, m_hi, cols)
+        deltas = kernels.Deltas(np.float32(params[i, D_FRONT]), np.float32(params[i, D_ARC]))
         kernels.bayes_row(flat, base, cells, deltas, cov, False)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _adds_parallel(
-    ivals: NDArray[np.int32], offsets: NDArray[np.int64], params: NDArray[np.float64],
+    ivals: NDArray[np.int32],
+    offsets: NDArray[np.int64],
+    params: NDArray[np.float64],
     state: NDArray[np.float32],
-) -> None:  # fmt: skip
+) -> None:
     for w in numba.prange(offsets.shape[0] - 1):
         _adds(ivals, offsets[w], offsets[w + 1], params, state)
 
@@ -197,9 +230,12 @@ class Intervals:
 
 
 def precompute_intervals(
-    params: NDArray[np.float64], grid: NDArray[np.float64], shape: tuple[int, int],
-    workers: int, stripe: int,
-) -> Intervals:  # fmt: skip
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    shape: tuple[int, int],
+    workers: int,
+    stripe: int,
+) -> Intervals:
     """Rasterise every cone once (untimed) for :func:`adds_only`."""
     ivals = _row_intervals(params, grid, shape[0], shape[1])
     owner = (ivals[:, 1] // stripe) % workers
@@ -222,10 +258,24 @@ def adds_only(
 # -- MRPT -----------------------------------------------------------------------------------
 
 MRPT_LIBS = (
-    "mrpt-maps", "mrpt-obs", "mrpt-poses", "mrpt-math", "mrpt-core", "mrpt-system",
-    "mrpt-serialization", "mrpt-containers", "mrpt-io", "mrpt-img", "mrpt-config",
-    "mrpt-random", "mrpt-bayes", "mrpt-opengl", "mrpt-tfest", "mrpt-rtti", "mrpt-typemeta",
-)  # fmt: skip
+    "mrpt-maps",
+    "mrpt-obs",
+    "mrpt-poses",
+    "mrpt-math",
+    "mrpt-core",
+    "mrpt-system",
+    "mrpt-serialization",
+    "mrpt-containers",
+    "mrpt-io",
+    "mrpt-img",
+    "mrpt-config",
+    "mrpt-random",
+    "mrpt-bayes",
+    "mrpt-opengl",
+    "mrpt-tfest",
+    "mrpt-rtti",
+    "mrpt-typemeta",
+)
 
 
 def mrpt_build(workdir: Path) -> tuple[Path | None, str]:
@@ -241,10 +291,18 @@ def mrpt_build(workdir: Path) -> tuple[Path | None, str]:
     libs = [f"-l{name}" for name in MRPT_LIBS if list(libdir.glob(f"lib{name}.so"))]
     binary = workdir / "sonar_insert"
     cmd = [
-        compiler, "-O3", "-march=native", "-std=c++17", *includes, "-I/usr/include/mrpt",
-        "-I/usr/include/eigen3", str(HERE / "mrpt" / "sonar_insert.cpp"), "-o", str(binary),
+        compiler,
+        "-O3",
+        "-march=native",
+        "-std=c++17",
+        *includes,
+        "-I/usr/include/mrpt",
+        "-I/usr/include/eigen3",
+        str(HERE / "mrpt" / "sonar_insert.cpp"),
+        "-o",
+        str(binary),
         *libs,
-    ]  # fmt: skip
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         return None, "the MRPT driver did not compile: " + done.stderr.strip()[-300:]
@@ -267,9 +325,14 @@ class MrptResult:
 
 
 def mrpt_run(
-    binary: Path, readings: NDArray[np.float64], bounds: tuple[float, float, float, float],
-    resolution: float, beam_width: float, max_range: float, repeats: int,
-) -> MrptResult:  # fmt: skip
+    binary: Path,
+    readings: NDArray[np.float64],
+    bounds: tuple[float, float, float, float],
+    resolution: float,
+    beam_width: float,
+    max_range: float,
+    repeats: int,
+) -> MrptResult:
     """Insert ``readings`` (N x 4: x, y, theta, r) into a fresh MRPT grid ``repeats`` times."""
     with tempfile.TemporaryDirectory(prefix="respgrid-mrpt-") as tmp:
         src = Path(tmp) / "readings.bin"
@@ -281,9 +344,11 @@ def mrpt_run(
             np.array(head, dtype=np.float64).tofile(handle)
             np.ascontiguousarray(readings, dtype=np.float64).tofile(handle)
         done = subprocess.run(
-            [str(binary), str(src), str(repeats), str(dst)], capture_output=True, text=True,
+            [str(binary), str(src), str(repeats), str(dst)],
+            capture_output=True,
+            text=True,
             check=True,
-        )  # fmt: skip
+        )
         seconds = [float(line.split()[1]) for line in done.stdout.splitlines()]
         raw = dst.read_bytes()
         size_x, size_y = np.frombuffer(raw[:8], dtype=np.int32)

@@ -46,6 +46,7 @@ from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
 from respgrid.fusion import get_rule
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.io.readings import Readings, write_readings_csv
+from respgrid.mapping import batching
 from respgrid.mapping import mapper as respgrid_mapper
 
 METHODS = ("bayes", "dempster-shafer", "winner-take-all")
@@ -221,7 +222,9 @@ def reference_rate(spec: GridSpec, method: str, n: int, readings: Arrays, count:
 def numpy_rate(spec: GridSpec, method: str, n: int, readings: Arrays, count: int) -> float:
     """Readings/s of the numpy baseline, after checking it equals the fast kernel exactly."""
     fast = ResponseGrid(spec, SONAR, method, n, coverage=False)
-    params = fast._batch_params(*(a[:count] for a in readings), None)
+    packing = batching.Packing.for_grid(spec, get_rule(method), n, SONAR)
+    piece = batching.BatchReadings(*(a[:count] for a in readings))
+    params, _ = batching.pack_batch(packing, piece)
     fast.update_many(*(a[:count] for a in readings))
     fresh = ResponseGrid(spec, SONAR, method, n, coverage=False)
     a, b = fresh._a, fresh._b
@@ -426,7 +429,8 @@ def main() -> None:
                 })  # fmt: skip
 
     # The ratios the targets use: contenders taking turns on W2 (see interleaved()).
-    params = ResponseGrid(small, SONAR, "bayes", 8)._batch_params(*w2, None)
+    packing = batching.Packing.for_grid(small, get_rule("bayes"), 8, SONAR)
+    params, _ = batching.pack_batch(packing, batching.BatchReadings(*w2))
     ivals = baselines.precompute_intervals(
         params,
         np.array([0.0, 0.0, RES]),

@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, batching, direction_bin
-from respgrid.core.cone import clipped_flags
-from respgrid.fusion import kernels
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, direction_bin
+from respgrid.core.cone import sector_bbox_edges
+from respgrid.core.params import PARAM_COLUMNS
+from respgrid.fusion import get_rule, kernels
+from respgrid.mapping import batching
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 6.0, 5.0, resolution=0.05)
 
@@ -30,26 +32,31 @@ def _hostile_batch(count: int, seed: int) -> tuple[np.ndarray, ...]:
     return x, y, theta, r
 
 
+def _reaches_beyond(
+    x: float, y: float, theta: float, half: float, radius: float, bounds: tuple[float, ...]
+) -> bool:
+    # The sector's box from the edge directions computed directly (the packing computes
+    # them from cos and sin of theta and of half).
+    a, b = theta + half, theta - half
+    edges = (math.cos(a), math.sin(a), math.cos(b), math.sin(b))
+    xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, radius, edges)
+    return xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]
+
+
 @pytest.mark.parametrize("no_echo", ["free", "ignore"])
 @pytest.mark.parametrize("method", ["bayes", "dempster-shafer", "winner-take-all"])
 def test_parallel_fill_equals_serial_fill_across_chunks(method: str, no_echo: str) -> None:
     count = 3 * 4096 + 77  # chunks with skipped readings in each, and a short last one
     x, y, theta, r = _hostile_batch(count, seed=5)
-    grid = ResponseGrid(SPEC, SonarModel(no_echo=no_echo), method, 8)
-    groups = grid._models_for(None, count)
-    p = grid._resolve(groups[0][0])
-    models = np.array([[
-        p.half, p.rmin, p.rmax, p.tol, p.d_front, float(p.ignore_no_echo), math.cos(p.half),
-        math.sin(p.half),
-    ]])  # fmt: skip
-    arc = np.linspace(0.1, 0.9, count)
+    sonar = SonarModel(no_echo=no_echo)
+    packing = batching.Packing.for_grid(SPEC, get_rule(method), 8, sonar)
+    models = kernels.Models(batching.resolve(packing, sonar).model, np.empty(0, dtype=np.int64))
+    readings = kernels.ReadingArrays(x, y, theta, r, np.empty(0), np.linspace(0.1, 0.9, count))
+    grid = kernels.PackGrid(8, np.array(SPEC.bounds))
     out = []
     for fill in (kernels.fill_params, kernels.fill_params_parallel):
-        params = np.full((count, len(kernels.PARAM_COLUMNS)), np.nan)
-        kept, clipped = fill(
-            (x, y, theta, r, np.empty(0)), arc, (models, np.empty(0, dtype=np.int64)),
-            (8, np.array(SPEC.bounds)), params,
-        )  # fmt: skip
+        params = np.full((count, len(PARAM_COLUMNS)), np.nan)
+        kept, clipped = fill(readings, models, grid, params)
         out.append((kept, clipped, params[:kept].copy()))
     (k1, c1, p1), (k2, c2, p2) = out
     assert (k1, c1) == (k2, c2)
@@ -61,16 +68,20 @@ def test_batch_parameters_match_their_definitions() -> None:
     count = 5000
     x, y, theta, r = _hostile_batch(count, seed=8)
     sonar = SonarModel()
-    grid = ResponseGrid(SPEC, sonar, "bayes", 16)
-    params, clipped = grid._batch(x, y, theta, r, None, None, None)
+    packing = batching.Packing.for_grid(SPEC, get_rule("bayes"), 16, sonar)
+    params, clipped = batching.pack_batch(packing, batching.BatchReadings(x, y, theta, r))
     keep = (
-        np.isfinite(x) & np.isfinite(y) & np.isfinite(theta) & ~np.isnan(r) & (r >= 0.0)
+        np.isfinite(x)
+        & np.isfinite(y)
+        & np.isfinite(theta)
+        & ~np.isnan(r)
+        & (r >= 0.0)
         & (r >= sonar.min_range)
-    )  # fmt: skip
-    assert params.shape == (int(keep.sum()), len(kernels.PARAM_COLUMNS))
+    )
+    assert params.shape == (int(keep.sum()), len(PARAM_COLUMNS))
     kx, ky, kt, kr = x[keep], y[keep], theta[keep], r[keep]
     half = 0.5 * sonar.beam_width
-    col = {name: params[:, k] for k, name in enumerate(kernels.PARAM_COLUMNS)}
+    col = {name: params[:, k] for k, name in enumerate(PARAM_COLUMNS)}
     np.testing.assert_array_equal(col["x"], kx)
     np.testing.assert_array_equal(col["theta"], kt)
     np.testing.assert_array_equal(col["bin"], direction_bin(kt, 16))
@@ -80,9 +91,12 @@ def test_batch_parameters_match_their_definitions() -> None:
     np.testing.assert_allclose(col["sin_a"], np.sin(kt + half), rtol=0, atol=1e-15)
     np.testing.assert_allclose(col["cos_b"], np.cos(kt - half), rtol=0, atol=1e-15)
     np.testing.assert_allclose(col["sin_b"], np.sin(kt - half), rtol=0, atol=1e-15)
-    flags = clipped_flags(kx, ky, kt, np.full(kx.shape, half), col["r_outer"],
-                          np.array(SPEC.bounds))  # fmt: skip
-    assert clipped == int(flags.sum())
+    radius, bounds = col["r_outer"], SPEC.bounds
+    flags = [
+        _reaches_beyond(float(kx[k]), float(ky[k]), float(kt[k]), half, float(radius[k]), bounds)
+        for k in range(kx.size)
+    ]
+    assert clipped == sum(flags)
     assert 0 < clipped < kx.size
 
 

@@ -17,9 +17,10 @@ from respgrid.core.cone import (
     MAX_SPANS_PER_ROW,
     ROW_EMPTY,
     ROW_EXACT,
+    ROW_FIELDS,
     ROW_INTERVAL,
+    Cone,
     cone_setup,
-    new_row_block,
     row_block,
     row_spans,
 )
@@ -34,7 +35,7 @@ def _exact_cells(row: int, geom: np.ndarray, grid: np.ndarray, cols: int) -> dic
 def _block_row(
     row: int, offset: int, geom: np.ndarray, grid: np.ndarray, cols: int
 ) -> tuple[int, ...]:
-    blk = new_row_block()
+    blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
     row_block(geom, grid, cols, row - offset, blk)
     return tuple(int(v) for v in blk[:, offset])
 
@@ -61,8 +62,12 @@ def _compare(params: np.ndarray, grid: np.ndarray, rows: int, cols: int) -> tupl
     """(rows on the fast path, rows sent to the exact path); asserts equal cells and kinds."""
     geom = np.zeros(GEOM_SIZE)
     fast_rows = exact_rows = 0
-    for i, p in enumerate(params):
-        r0, r1 = cone_setup(params, i, grid, rows, geom)
+    for p in params:
+        x, y, theta, half, rmin, r_front, r_outer, inclusive = (float(v) for v in p)
+        a, b = theta + half, theta - half
+        edges = (math.cos(a), math.sin(a), math.cos(b), math.sin(b))
+        cone = Cone(x, y, *edges, rmin, r_front, r_outer, inclusive)
+        r0, r1 = cone_setup(cone, grid, rows, geom)
         assert r0 >= 0
         assert r1 <= rows - 1
         for row in range(rows):
@@ -93,10 +98,15 @@ def test_fast_spans_equal_exact_spans_on_random_cones(seed: int) -> None:
     tol = 0.025
     inclusive = (rng.random(count) < 0.2).astype(float)
     params = _params(
-        rng.uniform(-1.0, 5.0, count), rng.uniform(-1.0, 5.0, count),
-        rng.uniform(-7.0, 7.0, count), rng.uniform(0.05, 1.2, count), rng.uniform(0.0, 0.4, count),
-        np.where(inclusive > 0, 3.0, r - tol), np.where(inclusive > 0, 3.0, r + tol), inclusive,
-    )  # fmt: skip
+        rng.uniform(-1.0, 5.0, count),
+        rng.uniform(-1.0, 5.0, count),
+        rng.uniform(-7.0, 7.0, count),
+        rng.uniform(0.05, 1.2, count),
+        rng.uniform(0.0, 0.4, count),
+        np.where(inclusive > 0, 3.0, r - tol),
+        np.where(inclusive > 0, 3.0, r + tol),
+        inclusive,
+    )
     grid = np.array([-0.3, -0.2, 0.05])
     fast_rows, exact_rows = _compare(params, grid, 90, 110)
     assert fast_rows > 20 * exact_rows

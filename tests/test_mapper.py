@@ -16,7 +16,9 @@ from respgrid import (
     SonarModel,
     StateFormatError,
 )
-from respgrid.fusion import kernels
+from respgrid.core.params import PARAM_COLUMNS
+from respgrid.fusion import get_rule, kernels
+from respgrid.mapping import batching
 from respgrid.mapping import mapper as mapper_module
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.04)
@@ -29,6 +31,12 @@ def _random_readings(count: int, seed: int = 0) -> tuple[np.ndarray, ...]:
         rng.uniform(0.2, 3.8, count), rng.uniform(0.2, 3.8, count),
         rng.uniform(-math.pi, math.pi, count), rng.uniform(0.3, 3.0, count),
     )  # fmt: skip
+
+
+def _params(method: str, readings: tuple[np.ndarray, ...]) -> np.ndarray:
+    """The kernels' parameter rows of the readings, as a grid of SPEC with 8 bins packs them."""
+    packing = batching.Packing.for_grid(SPEC, get_rule(method), 8, SonarModel())
+    return batching.pack_batch(packing, batching.BatchReadings(*readings))[0]
 
 
 def test_public_api_is_pinned() -> None:
@@ -205,7 +213,7 @@ def test_parallel_kernel_equals_serial_bit_for_bit(method: str) -> None:
 def test_parallel_kernel_independent_of_worker_count() -> None:
     x, y, theta, r = _random_readings(500, seed=9)
     grid = ResponseGrid(SPEC, None, "winner-take-all", 8)
-    params = grid._batch_params(x, y, theta, r, None)
+    params = _params("winner-take-all", (x, y, theta, r))
     results = []
     for workers in (1, 2, 3, 7):
         a = np.zeros((8, *SPEC.shape), dtype=np.float32)
@@ -216,10 +224,9 @@ def test_parallel_kernel_independent_of_worker_count() -> None:
             kernels.WINNER_TAKE_ALL,
             params,
             grid._grid_params,
-            (a, b),
-            (cov, hits),
-            (True, True),
-            (workers, 4),
+            kernels.State(a, b),
+            kernels.Layers(cov, hits, True, True),
+            kernels.Threads(workers, 4),
         )
         results.append((a, b, cov, hits))
     for other in results[1:]:
@@ -236,7 +243,7 @@ def test_every_compiled_variant_gives_the_same_state(code: int) -> None:
     method = {kernels.BAYES: "bayes", kernels.DEMPSTER_SHAFER: "dempster-shafer"}.get(
         code, "winner-take-all"
     )
-    params = ResponseGrid(SPEC, None, method, 8)._batch_params(x, y, theta, r, None)
+    params = _params(method, (x, y, theta, r))
     grid = ResponseGrid(SPEC, None, method, 8)._grid_params
     results = {}
     for use in ((False, False), (True, False), (False, True), (True, True)):
@@ -245,10 +252,12 @@ def test_every_compiled_variant_gives_the_same_state(code: int) -> None:
             b = np.zeros_like(a)
             cov = np.zeros((1, *SPEC.shape), dtype=np.uint8)
             hits = np.zeros(SPEC.shape, dtype=np.uint32)
+            state, layers = kernels.State(a, b), kernels.Layers(cov, hits, *use)
             if parallel:
-                kernels.apply_parallel(code, params, grid, (a, b), (cov, hits), use, (2, 4))
+                threads = kernels.Threads(2, 4)
+                kernels.apply_parallel(code, params, grid, state, layers, threads)
             else:
-                kernels.apply_serial(code, params, grid, (a, b), (cov, hits), use)
+                kernels.apply_serial(code, params, grid, state, layers)
             results[use, parallel] = (a, b, cov, hits)
     full = results[(True, True), False]
     assert full[2].any()
@@ -261,11 +270,12 @@ def test_every_compiled_variant_gives_the_same_state(code: int) -> None:
 
 
 def test_kernel_refuses_an_unknown_method_code() -> None:
-    params = np.zeros((0, len(kernels.PARAM_COLUMNS)))
+    params = np.zeros((0, len(PARAM_COLUMNS)))
     a = np.zeros((1, 2, 2), dtype=np.float32)
-    layers = (np.zeros((1, 2, 2), dtype=np.uint8), np.zeros((2, 2), dtype=np.uint32))
+    cov, hits = np.zeros((1, 2, 2), dtype=np.uint8), np.zeros((2, 2), dtype=np.uint32)
+    layers = kernels.Layers(cov, hits, True, True)
     with pytest.raises(ValueError, match="unknown method code 7"):
-        kernels.apply_serial(7, params, np.array([0.0, 0.0, 1.0]), (a, a), layers, (True, True))
+        kernels.apply_serial(7, params, np.array([0.0, 0.0, 1.0]), kernels.State(a, a), layers)
 
 
 @pytest.mark.parametrize("method", METHODS)

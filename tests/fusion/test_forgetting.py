@@ -11,11 +11,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from respgrid.core.grid import GridSpec, direction_bin
+from respgrid.core.params import PARAM_COLUMNS, T
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
-from respgrid.fusion import bayes, forgetting
+from respgrid.fusion import bayes, forgetting, get_rule, kernels
 from respgrid.fusion.forgetting import FORGETTING_COLUMNS, decay_factor, decayed
 from respgrid.fusion.reference import ReferenceGrid
+from respgrid.mapping import batching
 from respgrid.mapping.mapper import ResponseGrid
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 3.0, 3.0, resolution=0.1)
@@ -133,19 +135,25 @@ def test_kernel_matches_slow_reference_in_any_order(method: str, seed: int, shuf
     t = np.sort(rng.uniform(0.0, 20.0, count))
     readings = [
         (
-            float(rng.uniform(0.5, 2.5)), float(rng.uniform(0.5, 2.5)),
-            float(rng.uniform(-math.pi, math.pi)), float(rng.uniform(0.4, 1.5)), float(t[i]),
+            float(rng.uniform(0.5, 2.5)),
+            float(rng.uniform(0.5, 2.5)),
+            float(rng.uniform(-math.pi, math.pi)),
+            float(rng.uniform(0.4, 1.5)),
+            float(t[i]),
         )
         for i in range(count)
-    ]  # fmt: skip
+    ]
     order = rng.permutation(count) if shuffle else np.arange(count)
     grid = ResponseGrid(SPEC, SONAR, method, 4, half_life=5.0)
     data = np.array([readings[i] for i in order])
     grid.update_many(data[:, 0], data[:, 1], data[:, 2], data[:, 3], t=data[:, 4])
     ref_a, ref_b = _reference(method, 4, 5.0, readings)
     layers = grid.layers()
-    stored = {"bayes": ("log_odds",), "dempster-shafer": ("w_response", "w_no_response"),
-              "winner-take-all": ("ev_response", "ev_no_response")}[method]  # fmt: skip
+    stored = {
+        "bayes": ("log_odds",),
+        "dempster-shafer": ("w_response", "w_no_response"),
+        "winner-take-all": ("ev_response", "ev_no_response"),
+    }[method]
     np.testing.assert_allclose(layers[stored[0]], ref_a, atol=2e-5, rtol=1e-5)
     if len(stored) == 2:
         np.testing.assert_allclose(layers[stored[1]], ref_b, atol=2e-5, rtol=1e-5)
@@ -239,13 +247,9 @@ def test_advance_time_needs_a_finite_time() -> None:
     assert grid.time == 5.0
 
 
-def test_parameter_layout_the_kernel_reads() -> None:
-    # apply_forgetting reads these columns by position; a change of the mapper's layout
-    # must change the kernel too.
-    assert FORGETTING_COLUMNS == (
-        "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
-        "bin", "d_front", "d_arc", "cos_a", "sin_a", "cos_b", "sin_b", "t",
-    )  # fmt: skip
+def test_forgetting_rows_are_the_update_rows_and_the_time() -> None:
+    assert (*PARAM_COLUMNS, "t") == FORGETTING_COLUMNS
+    assert FORGETTING_COLUMNS[T] == "t"
 
 
 @pytest.mark.parametrize("half_life", [None, 5.0])
@@ -278,21 +282,25 @@ def test_parallel_kernel_equals_the_serial_one_bit_for_bit(method: str) -> None:
     rng = np.random.default_rng(11)
     count = 300
     data = (
-        rng.uniform(0.5, 2.5, count), rng.uniform(0.5, 2.5, count),
-        rng.uniform(-math.pi, math.pi, count), rng.uniform(0.3, 2.0, count),
+        rng.uniform(0.5, 2.5, count),
+        rng.uniform(0.5, 2.5, count),
+        rng.uniform(-math.pi, math.pi, count),
+        rng.uniform(0.3, 2.0, count),
         rng.permutation(np.linspace(0.0, 30.0, count)),  # out of order too
-    )  # fmt: skip
+    )
     serial = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
-    params = serial._batch_params(*data[:4], None, data[4])
+    packing = batching.Packing.for_grid(SPEC, get_rule(method), 8, SONAR, forgetting=True)
+    params, _ = batching.pack_batch(packing, batching.BatchReadings(*data))
     twin = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
-    forgetting.apply_forgetting(
-        serial._rule.code, params, serial._grid_params, (serial._a, serial._b, serial._t_last),
-        (serial._coverage, serial._hits, True, True), (serial._prior32(), 4.0),
-    )  # fmt: skip
-    state = (twin._a, twin._b, twin._t_last)
-    forgetting.apply_forgetting_parallel(
-        twin._rule.code, params, twin._grid_params, state, (twin._coverage, twin._hits, True, True),
-        (twin._prior32(), 4.0), (3, 2),
-    )  # fmt: skip
+    decay = forgetting.Decay(serial._prior32(), 4.0)
+    for grid in (serial, twin):
+        state = forgetting.ForgettingState(grid._a, grid._b, grid._t_last)
+        layers = kernels.Layers(grid._coverage, grid._hits, True, True)
+        code, where = grid._rule.code, grid._grid_params
+        if grid is serial:
+            forgetting.apply_forgetting(code, params, where, state, layers, decay)
+        else:
+            threads = kernels.Threads(3, 2)
+            forgetting.apply_forgetting_parallel(code, params, where, state, layers, decay, threads)
     for name, value in serial.state_arrays().items():
         np.testing.assert_array_equal(twin.state_arrays()[name], value)

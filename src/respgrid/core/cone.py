@@ -15,8 +15,8 @@ proportional to the rows and cells it touches, never to the size of the map.
 
 Two paths give the same cells. :func:`row_spans` checks every end against the predicate.
 :func:`row_block` (the kernels' path) computes sixteen rows at a time, each as one interval
-of columns with its front and unseen parts, from per-reading constants
-(:func:`cone_setup`): straight-line code with no division and no fix-up loop, which the
+of columns with its front and unseen parts, from per-reading constants (:func:`cone_setup`
+of a :class:`Cone`): straight-line code with no division and no fix-up loop, which the
 compiler turns into vector instructions. It trusts ``ceil``/``floor`` when every end lies
 more than :data:`END_MARGIN` of a column from a cell centre: the rounding of the geometry
 is below 1e-9 columns, so no centre can change sides. Other rows (an end within the margin,
@@ -29,6 +29,7 @@ Span records are ``(row, first_col, last_col, kind)`` with ``kind`` :data:`FRONT
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -40,19 +41,27 @@ __all__ = [
     "END_MARGIN",
     "FRONT",
     "GEOM_SIZE",
+    "G_COS_A",
+    "G_COS_B",
+    "G_FRONT_INCLUSIVE",
+    "G_RMIN",
+    "G_R_FRONT",
+    "G_R_OUTER",
+    "G_SIN_A",
+    "G_SIN_B",
+    "G_SX",
+    "G_SY",
     "MAX_SPANS_PER_ROW",
     "ROW_EMPTY",
     "ROW_EXACT",
     "ROW_FIELDS",
     "ROW_INTERVAL",
-    "clipped_flags",
+    "Cone",
     "cone_row_range",
     "cone_setup",
-    "cone_setup_edges",
-    "new_row_block",
+    "exact_geom",
     "row_block",
     "row_spans",
-    "sector_bbox",
     "sector_bbox_edges",
 ]
 
@@ -62,12 +71,37 @@ MAX_SPANS_PER_ROW = 4
 # A span end (in columns) this close to a cell centre goes to the exact path; the float64
 # rounding of the fast path's geometry is below 1e-9 columns for maps within 1e5 m.
 END_MARGIN = 1e-6
-# geom: the 10 values of row_spans, then the fast path's per-reading constants.
-GEOM_SIZE = 20
 ROW_EMPTY = 0
 ROW_INTERVAL = 1
 ROW_EXACT = 2
+
+# The slots of a cone's scratch array ``geom``: first the cone as row_spans reads it (the
+# fields of Cone, in order; :func:`exact_geom` writes them), then the fast path's
+# per-reading constants (:func:`cone_setup`).
+G_SX, G_SY, G_COS_A, G_SIN_A, G_COS_B, G_SIN_B = range(6)
+G_RMIN, G_R_FRONT, G_R_OUTER, G_FRONT_INCLUSIVE = range(6, 10)
 _G_U, _G_IR, _G_KA, _G_KB, _G_WEDGE, _G_R2, _G_RF2, _G_RM2, _G_TINY, _G_FAST = range(10, 20)
+GEOM_SIZE = 20
+
+
+class Cone(NamedTuple):
+    """One reading's cone in the map frame (metres), as the rasteriser takes it.
+
+    ``a = theta + half`` and ``b = theta - half`` are the edge directions (radians);
+    cells with ``s < rmin`` are skipped, ``s < r_front`` (``<=`` when ``front_inclusive``
+    is 1.0) are in front, the rest up to ``s <= r_outer`` on the arc.
+    """
+
+    sx: float
+    sy: float
+    cos_a: float
+    sin_a: float
+    cos_b: float
+    sin_b: float
+    rmin: float
+    r_front: float
+    r_outer: float
+    front_inclusive: float
 
 
 @numba.njit(cache=True, inline="always")
@@ -116,29 +150,13 @@ def _disc_cols(
     return a, b
 
 
-@numba.njit(cache=True)
-def sector_bbox(
-    sx: float, sy: float, theta: float, half: float, radius: float
-) -> tuple[float, float, float, float]:
-    """Tight ``(xmin, ymin, xmax, ymax)`` of the circular sector of a cone."""
-    return sector_bbox_edges(sx, sy, radius, _edges(theta, half))
-
-
-@numba.njit(cache=True, inline="always")
-def _edges(theta: float, half: float) -> tuple[float, float, float, float]:
-    # cos and sin of the edge directions theta + half and theta - half, directly.
-    return (
-        math.cos(theta + half), math.sin(theta + half), math.cos(theta - half),
-        math.sin(theta - half),
-    )  # fmt: skip
-
-
 @numba.njit(cache=True, inline="always")
 def sector_bbox_edges(
     sx: float, sy: float, radius: float, edges: tuple[float, float, float, float]
 ) -> tuple[float, float, float, float]:
-    """:func:`sector_bbox` given ``edges = (cos a, sin a, cos b, sin b)`` of the cone's edge
-    directions ``a = theta + half`` and ``b = theta - half``."""
+    """Tight ``(xmin, ymin, xmax, ymax)`` of the circular sector of a cone of ``radius``
+    around ``(sx, sy)``, given ``edges = (cos a, sin a, cos b, sin b)`` of its edge directions
+    ``a = theta + half`` and ``b = theta - half``."""
     ca, sa, cb, sb = edges
     xmin = min(sx, sx + radius * cb, sx + radius * ca)
     xmax = max(sx, sx + radius * cb, sx + radius * ca)
@@ -182,11 +200,8 @@ def row_spans(
     ----------
     row : int
         Grid row.
-    geom : array, shape (10,)
-        ``sx, sy, cos(a), sin(a), cos(b), sin(b), rmin, r_front, r_outer, front_inclusive``
-        with ``a = theta + half`` and ``b = theta - half`` the cone's edges (radians);
-        cells with ``s < rmin`` are skipped, ``s < r_front`` (``<=`` when front_inclusive
-        is 1) are in front, the rest up to ``s <= r_outer`` on the arc.
+    geom : array, shape (GEOM_SIZE,) or at least (10,)
+        The cone, in the slots ``G_SX .. G_FRONT_INCLUSIVE`` (:func:`exact_geom`).
     grid : array, shape (3,)
         ``ox, oy, resolution``.
     cols : int
@@ -201,10 +216,10 @@ def row_spans(
     int
         Index of the first free record after this row.
     """
-    sx, sy = geom[0], geom[1]
-    ca, sa, cb, sb = geom[2], geom[3], geom[4], geom[5]
-    rmin, r_front, r_outer = geom[6], geom[7], geom[8]
-    front_inclusive = geom[9] > 0.5
+    sx, sy = geom[G_SX], geom[G_SY]
+    ca, sa, cb, sb = geom[G_COS_A], geom[G_SIN_A], geom[G_COS_B], geom[G_SIN_B]
+    rmin, r_front, r_outer = geom[G_RMIN], geom[G_R_FRONT], geom[G_R_OUTER]
+    front_inclusive = geom[G_FRONT_INCLUSIVE] > 0.5
     ox, oy, res = grid[0], grid[1], grid[2]
     dy = oy + (row + 0.5) * res - sy
     # Outer disc, then the two half-planes as bounds on dx.
@@ -273,51 +288,44 @@ def row_spans(
 
 
 @numba.njit(cache=True, inline="always")
+def exact_geom(cone: Cone, geom: NDArray[np.float64]) -> None:
+    """Write ``cone`` into the slots of ``geom`` that :func:`row_spans` reads."""
+    geom[G_SX], geom[G_SY] = cone.sx, cone.sy
+    geom[G_COS_A], geom[G_SIN_A] = cone.cos_a, cone.sin_a
+    geom[G_COS_B], geom[G_SIN_B] = cone.cos_b, cone.sin_b
+    geom[G_RMIN], geom[G_R_FRONT] = cone.rmin, cone.r_front
+    geom[G_R_OUTER], geom[G_FRONT_INCLUSIVE] = cone.r_outer, cone.front_inclusive
+
+
+@numba.njit(cache=True, inline="always")
 def cone_setup(
-    params: NDArray[np.float64], i: int, grid: NDArray[np.float64], rows: int,
-    geom: NDArray[np.float64],
-) -> tuple[int, int]:  # fmt: skip
-    """Fill ``geom`` (shape ``(GEOM_SIZE,)``) for reading ``i``; return its row range.
+    cone: Cone, grid: NDArray[np.float64], rows: int, geom: NDArray[np.float64]
+) -> tuple[int, int]:
+    """Fill ``geom`` (shape ``(GEOM_SIZE,)``) for ``cone``; return its row range.
 
     Parameters
     ----------
-    params : array, shape (N, 8) or more columns
-        Per reading ``x, y, theta, half, rmin, r_front, r_outer, front_inclusive`` (metres,
-        radians; the first columns of ``respgrid.fusion.kernels.PARAM_COLUMNS``). Indexed
-        here rather than passed as a row: a row view would cost every reading a reference
-        count update, an atomic shared by all threads.
-    i : int
-        The reading.
+    cone : Cone
+        The reading's cone. The kernels take the edges' cos and sin from the reading's
+        parameters (computed once per reading, outside the workers).
     grid : array, shape (3,)
         ``ox, oy, resolution``.
     rows : int
         Number of grid rows.
     geom : array, shape (GEOM_SIZE,)
-        Output: the 10 values :func:`row_spans` takes, then the constants of
-        :func:`row_block`.
+        Output: the cone as :func:`row_spans` takes it (:func:`exact_geom`), then the
+        constants of :func:`row_block`.
 
     Returns
     -------
     (int, int)
         First and last grid row (clipped, inclusive) that may hold cells of the cone.
     """
-    return cone_setup_edges(params, i, grid, rows, geom, _edges(params[i, 2], params[i, 3]))
-
-
-@numba.njit(cache=True, inline="always")
-def cone_setup_edges(
-    params: NDArray[np.float64], i: int, grid: NDArray[np.float64], rows: int,
-    geom: NDArray[np.float64], edges: tuple[float, float, float, float],
-) -> tuple[int, int]:  # fmt: skip
-    """:func:`cone_setup` given ``edges = (cos a, sin a, cos b, sin b)`` of the edge
-    directions ``a = theta + half`` and ``b = theta - half`` (the kernels compute them once
-    per reading, outside the workers)."""
-    sx, sy = params[i, 0], params[i, 1]
-    rmin, r_front, r_outer = params[i, 4], params[i, 5], params[i, 6]
+    sx, sy = cone.sx, cone.sy
+    rmin, r_front, r_outer = cone.rmin, cone.r_front, cone.r_outer
     ox, oy, res = grid[0], grid[1], grid[2]
-    ca, sa, cb, sb = edges
-    geom[0], geom[1], geom[2], geom[3], geom[4], geom[5] = sx, sy, ca, sa, cb, sb
-    geom[6], geom[7], geom[8], geom[9] = rmin, r_front, r_outer, params[i, 7]
+    ca, sa, cb, sb = cone.cos_a, cone.sin_a, cone.cos_b, cone.sin_b
+    exact_geom(cone, geom)
     ir = 1.0 / res
     geom[_G_U] = (sx - ox) * ir - 0.5
     geom[_G_IR] = ir
@@ -349,12 +357,6 @@ def cone_setup_edges(
 
 BLOCK_ROWS = 16
 ROW_FIELDS = 7
-_BLOCK_DTYPE = np.int32
-
-
-def new_row_block() -> NDArray[np.int32]:
-    """An output array for :func:`row_block`: ``(ROW_FIELDS, BLOCK_ROWS)`` int32."""
-    return np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=_BLOCK_DTYPE)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -371,14 +373,18 @@ def _margin_bad(lo_f: float, hi_f: float, lo_c: float, hi_c: float) -> bool:
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _block(
-    geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int, row0: int,
-    out: NDArray[np.int32], unseen: bool,
-) -> None:  # fmt: skip
+    geom: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    cols: int,
+    row0: int,
+    out: NDArray[np.int32],
+    unseen: bool,
+) -> None:
     # One straight-line body per row (selects, no branches), so the compiler turns the
     # loop of BLOCK_ROWS rows into vector instructions; ``unseen`` is a constant at each
     # call, and False drops the third disc where it cannot reach the block.
     oy, res = grid[1], grid[2]
-    sy, u, ir = geom[1], geom[_G_U], geom[_G_IR]
+    sy, u, ir = geom[G_SY], geom[_G_U], geom[_G_IR]
     ka, kb = geom[_G_KA], geom[_G_KB]
     wedge = int(geom[_G_WEDGE])
     a_lower = (wedge & 1) != 0
@@ -443,9 +449,12 @@ def _block(
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def row_block(
-    geom: NDArray[np.float64], grid: NDArray[np.float64], cols: int, row0: int,
+    geom: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    cols: int,
+    row0: int,
     out: NDArray[np.int32],
-) -> None:  # fmt: skip
+) -> None:
     """The cone's cells of rows ``row0 .. row0 + BLOCK_ROWS - 1``: intervals, by row.
 
     Parameters
@@ -470,27 +479,11 @@ def row_block(
     """
     # The unseen disc reaches rows with |dy| <= rmin; a block wholly beyond that (with a
     # margin far above rounding) skips it.
-    dy_first = grid[1] + (row0 + 0.5) * grid[2] - geom[1]
+    dy_first = grid[1] + (row0 + 0.5) * grid[2] - geom[G_SY]
     dy_last = dy_first + (BLOCK_ROWS - 1) * grid[2]
-    reach = geom[6] + 1e-3 * grid[2]
+    reach = geom[G_RMIN] + 1e-3 * grid[2]
     if dy_first > reach or dy_last < -reach:
         _block(geom, grid, cols, row0, out, False)
     else:
         _block(geom, grid, cols, row0, out, True)
 
-
-@numba.njit(cache=True)
-def clipped_flags(
-    x: NDArray[np.float64],
-    y: NDArray[np.float64],
-    theta: NDArray[np.float64],
-    half: NDArray[np.float64],
-    radius: NDArray[np.float64],
-    bounds: NDArray[np.float64],
-) -> NDArray[np.bool_]:
-    """Whether each reading's sector reaches beyond ``bounds = (xmin, ymin, xmax, ymax)``."""
-    out = np.zeros(x.shape[0], dtype=np.bool_)
-    for i in range(x.shape[0]):
-        xmin, ymin, xmax, ymax = sector_bbox(x[i], y[i], theta[i], half[i], radius[i])
-        out[i] = xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]
-    return out

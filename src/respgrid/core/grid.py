@@ -25,12 +25,13 @@ import math
 from dataclasses import dataclass
 from typing import Any, overload
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
 
-__all__ = ["GridSpec", "bin_centres", "direction_bin", "wrap_angle"]
+__all__ = ["GridSpec", "bin_centres", "bin_of", "direction_bin", "wrap_angle"]
 
 TWO_PI = 2.0 * math.pi
 # A rotating head's 7.5 degree steps land exactly on bin edges (7.5 * k = 360 / n * j);
@@ -51,6 +52,29 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64]:
     return np.where(wrapped >= TWO_PI, 0.0, wrapped)
 
 
+def _bin_of(theta: float, directions: int) -> int:
+    # The one formula, in float64 (see direction_bin). Python runs this source for a scalar,
+    # numba compiles it for the kernels and for arrays (bin_of). Python's float % and
+    # numba's are np.mod's floor modulo; wrapping can give exactly 2pi for a tiny negative
+    # angle, folded back to 0.
+    if not math.isfinite(theta):
+        return 0
+    w = theta % TWO_PI
+    w = 0.0 if w >= TWO_PI else w
+    return math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
+
+
+bin_of = numba.njit(cache=True, inline="always")(_bin_of)
+
+
+@numba.njit(cache=True)
+def _bins(theta: NDArray[np.float64], directions: int) -> NDArray[np.int64]:
+    out = np.empty(theta.shape[0], dtype=np.int64)
+    for i in range(theta.shape[0]):
+        out[i] = bin_of(theta[i], directions)
+    return out
+
+
 @overload
 def direction_bin(theta: float, directions: int) -> int: ...
 @overload
@@ -61,6 +85,8 @@ def direction_bin(theta: float | NDArray[Any], directions: int) -> int | NDArray
     Bin ``k`` of ``n`` holds ``[k * 2pi/n, (k + 1) * 2pi/n)``, counter-clockwise from the
     map's x axis. Computed in float64 as ``floor(wrap(theta) * n / 2pi + 1e-9) mod n``;
     the ``1e-9`` puts an angle that lies on a bin edge up to rounding into the upper bin.
+    A non-finite angle gives bin 0. The kernels compute the same formula (:data:`bin_of`,
+    the same source compiled by numba).
 
     Parameters
     ----------
@@ -83,15 +109,11 @@ def direction_bin(theta: float | NDArray[Any], directions: int) -> int | NDArray
     """
     if directions < 1:
         raise ConfigError(f"directions must be >= 1 (got {directions})")
-    if isinstance(theta, float) and math.isfinite(theta):
-        # Scalar path (one streaming update): the same float64 operations, without the
-        # ~8 us of numpy calls on a 0-d array; Python's float % is np.mod's floor modulo.
-        w = theta % TWO_PI
-        w = 0.0 if w >= TWO_PI else w
-        return math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
-    wrapped = wrap_angle(theta)
-    bins = np.floor(wrapped * (directions / TWO_PI) + BIN_EPSILON).astype(np.int64) % directions
-    if np.ndim(theta) == 0:
+    if isinstance(theta, float):
+        return _bin_of(theta, directions)
+    angles = np.asarray(theta, dtype=np.float64)
+    bins = _bins(np.ascontiguousarray(angles.reshape(-1)), directions).reshape(angles.shape)
+    if angles.ndim == 0:
         return int(bins)
     return bins
 

@@ -24,7 +24,8 @@ the same function of the readings' times whatever order they are applied in, and
 decayed to a common time combine exactly (see ``docs/beyond-the-paper.md``).
 
 Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns of
-:data:`respgrid.fusion.kernels.PARAM_COLUMNS` and the reading's time in seconds.
+:data:`respgrid.core.params.PARAM_COLUMNS` and the reading's time in seconds (column
+:data:`respgrid.core.params.T`), read by name.
 The kernel walks the cone with :func:`respgrid.core.cone.row_spans` (the exact path); the parallel
 variant splits the rows among threads as the update kernels do, with the same result.
 """
@@ -32,25 +33,69 @@ variant splits the rows among threads as the update kernels do, with the same re
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from respgrid.core.cone import ARC, MAX_SPANS_PER_ROW, cone_row_range, row_spans, sector_bbox_edges
+from respgrid.core.cone import (
+    ARC,
+    GEOM_SIZE,
+    MAX_SPANS_PER_ROW,
+    Cone,
+    cone_row_range,
+    exact_geom,
+    row_spans,
+    sector_bbox_edges,
+)
+from respgrid.core.params import (
+    BIN,
+    COS_A,
+    COS_B,
+    D_ARC,
+    D_FRONT,
+    FORGETTING_COLUMNS,
+    FRONT_INCLUSIVE,
+    R_FRONT,
+    R_OUTER,
+    RMIN,
+    SIN_A,
+    SIN_B,
+    T,
+    X,
+    Y,
+)
 from respgrid.fusion import kernels
+from respgrid.fusion.kernels import Job, Layers, Threads
 
 __all__ = [
     "FORGETTING_COLUMNS",
+    "Decay",
+    "ForgettingState",
     "apply_forgetting",
     "apply_forgetting_parallel",
     "decay_factor",
     "decayed",
 ]
 
-FORGETTING_COLUMNS = (*kernels.PARAM_COLUMNS, "t")
-_T = len(kernels.PARAM_COLUMNS)
-_EDGES = kernels.PARAM_COLUMNS.index("cos_a")
+
+class ForgettingState(NamedTuple):
+    """The float32 layers ``(n, rows, cols)`` (``b`` is ``(1, 1, 1)`` for Bayes) and the
+    float64 reference time of each bin, ``-inf`` for a bin never touched."""
+
+    a: NDArray[np.float32]
+    b: NDArray[np.float32]
+    t_last: NDArray[np.float64]
+
+
+class Decay(NamedTuple):
+    """What a bin of ``a`` decays toward (pass the float32 value the layer is initialised
+    with, so that a bin holding the prior keeps it exactly; ``b`` decays toward 0) and the
+    half-life in seconds."""
+
+    prior: float
+    half_life: float
 
 
 def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[np.float64]:
@@ -66,35 +111,94 @@ def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[
 
 @numba.njit(cache=True, inline="always")
 def _decay_cell(
-    a: NDArray[np.float32], b: NDArray[np.float32], two: bool, j: tuple[int, int],
-    prior: float, f: float,
-) -> None:  # fmt: skip
+    a: NDArray[np.float32],
+    b: NDArray[np.float32],
+    two: bool,
+    j: tuple[int, int],
+    decay: Decay,
+    f: float,
+) -> None:
     # ``j``: the bin's index in ``a`` and in ``b``.
+    prior = decay.prior
     a[j[0]] = np.float32(prior + (np.float64(a[j[0]]) - prior) * f)
     if two:
         b[j[1]] = np.float32(np.float64(b[j[1]]) * f)
 
 
-_Layers = tuple[NDArray[np.uint8], NDArray[np.uint32], bool, bool]
-_State = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]]
+# The compiled entries take plain tuples, which numba types in C when called from Python
+# (a named tuple in Python, a cost on every streaming update: docs/performance.md); the
+# named groups are made inside.
+_Arrays3 = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]]
+_Layers4 = tuple[NDArray[np.uint8], NDArray[np.uint32], bool, bool]
 
 
 @numba.njit(cache=True)
-def apply_forgetting(
-    method: int, params: NDArray[np.float64], grid: NDArray[np.float64], state: _State,
-    layers: _Layers, decay: tuple[float, float],
-) -> None:  # fmt: skip
-    """Apply the readings of ``params`` in order on the calling thread, decaying every
-    touched bin first (parameters as for :func:`apply_forgetting_parallel`)."""
+def _serial(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: _Arrays3,
+    layers: _Layers4,
+    decay: tuple[float, float],
+) -> None:
     rows = max(state[0].shape[1], 1)
-    _forget_rows((0, 1, rows), method, params, grid, state, layers, decay)
+    _forget_rows(
+        Job(0, 1, rows),
+        method,
+        params,
+        grid,
+        ForgettingState(state[0], state[1], state[2]),
+        Layers(layers[0], layers[1], layers[2], layers[3]),
+        Decay(decay[0], decay[1]),
+    )
 
 
 @numba.njit(cache=True, parallel=True)
+def _parallel(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: _Arrays3,
+    layers: _Layers4,
+    decay: tuple[float, float],
+    threads: tuple[int, int],
+) -> None:
+    workers, stripe = threads
+    for worker in numba.prange(workers):
+        _forget_rows(
+            Job(worker, workers, stripe),
+            method,
+            params,
+            grid,
+            ForgettingState(state[0], state[1], state[2]),
+            Layers(layers[0], layers[1], layers[2], layers[3]),
+            Decay(decay[0], decay[1]),
+        )
+
+
+def apply_forgetting(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: ForgettingState,
+    layers: Layers,
+    decay: Decay,
+) -> None:
+    """Apply the readings of ``params`` in order on the calling thread, decaying every
+    touched bin first (parameters as for :func:`apply_forgetting_parallel`)."""
+    arrays = (state.a, state.b, state.t_last)
+    _serial(method, params, grid, arrays, _plain(layers), (decay.prior, decay.half_life))
+
+
 def apply_forgetting_parallel(
-    method: int, params: NDArray[np.float64], grid: NDArray[np.float64], state: _State,
-    layers: _Layers, decay: tuple[float, float], threads: tuple[int, int],
-) -> None:  # fmt: skip
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: ForgettingState,
+    layers: Layers,
+    decay: Decay,
+    threads: Threads,
+) -> None:
     """Apply the readings of ``params`` in order, decaying every touched bin first.
 
     Worker ``j`` of ``workers`` owns the rows whose stripe ``row // stripe`` is ``j mod
@@ -109,32 +213,39 @@ def apply_forgetting_parallel(
         One row per reading, columns :data:`FORGETTING_COLUMNS`.
     grid : array, shape (3,)
         ``ox, oy, resolution``.
-    state : (state_a, state_b, t_last)
-        The float32 layers ``(n, rows, cols)`` (``state_b`` is ``(1, 1, 1)`` for Bayes) and
-        the float64 reference time of each bin, ``-inf`` for a bin never touched.
-    layers : (coverage, hits, use_coverage, use_hits)
+    state : ForgettingState
+        The layers and each bin's reference time.
+    layers : kernels.Layers
         The mapper's optional layers (bit per bin; uint32 counts) and whether to write them.
-    decay : (prior, half_life)
-        The value a bin of ``state_a`` decays toward (pass the float32 value the layer is
-        initialised with, so that a bin holding the prior keeps it exactly; ``state_b``
-        decays toward 0) and the half-life in seconds.
-    threads : (workers, stripe)
+    decay : Decay
+        The prior the layers decay toward, and the half-life.
+    threads : kernels.Threads
         Threads, and rows per stripe.
     """
-    workers, stripe = threads
-    for worker in numba.prange(workers):
-        _forget_rows((worker, workers, stripe), method, params, grid, state, layers, decay)
+    arrays = (state.a, state.b, state.t_last)
+    decay_values = (decay.prior, decay.half_life)
+    workers = (threads.workers, threads.stripe)
+    _parallel(method, params, grid, arrays, _plain(layers), decay_values, workers)
+
+
+def _plain(layers: Layers) -> _Layers4:
+    return (layers.coverage, layers.hits, layers.use_coverage, layers.use_hits)
 
 
 @numba.njit(cache=True)
 def _forget_rows(
-    job: tuple[int, int, int], method: int, params: NDArray[np.float64],
-    grid: NDArray[np.float64], state: _State, layers: _Layers, decay: tuple[float, float],
-) -> None:  # fmt: skip
+    job: Job,
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: ForgettingState,
+    layers: Layers,
+    decay: Decay,
+) -> None:
     worker, workers, stripe = job
     coverage, hits, use_coverage, use_hits = layers
     state_a, state_b, t_last = state
-    prior, half_life = decay
+    half_life = decay.half_life
     two = method != kernels.BAYES
     rows = state_a.shape[1]
     cols = state_a.shape[2]
@@ -147,7 +258,7 @@ def _forget_rows(
     fcov = coverage.reshape(coverage.size)
     fhits = hits.reshape(hits.size)
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
-    geom = np.empty(10, dtype=np.float64)
+    geom = np.empty(GEOM_SIZE, dtype=np.float64)
     # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
     # rather than a division per row. Ownership only decides who computes a row, so the
     # result is the same for any stripe.
@@ -155,18 +266,17 @@ def _forget_rows(
     while (1 << shift) < stripe:
         shift += 1
     for i in range(params.shape[0]):
-        sx, sy = params[i, 0], params[i, 1]
-        r_outer = params[i, 6]
-        b = int(params[i, 8])
-        d_front = params[i, 9]
-        d_arc = params[i, 10]
-        t = params[i, _T]
-        geom[0], geom[1] = sx, sy
-        # The edges' cos and sin as the batch computed them (kernels.fill_params).
-        e = _EDGES
-        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
-        geom[2], geom[3], geom[4], geom[5] = edges
-        geom[6], geom[7], geom[8], geom[9] = params[i, 4], params[i, 5], r_outer, params[i, 7]
+        sx, sy = params[i, X], params[i, Y]
+        r_outer = params[i, R_OUTER]
+        b = int(params[i, BIN])
+        d_front = params[i, D_FRONT]
+        d_arc = params[i, D_ARC]
+        t = params[i, T]
+        # The edges' cos and sin as the batch computed them (kernels.pack_reading).
+        edges = (params[i, COS_A], params[i, SIN_A], params[i, COS_B], params[i, SIN_B])
+        ca, sa, cb, sb = edges
+        rmin, r_front, incl = params[i, RMIN], params[i, R_FRONT], params[i, FRONT_INCLUSIVE]
+        exact_geom(Cone(sx, sy, ca, sa, cb, sb, rmin, r_front, r_outer, incl), geom)
         _, ymin, _, ymax = sector_bbox_edges(sx, sy, r_outer, edges)
         r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
         bit = np.uint8(1 << (b & 7))
@@ -187,7 +297,7 @@ def _forget_rows(
                         if t >= tl:
                             if t > tl:
                                 f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
-                                _decay_cell(fa, fb, two, (j, base_b + c), prior, f)
+                                _decay_cell(fa, fb, two, (j, base_b + c), decay, f)
                                 ft[j] = t
                         else:
                             # An older reading: its evidence, discounted to the bin's time.
@@ -220,7 +330,7 @@ def decayed(
     state_b: NDArray[np.float32] | None,
     t_last: NDArray[np.float64],
     time: float,
-    decay: tuple[float, float],
+    decay: Decay | tuple[float, float],
 ) -> tuple[NDArray[np.float32], NDArray[np.float32] | None]:
     """The layers as of ``time`` (seconds): new float32 arrays, the inputs unchanged.
 

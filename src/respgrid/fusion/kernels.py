@@ -15,13 +15,18 @@ Parallelism: worker ``j`` of ``W`` owns the rows whose stripe ``row // stripe`` 
 therefore sees exactly the sequence of updates a single thread would apply, so the
 result does not depend on the number of threads, bit for bit.
 
-Per-reading parameters are rows of a float64 array (see :data:`PARAM_COLUMNS`).
+Per-reading parameters are rows of a float64 array, columns
+:data:`respgrid.core.params.PARAM_COLUMNS`, indexed by their names; :func:`pack_reading`
+writes one row, for a batch (:func:`fill_params`) and for a single update (:func:`pack_one`).
+Groups of arrays and values cross into the kernels as named tuples (:class:`State`,
+:class:`Layers`, ...).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -36,26 +41,71 @@ from respgrid.core.cone import (
     ROW_EMPTY,
     ROW_EXACT,
     ROW_FIELDS,
-    cone_setup_edges,
+    Cone,
+    cone_setup,
     row_block,
     row_spans,
     sector_bbox_edges,
 )
-from respgrid.core.grid import BIN_EPSILON, TWO_PI
+from respgrid.core.grid import bin_of
+from respgrid.core.params import (
+    BIN,
+    COS_A,
+    COS_B,
+    D_ARC,
+    D_FRONT,
+    FRONT_INCLUSIVE,
+    HALF,
+    M_COS_HALF,
+    M_D_FRONT,
+    M_HALF,
+    M_IGNORE_NO_ECHO,
+    M_RMAX,
+    M_RMIN,
+    M_SIN_HALF,
+    M_TOL,
+    MODEL_COLUMNS,
+    PARAM_COLUMNS,
+    R_FRONT,
+    R_OUTER,
+    RMIN,
+    SIN_A,
+    SIN_B,
+    THETA,
+    T,
+    X,
+    Y,
+)
 
 __all__ = [
+    "BAD_POSE",
+    "BAD_RANGE",
+    "BAD_TIME",
     "BAYES",
     "DEMPSTER_SHAFER",
+    "IGNORED",
+    "KEPT",
     "MODEL_COLUMNS",
     "PARAM_COLUMNS",
     "WINNER_TAKE_ALL",
+    "Cells",
+    "Cover",
+    "Deltas",
+    "Layers",
+    "Models",
+    "PackGrid",
+    "Reading",
+    "ReadingArrays",
+    "State",
+    "Threads",
     "apply_parallel",
     "apply_serial",
     "bayes_row",
-    "clipped_count",
     "edge_directions",
     "fill_params",
     "fill_params_parallel",
+    "pack_one",
+    "pack_reading",
 ]
 
 _NEG_ZERO = np.float32(-0.0)
@@ -64,28 +114,145 @@ BAYES = 0
 DEMPSTER_SHAFER = 1
 WINNER_TAKE_ALL = 2
 
-PARAM_COLUMNS = (
-    "x", "y", "theta", "half", "rmin", "r_front", "r_outer", "front_inclusive",
-    "bin", "d_front", "d_arc", "cos_a", "sin_a", "cos_b", "sin_b",
-)  # fmt: skip
-_EDGES = 11  # cos and sin of the edge directions a = theta + half, b = theta - half
-MODEL_COLUMNS = (
-    "half", "rmin", "rmax", "tol", "d_front", "ignore_no_echo", "cos_half", "sin_half",
-)  # fmt: skip
+# What pack_reading did with a reading: kept (a row written), or why not.
+KEPT, BAD_POSE, BAD_RANGE, BAD_TIME, IGNORED = range(5)
+
+
+class State(NamedTuple):
+    """The fusion layers, float32 ``(directions, rows, cols)`` each (``b`` is unused by Bayes,
+    ``(1, 1, 1)``); inside the kernels, also their flat views."""
+
+    a: NDArray[np.float32]
+    b: NDArray[np.float32]
+
+
+class Layers(NamedTuple):
+    """The optional layers and whether to write them: the coverage bits, uint8
+    ``(ceil(directions / 8), rows, cols)``, and the hit counts, uint32 ``(rows, cols)``."""
+
+    coverage: NDArray[np.uint8]
+    hits: NDArray[np.uint32]
+    use_coverage: bool
+    use_hits: bool
+
+
+class Threads(NamedTuple):
+    """``workers`` threads, each owning interleaved row stripes of ``stripe`` rows."""
+
+    workers: int
+    stripe: int
+
+
+class Job(NamedTuple):
+    """One worker's share: worker ``worker`` of ``workers``, stripes of ``stripe`` rows."""
+
+    worker: int
+    workers: int
+    stripe: int
+
+
+class Cells(NamedTuple):
+    """A row's cells on the fast path (see :func:`respgrid.core.cone.row_block`): ``lo..hi``
+    the cone's, ``f_lo..f_hi`` the front ones, ``m_lo..m_hi`` the unseen ones; ``cols``
+    the row's length."""
+
+    lo: int
+    hi: int
+    f_lo: int
+    f_hi: int
+    m_lo: int
+    m_hi: int
+    cols: int
+
+
+class Cover(NamedTuple):
+    """The coverage layer's row: ``bits[base + c] |= bit`` on every cell updated."""
+
+    bits: NDArray[np.uint8]
+    base: np.uint64
+    bit: np.uint8
+
+
+class Deltas(NamedTuple):
+    """A reading's fusion deltas for front and arc cells (float32 on the fast path)."""
+
+    front: float | np.float32
+    arc: float | np.float32
+
+
+class EvColumn(NamedTuple):
+    """The sensor's column ``u = ui + fu`` (``ui`` whole, ``0 <= fu < 1``) and ``1 / res``,
+    float32, for :func:`_evidence`."""
+
+    ui: int
+    fu: np.float32
+    ir: np.float32
+
+
+class Span(NamedTuple):
+    """One span of the exact path: bin, row, columns ``c0..c1``, on the arc or in front."""
+
+    bin: int
+    row: int
+    c0: int
+    c1: int
+    arc: bool
+
+
+class Reading(NamedTuple):
+    """One reading as :func:`pack_reading` takes it: pose, range, time (seconds; read only
+    with forgetting) and the fusion rule's arc delta for its range."""
+
+    x: float
+    y: float
+    theta: float
+    r: float
+    t: float
+    d_arc: float
+
+
+class ReadingArrays(NamedTuple):
+    """A batch's readings, float64 ``(N,)`` each (``t`` empty without forgetting) and each
+    reading's arc delta (ignored for no-echo and skipped readings)."""
+
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    r: NDArray[np.float64]
+    t: NDArray[np.float64]
+    d_arc: NDArray[np.float64]
+
+
+class Models(NamedTuple):
+    """The sonar models' resolved constants, ``(M, len(MODEL_COLUMNS))``, and ``of[i]``
+    reading ``i``'s model (``of`` empty: model 0 for all)."""
+
+    rows: NDArray[np.float64]
+    of: NDArray[np.int64]
+
+
+class PackGrid(NamedTuple):
+    """What packing needs of the grid: the number of direction bins and the grid's
+    ``xmin, ymin, xmax, ymax`` (to count the cones that reach beyond it)."""
+
+    directions: int
+    bounds: NDArray[np.float64]
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _update_span(
-    method: int, span: tuple[int, int, int, int, bool], deltas: tuple[float, float],
-    ev: tuple[tuple[int, np.float32, np.float32], np.float32],
-    state: tuple[NDArray[np.float32], NDArray[np.float32]],
-) -> None:  # fmt: skip
-    """One span ``span = (bin, row, c0, c1, arc)`` of one kind: the exact path's update (the
-    rows :func:`respgrid.core.cone.row_block` leaves to it); ``deltas = (front, arc)``, ``ev =
-    (ev_col, dyc2)`` as for :func:`_evidence`."""
+    method: int,
+    span: Span,
+    deltas: Deltas,
+    ev_col: EvColumn,
+    dyc2: np.float32,
+    state: State,
+) -> None:
+    """One span of one kind: the exact path's update (the rows
+    :func:`respgrid.core.cone.row_block` leaves to it); ``ev_col`` and ``dyc2`` as for
+    :func:`_evidence`."""
     b, row, c0, c1, arc = span
     d_front, d_arc = deltas
-    ev_col, dyc2 = ev
     state_a, state_b = state
     if method == BAYES:
         delta = np.float32(d_arc if arc else d_front)
@@ -107,7 +274,7 @@ def _update_span(
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float32) -> np.float32:
+def _evidence(c: int, ev_col: EvColumn, dyc2: np.float32) -> np.float32:
     """Eq. 24-25: ``1 / s`` (1/m) for the cell of column ``c``, in float32.
 
     Computed in column units, all in float32 so that eight cells go through one vector
@@ -123,10 +290,8 @@ def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float
 
 
 # The fast path's row updates. ``fa``/``fb`` are the flat layers, ``base`` the index of the
-# row's column 0 in them, ``cells = (lo, hi, f_lo, f_hi, m_lo, m_hi, cols)``: ``lo..hi``
-# the row's cells, ``f_lo..f_hi`` the front cells and ``m_lo..m_hi`` the unseen ones (see
-# respgrid.core.cone.row_block), ``cols`` the row's length. ``cov = (bits, cbase, bit)``: the
-# coverage layer's row, ``bits[cbase + c] |= bit`` on every cell updated.
+# row's column 0 in them, ``cells`` the row's cells (Cells), ``cov`` the coverage layer's
+# row (Cover).
 #
 # The compiler vectorises each loop: a body of 32 cells, then 4 at a time, then one at a
 # time. A loop exit costs more than a few cells (it is mispredicted: rows differ in
@@ -138,11 +303,10 @@ def _evidence(c: int, ev_col: tuple[int, np.float32, np.float32], dyc2: np.float
 # knows they never wrap around; scalar arguments, which stay in registers.
 #
 # The coverage bits are written in a call: inlined into the worker, or after other loops
-# in one function, the compiler turned the byte loop into one store per lane. Measured on
-# W2 with coverage, two threads, n = 8: Bayes 97 ms with the loop inlined, 69 ms with it
-# in a call of its own, 54 ms in the rule's loop, in a call (``_bayes_cov_row``); for
-# Dempster-Shafer and winner-take-all, whose rows are three loops, a call of its own
-# (``_cover_row``: 71 and 74 ms, against 89 and 85 ms in their loops).
+# in one function, the compiler turned the byte loop into one store per lane. Bayes marks
+# them in its own row loop, in a call (``_bayes_cov_row``); Dempster-Shafer and
+# winner-take-all, whose rows are three loops, in a call of their own (``_cover_row``).
+# The timings behind this are in docs/performance.md ("Where the coverage bits are written").
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -153,7 +317,7 @@ def _padded_end(first: int, last: int, cols: int) -> int:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _mark(cov: tuple[NDArray[np.uint8], np.uint64, np.uint8], c: int, skip: bool) -> None:
+def _mark(cov: Cover, c: int, skip: bool) -> None:
     bits, cbase, bit = cov
     j = cbase + np.uint64(c)
     v = bits[j]
@@ -162,11 +326,14 @@ def _mark(cov: tuple[NDArray[np.uint8], np.uint64, np.uint8], c: int, skip: bool
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def bayes_row(
-    fa: NDArray[np.float32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int],
-    deltas: tuple[np.float32, np.float32], cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
+    fa: NDArray[np.float32],
+    base: np.uint64,
+    cells: Cells,
+    deltas: Deltas,
+    cov: Cover,
     use_cov: bool,
-) -> None:  # fmt: skip
-    """Bayes: ``log_odds += delta`` of the cell's kind; ``deltas = (front, arc)``."""
+) -> None:
+    """Bayes: ``log_odds += delta`` of the cell's kind."""
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
     for c in range(lo, _padded_end(lo, hi, cols) + 1):
@@ -178,10 +345,7 @@ def bayes_row(
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _ds_row(
-    flat: tuple[NDArray[np.float32], NDArray[np.float32]], base: np.uint64,
-    cells: tuple[int, int, int, int, int, int, int], deltas: tuple[np.float32, np.float32],
-) -> None:  # fmt: skip
+def _ds_row(flat: State, base: np.uint64, cells: Cells, deltas: Deltas) -> None:
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
@@ -196,14 +360,11 @@ def _ds_row(
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _wta_row(
-    flat: tuple[NDArray[np.float32], NDArray[np.float32]], base: np.uint64,
-    cells: tuple[int, int, int, int, int, int, int],
-    ev: tuple[tuple[int, np.float32, np.float32], np.float32],
-) -> None:  # fmt: skip
-    """``ev = (ev_col, dyc2)``: see :func:`_evidence`."""
+    flat: State, base: np.uint64, cells: Cells, ev_col: EvColumn, dyc2: np.float32
+) -> None:
+    """``ev_col`` and ``dyc2``: see :func:`_evidence`."""
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    ev_col, dyc2 = ev
     for c in range(lo, min(hi, f_lo - 1) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
@@ -224,17 +385,13 @@ def _wta_row(
 
 @numba.njit(cache=True, error_model="numpy")
 def _bayes_cov_row(
-    fa: NDArray[np.float32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int],
-    deltas: tuple[np.float32, np.float32], cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
-) -> None:  # fmt: skip
+    fa: NDArray[np.float32], base: np.uint64, cells: Cells, deltas: Deltas, cov: Cover
+) -> None:
     bayes_row(fa, base, cells, deltas, cov, True)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _cover_row(
-    cells: tuple[int, int, int, int, int, int, int],
-    cov: tuple[NDArray[np.uint8], np.uint64, np.uint8],
-) -> None:  # fmt: skip
+def _cover_row(cells: Cells, cov: Cover) -> None:
     """The coverage bits of a row's cells but the unseen ones, in a loop of its own."""
     lo, hi, _, _, m_lo, m_hi, cols = cells
     for c in range(lo, _padded_end(lo, hi, cols) + 1):
@@ -242,9 +399,7 @@ def _cover_row(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _hits_row(
-    f: NDArray[np.uint32], base: np.uint64, cells: tuple[int, int, int, int, int, int, int]
-) -> None:
+def _hits_row(f: NDArray[np.uint32], base: np.uint64, cells: Cells) -> None:
     """``f[base + c] += 1`` on the row's cells but the unseen ones (a call, as the
     coverage rows are)."""
     lo, hi, _, _, m_lo, m_hi, cols = cells
@@ -255,11 +410,15 @@ def _hits_row(
 
 @numba.njit(cache=True, error_model="numpy")
 def _worker(
-    variant: int, job: tuple[int, int, int], params: NDArray[np.float64],
-    grid: NDArray[np.float64], state: tuple[NDArray[np.float32], NDArray[np.float32]],
+    variant: int,
+    job: Job,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: State,
     layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
-) -> None:  # fmt: skip
-    """Worker ``job = (worker, workers, stripe)``'s rows of every reading in ``params``.
+) -> None:
+    """Worker ``job.worker``'s rows of every reading in ``params``; ``layers`` the coverage
+    bits and the hit counts.
 
     ``variant`` (:func:`_variant`) names the method and the optional layers written. It is
     compiled as a constant, one machine code per value: the compiler keeps one rule's row
@@ -278,8 +437,8 @@ def _worker(
     # reference count update on a cache line every thread writes. The flat views are made
     # once per call.
     grid = grid.copy()
-    fa = state_a.reshape(state_a.size)
-    fb = state_b.reshape(state_b.size)
+    flat = State(state_a.reshape(state_a.size), state_b.reshape(state_b.size))
+    fa = flat.a
     fcov = coverage.reshape(coverage.size)
     fhits = hits.reshape(hits.size)
     ox, oy, res = grid[0], grid[1], grid[2]
@@ -294,17 +453,26 @@ def _worker(
     step = 1 << shift
     wmask = workers - 1 if workers & (workers - 1) == 0 else -1
     for i in range(params.shape[0]):
-        sx = params[i, 0]
-        b = int(params[i, 8])
-        d_front = params[i, 9]
-        d_arc = params[i, 10]
-        deltas = (np.float32(d_front), np.float32(d_arc))
+        sx = params[i, X]
+        b = int(params[i, BIN])
+        exact_deltas = Deltas(params[i, D_FRONT], params[i, D_ARC])
+        deltas = Deltas(np.float32(exact_deltas.front), np.float32(exact_deltas.arc))
         u = (sx - ox) * ir - 0.5  # the sensor's column coordinate (cell c's centre at c)
         ui = math.floor(u)
-        ev_col = (ui, np.float32(u - ui), ir32)
-        e = _EDGES
-        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
-        r0, r1 = cone_setup_edges(params, i, grid, rows, geom, edges)
+        ev_col = EvColumn(ui, np.float32(u - ui), ir32)
+        cone = Cone(
+            sx,
+            params[i, Y],
+            params[i, COS_A],
+            params[i, SIN_A],
+            params[i, COS_B],
+            params[i, SIN_B],
+            params[i, RMIN],
+            params[i, R_FRONT],
+            params[i, R_OUTER],
+            params[i, FRONT_INCLUSIVE],
+        )
+        r0, r1 = cone_setup(cone, grid, rows, geom)
         byte = b >> 3
         bit = np.uint8(1 << (b & 7))
         # The stripes of this worker that meet rows r0..r1 (all of them when workers == 1);
@@ -322,16 +490,14 @@ def _worker(
                     if status == ROW_EMPTY:
                         continue
                     row = q + k
-                    dyc = (oy + (row + 0.5) * res - geom[1]) * ir
+                    dyc = (oy + (row + 0.5) * res - cone.sy) * ir
                     dyc2 = np.float32(dyc * dyc)
                     if status == ROW_EXACT:
                         n_spans = row_spans(row, geom, grid, cols, spans, 0)
                         for m in range(n_spans):
                             c0, c1 = spans[m, 1], spans[m, 2]
-                            _update_span(
-                                method, (b, row, c0, c1, spans[m, 3] == ARC), (d_front, d_arc),
-                                (ev_col, dyc2), (state_a, state_b),
-                            )  # fmt: skip
+                            span = Span(b, row, c0, c1, spans[m, 3] == ARC)
+                            _update_span(method, span, exact_deltas, ev_col, dyc2, state)
                             if use_coverage:
                                 for c in range(c0, c1 + 1):
                                     coverage[byte, row, c] |= bit
@@ -343,16 +509,16 @@ def _worker(
                     f_lo, f_hi = int(blk[3, k]), int(blk[4, k])
                     m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
                     base = np.uint64((b * rows + row) * cols)
-                    cells = (lo, hi, f_lo, f_hi, m_lo, m_hi, cols)
-                    cov = (fcov, np.uint64((byte * rows + row) * cols), bit)
+                    cells = Cells(lo, hi, f_lo, f_hi, m_lo, m_hi, cols)
+                    cov = Cover(fcov, np.uint64((byte * rows + row) * cols), bit)
                     if method == BAYES and use_coverage:
                         _bayes_cov_row(fa, base, cells, deltas, cov)
                     elif method == BAYES:
                         bayes_row(fa, base, cells, deltas, cov, False)
                     elif method == DEMPSTER_SHAFER:
-                        _ds_row((fa, fb), base, cells, deltas)
+                        _ds_row(flat, base, cells, deltas)
                     else:
-                        _wta_row((fa, fb), base, cells, (ev_col, dyc2))
+                        _wta_row(flat, base, cells, ev_col, dyc2)
                     if use_coverage and method != BAYES:
                         _cover_row(cells, cov)
                     if use_hits:
@@ -360,9 +526,9 @@ def _worker(
 
 
 # One compiled worker per (method, layers), made on first use and shared by the serial and
-# the parallel entry. Measured on W2 (Bayes n = 8, two threads): one kernel for every
-# variant took 57 ms, the specialised one 47 ms; the other rules' code and the flag tests
-# cost registers in the row loop (bookkeeping spilled to the stack), not just branches.
+# the parallel entry: the other rules' code and the flag tests cost registers in the row
+# loop (bookkeeping spilled to the stack), not just branches (docs/performance.md, "One
+# kernel per variant").
 _ENTRIES: dict[tuple[int, bool], Callable[..., None]] = {}
 
 
@@ -378,29 +544,38 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
         return found
     # Called from Python, a function compiled per constant would be typed anew at every
     # call (milliseconds); these entries hold the constant in their closure instead, which
-    # numba freezes at compile time (and its cache keys each entry by it).
+    # numba freezes at compile time (and its cache keys each entry by it). They take plain
+    # tuples: numba types a plain tuple argument in C but a named tuple in Python, a cost
+    # every streaming update would pay (docs/performance.md), so the named groups are
+    # made inside.
     compiled: Callable[..., None]
     if parallel:
 
         def run_parallel(
-            params: NDArray[np.float64], grid: NDArray[np.float64],
+            params: NDArray[np.float64],
+            grid: NDArray[np.float64],
             state: tuple[NDArray[np.float32], NDArray[np.float32]],
-            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], workers: int, stripe: int,
-        ) -> None:  # fmt: skip
+            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
+            threads: tuple[int, int],
+        ) -> None:
+            workers, stripe = threads
             for worker in numba.prange(workers):
                 # int64, as the serial entry's job: one machine code for both.
-                job = (int(np.int64(worker)), workers, stripe)
-                _worker(variant, job, params, grid, state, layers)
+                job = Job(int(np.int64(worker)), workers, stripe)
+                _worker(variant, job, params, grid, State(state[0], state[1]), layers)
 
         compiled = numba.njit(cache=True, parallel=True, error_model="numpy")(run_parallel)
     else:
 
         def run_serial(
-            job: tuple[int, int, int], params: NDArray[np.float64], grid: NDArray[np.float64],
+            job: tuple[int, int, int],
+            params: NDArray[np.float64],
+            grid: NDArray[np.float64],
             state: tuple[NDArray[np.float32], NDArray[np.float32]],
             layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
-        ) -> None:  # fmt: skip
-            _worker(variant, job, params, grid, state, layers)
+        ) -> None:
+            one = Job(job[0], job[1], job[2])
+            _worker(variant, one, params, grid, State(state[0], state[1]), layers)
 
         compiled = numba.njit(cache=True, error_model="numpy")(run_serial)
     _ENTRIES[variant, parallel] = compiled
@@ -408,10 +583,12 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
 
 
 def apply_serial(
-    method: int, params: NDArray[np.float64], grid: NDArray[np.float64],
-    state: tuple[NDArray[np.float32], NDArray[np.float32]],
-    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], use: tuple[bool, bool],
-) -> None:  # fmt: skip
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: State,
+    layers: Layers,
+) -> None:
     """Apply all readings in ``params`` on the calling thread.
 
     Parameters
@@ -422,84 +599,35 @@ def apply_serial(
         The readings (:func:`fill_params`).
     grid : array, shape (3,)
         ``ox, oy, resolution``.
-    state : (array, array)
-        The fusion layers, float32 ``(directions, rows, cols)`` each (the second is unused
-        by Bayes).
-    layers : (array, array)
-        The coverage bits, uint8 ``(ceil(directions / 8), rows, cols)``, and the hit
-        counts, uint32 ``(rows, cols)``.
-    use : (bool, bool)
-        Whether to write the coverage bits and the hit counts.
+    state : State
+        The fusion layers.
+    layers : Layers
+        The optional layers and whether to write them.
     """
     # One worker owning every stripe, with the job's numbers as arguments (not constants),
     # so the machine code is the parallel workers'.
-    _entry(_variant(method, *use), False)((0, 1, BLOCK_ROWS), params, grid, state, layers)
+    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
+    entry((0, 1, BLOCK_ROWS), params, grid, (state.a, state.b), (layers.coverage, layers.hits))
 
 
 def apply_parallel(
-    method: int, params: NDArray[np.float64], grid: NDArray[np.float64],
-    state: tuple[NDArray[np.float32], NDArray[np.float32]],
-    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]], use: tuple[bool, bool],
-    threads: tuple[int, int],
-) -> None:  # fmt: skip
-    """:func:`apply_serial` with ``threads = (workers, stripe)``: ``workers`` threads, each
-    owning interleaved row stripes of ``stripe`` rows (rounded up to a power of two)."""
-    _entry(_variant(method, *use), True)(params, grid, state, layers, *threads)
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _fill_range(
-    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                    NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
-    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
-    span: tuple[int, int],
-) -> tuple[int, int]:  # fmt: skip
-    # Readings span[0]..span[1] - 1 into out's rows from span[0] on; (kept, clipped).
-    xs, ys, ths, rs, ts = readings
-    models, model_of = sonar
-    directions, bounds = grid
-    forget = ts.shape[0] > 0
-    one_model = model_of.shape[0] == 0
-    start, stop = span
-    k = start
-    clipped = 0
-    for i in range(start, stop):
-        x, y, th, r = xs[i], ys[i], ths[i], rs[i]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
-            continue
-        if forget and not math.isfinite(ts[i]):
-            continue
-        m = 0 if one_model else model_of[i]
-        half, rmin, rmax, tol = models[m, 0], models[m, 1], models[m, 2], models[m, 3]
-        if math.isnan(r) or r < 0.0 or r < rmin:
-            continue
-        no_echo = r >= rmax
-        if no_echo and models[m, 5] > 0.5:
-            continue
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = x, y, th, half, rmin
-        if no_echo:
-            out[k, 5], out[k, 6], out[k, 7], out[k, 10] = rmax, rmax, 1.0, 0.0
-        else:
-            out[k, 5], out[k, 6], out[k, 7], out[k, 10] = r - tol, r + tol, 0.0, arc[i]
-        # grid.direction_bin's float64 operations (Python's % is np.mod's floor modulo).
-        w = th % TWO_PI
-        w = 0.0 if w >= TWO_PI else w
-        out[k, 8] = math.floor(w * (directions / TWO_PI) + BIN_EPSILON) % directions
-        out[k, 9] = models[m, 4]
-        edges = edge_directions(math.cos(th), math.sin(th), models[m, 6], models[m, 7])
-        out[k, _EDGES], out[k, _EDGES + 1] = edges[0], edges[1]
-        out[k, _EDGES + 2], out[k, _EDGES + 3] = edges[2], edges[3]
-        if forget:
-            out[k, len(PARAM_COLUMNS)] = ts[i]
-        xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, out[k, 6], edges)
-        if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
-            clipped += 1
-        k += 1
-    return k - start, clipped
-
-
-_FILL_CHUNK = 4096
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: State,
+    layers: Layers,
+    threads: Threads,
+) -> None:
+    """:func:`apply_serial` on ``threads.workers`` threads, each owning interleaved row
+    stripes of ``threads.stripe`` rows (rounded up to a power of two)."""
+    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), True)
+    entry(
+        params,
+        grid,
+        (state.a, state.b),
+        (layers.coverage, layers.hits),
+        (threads.workers, threads.stripe),
+    )
 
 
 @numba.njit(cache=True, inline="always")
@@ -511,41 +639,140 @@ def edge_directions(c: float, s: float, ch: float, sh: float) -> tuple[float, fl
     return c * ch - s * sh, s * ch + c * sh, c * ch + s * sh, s * ch - c * sh
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def pack_reading(
+    reading: Reading,
+    models: NDArray[np.float64],
+    m: int,
+    grid: PackGrid,
+    out: NDArray[np.float64],
+    k: int,
+) -> tuple[int, bool]:
+    """Write the parameter row ``out[k]`` of ``reading`` under sonar model ``models[m]``.
+
+    The one packing of a reading, for a batch (:func:`fill_params`) and a single update
+    (:func:`pack_one`). ``out`` has the columns ``PARAM_COLUMNS``, or one more for the
+    reading's time (``respgrid.core.params.T``): then the reading needs a finite ``t``.
+
+    Returns
+    -------
+    (int, bool)
+        :data:`KEPT` (the row is written) or why not (:data:`BAD_POSE`: a non-finite pose;
+        :data:`BAD_RANGE`: a range NaN, negative or below min_range; :data:`BAD_TIME`; or
+        :data:`IGNORED`: a no-echo reading under ``no_echo="ignore"``), and whether a kept
+        reading's cone reaches beyond ``grid.bounds``.
+    """
+    x, y, th, r, t, d_arc = reading
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
+        return BAD_POSE, False
+    half, rmin, rmax = models[m, M_HALF], models[m, M_RMIN], models[m, M_RMAX]
+    tol = models[m, M_TOL]
+    if math.isnan(r) or r < 0.0 or r < rmin:
+        return BAD_RANGE, False
+    forget = out.shape[1] > T
+    if forget and not math.isfinite(t):
+        return BAD_TIME, False
+    no_echo = r >= rmax
+    if no_echo and models[m, M_IGNORE_NO_ECHO] > 0.5:
+        return IGNORED, False
+    out[k, X], out[k, Y], out[k, THETA], out[k, HALF], out[k, RMIN] = x, y, th, half, rmin
+    if no_echo:  # in front over the whole cone up to max_range, no arc
+        out[k, R_FRONT], out[k, R_OUTER], out[k, FRONT_INCLUSIVE] = rmax, rmax, 1.0
+        out[k, D_ARC] = 0.0
+    else:
+        out[k, R_FRONT], out[k, R_OUTER], out[k, FRONT_INCLUSIVE] = r - tol, r + tol, 0.0
+        out[k, D_ARC] = d_arc
+    out[k, BIN] = bin_of(th, grid.directions)
+    out[k, D_FRONT] = models[m, M_D_FRONT]
+    ch, sh = models[m, M_COS_HALF], models[m, M_SIN_HALF]
+    edges = edge_directions(math.cos(th), math.sin(th), ch, sh)
+    out[k, COS_A], out[k, SIN_A], out[k, COS_B], out[k, SIN_B] = edges
+    if forget:
+        out[k, T] = t
+    bounds = grid.bounds
+    xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, out[k, R_OUTER], edges)
+    clipped = xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]
+    return KEPT, clipped
+
+
+@numba.njit(cache=True, error_model="numpy")
+def pack_one(
+    x: float,
+    y: float,
+    theta: float,
+    r: float,
+    t: float,
+    d_arc: float,
+    models: NDArray[np.float64],
+    directions: int,
+    bounds: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> tuple[int, bool]:
+    """:func:`pack_reading` of one reading into ``out[0]`` under model ``models[0]``.
+
+    The streaming update's entry, so it takes scalars and arrays one by one: numba types
+    those in C when called from Python but a named tuple in Python, a quarter of a short
+    update (docs/performance.md).
+    """
+    reading = Reading(x, y, theta, r, t, d_arc)
+    return pack_reading(reading, models, 0, PackGrid(directions, bounds), out, 0)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _fill_range(
+    readings: ReadingArrays,
+    models: Models,
+    grid: PackGrid,
+    out: NDArray[np.float64],
+    span: tuple[int, int],
+) -> tuple[int, int]:
+    # Readings span[0]..span[1] - 1 into out's rows from span[0] on; (kept, clipped).
+    xs, ys, ths, rs, ts, arc = readings
+    has_t = ts.shape[0] > 0
+    one_model = models.of.shape[0] == 0
+    start, stop = span
+    k = start
+    clipped = 0
+    for i in range(start, stop):
+        t = ts[i] if has_t else math.nan
+        reading = Reading(xs[i], ys[i], ths[i], rs[i], t, arc[i])
+        m = 0 if one_model else models.of[i]
+        status, clip = pack_reading(reading, models.rows, m, grid, out, k)
+        if status == KEPT:
+            clipped += clip
+            k += 1
+    return k - start, clipped
+
+
+_FILL_CHUNK = 4096
+
+
 @numba.njit(cache=True, error_model="numpy")
 def fill_params(
-    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                    NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
-    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
-) -> tuple[int, int]:  # fmt: skip
+    readings: ReadingArrays, models: Models, grid: PackGrid, out: NDArray[np.float64]
+) -> tuple[int, int]:
     """:func:`fill_params_parallel` on the calling thread (for small batches)."""
-    span = (0, readings[0].shape[0])
-    return _fill_range(readings, arc, sonar, grid, out, span)
+    span = (0, readings.x.shape[0])
+    return _fill_range(readings, models, grid, out, span)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def fill_params_parallel(
-    readings: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                    NDArray[np.float64], NDArray[np.float64]],
-    arc: NDArray[np.float64], sonar: tuple[NDArray[np.float64], NDArray[np.int64]],
-    grid: tuple[int, NDArray[np.float64]], out: NDArray[np.float64],
-) -> tuple[int, int]:  # fmt: skip
+    readings: ReadingArrays, models: Models, grid: PackGrid, out: NDArray[np.float64]
+) -> tuple[int, int]:
     """Fill ``out`` with the parameters of the readings to apply, in order.
 
     Parameters
     ----------
-    readings : tuple of arrays
-        ``x, y, theta, r, t`` (``t`` empty without forgetting).
-    arc : array
-        Each reading's arc delta (the rule's value of the echo probability; ignored for
-        no-echo and skipped readings).
-    sonar : (models, model_of)
-        ``models``, shape (M, len(MODEL_COLUMNS)): the sonar models' resolved constants;
-        ``model_of[i]`` picks reading ``i``'s (``model_of`` empty: model 0 for all).
-    grid : (directions, bounds)
+    readings : ReadingArrays
+        ``x, y, theta, r, t`` (``t`` empty without forgetting) and each reading's arc delta
+        (the rule's value of the echo probability; ignored for no-echo and skipped readings).
+    models : Models
+        The sonar models' resolved constants and which model each reading takes.
+    grid : PackGrid
         The number of direction bins and the grid's ``xmin, ymin, xmax, ymax``.
     out : array, shape (N, len(PARAM_COLUMNS)) or one more column for ``t``
-        Output rows.
+        Output rows (:func:`pack_reading`).
 
     Returns
     -------
@@ -558,13 +785,13 @@ def fill_params_parallel(
     Chunks of readings are filled in parallel, each into its own rows, then moved down
     over the rows of skipped readings (nothing moves when every reading is kept).
     """
-    count = readings[0].shape[0]
+    count = readings.x.shape[0]
     chunks = (count + _FILL_CHUNK - 1) // _FILL_CHUNK
     kept = np.zeros(chunks, dtype=np.int64)
     clipped = np.zeros(chunks, dtype=np.int64)
     for j in numba.prange(chunks):
         span = (j * _FILL_CHUNK, min(count, (j + 1) * _FILL_CHUNK))
-        kept[j], clipped[j] = _fill_range(readings, arc, sonar, grid, out, span)
+        kept[j], clipped[j] = _fill_range(readings, models, grid, out, span)
     at = 0
     for j in range(chunks):
         src = j * _FILL_CHUNK
@@ -579,17 +806,3 @@ def fill_params_parallel(
     for j in range(chunks):
         total += clipped[j]
     return at, total
-
-
-@numba.njit(cache=True)
-def clipped_count(params: NDArray[np.float64], bounds: NDArray[np.float64]) -> int:
-    """How many readings of ``params`` have a sector reaching beyond ``bounds``, from the
-    edge directions the kernels use (as :func:`fill_params` counts them)."""
-    count = 0
-    for i in range(params.shape[0]):
-        e = _EDGES
-        edges = (params[i, e], params[i, e + 1], params[i, e + 2], params[i, e + 3])
-        xmin, ymin, xmax, ymax = sector_bbox_edges(params[i, 0], params[i, 1], params[i, 6], edges)
-        if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
-            count += 1
-    return count

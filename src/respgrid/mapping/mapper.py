@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid.core.cone import BLOCK_ROWS
 from respgrid.core.grid import GridSpec, direction_bin
+from respgrid.core.params import FORGETTING_COLUMNS
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
@@ -41,10 +42,11 @@ from respgrid.fusion import (
     kernels,
 )
 from respgrid.fusion import winner_take_all as wta
-from respgrid.mapping.batching import BATCH_READINGS, ReadingParameters, Resolved, scratch_buffer
+from respgrid.mapping import batching
+from respgrid.mapping.batching import BATCH_READINGS, BatchReadings, Packing, scratch_buffer
 from respgrid.store.persistence import GridPersistence
 
-__all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
+__all__ = ["ResponseGrid", "UpdateSummary"]
 
 _PARALLEL_MIN_READINGS = 256
 _STRIPE_ROWS = 4
@@ -76,7 +78,7 @@ def _available_memory() -> int | None:
     return None
 
 
-class ResponseGrid(GridPersistence, ReadingParameters):
+class ResponseGrid(GridPersistence):
     """A response grid (section 2.2) with one of the paper's three fusion methods.
 
     Parameters
@@ -179,10 +181,12 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         # next update or clock change.
         self._decayed: tuple[float, NDArray[np.float32], NDArray[np.float32]] | None = None
         self._grid_params = np.array([spec.origin[0], spec.origin[1], spec.resolution])
-        self._resolved_cache: dict[SonarModel, Resolved] = {}
-        self._default_resolved = self._resolve(sonar)
-        self._one = np.zeros((1, len(kernels.PARAM_COLUMNS)), dtype=np.float64)
-        self._bounds = np.array(spec.bounds, dtype=np.float64)
+        self._packing = Packing.for_grid(
+            spec, self._rule, self._n, sonar, forgetting=half_life is not None
+        )
+        self._default_resolved = batching.resolve(self._packing, sonar)
+        # A single update's parameter row (with the time column under forgetting).
+        self._one = np.zeros((1, self._packing.width), dtype=np.float64)
         self.used = 0
         self.skipped = 0
         self.clipped = 0
@@ -259,9 +263,14 @@ class ResponseGrid(GridPersistence, ReadingParameters):
     # -- updates -------------------------------------------------------------------------
 
     def update(
-        self, x: float, y: float, theta: float, r: float, t: float | None = None,
+        self,
+        x: float,
+        y: float,
+        theta: float,
+        r: float,
+        t: float | None = None,
         sonar: SonarModel | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Apply one reading: sensor at ``(x, y)`` looking along ``theta``, range ``r``.
 
         All in the map frame (metres, radians). ``r = inf`` (or ``r >= max_range``) means no
@@ -272,12 +281,25 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         ReadingError
             Non-finite pose or time, or a range that is NaN, negative or below min_range.
         """
-        # The default model skips _resolve's dict lookup: hashing a SonarModel costs more
+        # The default model skips resolve's dict lookup: hashing a SonarModel costs more
         # than the rest of a short update.
-        p = self._default_resolved if sonar is None else self._resolve(sonar)
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+        p = self._default_resolved if sonar is None else batching.resolve(self._packing, sonar)
+        d_arc = batching.arc_delta_one(self._packing, p, r)
+        packed, clipped = kernels.pack_one(
+            x,
+            y,
+            theta,
+            r,
+            math.nan if t is None else t,
+            d_arc,
+            p.model,
+            self._n,
+            self._packing.bounds,
+            self._one,
+        )
+        if packed == kernels.BAD_POSE:
             raise ReadingError(f"reading pose must be finite (got x={x}, y={y}, theta={theta})")
-        if math.isnan(r) or r < 0.0 or r < p.rmin:
+        if packed == kernels.BAD_RANGE:
             raise ReadingError(
                 f"invalid range {r} m: must be >= min_range ({p.rmin} m), or inf for no echo"
             )
@@ -287,40 +309,29 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             self.time = t if self.time is None else max(self.time, t)
         elif self._half_life is not None:
             raise ReadingError("a grid with forgetting (half_life) needs each reading's time t")
-        no_echo = r >= p.rmax
-        if no_echo and p.ignore_no_echo:
+        if packed == kernels.IGNORED:
             self.skipped += 1
             return
-        row = self._one[0]
-        row[0], row[1], row[2], row[3], row[4] = x, y, theta, p.half, p.rmin
-        if no_echo:
-            row[5], row[6], row[7], row[10] = p.rmax, p.rmax, 1.0, 0.0
-        else:
-            row[5], row[6], row[7] = r - p.tol, r + p.tol, 0.0
-            row[10] = float(self._arc_delta(np.array(min(p.alpha / r, p.cap)))) if r > 0 else 0.0
-        row[8] = direction_bin(theta, self._n)
-        row[9] = p.d_front
-        # The batch's edge directions (kernels.edge_directions), in the same float64 steps.
-        c, s, ch, sh = math.cos(theta), math.sin(theta), math.cos(p.half), math.sin(p.half)
-        row[11], row[12] = c * ch - s * sh, s * ch + c * sh
-        row[13], row[14] = c * ch + s * sh, s * ch - c * sh
         if self._half_life is not None:
-            assert t is not None  # checked above
-            self._forget(np.append(self._one[0], t)[None, :])
+            self._forget(self._one)
         else:
             kernels.apply_serial(
-                self._rule.code, self._one, self._grid_params, (self._a, self._b),
-                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
-            )  # fmt: skip
+                self._rule.code, self._one, self._grid_params, *self._kernel_layers()
+            )
         self._dirty = True
         self._decayed = None
         self.used += 1
-        self.clipped += kernels.clipped_count(self._one, self._bounds)
+        self.clipped += int(clipped)
 
     def update_many(
-        self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
-        t: ArrayLike | None = None, sonar: SonarModel | Sequence[SonarModel] | None = None,
-    ) -> UpdateSummary:  # fmt: skip
+        self,
+        x: ArrayLike,
+        y: ArrayLike,
+        theta: ArrayLike,
+        r: ArrayLike,
+        t: ArrayLike | None = None,
+        sonar: SonarModel | Sequence[SonarModel] | None = None,
+    ) -> UpdateSummary:
         """Apply a batch of readings, in order; equal-length arrays.
 
         Invalid readings (range NaN, negative or below min_range; non-finite pose) are
@@ -362,14 +373,14 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         # parameters of a piece fit in a reused per-thread buffer that stays in cache, so
         # a batch allocates nothing in proportion to its size.
         used = clipped = 0
-        scratch = scratch_buffer(len(forgetting.FORGETTING_COLUMNS))
+        scratch = scratch_buffer(len(FORGETTING_COLUMNS))
         for start in range(0, count, BATCH_READINGS):
             part = slice(start, start + BATCH_READINGS)
-            params, clip = self._batch(
-                xs[part], ys[part], ths[part], rs[part],
-                sonar[part] if isinstance(sonar, list) else sonar,
-                None if ts is None else ts[part], scratch,
-            )  # fmt: skip
+            piece = BatchReadings(
+                xs[part], ys[part], ths[part], rs[part], None if ts is None else ts[part]
+            )
+            models = sonar[part] if isinstance(sonar, list) else sonar
+            params, clip = batching.pack_batch(self._packing, piece, models, scratch)
             if params.shape[0]:
                 self._apply(params)
             used += int(params.shape[0])
@@ -380,22 +391,32 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         self.clipped += summary.clipped
         return summary
 
+    def _kernel_layers(self) -> tuple[kernels.State, kernels.Layers]:
+        """The fusion layers and the optional ones, as the kernels take them."""
+        return (
+            kernels.State(self._a, self._b),
+            kernels.Layers(self._coverage, self._hits, self._has_coverage, self._has_hits),
+        )
+
     def _forget(self, params: NDArray[np.float64]) -> None:
         assert self._half_life is not None
-        args = (
-            self._rule.code, params, self._grid_params, (self._a, self._b, self._t_last),
-            (self._coverage, self._hits, self._has_coverage, self._has_hits),
-            (self._prior32(), self._half_life),
-        )  # fmt: skip
+        state = forgetting.ForgettingState(self._a, self._b, self._t_last)
+        layers = self._kernel_layers()[1]
+        decay = forgetting.Decay(self._prior32(), self._half_life)
         workers = numba.get_num_threads()
         if (
             workers > 1
             and params.shape[0] >= _PARALLEL_MIN_READINGS
             and self._spec.rows > _STRIPE_ROWS
         ):
-            forgetting.apply_forgetting_parallel(*args, (workers, _STRIPE_ROWS))
+            threads = kernels.Threads(workers, _STRIPE_ROWS)
+            forgetting.apply_forgetting_parallel(
+                self._rule.code, params, self._grid_params, state, layers, decay, threads
+            )
         else:
-            forgetting.apply_forgetting(*args)
+            forgetting.apply_forgetting(
+                self._rule.code, params, self._grid_params, state, layers, decay
+            )
 
     def _prior32(self) -> float:
         """The value ``state_a`` is initialised with (float32), that forgetting decays toward."""
@@ -445,16 +466,12 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             and params.shape[0] >= _PARALLEL_MIN_READINGS
             and self._spec.rows > _UPDATE_STRIPE_ROWS
         ):
+            threads = kernels.Threads(workers, _UPDATE_STRIPE_ROWS)
             kernels.apply_parallel(
-                self._rule.code, params, self._grid_params, (self._a, self._b),
-                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
-                (workers, _UPDATE_STRIPE_ROWS),
-            )  # fmt: skip
+                self._rule.code, params, self._grid_params, *self._kernel_layers(), threads
+            )
         else:
-            kernels.apply_serial(
-                self._rule.code, params, self._grid_params, (self._a, self._b),
-                (self._coverage, self._hits), (self._has_coverage, self._has_hits),
-            )  # fmt: skip
+            kernels.apply_serial(self._rule.code, params, self._grid_params, *self._kernel_layers())
         self._dirty = True
 
     # -- results -------------------------------------------------------------------------
@@ -545,33 +562,3 @@ class ResponseGrid(GridPersistence, ReadingParameters):
         if not self._has_hits:
             raise ConfigError("this grid was built with hits=False; hits() needs the layer")
         return self._hits.copy()
-
-
-def readings_bounds(
-    x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike, *, max_range: float,
-    margin: float = 0.5,
-) -> tuple[float, float, float, float]:  # fmt: skip
-    """``(xmin, ymin, xmax, ymax)`` holding every sensor position and echo point, plus ``margin``.
-
-    Echo points are ``(x + r cos theta, y + r sin theta)`` for the finite ranges below
-    ``max_range``; no-echo and invalid readings contribute only their sensor position.
-
-    Examples
-    --------
-    >>> readings_bounds([0.0], [0.0], [0.0], [2.0], max_range=10.0, margin=0.5)
-    (-0.5, -0.5, 2.5, 0.5)
-    """
-    xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
-    ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
-    th = np.atleast_1d(np.asarray(theta, dtype=np.float64))
-    rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
-    pose_ok = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(th)
-    if not pose_ok.any():
-        raise ConfigError("cannot derive bounds: no reading has a finite pose")
-    echo = pose_ok & np.isfinite(rs) & (rs >= 0) & (rs < max_range)
-    px = np.concatenate([xs[pose_ok], xs[echo] + rs[echo] * np.cos(th[echo])])
-    py = np.concatenate([ys[pose_ok], ys[echo] + rs[echo] * np.sin(th[echo])])
-    return (
-        float(px.min() - margin), float(py.min() - margin),
-        float(px.max() + margin), float(py.max() + margin),
-    )  # fmt: skip
