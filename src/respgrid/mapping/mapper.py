@@ -285,17 +285,10 @@ class ResponseGrid(GridPersistence):
         # than the rest of a short update.
         p = self._default_resolved if sonar is None else batching.resolve(self._packing, sonar)
         d_arc = batching.arc_delta_one(self._packing, p, r)
+        # Floats, so that one compiled signature serves every caller.
+        reading = (float(x), float(y), float(theta), float(r), math.nan if t is None else float(t))
         packed, clipped = kernels.pack_one(
-            x,
-            y,
-            theta,
-            r,
-            math.nan if t is None else t,
-            d_arc,
-            p.model,
-            self._n,
-            self._packing.bounds,
-            self._one,
+            *reading, d_arc, p.model, self._n, self._packing.bounds, self._one
         )
         if packed == kernels.BAD_POSE:
             raise ReadingError(f"reading pose must be finite (got x={x}, y={y}, theta={theta})")
