@@ -486,4 +486,3 @@ def row_block(
         _block(geom, grid, cols, row0, out, False)
     else:
         _block(geom, grid, cols, row0, out, True)
-
