@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from respgrid.core.cone import (
     ARC,
     BLOCK_ROWS,
+    G_SY,
     GEOM_SIZE,
     MAX_SPANS_PER_ROW,
     ROW_EMPTY,
@@ -490,7 +491,7 @@ def _worker(
                     if status == ROW_EMPTY:
                         continue
                     row = q + k
-                    dyc = (oy + (row + 0.5) * res - cone.sy) * ir
+                    dyc = (oy + (row + 0.5) * res - geom[G_SY]) * ir
                     dyc2 = np.float32(dyc * dyc)
                     if status == ROW_EXACT:
                         n_spans = row_spans(row, geom, grid, cols, spans, 0)
