@@ -65,6 +65,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         },
     },
     "respgrid.core": {
+        "params": set(),  # the reading-parameter row and the cone scratch, named once
         "arrays": set(),  # reading arrays checked at the API's edge
         "memory": set(),  # allocations checked before they are made
         "text": set(),  # names made printable (control characters escaped)
