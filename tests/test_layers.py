@@ -19,7 +19,7 @@ LEVELS = {
     "_version": 0, "errors": 0, "grid": 0, "sonar": 0, "atomic": 0, "progress": 0,
     "cone": 1, "fusion": 1, "state": 1,
     "mapper": 2, "batching": 2, "freespace": 2, "persistence": 2, "tiles": 2, "checkpoint": 2,
-    "merge": 2, "diagnostics": 2,
+    "merge": 2, "diagnostics": 2, "forward": 2,
     "fleet": 3,
     "io": 3,
     "sim": 4, "evaluate": 4, "viz": 4,

@@ -15,6 +15,7 @@ from respgrid.errors import (
     StateFormatError,
     WorldFormatError,
 )
+from respgrid.forward import FitReport, ForwardMap, ForwardOptions, forward_map
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.mapper import ResponseGrid, UpdateSummary
@@ -26,6 +27,9 @@ __all__ = [
     "BagFormatError",
     "ConfigError",
     "Diagnostics",
+    "FitReport",
+    "ForwardMap",
+    "ForwardOptions",
     "GridRecipe",
     "GridSpec",
     "LogFormatError",
@@ -47,6 +51,7 @@ __all__ = [
     "bin_centres",
     "diagnose",
     "direction_bin",
+    "forward_map",
     "merge",
     "transform_grid",
     "wrap_angle",

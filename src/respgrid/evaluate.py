@@ -63,9 +63,14 @@ __all__ = [
 ]
 
 
+# Methods whose value is a probability with 0.5 meaning "no evidence" (the forward map's
+# unobserved cells are exactly 0.5, respgrid.forward.map).
+_PROBABILITY_METHODS = ("bayes", "classic", "forward")
+
+
 def no_evidence_value(method: str) -> float:
-    """The occupancy value of a cell with no evidence of a response (0.5 Bayes, else 0)."""
-    return 0.5 if method in ("bayes", "classic") else 0.0
+    """The occupancy value of a cell with no evidence (0.5 Bayes, classic, forward; else 0)."""
+    return 0.5 if method in _PROBABILITY_METHODS else 0.0
 
 
 def dilate(mask: NDArray[np.bool_], radius: int = 1) -> NDArray[np.bool_]:
@@ -143,7 +148,7 @@ def top_k_mask(
 
 
 def _as_probability(values: NDArray[np.float64], method: str) -> NDArray[np.float64]:
-    if method in ("bayes", "classic"):
+    if method in _PROBABILITY_METHODS:
         return np.clip(values, 0.0, 1.0)
     scaled = wta.normalised(values) if method == "winner-take-all" else np.clip(values, 0.0, 1.0)
     return 0.5 + 0.5 * scaled

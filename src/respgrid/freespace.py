@@ -35,6 +35,9 @@ _DEFAULTS = {
     "bayes": (0.65, 0.5),
     "dempster-shafer": (0.65, 0.2),
     "winner-take-all": (0.2, 0.05),
+    # The forward map's p(occupied) is a posterior (prior 0.2, respgrid.forward.model): above
+    # 0.5 the map holds a surface more likely than not; below 0.1 the readings cleared it.
+    "forward": (0.5, 0.1),
 }
 
 

@@ -138,6 +138,12 @@ class ResponseGrid(GridPersistence, ReadingParameters):
             raise ConfigError(f"directions must be an integer >= 1 (got {directions!r})")
         if not 1 <= directions <= _MAX_DIRECTIONS:
             raise ConfigError(f"directions must be in 1..{_MAX_DIRECTIONS} (got {directions})")
+        if str(getattr(method, "value", method)) == "forward":
+            raise ConfigError(
+                "'forward' is not a fusion method of a response grid: the forward map is a "
+                "batch map of a whole log; build it with respgrid.forward_map(spec, sonar, x, y, "
+                "theta, r)"
+            )
         self._rule: FusionRule = get_rule(method)
         self._spec = spec
         self._sonar = sonar

@@ -20,7 +20,7 @@ from respgrid.errors import ConfigError, StateFormatError
 from respgrid.fusion import FusionRule, Method, get_rule
 from respgrid.grid import GridSpec
 from respgrid.sonar import SonarModel
-from respgrid.state import read_state, write_state
+from respgrid.state import FORWARD_KIND, KIND_KEY, read_state, write_state
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -90,6 +90,10 @@ class GridPersistence:
         """Read a state written by :meth:`save`."""
         meta, arrays = read_state(path)
         source = str(path)
+        if meta.get(KIND_KEY) == FORWARD_KIND:
+            raise StateFormatError(
+                f"{source}: a forward map, not a response grid; read it with ForwardMap.load"
+            )
         try:
             spec = GridSpec.from_dict(meta["grid"])
             sonar = SonarModel.from_dict(meta["sonar"])

@@ -31,10 +31,22 @@ from numpy.typing import NDArray
 from respgrid.atomic import atomic_write_with
 from respgrid.errors import StateFormatError
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "array_checksum", "read_state", "write_state"]
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "FORWARD_KIND",
+    "KIND_KEY",
+    "array_checksum",
+    "read_state",
+    "write_state",
+]
 
 FORMAT_NAME = "respgrid-state"
 FORMAT_VERSION = 1
+# The metadata key naming what a state file holds: absent for a response grid's state (the
+# files written before kinds existed), FORWARD_KIND for a forward map (respgrid.forward.store).
+KIND_KEY = "kind"
+FORWARD_KIND = "forward-map"
 _META = "__meta__"
 _ALLOWED_KINDS = "biuf"  # bool, signed, unsigned, float: never objects
 

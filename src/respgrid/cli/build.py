@@ -14,8 +14,10 @@ import numpy as np
 
 from respgrid.atomic import check_writable
 from respgrid.checkpoint import BuildPlan, ReadingBatch, build_in_chunks
+from respgrid.cli.forward import FORWARD, build_forward, check_forward_args, forward_summary
 from respgrid.cli.options import _sonar_from_args
 from respgrid.errors import ConfigError
+from respgrid.forward import ForwardMap
 from respgrid.fusion import Method
 from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings, read_readings_csv
@@ -221,21 +223,30 @@ def cmd_build(args: argparse.Namespace) -> int:
         outputs["map_image"] = _with_suffix(args.out, ".pgm")
     for path in outputs.values():
         check_writable(path, overwrite=args.overwrite)
+    forward = args.method == FORWARD
+    if forward:
+        check_forward_args(args)
     pyplot()  # fail before any work when the picture cannot be drawn
     sonar = _sonar_from_args(args)
     readings, models, logs = _read_inputs(args, sonar)
-    grid, seconds = _build_map(readings, args, sonar, models)
+    grid: ResponseGrid | ForwardMap
+    if forward:
+        grid, seconds = build_forward(readings, args, sonar, models)
+        method, label = FORWARD, f"forward map ({grid.iterations} EM iterations)"
+    else:
+        grid, seconds = _build_map(readings, args, sonar, models)
+        method, label = grid.method.value, f"{grid.method.value}, n = {grid.directions}"
     grid.save(outputs["state"], overwrite=args.overwrite)
     occupancy = grid.occupancy()
     names = ", ".join(Path(name).name for name in args.input)
-    title = f"{grid.method.value}, n = {grid.directions}: {names}"
+    title = f"{label}: {names}"
     paths = [log.path for log in logs if log.path is not None]
     path_xy = (readings.x, readings.y)
     if paths and len(paths) == len(args.input):  # draw the robot, not each sensor
         robot = np.concatenate(paths)
         path_xy = (robot[:, 0], robot[:, 1])
     write_map_png(
-        outputs["picture"], occupancy, grid.spec, grid.method.value,
+        outputs["picture"], occupancy, grid.spec, method,
         path_xy=path_xy, title=title, overwrite=args.overwrite,
     )  # fmt: skip
     if log_input:
@@ -249,7 +260,12 @@ def cmd_build(args: argparse.Namespace) -> int:
     )
     if checkpoint.exists() and (args.checkpoint_every or args.checkpoint_seconds or args.resume):
         checkpoint.unlink()  # the outputs are written: the build is complete
-    _print_summary(" ".join(args.input), readings, grid, seconds, outputs)
+    if isinstance(grid, ForwardMap):
+        no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
+        lines = forward_summary(" ".join(args.input), readings, grid, seconds, no_echo)
+        print("\n".join([*lines, *(f"wrote      {path}" for path in outputs.values())]))
+    else:
+        _print_summary(" ".join(args.input), readings, grid, seconds, outputs)
     return 0
 
 

@@ -13,6 +13,15 @@ from respgrid.progress import Progress
 from respgrid.viz import pyplot
 
 
+def _refuse_forward(path: str, what: str, why: str) -> None:
+    """A clear error when ``path`` holds a forward map, which ``what`` does not take."""
+    from respgrid.state import FORWARD_KIND, KIND_KEY, read_state
+
+    meta, _ = read_state(path)
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        raise ConfigError(f"{path}: {what} does not apply to a forward map: {why}")
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
     from respgrid.io.export import ExportOptions, export_state
@@ -20,6 +29,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "diagnostics":
         from respgrid.viz.diagnostics import write_diagnostic_pngs
 
+        _refuse_forward(args.state, "export --format diagnostics",
+                        "its layers are a response grid's; export the forward map as png")  # fmt: skip
         grid = ResponseGrid.load(args.state)
         for path in write_diagnostic_pngs(grid, args.out, pool=args.pool, overwrite=args.overwrite):
             print(f"wrote      {path}")
@@ -42,6 +53,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
     from respgrid.merge import Transform2D, is_exact, merge
 
     out = check_writable(args.out, overwrite=args.overwrite)
+    for path in args.states:
+        _refuse_forward(path, "merge", "a forward map explains one whole log; build one map "
+                        "from all the logs instead (respgrid build A B ... --method forward)")  # fmt: skip
     grids = [ResponseGrid.load(path) for path in args.states]
     transforms = None
     if args.transform:

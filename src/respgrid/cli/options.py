@@ -36,8 +36,10 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
     """Method, grid and sonar-model options shared by every command that builds a map."""
     methods = ", ".join(m.value for m in Method)
     parser.add_argument(
-        "--method", default="bayes", help=f"fusion method: {methods} (default bayes)"
-    )
+        "--method", default="bayes",
+        help=f"fusion method: {methods} (default bayes); build also takes forward, the "
+        "forward-model map of the whole log (docs/forward-map.md)",
+    )  # fmt: skip
     parser.add_argument(
         "--directions", "-n", type=int, default=8, help="direction bins per cell (default 8)"
     )

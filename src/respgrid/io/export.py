@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import ConfigError
+from respgrid.forward import ForwardMap
 from respgrid.freespace import FreeSpaceThresholds, classify
 from respgrid.fusion import Method
 from respgrid.grid import bin_centres
@@ -42,6 +43,7 @@ from respgrid.io.mapserver import (
     write_map_server,
 )
 from respgrid.mapper import ResponseGrid
+from respgrid.state import FORWARD_KIND, KIND_KEY, read_state
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -50,6 +52,8 @@ __all__ = [
     "export_outputs",
     "export_state",
     "free_space_map",
+    "load_any",
+    "map_method",
 ]
 
 EXPORT_FORMATS = ("map-server", "png", "rosbag")
@@ -87,8 +91,16 @@ class ExportOptions:
             raise ConfigError(f"bag storage must be 'sqlite3' or 'mcap' (got {self.storage!r})")
 
 
+def map_method(grid: ResponseGrid | ForwardMap) -> str:
+    """The name whose thresholds and display rules apply: the fusion method, or ``forward``."""
+    return "forward" if isinstance(grid, ForwardMap) else grid.method.value
+
+
 def free_space_map(
-    grid: ResponseGrid, thresholds: FreeSpaceThresholds | None = None, *, mode: str = "trinary"
+    grid: ResponseGrid | ForwardMap,
+    thresholds: FreeSpaceThresholds | None = None,
+    *,
+    mode: str = "trinary",
 ) -> MapServerMap:
     """The free / occupied / unknown map of ``grid`` as a :class:`MapServerMap`.
 
@@ -105,7 +117,7 @@ def free_space_map(
     >>> bool(m.occupied.any()), bool(m.unknown[0, 0])
     (True, True)
     """
-    th = thresholds or FreeSpaceThresholds.for_method(grid.method.value)
+    th = thresholds or FreeSpaceThresholds.for_method(map_method(grid))
     occupancy = grid.occupancy()
     coverage = grid.coverage()
     classes = classify(occupancy, coverage, th)
@@ -164,11 +176,13 @@ def _hsv_to_rgb(hue: NDArray[np.float64], value: NDArray[np.float64]) -> NDArray
     return np.clip(np.rint(255.0 * rgb), 0, 255).astype(np.uint8)
 
 
-def _layers(grid: ResponseGrid, th: FreeSpaceThresholds) -> dict[str, NDArray[np.uint8]]:
+def _layers(
+    grid: ResponseGrid | ForwardMap, th: FreeSpaceThresholds
+) -> dict[str, NDArray[np.uint8]]:
     occupancy = grid.occupancy()
     coverage = grid.coverage()
     classes = classify(occupancy, coverage, th)
-    if grid.method == Method.WINNER_TAKE_ALL:
+    if map_method(grid) == Method.WINNER_TAKE_ALL.value:
         top = float(occupancy.max())
         shown = occupancy / top if top > 0 else occupancy
     else:
@@ -193,7 +207,10 @@ def _layers(grid: ResponseGrid, th: FreeSpaceThresholds) -> dict[str, NDArray[np
 
 
 def export_grid(
-    grid: ResponseGrid, fmt: str, prefix: str | Path, options: ExportOptions | None = None
+    grid: ResponseGrid | ForwardMap,
+    fmt: str,
+    prefix: str | Path,
+    options: ExportOptions | None = None,
 ) -> list[Path]:
     """Export ``grid`` as ``fmt`` (``map-server``, ``png`` or ``rosbag``) under ``prefix``.
 
@@ -225,7 +242,7 @@ def export_grid(
         if fmt != "rosbag":
             check_writable(path, overwrite=opts.overwrite)
     th = FreeSpaceThresholds.for_method(
-        grid.method.value, occupied=opts.occupied, free=opts.free, coverage=opts.coverage
+        map_method(grid), occupied=opts.occupied, free=opts.free, coverage=opts.coverage
     )
     if fmt == "map-server":
         m = free_space_map(grid, th, mode=opts.mode)
@@ -258,7 +275,8 @@ def export_grid(
 def export_state(
     state: str | Path, fmt: str, prefix: str | Path, options: ExportOptions | None = None
 ) -> list[Path]:
-    """Load a saved state (``.npz`` from :meth:`ResponseGrid.save`) and export it.
+    """Load a saved state (``.npz`` from :meth:`ResponseGrid.save` or :meth:`ForwardMap.save`)
+    and export it.
 
     Raises
     ------
@@ -266,4 +284,13 @@ def export_state(
         The state is missing, corrupt, foreign or of another version.
     """
     export_outputs(fmt, prefix)  # an unknown format fails before the state is read
-    return export_grid(ResponseGrid.load(state), fmt, prefix, options)
+    return export_grid(load_any(state), fmt, prefix, options)
+
+
+def load_any(state: str | Path) -> ResponseGrid | ForwardMap:
+    """A state file as the map it holds: a :class:`ForwardMap` for kind ``forward-map``, else a
+    :class:`ResponseGrid`."""
+    meta, _ = read_state(state)
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        return ForwardMap.load(state)
+    return ResponseGrid.load(state)

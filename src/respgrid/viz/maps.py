@@ -77,7 +77,9 @@ def map_figure(
     width = 7.0
     fig, ax = plt.subplots(figsize=(width, max(2.5, min(12.0, width * aspect + 0.8))))
     image = draw_map(ax, occupancy, spec, method, path_xy)
-    label = {"bayes": "p(O)", "dempster-shafer": "Sup(O)"}.get(method, "Bel(O) / p99.5")
+    label = {"bayes": "p(O)", "dempster-shafer": "Sup(O)", "forward": "p(occupied)"}.get(
+        method, "Bel(O) / p99.5"
+    )
     fig.colorbar(image, ax=ax, label=label + " (darker = occupied)", shrink=0.8)
     if title:
         ax.set_title(title)

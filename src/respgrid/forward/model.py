@@ -1,0 +1,270 @@
+"""The forward sensor model p(z | m, x): its parameters, its layouts and its numba pieces.
+
+A map is a set of cells, each occupied or free; an occupied cell carries a hidden surface
+orientation: one of ``K`` normal directions over ``[0, pi)`` (a specular surface, a mirror at
+the sonar's wavelength) or ``omni`` (a corner, an edge, a pole or a rough patch that answers
+from every side). A reading from sensor pose ``x`` (the beam axis ``theta``, the cone of
+half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues each piece):
+
+- **cone and occlusion**: the cone is cut into range bins of one cell and :data:`SECTORS`
+  angular sectors; sound reaches a cell only through the occupied cells before it in its own
+  sector (transmission ``prod (1 - tau p)``), whatever their orientation;
+- **specular physics**: a reached occupied cell answers with probability ``rho_hi`` when the
+  ray meets its surface within the critical angle ``gamma`` of normal incidence, ``rho_lo``
+  otherwise (a surface turned away), ``rho_omni`` when it is omni;
+- **first echo**: the reading's range is the distance of the first range bin in which some
+  cell answered, with Gaussian range noise ``sigma(r)``;
+- **multipath**: when nothing answered before the range, an echo still comes back with
+  probability ``w_mp``: from a reflection path when the first surface in the cone, mirrored,
+  shows a surface at the measured range (the sensor's image in that wall looks at it), else
+  spread uniformly over the sensor's range;
+- **spurious readings**: a share ``eps`` of echoes is uniform noise, a share ``eps_drop`` of
+  the answers is lost (a no-echo reading in spite of a surface).
+
+``gamma``, ``rho_hi``, ``rho_lo`` and ``rho_omni`` are estimated from the log by EM
+(:func:`fit_answer_model`); the others are fixed, one set for every room.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.errors import ConfigError
+
+__all__ = [
+    "READING_COLUMNS",
+    "SECTORS",
+    "AnswerModel",
+    "FitReport",
+    "ForwardOptions",
+    "fit_answer_model",
+]
+
+# One row per reading, read by name in the kernels (forward/kernels.py).
+READING_COLUMNS = ("x", "y", "theta", "r", "half", "rmin", "rmax", "no_echo")
+C_X, C_Y, C_THETA, C_R, C_HALF, C_RMIN, C_RMAX, C_NO_ECHO = range(len(READING_COLUMNS))
+
+# Angular sectors of a cone for occlusion: 8 over a 20 degree beam is 2.5 degrees, about
+# three cells at 3 m, narrow enough that a wall covering part of the cone blocks only its part.
+SECTORS = 8
+# Direction bins (over 2 pi) of the coverage bits, as a response grid with n = 8 has.
+COVERAGE_BINS = 8
+
+
+class AnswerModel(NamedTuple):
+    """How a reached occupied cell answers, by the incidence of the ray on its surface.
+
+    ``gamma_bins``: the critical angle in orientation bins (a ray within ``gamma_bins`` bins
+    of the normal answers with ``rho_hi``); the angle is ``gamma_bins * pi / K``.
+    """
+
+    gamma_bins: int
+    rho_hi: float
+    rho_lo: float
+    rho_omni: float
+
+
+class Physics(NamedTuple):
+    """The fixed constants of the forward model (one set for every room), read by kernels."""
+
+    eps: float  # share of echoes that are spurious (uniform over the range)
+    eps_drop: float  # share of answers lost (no echo in spite of a surface)
+    w_mp: float  # probability of a multipath echo when nothing answered directly
+    tau: float  # how much an occupied cell blocks the sound behind it
+    sigma0: float  # range noise at 0 m, metres (a cell is added to it)
+    sigma_rel: float  # range noise growth, metres per metre
+    exact: float  # 1: exact leave-one-out log-likelihood ratios; 0: EM counts
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ForwardOptions:
+    """Settings of :func:`respgrid.forward_map` (defaults: the values ``docs/forward-map.md``
+    reports, fitted once on seeds >= 1000 and kept for every room).
+
+    Parameters
+    ----------
+    orientations : int
+        ``K``, normal directions of a specular surface over ``[0, pi)``, 8..90. Default 36 (5 degrees).
+    max_iterations : int
+        Cap on EM iterations, >= 1. Default 30.
+    tolerance : float
+        Stopping rule: stop when no observed cell's p(occupied) moved by more than this in one
+        iteration, in (0, 1). Default 0.02.
+    damping : float
+        Share of the new posterior taken each iteration, in (0, 1]. Default 0.5.
+    prior : float
+        A priori p(occupied) of a cell, in (0, 1). Default 0.2.
+    omni_prior : float
+        A priori share of occupied cells that are omni (corners, edges), in (0, 1). Default 0.1.
+    initial_critical_angle : float
+        Radians; the EM's starting value of ``gamma``. Default 25 degrees.
+    fit_answer : bool
+        Estimate ``gamma`` and the answer rates from the log (EM). Default True.
+    """
+
+    orientations: int = 36
+    max_iterations: int = 30
+    tolerance: float = 0.02
+    damping: float = 0.5
+    prior: float = 0.2
+    omni_prior: float = 0.1
+    initial_critical_angle: float = math.radians(25.0)
+    fit_answer: bool = True
+    eps: float = 0.05
+    eps_cause: float = 0.01
+    eps_drop: float = 0.05
+    w_mp: float = 0.5
+    tau: float = 0.9
+    sigma0: float = 0.01
+    sigma_rel: float = 0.01
+    exact: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
+            raise ConfigError(
+                f"orientations must be an integer in 8..90 (got {self.orientations!r})"
+            )
+        if isinstance(self.max_iterations, bool) or int(self.max_iterations) < 1:
+            raise ConfigError(
+                f"max_iterations must be an integer >= 1 (got {self.max_iterations!r})"
+            )
+        for name in (
+            "tolerance",
+            "prior",
+            "omni_prior",
+            "eps",
+            "eps_cause",
+            "eps_drop",
+            "w_mp",
+            "tau",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 < value < 1.0):
+                raise ConfigError(f"{name} must be in (0, 1) (got {value!r})")
+        if not (isinstance(self.damping, int | float) and 0.0 < self.damping <= 1.0):
+            raise ConfigError(f"damping must be in (0, 1] (got {self.damping!r})")
+        if not 0.0 < self.initial_critical_angle < math.pi / 2:
+            raise ConfigError(
+                f"initial_critical_angle must be in (0, pi/2) rad (got {self.initial_critical_angle})"
+            )
+        for name in ("sigma0", "sigma_rel"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"{name} must be a finite value >= 0 (got {value!r})")
+
+    def physics(self) -> Physics:
+        """The kernels' constants."""
+        return Physics(
+            eps=self.eps, eps_drop=self.eps_drop, w_mp=self.w_mp, tau=self.tau,
+            sigma0=self.sigma0, sigma_rel=self.sigma_rel, exact=1.0 if self.exact else 0.0,
+        )  # fmt: skip
+
+    def initial_answer(self) -> AnswerModel:
+        """The answer model EM starts from."""
+        k = int(self.orientations)
+        return AnswerModel(
+            gamma_bins=max(1, round(self.initial_critical_angle / (math.pi / k))),
+            rho_hi=0.8, rho_lo=0.05, rho_omni=0.3,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def incidence_bins(m: int, k: int, orientations: int) -> int:
+    """Circular distance between bearing bin ``m`` and normal bin ``k`` (both over ``[0, pi)``)."""
+    d = abs(m - k) % orientations
+    return min(d, orientations - d)
+
+
+def fit_answer_model(
+    answered: NDArray[np.float64], exposed: NDArray[np.float64], omni: tuple[float, float],
+    orientations: int,
+) -> AnswerModel:  # fmt: skip
+    """The M-step of the answer model: the step function of incidence that best explains the
+    expected answers of the map's occupied cells.
+
+    Parameters
+    ----------
+    answered, exposed : arrays, shape (orientations // 2 + 1,)
+        Per incidence (in orientation bins): expected answers and expected times reached, of
+        cells whose most likely state is a specular surface of that incidence to the ray.
+    omni : (answered, exposed)
+        The same sums over the omni cells.
+    orientations : int
+        ``K``.
+
+    Returns
+    -------
+    AnswerModel
+        ``gamma_bins`` and ``rho_hi``, ``rho_lo`` maximising the binomial likelihood of the
+        counts (``gamma`` between 5 and 60 degrees), ``rho_omni`` their ratio; rates in
+        [0.01, 0.95].
+
+    Examples
+    --------
+    >>> ans = np.array([8.0, 8.0, 8.0, 0.5, 0.5, 0.5, 0.5])
+    >>> exp = np.full(7, 10.0)
+    >>> fit_answer_model(ans, exp, (3.0, 10.0), 12).gamma_bins
+    3
+    """
+    step = math.pi / orientations
+    lo_bins = max(1, math.ceil(math.radians(5.0) / step - 1e-9))
+    hi_bins = max(lo_bins, math.floor(math.radians(60.0) / step + 1e-9))
+    best: tuple[float, int, float, float] | None = None
+    for g in range(lo_bins, hi_bins + 1):
+        a_hi, e_hi = float(answered[:g].sum()), float(exposed[:g].sum())
+        a_lo, e_lo = float(answered[g:].sum()), float(exposed[g:].sum())
+        r_hi = _rate(a_hi, e_hi, 0.8)
+        r_lo = min(_rate(a_lo, e_lo, 0.05), r_hi)
+        ll = _binomial(a_hi, e_hi, r_hi) + _binomial(a_lo, e_lo, r_lo)
+        if best is None or ll > best[0] + 1e-12:
+            best = (ll, g, r_hi, r_lo)
+    assert best is not None
+    _, g, r_hi, r_lo = best
+    return AnswerModel(
+        gamma_bins=g, rho_hi=r_hi, rho_lo=r_lo, rho_omni=_rate(omni[0], omni[1], 0.3)
+    )
+
+
+def _rate(answered: float, exposed: float, default: float) -> float:
+    if exposed <= 1e-9:
+        return default
+    return min(max(answered / exposed, 0.01), 0.95)
+
+
+def _binomial(answered: float, exposed: float, rate: float) -> float:
+    missed = max(exposed - answered, 0.0)
+    return answered * math.log(rate) + missed * math.log1p(-rate)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FitReport:
+    """What the inference did and what it estimated from the log.
+
+    ``iterations``: EM iterations run; ``converged``: the stopping rule held (else the cap);
+    ``log_likelihood``: the log's log-likelihood under the map of each iteration's E-step;
+    ``critical_angle`` (rad) and the answer rates ``rho_hi`` (within it), ``rho_lo`` (beyond
+    it) and ``rho_omni``: the answer model fitted from the log.
+    """
+
+    iterations: int
+    converged: bool
+    log_likelihood: tuple[float, ...]
+    critical_angle: float
+    rho_hi: float
+    rho_lo: float
+    rho_omni: float
+
+    def lines(self) -> list[str]:
+        """A short human summary."""
+        state = "converged" if self.converged else "stopped at the cap"
+        return [
+            f"iterations {self.iterations} ({state})",
+            f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg, answer "
+            f"rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, {self.rho_omni:.2f} omni",
+        ]
