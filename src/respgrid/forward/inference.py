@@ -40,6 +40,10 @@ __all__ = ["forward_map"]
 # The response grid the EM starts from (issue 14: "started from the response grid's map").
 _START_DIRECTIONS = 8
 _START_CLIP = 0.02
+# A normal bin stands out when its posterior is this many times the mean of the bins.
+_PEAKED = 2.0
+# p(R) above which a direction bin of the starting response grid counts as answered.
+_RESPONSE_SEEN = 0.6
 # Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
 _MIN_EXPOSURE = 50.0
 
@@ -72,19 +76,37 @@ def _reading_rows(
     return rows, int((~valid).sum())
 
 
+def _initial_orientation(
+    responses: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The orientation posterior EM starts from: where the response grid holds a response, half
+    the specular mass on the normal bins that face the direction of its strongest one."""
+    k = options.orientations
+    n = responses.shape[0]
+    orient = np.full((k + 1, *responses.shape[1:]), (1.0 - options.omni_prior) / k)
+    orient[k] = options.omni_prior
+    strongest = np.argmax(responses, axis=0)
+    answered = responses.max(axis=0) > _RESPONSE_SEEN
+    # A surface answers a ray along its normal: the normal bin of the ray's direction.
+    normal = np.floor(((strongest + 0.5) * (2.0 * math.pi / n) % math.pi) / (math.pi / k))
+    normal = np.minimum(normal.astype(np.int64), k - 1)
+    width = max(1, round(options.initial_critical_angle / (math.pi / k)))
+    peak = np.zeros_like(orient[:k])
+    for d in range(-(width - 1), width):
+        np.put_along_axis(peak, ((normal + d) % k)[None], 1.0, axis=0)
+    peak *= (1.0 - options.omni_prior) / peak.sum(axis=0, keepdims=True)
+    orient[:k] = np.where(answered, 0.5 * orient[:k] + 0.5 * peak, orient[:k])
+    return orient
+
+
 def _likely_orientation(orient: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Each cell's most likely normal bin, or ``K`` (omni) where omni is more likely than not."""
+    """Each cell's most likely normal bin; ``K`` (omni) where omni is more likely than not,
+    -1 where no normal bin stands out (the answer model's M-step and the mirrors skip it)."""
     k = orient.shape[0] - 1
     out = np.argmax(orient[:k], axis=0).astype(np.int64)
+    flat = orient[:k].max(axis=0) < _PEAKED * orient[:k].mean(axis=0)
+    out[flat] = -1
     out[orient[k] > 0.5] = k
-    return out
-
-
-def _windowed(values: NDArray[np.float64], gamma_bins: int) -> NDArray[np.float64]:
-    """``out[k] = sum of values[m]`` over the bearing bins ``m`` within ``gamma_bins`` of ``k``."""
-    out = np.zeros_like(values)
-    for d in range(-(gamma_bins - 1), gamma_bins):
-        out += np.roll(values, d, axis=0)
     return out
 
 
@@ -100,44 +122,23 @@ def _posterior(
     with ``rho_omni`` from everywhere.
     """
     k = options.orientations
-    causes = acc.causes.sum(axis=0)
-    passes = acc.passes.sum(axis=0)
-    if options.exact:
-        log_joint = np.empty((k + 1, *causes.shape[1:]))
-        log_joint[:k] = (
-            math.log(options.prior * (1.0 - options.omni_prior) / k) + passes.sum(axis=0)
-            + _windowed(causes, answer.gamma_bins)
-        )  # fmt: skip
-        log_joint[k] = math.log(options.prior * options.omni_prior) + acc.omni.sum(axis=0)
-        return _normalise(log_joint, options.prior)
-    c_all, p_all = causes.sum(axis=0), passes.sum(axis=0)
     floor = math.log(options.eps_cause)
-
-    def gain(rate: float) -> tuple[float, float]:
-        return math.log(rate) - floor, math.log1p(-rate)
-
-    hi_c, hi_p = gain(answer.rho_hi)
-    lo_c, lo_p = gain(answer.rho_lo)
-    om_c, om_p = gain(answer.rho_omni)
-    log_joint = np.empty((k + 1, *c_all.shape))
-    log_joint[:k] = (
-        math.log(options.prior * (1.0 - options.omni_prior) / k)
-        + c_all * lo_c + p_all * lo_p
-        + _windowed(causes * (hi_c - lo_c) + passes * (hi_p - lo_p), answer.gamma_bins)
+    gains = np.array(
+        [[math.log(rate) - floor, math.log1p(-rate)]
+         for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
     )  # fmt: skip
-    log_joint[k] = math.log(options.prior * options.omni_prior) + c_all * om_c + p_all * om_p
-    return _normalise(log_joint, options.prior)
-
-
-def _normalise(
-    log_joint: NDArray[np.float64], prior: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """p(occupied) and the orientation posterior from the log joint of each occupied state."""
-    top = np.maximum(log_joint.max(axis=0), math.log1p(-prior))
-    weights = np.exp(log_joint - top)
-    occupied = weights.sum(axis=0)
-    free = np.exp(math.log1p(-prior) - top)
-    return occupied / (occupied + free), weights / occupied
+    priors = np.array([
+        math.log(options.prior * (1.0 - options.omni_prior) / k),
+        math.log(options.prior * options.omni_prior), math.log1p(-options.prior),
+    ])  # fmt: skip
+    shape = acc.causes.shape[2:]
+    p = np.empty(shape)
+    orient = np.empty((k + 1, *shape))
+    kernels.posterior(
+        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains, priors, answer.gamma_bins,
+        (p, orient),
+    )  # fmt: skip
+    return p, orient
 
 
 def forward_map(
@@ -205,15 +206,14 @@ def forward_map(
     params, skipped = _reading_rows((xs, ys, ths, rs), models)
     k = options.orientations
     p = np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP)
-    orient = np.full((k + 1, *spec.shape), (1.0 - options.omni_prior) / k)
-    orient[k] = options.omni_prior
+    orient = _initial_orientation(start.responses(), options)
     answer = options.initial_answer()
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
     acc = kernels.Accumulators(
         causes=np.zeros((chunks, k, *spec.shape)), passes=np.zeros((chunks, k, *spec.shape)),
-        omni=np.zeros((chunks, *spec.shape)), stats=np.zeros((chunks, 2, k // 2 + 2)),
+        stats=np.zeros((chunks, 2, k // 2 + 2)),
         seen=np.zeros((chunks, *spec.shape), dtype=np.uint8), loglik=np.zeros(chunks),
     )  # fmt: skip
     table = np.zeros((k, *spec.shape))

@@ -47,6 +47,9 @@ from respgrid.forward.model import (
 __all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step"]
 
 CHUNKS = 2
+# The slots of a listed cone cell (pass 1 lists them, passes 2 and 3 read them).
+CELL_SLOTS = ("cell", "slot", "bearing", "direction")
+S_CELL, S_SLOT, S_BEARING, S_DIRECTION = range(len(CELL_SLOTS))
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -65,7 +68,6 @@ class Accumulators(NamedTuple):
 
     causes: NDArray[np.float64]
     passes: NDArray[np.float64]
-    omni: NDArray[np.float64]
     stats: NDArray[np.float64]
     seen: NDArray[np.uint8]
     loglik: NDArray[np.float64]
@@ -152,23 +154,6 @@ def _mirror_answer(
 
 
 @numba.njit(cache=True, nogil=True)
-def _in_cone(
-    dx: float, dy: float, geometry: tuple[float, float, float, float, float, float]
-) -> tuple[float, int, int]:
-    """``(s, bin, sector)`` of a cell centre ``(dx, dy)`` from the sensor, ``bin < 0`` if
-    outside the cone (``geometry``: cos and sin of the axis, cos and size of the half-angle,
-    ``rmin``, the cone's reach, in metres) or on the sensor."""
-    cos_t, sin_t, half, rmin, reach, res = geometry
-    s = math.sqrt(dx * dx + dy * dy)
-    along = dx * cos_t + dy * sin_t
-    if s < rmin or s > reach or s <= 0.0 or along < s * math.cos(half):
-        return s, -1, 0
-    off = math.atan2(dx * sin_t - dy * cos_t, along)
-    sec = min(max(int((off + half) / (2.0 * half) * SECTORS), 0), SECTORS - 1)
-    return s, int(s / res), sec
-
-
-@numba.njit(cache=True, nogil=True)
 def _blocking(p: float, tau: float) -> float:
     """``log(1 - tau w(p))``: only cells more likely occupied than not block the sound
     (``w = 2p - 1`` above one half), so cells the log left near the prior are not a fog."""
@@ -177,51 +162,82 @@ def _blocking(p: float, tau: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _reading(
-    row: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
-    model: tuple[AnswerModel, Physics], scratch: NDArray[np.float64], out: tuple,  # type: ignore[type-arg]
-) -> float:  # fmt: skip
-    """One reading's E-step; returns its log-likelihood."""
-    answer, phys = model
-    causes, passes, omni, stats, seen = out
+def _cone_cells(
+    row: NDArray[np.float64], reach: float, state: CellState, grid: NDArray[np.float64],
+    cells: NDArray[np.int64],
+) -> int:  # fmt: skip
+    """List the cone's cells into ``cells`` (``CELL_SLOTS`` per cell); return their number."""
     k = state.table.shape[0]
     rows, cols = state.p.shape
     ox, oy, res = grid[0], grid[1], grid[2]
-    sx, sy, th, z = row[C_X], row[C_Y], row[C_THETA], row[C_R]
-    half, rmin, rmax = row[C_HALF], row[C_RMIN], row[C_RMAX]
+    sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
+    half, rmin = row[C_HALF], row[C_RMIN]
+    r0, r1, c0, c1 = _box(row, reach, grid, (rows, cols))
+    cos_t, sin_t, cos_h = math.cos(th), math.sin(th), math.cos(half)
+    n = 0
+    for r in range(r0, r1):
+        dy = oy + (r + 0.5) * res - sy
+        for c in range(c0, c1):
+            dx = ox + (c + 0.5) * res - sx
+            s = math.sqrt(dx * dx + dy * dy)
+            along = dx * cos_t + dy * sin_t
+            if s < rmin or s > reach or s <= 0.0 or along < s * cos_h:
+                continue
+            off = math.atan2(dx * sin_t - dy * cos_t, along)
+            sec = min(max(int((off + half) / (2.0 * half) * SECTORS), 0), SECTORS - 1)
+            beta = math.atan2(dy, dx)
+            cells[n, S_CELL] = r * cols + c
+            cells[n, S_SLOT] = int(s / res) * SECTORS + sec
+            cells[n, S_BEARING] = _bearing_bin(beta, k)
+            cells[n, S_DIRECTION] = int((beta % _TWO_PI) * (COVERAGE_BINS / _TWO_PI)) % 8
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _reading(
+    row: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
+) -> float:  # fmt: skip
+    """One reading's E-step; returns its log-likelihood."""
+    phys = model[1]
+    causes, passes, stats, seen = out
+    bins_f, cells = scratch
+    k = state.table.shape[0]
+    rows, cols = state.p.shape
+    res = grid[2]
+    z, rmax = row[C_R], row[C_RMAX]
     no_echo = row[C_NO_ECHO] > 0.5
     sigma = _sigma(0.0 if no_echo else z, res, phys)
     reach = rmax if no_echo else min(rmax, z + 3.0 * sigma)
     nb = int(reach / res) + 1
-    blk = scratch[0]  # (bins * SECTORS) occlusion log-sums, then transmissions
-    lsum = scratch[1]  # (bins) log no-answer per bin
-    tb = scratch[2]  # (bins + 1) nothing answered before bin b
-    gb = scratch[4]  # (bins + 1) the reading's likelihood given nothing answered before b
-    wall_p = scratch[5]  # (bins) the most likely occupied cell of each bin
-    wall_i = scratch[6]
+    blk = bins_f[0]  # (bins * SECTORS) occlusion log-sums, then transmissions
+    lsum = bins_f[1]  # (bins) log no-answer per bin
+    tb = bins_f[2]  # (bins + 1) nothing answered before bin b
+    gb = bins_f[3]  # (bins + 1) the reading's likelihood given nothing answered before b
+    hb = bins_f[4]  # (bins) range likelihood of an answer from bin b
+    wall_p = bins_f[5]  # (bins) the most likely occupied cell of each bin
+    wall_i = bins_f[6]
     for b in range(nb):
         lsum[b] = 0.0
         wall_p[b] = 0.0
         wall_i[b] = -1.0
         for s in range(SECTORS):
             blk[b * SECTORS + s] = 0.0
-    r0, r1, c0, c1 = _box(row, reach, grid, (rows, cols))
-    geometry = (math.cos(th), math.sin(th), half, rmin, reach, res)
+    n = _cone_cells(row, reach, state, grid, cells)
+    flat_p = state.p.ravel()
+    flat_table = state.table.reshape(k, rows * cols)
+    seen_flat = seen.ravel()
     # Pass 1: occlusion per bin and sector; the first surfaces.
-    for r in range(r0, r1):
-        dy = oy + (r + 0.5) * res - sy
-        for c in range(c0, c1):
-            dx = ox + (c + 0.5) * res - sx
-            _, b, sec = _in_cone(dx, dy, geometry)
-            if b < 0:
-                continue
-            pc = state.p[r, c]
-            blk[b * SECTORS + sec] += _blocking(pc, phys.tau)
-            if pc > wall_p[b]:
-                wall_p[b] = pc
-                wall_i[b] = r * cols + c
-            beta = math.atan2(dy, dx)
-            seen[r, c] |= np.uint8(1 << (int((beta % _TWO_PI) * (COVERAGE_BINS / _TWO_PI)) % 8))
+    for j in range(n):
+        i, slot = cells[j, S_CELL], cells[j, S_SLOT]
+        b = slot // SECTORS
+        pc = flat_p[i]
+        blk[slot] += _blocking(pc, phys.tau)
+        if pc > wall_p[b]:
+            wall_p[b] = pc
+            wall_i[b] = i
+        seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
     # Exclusive prefix over bins: the transmission into bin b of each sector.
     for s in range(SECTORS):
         acc = 0.0
@@ -230,30 +246,22 @@ def _reading(
             blk[b * SECTORS + s] = math.exp(acc)
             acc += here
     # Pass 2: expected answers per bin.
-    for r in range(r0, r1):
-        dy = oy + (r + 0.5) * res - sy
-        for c in range(c0, c1):
-            dx = ox + (c + 0.5) * res - sx
-            _, b, sec = _in_cone(dx, dy, geometry)
-            if b < 0:
-                continue
-            a = blk[b * SECTORS + sec] * state.table[_bearing_bin(math.atan2(dy, dx), k), r, c]
-            lsum[b] += math.log1p(-min(a, 0.999999))
+    for j in range(n):
+        i, slot = cells[j, S_CELL], cells[j, S_SLOT]
+        a = blk[slot] * flat_table[cells[j, S_BEARING], i]
+        lsum[slot // SECTORS] += math.log1p(-min(a, 0.999999))
     # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
     u_spur = 1.0 / rmax
     h0 = 1.0 / (sigma * _SQRT_2PI)
-    fb = scratch[3]  # (bins + 1) the echo explained before bin b
     tb[0] = 1.0
-    fb[0] = 0.0
     for b in range(nb):
-        hb = 0.0 if no_echo else h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
-        fb[b + 1] = fb[b] + tb[b] * (1.0 - math.exp(lsum[b])) * hb
+        hb[b] = 0.0 if no_echo else h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
         tb[b + 1] = tb[b] * math.exp(lsum[b])
-    mp = u_spur
     if no_echo:
         like = tb[nb] + phys.eps_drop * (1.0 - tb[nb])
     else:
-        # Multipath: the first bin where the cone is mostly blocked is the mirror.
+        mp = u_spur
+        # Multipath: the first bin after which the cone is mostly blocked is the mirror.
         for b in range(nb - 1):
             if (b + 1) * res > z - 2.0 * sigma:
                 break
@@ -262,78 +270,57 @@ def _reading(
                 blocked += 1.0 - blk[(b + 1) * SECTORS + s]
             if blocked > 0.5 * SECTORS and wall_i[b] >= 0.0:
                 wi = int(wall_i[b])
-                wr, wc = wi // cols, wi % cols
-                kw = state.kmap[wr, wc]
-                if kw < k:
-                    m_a = _mirror_answer(row, (wr, wc, kw), state, grid)
+                kw = state.kmap[wi // cols, wi % cols]
+                if 0 <= kw < k:
+                    m_a = _mirror_answer(row, (wi // cols, wi % cols, kw), state, grid)
                     mp = m_a * h0 + (1.0 - m_a) * u_spur
                 break
         # Nothing answered up to the end of the cone: multipath, or a spurious echo.
         gb[nb] = phys.w_mp * mp + phys.eps * u_spur
         for b in range(nb - 1, -1, -1):
             u = math.exp(lsum[b])
-            hb = h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
-            gb[b] = (1.0 - u) * hb + u * gb[b + 1]
+            gb[b] = (1.0 - u) * hb[b] + u * gb[b + 1]
         like = gb[0]
     # Pass 3: each reached cell's expected causes and passes (EM's E-step).
-    for r in range(r0, r1):
-        dy = oy + (r + 0.5) * res - sy
-        for c in range(c0, c1):
-            dx = ox + (c + 0.5) * res - sx
-            _, b, sec = _in_cone(dx, dy, geometry)
-            if b < 0:
-                continue
-            trans = blk[b * SECTORS + sec]
-            if trans < 1e-6:
-                continue
-            m = _bearing_bin(math.atan2(dy, dx), k)
-            alpha = state.table[m, r, c]  # answer if reached
-            a = trans * alpha
-            u_b = math.exp(lsum[b])
-            u_rest = min(u_b / max(1.0 - min(a, 0.999999), 1e-12), 1.0)  # the bin without it
-            hb = 0.0
-            if no_echo:
-                after = tb[nb] / max(tb[b + 1], 1e-300)
-                silent = u_rest * after
-                cause = trans * tb[b] * alpha * phys.eps_drop / like
-                passed = trans * tb[b] * (1.0 - alpha) * silent * (1.0 - phys.eps_drop) / like
-            else:
-                hb = h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
-                cause = trans * tb[b] * alpha * hb / like
-                # A pass counts only where an answer would have changed the reading: not
-                # where the bin's other cells answered, nor at the echo's own range.
-                passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - hb / h0)
-                passed /= like
-            if phys.exact > 0.5:
-                if no_echo:
-                    t_rest = tb[nb] / max(u_b, 1e-300) * u_rest
-                    base = (1.0 - phys.eps_drop) * t_rest
-                    v = trans * base / (phys.eps_drop + base)
-                else:
-                    a0 = fb[b] + tb[b] * hb
-                    b0 = tb[b] * (gb[b + 1] - hb) * u_rest
-                    v = trans * b0 / max(a0 + b0, 1e-300)
-                lo_v = math.log1p(-min(answer.rho_lo * v, 0.999999))
-                passes[m, r, c] += lo_v
-                causes[m, r, c] += math.log1p(-min(answer.rho_hi * v, 0.999999)) - lo_v
-                omni[r, c] += math.log1p(-min(answer.rho_omni * v, 0.999999))
-            else:
-                causes[m, r, c] += cause
-                passes[m, r, c] += passed
-            # Answer statistics of the cells that are most likely occupied (the M-step).
-            pc = state.p[r, c]
-            if pc > 0.8:
-                kc = state.kmap[r, c]
-                col = stats.shape[1] - 1 if kc >= k else incidence_bins(m, kc, k)
-                stats[0, col] += cause
-                stats[1, col] += cause + passed
+    stat_omni = stats.shape[1] - 1
+    for j in range(n):
+        i, slot, m = cells[j, S_CELL], cells[j, S_SLOT], cells[j, S_BEARING]
+        trans = blk[slot]
+        if trans < 1e-6:
+            continue
+        b = slot // SECTORS
+        alpha = flat_table[m, i]  # the cell's answer, if reached
+        a = trans * alpha
+        u_b = math.exp(lsum[b])
+        u_rest = min(u_b / max(1.0 - min(a, 0.999999), 1e-12), 1.0)  # the bin without it
+        if no_echo:
+            silent = u_rest * tb[nb] / max(tb[b + 1], 1e-300)
+            # An answer lost to dropout is no evidence of a surface: no cause counted.
+            cause = 0.0
+            passed = trans * tb[b] * (1.0 - alpha) * silent * (1.0 - phys.eps_drop) / like
+        else:
+            cause = trans * tb[b] * alpha * hb[b] / like
+            # A pass counts only where an answer would have changed the reading: not where
+            # the bin's other cells answered, nor at the echo's own range.
+            passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - hb[b] / h0)
+            passed /= like
+        r, c = i // cols, i % cols
+        causes[m, r, c] += cause
+        passes[m, r, c] += passed
+        # Answer statistics of the cells that are most likely occupied (the M-step).
+        pc = flat_p[i]
+        kc = state.kmap[r, c]
+        if pc > 0.8 and kc >= 0:
+            col = stat_omni if kc >= k else incidence_bins(m, kc, k)
+            stats[0, col] += cause
+            stats[1, col] += cause + passed
     return math.log(max(like, 1e-300))
 
 
 @numba.njit(cache=True, nogil=True)
 def _chunk(
     params: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
-    model: tuple[AnswerModel, Physics], scratch: NDArray[np.float64], out: tuple,  # type: ignore[type-arg]
+    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
 ) -> float:  # fmt: skip
     total = 0.0
     for j in range(params.shape[0]):
@@ -346,18 +333,21 @@ def e_step(
     model: tuple[AnswerModel, Physics], acc: Accumulators,
 ) -> None:  # fmt: skip
     """Run the E-step of every reading (rows of ``params``) into ``acc`` (zeroed here)."""
-    for name in ("causes", "passes", "omni", "stats", "loglik"):
+    for name in ("causes", "passes", "stats", "loglik"):
         getattr(acc, name)[...] = 0.0
     count = params.shape[0]
     bounds = np.array([count * q // CHUNKS for q in range(CHUNKS + 1)], dtype=np.int64)
     reach = float(params[:, C_RMAX].max()) if count else 1.0
     bins = int(reach / grid[2]) + 2
-    scratch = np.zeros((CHUNKS, 7, bins * SECTORS + 1), dtype=np.float64)
+    size = state.p.size
 
     def run(q: int) -> None:
-        out = (acc.causes[q], acc.passes[q], acc.omni[q], acc.stats[q], acc.seen[q])
+        scratch = (
+            np.zeros((7, bins * SECTORS + 1)), np.zeros((size, len(CELL_SLOTS)), dtype=np.int64)
+        )  # fmt: skip
+        out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
         part = params[bounds[q] : bounds[q + 1]]
-        acc.loglik[q] = _chunk(part, state, grid, model, scratch[q], out)
+        acc.loglik[q] = _chunk(part, state, grid, model, scratch, out)
 
     # The chunks run on threads (the kernel releases the GIL); each owns its accumulators.
     workers = min(CHUNKS, numba.get_num_threads())
@@ -370,6 +360,20 @@ def e_step(
 
 
 @numba.njit(cache=True, nogil=True)
+def _window_sums(values: NDArray[np.float64], gamma_bins: int, out: NDArray[np.float64]) -> None:
+    """``out[k] = sum of values[m]`` over the bins ``m`` within ``gamma_bins`` of ``k``
+    (circular, a box of ``2 gamma_bins - 1`` bins)."""
+    k = values.shape[0]
+    width = min(2 * gamma_bins - 1, k)
+    acc = 0.0
+    for d in range(width):
+        acc += values[(d - (gamma_bins - 1)) % k]
+    for m in range(k):
+        out[m] = acc
+        acc += values[(m + gamma_bins) % k] - values[(m - (gamma_bins - 1)) % k]
+
+
+@numba.njit(cache=True, nogil=True)
 def answer_table(
     p: NDArray[np.float64], orient: NDArray[np.float64], answer: AnswerModel,
     out: NDArray[np.float64],
@@ -379,18 +383,60 @@ def answer_table(
     cols)``, the orientation posterior given occupied."""
     k = out.shape[0]
     rows, cols = p.shape
+    q = np.empty(k)
+    w = np.empty(k)
     for r in range(rows):
         for c in range(cols):
-            pc = p[r, c]
+            total = 0.0
+            for kk in range(k):
+                q[kk] = orient[kk, r, c]
+                total += q[kk]
+            _window_sums(q, answer.gamma_bins, w)
             base = orient[k, r, c] * answer.rho_omni
             for m in range(k):
-                acc = base
-                for kk in range(k):
-                    w = orient[kk, r, c]
-                    if w > 0.0:
-                        rate = (
-                            answer.rho_hi if incidence_bins(m, kk, k) < answer.gamma_bins
-                            else answer.rho_lo
-                        )  # fmt: skip
-                        acc += w * rate
-                out[m, r, c] = pc * acc
+                rate = answer.rho_hi * w[m] + answer.rho_lo * (total - w[m])
+                out[m, r, c] = p[r, c] * (base + rate)
+
+
+@numba.njit(cache=True, nogil=True)
+def posterior(
+    causes: NDArray[np.float64], passes: NDArray[np.float64], gains: NDArray[np.float64],
+    priors: NDArray[np.float64], gamma_bins: int, out: tuple,  # type: ignore[type-arg]
+) -> None:  # fmt: skip
+    """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
+
+    ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
+    ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: log prior of a
+    surface of one normal bin, of omni, of free. ``out``: p ``(rows, cols)`` and the
+    orientation posterior ``(K + 1, rows, cols)``.
+    """
+    p_out, orient_out = out
+    k, rows, cols = causes.shape
+    x = np.empty(k)
+    w = np.empty(k)
+    lj = np.empty(k + 1)
+    for r in range(rows):
+        for c in range(cols):
+            c_all = 0.0
+            p_all = 0.0
+            for m in range(k):
+                cm, pm = causes[m, r, c], passes[m, r, c]
+                c_all += cm
+                p_all += pm
+                x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
+            _window_sums(x, gamma_bins, w)
+            lo = priors[0] + c_all * gains[1, 0] + p_all * gains[1, 1]
+            top = priors[2]
+            for kk in range(k):
+                lj[kk] = lo + w[kk]
+                top = max(top, lj[kk])
+            lj[k] = priors[1] + c_all * gains[2, 0] + p_all * gains[2, 1]
+            top = max(top, lj[k])
+            occupied = 0.0
+            for kk in range(k + 1):
+                lj[kk] = math.exp(lj[kk] - top)
+                occupied += lj[kk]
+            free = math.exp(priors[2] - top)
+            p_out[r, c] = occupied / (occupied + free)
+            for kk in range(k + 1):
+                orient_out[kk, r, c] = lj[kk] / occupied

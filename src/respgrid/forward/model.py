@@ -79,7 +79,6 @@ class Physics(NamedTuple):
     tau: float  # how much an occupied cell blocks the sound behind it
     sigma0: float  # range noise at 0 m, metres (a cell is added to it)
     sigma_rel: float  # range noise growth, metres per metre
-    exact: float  # 1: exact leave-one-out log-likelihood ratios; 0: EM counts
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -123,7 +122,6 @@ class ForwardOptions:
     tau: float = 0.9
     sigma0: float = 0.01
     sigma_rel: float = 0.01
-    exact: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -162,7 +160,7 @@ class ForwardOptions:
         """The kernels' constants."""
         return Physics(
             eps=self.eps, eps_drop=self.eps_drop, w_mp=self.w_mp, tau=self.tau,
-            sigma0=self.sigma0, sigma_rel=self.sigma_rel, exact=1.0 if self.exact else 0.0,
+            sigma0=self.sigma0, sigma_rel=self.sigma_rel,
         )  # fmt: skip
 
     def initial_answer(self) -> AnswerModel:
@@ -203,7 +201,7 @@ def fit_answer_model(
     AnswerModel
         ``gamma_bins`` and ``rho_hi``, ``rho_lo`` maximising the binomial likelihood of the
         counts (``gamma`` between 5 and 60 degrees), ``rho_omni`` their ratio; rates in
-        [0.01, 0.95].
+        [0.01, 0.8].
 
     Examples
     --------
@@ -231,10 +229,15 @@ def fit_answer_model(
     )
 
 
+# Answer rates stay in [0.01, 0.8]: a surface that answered every time so far still may not
+# next time (a pass then costs at most log(1 - 0.8) = -1.6, never an infinite penalty).
+_RATE_MIN, _RATE_MAX = 0.01, 0.8
+
+
 def _rate(answered: float, exposed: float, default: float) -> float:
     if exposed <= 1e-9:
         return default
-    return min(max(answered / exposed, 0.01), 0.95)
+    return min(max(answered / exposed, _RATE_MIN), _RATE_MAX)
 
 
 def _binomial(answered: float, exposed: float, rate: float) -> float:

@@ -1,0 +1,210 @@
+"""The public contract of the forward map: forward_map, ForwardMap, its files and refusals."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from respgrid import (
+    ConfigError,
+    ForwardMap,
+    ForwardOptions,
+    GridSpec,
+    OutputExistsError,
+    ResponseGrid,
+    SonarModel,
+    StateFormatError,
+    forward_map,
+)
+from respgrid.evaluate import evaluate_map, no_evidence_value
+from respgrid.forward.kernels import _window_sums, answer_table
+from respgrid.forward.model import AnswerModel, fit_answer_model
+from respgrid.forward.store import write_forward
+from respgrid.freespace import FreeSpaceThresholds
+
+SPEC = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.05)
+
+
+def _box_log() -> tuple[list[float], ...]:
+    """A sensor at (1, 1) in a 3 x 2 m box, turning on the spot: ranges to the walls."""
+    x, y, th, r = [], [], [], []
+    for i in range(72):
+        a = math.radians(5.0 * i)
+        c, s = math.cos(a), math.sin(a)
+        d = min((3.0 - 1.0) / c if c > 1e-9 else math.inf, -1.0 / c if c < -1e-9 else math.inf,
+                1.0 / s if s > 1e-9 else math.inf, -1.0 / s if s < -1e-9 else math.inf)  # fmt: skip
+        x.append(1.0), y.append(1.0), th.append(a), r.append(d if i % 9 else math.inf)
+    return x, y, th, r
+
+
+@pytest.fixture(scope="module")
+def fmap() -> ForwardMap:
+    return forward_map(SPEC, SonarModel(max_range=5.0), *_box_log(), seed=7)
+
+
+def test_occupancy_is_a_probability_map(fmap: ForwardMap) -> None:
+    occ = fmap.occupancy()
+    assert occ.shape == SPEC.shape and occ.dtype == np.float64
+    assert np.all((occ >= 0.0) & (occ <= 1.0))
+    assert np.all(occ[~fmap.observed()] == 0.5)
+    assert fmap.observed().any() and not fmap.observed().all()
+    assert fmap.iterations == fmap.report.iterations >= 1
+    assert len(fmap.report.log_likelihood) == fmap.iterations
+    assert fmap.seed == 7 and fmap.used == 72 and fmap.skipped == 0
+    assert "iterations" in repr(fmap)
+    assert np.allclose(fmap.orientation().sum(axis=0), 1.0)
+    assert fmap.responses().shape == (8, *SPEC.shape)
+    assert np.all((fmap.coverage() >= 0.0) & (fmap.coverage() <= 1.0))
+
+
+def test_builds_are_deterministic(fmap: ForwardMap) -> None:
+    again = forward_map(SPEC, SonarModel(max_range=5.0), *_box_log(), seed=7)
+    assert np.array_equal(again.occupancy(), fmap.occupancy())
+    assert again.iterations == fmap.iterations
+
+
+def test_per_reading_models_and_skipped_readings() -> None:
+    x, y, th, r = _box_log()
+    r[3] = float("nan")
+    models = [SonarModel(max_range=5.0)] * len(x)
+    built = forward_map(SPEC, models, x, y, th, r)
+    assert built.skipped == 1 and built.used == 71
+
+
+def test_save_load_round_trip(fmap: ForwardMap, tmp_path: Path) -> None:
+    path = fmap.save(tmp_path / "f.npz")
+    back = ForwardMap.load(path)
+    assert np.array_equal(back.occupancy(), fmap.occupancy())
+    assert back.report == fmap.report and back.options == fmap.options
+    assert back.spec == fmap.spec and back.sonar == fmap.sonar and back.seed == 7
+    with pytest.raises(OutputExistsError, match="exists; pass overwrite"):
+        fmap.save(path)
+    fmap.save(path, overwrite=True)
+
+
+def test_the_two_kinds_of_state_refuse_each_other(fmap: ForwardMap, tmp_path: Path) -> None:
+    forward = fmap.save(tmp_path / "f.npz")
+    with pytest.raises(StateFormatError, match=r"a forward map.*ForwardMap\.load"):
+        ResponseGrid.load(forward)
+    grid = ResponseGrid(SPEC)
+    response = grid.save(tmp_path / "g.npz")
+    with pytest.raises(StateFormatError, match=r"not a forward map.*ResponseGrid\.load"):
+        ForwardMap.load(response)
+
+
+def test_load_refuses_inconsistent_files(fmap: ForwardMap, tmp_path: Path) -> None:
+    arrays = fmap.arrays()
+    meta = {"grid": SPEC.to_dict()}
+    write_forward(tmp_path / "meta.npz", meta, arrays)
+    with pytest.raises(StateFormatError, match="incomplete or invalid metadata"):
+        ForwardMap.load(tmp_path / "meta.npz")
+    good = ForwardMap.load(fmap.save(tmp_path / "ok.npz"))
+    full_meta = {
+        "grid": SPEC.to_dict(), "sonar": good.sonar.to_dict(), "counts": {"used": 1, "skipped": 0},
+        "seed": 0, "options": {"orientations": 3}, "report": {},
+    }  # fmt: skip
+    write_forward(tmp_path / "bad-options.npz", full_meta, arrays)
+    with pytest.raises(StateFormatError, match="invalid metadata: orientations"):
+        ForwardMap.load(tmp_path / "bad-options.npz")
+    arrays["probability"] = arrays["probability"][:-1]
+    import json
+
+    from respgrid.state import read_state
+
+    meta_ok, _ = read_state(tmp_path / "ok.npz")
+    meta_ok.pop("checksum")
+    meta_ok.pop("format")
+    meta_ok.pop("version")
+    write_forward(tmp_path / "shape.npz", meta_ok, arrays)
+    with pytest.raises(StateFormatError, match="'probability' should have shape"):
+        ForwardMap.load(tmp_path / "shape.npz")
+    assert json.dumps(meta_ok)
+
+
+def test_forward_is_not_a_response_grid_method() -> None:
+    with pytest.raises(ConfigError, match=r"not a fusion method.*respgrid\.forward_map"):
+        ResponseGrid(SPEC, method="forward")
+
+
+def test_evaluate_and_thresholds_know_the_forward_map(fmap: ForwardMap) -> None:
+    assert no_evidence_value("forward") == 0.5
+    truth = np.zeros(SPEC.shape, dtype=bool)
+    truth[:, -1] = True
+    metrics = evaluate_map(fmap.occupancy(), "forward", occupied=truth, seen=fmap.observed())
+    assert 0.0 <= metrics.f1 <= 1.0
+    th = FreeSpaceThresholds.for_method("forward")
+    assert (th.occupied, th.free) == (0.5, 0.1)
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda: forward_map("grid", None, [0.0], [0.0], [0.0], [1.0]), "spec must be a GridSpec"),  # type: ignore[arg-type]
+        (lambda: forward_map(SPEC, None, [0.0], [0.0], [0.0], [1.0], seed=1.5), "seed must be"),  # type: ignore[arg-type]
+        (lambda: forward_map(SPEC, None, [0.0, 1.0], [0.0], [0.0], [1.0]), r"y has shape \(1,\)"),
+        (lambda: forward_map(SPEC, None, [[0.0]], [0.0], [0.0], [1.0]), "x has shape"),
+        (lambda: forward_map(SPEC, [SonarModel()] * 2, [0.0], [0.0], [0.0], [1.0]),
+         "got 2 sonar models for 1 readings"),
+        (lambda: forward_map(SPEC, ["sonar"], [0.0], [0.0], [0.0], [1.0]),  # type: ignore[list-item]
+         "sonar must be a SonarModel or a sequence"),
+    ],
+)  # fmt: skip
+def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        call()  # type: ignore[operator]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"orientations": 4}, r"orientations must be an integer in 8\.\.90"),
+        ({"max_iterations": 0}, "max_iterations must be an integer >= 1"),
+        ({"prior": 1.0}, r"prior must be in \(0, 1\)"),
+        ({"eps_cause": 0.0}, r"eps_cause must be in \(0, 1\)"),
+        ({"damping": 0.0}, r"damping must be in \(0, 1\]"),
+        ({"initial_critical_angle": 2.0}, r"initial_critical_angle must be in \(0, pi/2\)"),
+        ({"sigma0": -1.0}, "sigma0 must be a finite value >= 0"),
+    ],
+)
+def test_options_validate(kwargs: dict[str, float], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        ForwardOptions(**kwargs)  # type: ignore[arg-type]
+
+
+def test_window_sums_match_the_definition() -> None:
+    rng = np.random.default_rng(3)
+    values = rng.random(36)
+    out = np.empty(36)
+    for gamma in (1, 2, 5, 12):
+        _window_sums(values, gamma, out)
+        for k in range(36):
+            want = sum(values[(k + d) % 36] for d in range(-(gamma - 1), gamma))
+            assert out[k] == pytest.approx(want)
+
+
+def test_answer_table_by_hand() -> None:
+    # One cell, p = 0.5, all its specular mass on normal bin 0 of 8, omni 0.2: a ray along the
+    # normal gets 0.5 (0.8 * 0.9 + 0.2 * 0.3), one 90 degrees off 0.5 (0.8 * 0.05 + 0.2 * 0.3).
+    orient = np.zeros((9, 1, 1))
+    orient[0], orient[8] = 0.8, 0.2
+    out = np.zeros((8, 1, 1))
+    answer_table(np.full((1, 1), 0.5), orient, AnswerModel(2, 0.9, 0.05, 0.3), out)
+    assert out[0, 0, 0] == pytest.approx(0.5 * (0.8 * 0.9 + 0.2 * 0.3))
+    assert out[1, 0, 0] == pytest.approx(0.5 * (0.8 * 0.9 + 0.2 * 0.3))
+    assert out[4, 0, 0] == pytest.approx(0.5 * (0.8 * 0.05 + 0.2 * 0.3))
+
+
+def test_fit_answer_model_finds_the_critical_angle() -> None:
+    # 12 bins over pi (15 degrees): answers 70 % within 3 bins (45 degrees), 10 % beyond.
+    exposed = np.full(7, 100.0)
+    answered = np.array([70.0, 70.0, 70.0, 10.0, 10.0, 10.0, 10.0])
+    fitted = fit_answer_model(answered, exposed, (30.0, 100.0), 12)
+    assert fitted.gamma_bins == 3
+    assert fitted.rho_hi == pytest.approx(0.7) and fitted.rho_lo == pytest.approx(0.1)
+    assert fitted.rho_omni == pytest.approx(0.3)
+    # Rates are kept within [0.01, 0.8]; with no exposure the defaults stand.
+    assert fit_answer_model(np.full(7, 100.0), exposed, (0.0, 0.0), 12).rho_hi == 0.8
+    assert fit_answer_model(np.zeros(7), exposed, (0.0, 0.0), 12).rho_omni == 0.3

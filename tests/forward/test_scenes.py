@@ -1,0 +1,83 @@
+"""The forward model's pieces on hand-made scenes (issue 14, "Done when").
+
+Each scene is a few dozen readings written by hand; each test states what the inverse model
+(the response grid, Bayes) does with them and what the forward map must do instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from respgrid import ForwardOptions, GridSpec, ResponseGrid, SonarModel, forward_map
+
+SONAR = SonarModel(beam_width=math.radians(20.0), max_range=6.0, min_range=0.1)
+SPEC = GridSpec.from_bounds(0.0, 0.0, 5.0, 4.0, resolution=0.05)
+
+
+def _cells(xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return SPEC.to_cell(np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
+
+
+def _bayes(x: list[float], y: list[float], th: list[float], r: list[float]) -> np.ndarray:
+    grid = ResponseGrid(SPEC, SONAR, "bayes", 1)
+    grid.update_many(x, y, th, r)
+    return grid.occupancy()
+
+
+def test_a_wall_seen_obliquely_is_kept() -> None:
+    # A smooth wall along y = 2.0. From y = 1 the sensor looks straight at it (echo at 1 m),
+    # then sweeps it at 60 degrees of incidence: the beam slides off, no echo comes back.
+    x, y, th, r = [], [], [], []
+    for xi in np.arange(0.5, 4.51, 0.1):
+        x.append(xi), y.append(1.0), th.append(math.pi / 2), r.append(0.995)
+    for xi in np.arange(0.3, 2.01, 0.05):
+        for angle in (math.radians(30.0), math.radians(150.0)):
+            x.append(xi + (2.2 if angle > 1.6 else 0.0)), y.append(1.0), th.append(angle)
+            r.append(math.inf)
+    rows, cols = _cells(np.arange(1.5, 3.51, 0.05), np.full(41, 2.01))
+    wall = (rows, cols)
+    fmap = forward_map(SPEC, SONAR, x, y, th, r)
+    # The inverse model lets the oblique passes clear most of the wall ...
+    assert np.mean(_bayes(x, y, th, r)[wall] > 0.5) < 0.5
+    # ... the forward model explains them by the wall's orientation and keeps it.
+    near = np.maximum.reduce([fmap.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
+    assert np.mean(near > 0.5) > 0.9
+
+
+def test_a_ghost_behind_a_wall_is_removed() -> None:
+    # A wall along x = 3. Readings at normal incidence find it; readings at 40 degrees of
+    # incidence come back late (a reflection path): their echoes all put a ghost at
+    # (3.6, 2.6), behind the wall.
+    x, y, th, r = [], [], [], []
+    for yi in np.arange(0.4, 3.61, 0.1):
+        x.append(1.0), y.append(yi), th.append(0.0), r.append(1.995)
+    gx, gy = SPEC.to_world(*SPEC.to_cell(3.6, 2.6))
+    for yi in np.arange(0.6, 1.41, 0.1):
+        x.append(1.0), y.append(yi), th.append(math.atan2(gy - yi, gx - 1.0))
+        r.append(math.hypot(gx - 1.0, gy - yi))
+    rows, cols = SPEC.to_cell(gx, gy)
+    assert _bayes(x, y, th, r)[rows, cols] > 0.5  # the inverse model's ghost
+    fmap = forward_map(SPEC, SONAR, x, y, th, r)
+    assert fmap.occupancy()[rows, cols] < 0.5
+    wall_rows, wall_cols = _cells(np.full(20, 3.01), np.arange(0.6, 3.5, 0.15))
+    near = np.maximum(fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows, wall_cols - 1])
+    assert np.mean(near > 0.5) > 0.9
+
+
+def test_a_no_echo_reading_through_an_open_door_clears_it() -> None:
+    # A wall along y = 2 with a door from x = 2.0 to 2.8. Readings at the wall beside the
+    # door put the door cells on the arcs of their echoes; readings straight through the door
+    # come back with no echo.
+    x, y, th, r = [], [], [], []
+    for xi in np.concatenate([np.arange(0.6, 1.81, 0.1), np.arange(3.0, 4.41, 0.1)]):
+        x.append(xi), y.append(0.8), th.append(math.pi / 2), r.append(1.195)
+    for xi in np.arange(2.25, 2.56, 0.05):
+        x.append(xi), y.append(0.8), th.append(math.pi / 2), r.append(math.inf)
+    door_rows, door_cols = _cells(np.arange(2.2, 2.61, 0.05), np.full(9, 2.01))
+    fmap = forward_map(SPEC, SONAR, x, y, th, r, options=ForwardOptions())
+    assert np.all(fmap.occupancy()[door_rows, door_cols] < 0.5)
+    wall_rows, wall_cols = _cells(np.arange(0.8, 1.61, 0.1), np.full(9, 2.01))
+    near = np.maximum(fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows - 1, wall_cols])
+    assert np.all(near > 0.5)
