@@ -47,13 +47,17 @@ def fmap() -> ForwardMap:
 
 def test_occupancy_is_a_probability_map(fmap: ForwardMap) -> None:
     occ = fmap.occupancy()
-    assert occ.shape == SPEC.shape and occ.dtype == np.float64
+    assert occ.shape == SPEC.shape
+    assert occ.dtype == np.float64
     assert np.all((occ >= 0.0) & (occ <= 1.0))
     assert np.all(occ[~fmap.observed()] == 0.5)
-    assert fmap.observed().any() and not fmap.observed().all()
+    assert fmap.observed().any()
+    assert not fmap.observed().all()
     assert fmap.iterations == fmap.report.iterations >= 1
     assert len(fmap.report.log_likelihood) == fmap.iterations
-    assert fmap.seed == 7 and fmap.used == 72 and fmap.skipped == 0
+    assert fmap.seed == 7
+    assert fmap.used == 72
+    assert fmap.skipped == 0
     assert "iterations" in repr(fmap)
     assert np.allclose(fmap.orientation().sum(axis=0), 1.0)
     assert fmap.responses().shape == (8, *SPEC.shape)
@@ -71,15 +75,19 @@ def test_per_reading_models_and_skipped_readings() -> None:
     r[3] = float("nan")
     models = [SonarModel(max_range=5.0)] * len(x)
     built = forward_map(SPEC, models, x, y, th, r)
-    assert built.skipped == 1 and built.used == 71
+    assert built.skipped == 1
+    assert built.used == 71
 
 
 def test_save_load_round_trip(fmap: ForwardMap, tmp_path: Path) -> None:
     path = fmap.save(tmp_path / "f.npz")
     back = ForwardMap.load(path)
     assert np.array_equal(back.occupancy(), fmap.occupancy())
-    assert back.report == fmap.report and back.options == fmap.options
-    assert back.spec == fmap.spec and back.sonar == fmap.sonar and back.seed == 7
+    assert back.report == fmap.report
+    assert back.options == fmap.options
+    assert back.spec == fmap.spec
+    assert back.sonar == fmap.sonar
+    assert back.seed == 7
     with pytest.raises(OutputExistsError, match="exists; pass overwrite"):
         fmap.save(path)
     fmap.save(path, overwrite=True)
@@ -203,7 +211,8 @@ def test_fit_answer_model_finds_the_critical_angle() -> None:
     answered = np.array([70.0, 70.0, 70.0, 10.0, 10.0, 10.0, 10.0])
     fitted = fit_answer_model(answered, exposed, (30.0, 100.0), 12)
     assert fitted.gamma_bins == 3
-    assert fitted.rho_hi == pytest.approx(0.7) and fitted.rho_lo == pytest.approx(0.1)
+    assert fitted.rho_hi == pytest.approx(0.7)
+    assert fitted.rho_lo == pytest.approx(0.1)
     assert fitted.rho_omni == pytest.approx(0.3)
     # Rates are kept within [0.01, 0.8]; with no exposure the defaults stand.
     assert fit_answer_model(np.full(7, 100.0), exposed, (0.0, 0.0), 12).rho_hi == 0.8

@@ -40,8 +40,10 @@ def test_build_writes_a_forward_map(built: Path, capsys: pytest.CaptureFixture[s
     assert fmap.used == 96
     assert Path(f"{built}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # Unbounded (no --bounds): the grid holds every sensor position and echo, plus the margin.
-    xmin, ymin, xmax, ymax = fmap.spec.bounds
-    assert xmin <= -0.5 + 1e-9 and xmax >= 4.5 - 0.05 and ymin <= -0.5 + 1e-9
+    xmin, ymin, xmax, _ = fmap.spec.bounds
+    assert xmin <= -0.5 + 1e-9
+    assert xmax >= 4.5 - 0.05
+    assert ymin <= -0.5 + 1e-9
 
 
 def test_build_reports_iterations(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -50,7 +52,9 @@ def test_build_reports_iterations(tmp_path: Path, capsys: pytest.CaptureFixture[
                  "--resolution", "0.05", "--out", str(tmp_path / "m")])  # fmt: skip
     out = capsys.readouterr().out
     assert code == 0
-    assert "method     forward" in out and "iterations " in out and "critical angle" in out
+    assert "method     forward" in out
+    assert "iterations " in out
+    assert "critical angle" in out
     fmap = ForwardMap.load(tmp_path / "m.npz")
     assert f"iterations {fmap.iterations} " in out
 
@@ -77,7 +81,8 @@ def test_build_refuses_incremental_options(
 
 def test_export_takes_a_forward_map(built: Path, tmp_path: Path) -> None:
     assert main(["export", f"{built}.npz", "--format", "png", "--out", str(tmp_path / "e")]) == 0
-    assert (tmp_path / "e-occupancy.png").exists() and (tmp_path / "e-direction.png").exists()
+    assert (tmp_path / "e-occupancy.png").exists()
+    assert (tmp_path / "e-direction.png").exists()
     assert main(["export", f"{built}.npz", "--format", "map-server",
                  "--out", str(tmp_path / "ms")]) == 0  # fmt: skip
     assert (tmp_path / "ms.yaml").exists()

@@ -60,9 +60,12 @@ def test_a_ghost_behind_a_wall_is_removed() -> None:
     rows, cols = SPEC.to_cell(gx, gy)
     assert _bayes(x, y, th, r)[rows, cols] > 0.5  # the inverse model's ghost
     fmap = forward_map(SPEC, SONAR, x, y, th, r)
-    assert fmap.occupancy()[rows, cols] < 0.5
+    # Hidden behind the wall, the ghost's cell is not observed at all: 0.5, not occupied.
+    assert fmap.occupancy()[rows, cols] <= 0.5
     wall_rows, wall_cols = _cells(np.full(20, 3.01), np.arange(0.6, 3.5, 0.15))
-    near = np.maximum(fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows, wall_cols - 1])
+    near = np.maximum(
+        fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows, wall_cols - 1]
+    )
     assert np.mean(near > 0.5) > 0.9
 
 
@@ -79,5 +82,7 @@ def test_a_no_echo_reading_through_an_open_door_clears_it() -> None:
     fmap = forward_map(SPEC, SONAR, x, y, th, r, options=ForwardOptions())
     assert np.all(fmap.occupancy()[door_rows, door_cols] < 0.5)
     wall_rows, wall_cols = _cells(np.arange(0.8, 1.61, 0.1), np.full(9, 2.01))
-    near = np.maximum(fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows - 1, wall_cols])
+    near = np.maximum(
+        fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows - 1, wall_cols]
+    )
     assert np.all(near > 0.5)

@@ -29,8 +29,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "diagnostics":
         from respgrid.viz.diagnostics import write_diagnostic_pngs
 
-        _refuse_forward(args.state, "export --format diagnostics",
-                        "its layers are a response grid's; export the forward map as png")  # fmt: skip
+        why = "its layers are a response grid's; export the forward map as png"
+        _refuse_forward(args.state, "export --format diagnostics", why)
         grid = ResponseGrid.load(args.state)
         for path in write_diagnostic_pngs(grid, args.out, pool=args.pool, overwrite=args.overwrite):
             print(f"wrote      {path}")
@@ -54,8 +54,11 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     out = check_writable(args.out, overwrite=args.overwrite)
     for path in args.states:
-        _refuse_forward(path, "merge", "a forward map explains one whole log; build one map "
-                        "from all the logs instead (respgrid build A B ... --method forward)")  # fmt: skip
+        why = (
+            "a forward map explains one whole log; build one map from all the logs instead "
+            "(respgrid build A B ... --method forward)"
+        )
+        _refuse_forward(path, "merge", why)
     grids = [ResponseGrid.load(path) for path in args.states]
     transforms = None
     if args.transform:

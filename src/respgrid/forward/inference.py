@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
 from respgrid.forward import kernels
-from respgrid.forward.map import ForwardMap, FitReport
+from respgrid.forward.map import FitReport, ForwardMap
 from respgrid.forward.model import (
     COVERAGE_BINS,
     READING_COLUMNS,
@@ -41,7 +41,7 @@ __all__ = ["forward_map"]
 _START_DIRECTIONS = 8
 _START_CLIP = 0.02
 # A normal bin stands out when its posterior is this many times the mean of the bins.
-_PEAKED = 2.0
+_PEAKED = 4.0
 # p(R) above which a direction bin of the starting response grid counts as answered.
 _RESPONSE_SEEN = 0.6
 # Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
@@ -103,16 +103,41 @@ def _likely_orientation(orient: NDArray[np.float64]) -> NDArray[np.int64]:
     """Each cell's most likely normal bin; ``K`` (omni) where omni is more likely than not,
     -1 where no normal bin stands out (the answer model's M-step and the mirrors skip it)."""
     k = orient.shape[0] - 1
-    out = np.argmax(orient[:k], axis=0).astype(np.int64)
+    out: NDArray[np.int64] = np.argmax(orient[:k], axis=0).astype(np.int64)
     flat = orient[:k].max(axis=0) < _PEAKED * orient[:k].mean(axis=0)
     out[flat] = -1
     out[orient[k] > 0.5] = k
     return out
 
 
+def _orientation_prior(
+    p: NDArray[np.float64], orient: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The prior over an occupied cell's surface state, ``(K + 1, rows, cols)``: surfaces are
+    continuous, so a share ``smoothness`` (times the occupied mass of the 8 neighbours, up to
+    2 cells) follows the neighbours' orientations; the rest is uniform over the normal bins,
+    ``omni_prior`` on omni."""
+    k = options.orientations
+    mass = p[None] * orient
+    padded = np.pad(mass, ((0, 0), (1, 1), (1, 1)))
+    rows, cols = p.shape
+    around = np.zeros_like(mass)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                around += padded[:, 1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+    total = around.sum(axis=0)
+    share = around / np.maximum(total, 1e-12)
+    weight = options.smoothness * np.minimum(total / 2.0, 1.0)
+    base = np.full(k + 1, (1.0 - options.omni_prior) / k)
+    base[k] = options.omni_prior
+    return np.asarray((1.0 - weight) * base[:, None, None] + weight * share, dtype=np.float64)
+
+
 def _posterior(
-    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions,
+    current: tuple[NDArray[np.float64], NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
     """The M-step of the map: p(occupied) and the orientation posterior given occupied.
 
     With ``C_m`` and ``P_m`` a cell's expected causes and passes from bearing bin ``m``, a
@@ -122,20 +147,19 @@ def _posterior(
     with ``rho_omni`` from everywhere.
     """
     k = options.orientations
+    p_map, orient_map = current
     floor = math.log(options.eps_cause)
     gains = np.array(
         [[math.log(rate) - floor, math.log1p(-rate)]
          for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
     )  # fmt: skip
-    priors = np.array([
-        math.log(options.prior * (1.0 - options.omni_prior) / k),
-        math.log(options.prior * options.omni_prior), math.log1p(-options.prior),
-    ])  # fmt: skip
+    log_prior = math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
     shape = acc.causes.shape[2:]
     p = np.empty(shape)
     orient = np.empty((k + 1, *shape))
     kernels.posterior(
-        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains, priors, answer.gamma_bins,
+        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains,
+        (log_prior, math.log1p(-options.prior)), answer.gamma_bins,
         (p, orient),
     )  # fmt: skip
     return p, orient
@@ -226,7 +250,7 @@ def forward_map(
         kernels.e_step(params, kernels.CellState(p=p, table=table, kmap=kmap), grid,
                        (answer, physics), acc)  # fmt: skip
         history.append(float(acc.loglik.sum()))
-        p_new, orient_new = _posterior(acc, answer, options)
+        p_new, orient_new = _posterior(acc, answer, options, (p, orient))
         observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0
         step = float(np.abs(p_new - p)[observed].max()) if observed.any() else 0.0
         eta = options.damping
@@ -234,9 +258,12 @@ def forward_map(
         orient = (1.0 - eta) * orient + eta * orient_new
         stats = acc.stats.sum(axis=0)
         if options.fit_answer and stats[1, :-1].sum() > _MIN_EXPOSURE:
-            answer = fit_answer_model(
+            fitted = fit_answer_model(
                 stats[0, :-1], stats[1, :-1], (float(stats[0, -1]), float(stats[1, -1])), k
             )
+            # The critical angle and the reflectivity come from the log; the rates of turned-away
+            # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
+            answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
         if progress is not None:
             progress(iterations, options.max_iterations)
         if eta * step <= options.tolerance:

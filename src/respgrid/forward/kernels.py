@@ -47,9 +47,12 @@ from respgrid.forward.model import (
 __all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step"]
 
 CHUNKS = 2
+# A cell that less than this share of a reading's sound reaches (one confident surface in
+# front, with tau = 0.95, lets 5 % through) is hidden from it: no evidence, no coverage.
+_HIDDEN = 0.1
 # The slots of a listed cone cell (pass 1 lists them, passes 2 and 3 read them).
-CELL_SLOTS = ("cell", "slot", "bearing", "direction")
-S_CELL, S_SLOT, S_BEARING, S_DIRECTION = range(len(CELL_SLOTS))
+CELL_SLOTS = ("cell", "slot", "bearing", "direction", "outer")
+S_CELL, S_SLOT, S_BEARING, S_DIRECTION, S_OUTER = range(len(CELL_SLOTS))
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -95,10 +98,13 @@ def _bearing_bin(beta: float, k: int) -> int:
 
 @numba.njit(cache=True, nogil=True)
 def _box(
-    row: NDArray[np.float64], reach: float, grid: NDArray[np.float64], shape: tuple[int, int]
-) -> tuple[int, int, int, int]:
-    """Rows and columns ``[r0, r1) x [c0, c1)`` of the cone's bounding box, on the grid."""
-    sx, sy, th, half = row[C_X], row[C_Y], row[C_THETA], row[C_HALF]
+    row: NDArray[np.float64], cone: tuple[float, float], grid: NDArray[np.float64],
+    shape: tuple[int, int],
+) -> tuple[int, int, int, int]:  # fmt: skip
+    """Rows and columns ``[r0, r1) x [c0, c1)`` of the bounding box of the cone of half-angle
+    and reach ``cone``, on the grid."""
+    sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
+    half, reach = cone
     xmin = xmax = sx
     ymin = ymax = sy
     for a in (th - half, th + half, 0.0, 0.5 * _PI, _PI, 1.5 * _PI):
@@ -107,10 +113,10 @@ def _box(
             xmin, xmax = min(xmin, px), max(xmax, px)
             ymin, ymax = min(ymin, py), max(ymax, py)
     ox, oy, res = grid[0], grid[1], grid[2]
-    c0 = max(int(math.floor((xmin - ox) / res)), 0)
-    c1 = min(int(math.floor((xmax - ox) / res)) + 1, shape[1])
-    r0 = max(int(math.floor((ymin - oy) / res)), 0)
-    r1 = min(int(math.floor((ymax - oy) / res)) + 1, shape[0])
+    c0 = max(math.floor((xmin - ox) / res), 0)
+    c1 = min(math.floor((xmax - ox) / res) + 1, shape[1])
+    r0 = max(math.floor((ymin - oy) / res), 0)
+    r1 = min(math.floor((ymax - oy) / res) + 1, shape[0])
     return r0, r1, c0, c1
 
 
@@ -146,8 +152,8 @@ def _mirror_answer(
         px, py = mx + z * math.cos(phi), my + z * math.sin(phi)
         if ((px - wx) * nx + (py - wy) * ny) * side <= 0.0:
             continue  # behind the mirror: not a path that came back into the room
-        c = int(math.floor((px - ox) / res))
-        r = int(math.floor((py - oy) / res))
+        c = math.floor((px - ox) / res)
+        r = math.floor((py - oy) / res)
         if 0 <= r < rows and 0 <= c < cols:
             miss *= 1.0 - state.table[_bearing_bin(phi, k), r, c]
     return 1.0 - miss
@@ -163,16 +169,19 @@ def _blocking(p: float, tau: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _cone_cells(
-    row: NDArray[np.float64], reach: float, state: CellState, grid: NDArray[np.float64],
-    cells: NDArray[np.int64],
+    row: NDArray[np.float64], cone: tuple[float, float], state: CellState,
+    grid: NDArray[np.float64], cells: NDArray[np.int64],
 ) -> int:  # fmt: skip
-    """List the cone's cells into ``cells`` (``CELL_SLOTS`` per cell); return their number."""
+    """List the cells of the widened cone (half-angle, reach: ``cone``) into ``cells``
+    (``CELL_SLOTS`` per cell, ``S_OUTER`` 1 beyond the beam's own half-angle); return their
+    number."""
     k = state.table.shape[0]
     rows, cols = state.p.shape
     ox, oy, res = grid[0], grid[1], grid[2]
     sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
-    half, rmin = row[C_HALF], row[C_RMIN]
-    r0, r1, c0, c1 = _box(row, reach, grid, (rows, cols))
+    rmin, beam = row[C_RMIN], row[C_HALF]
+    half, reach = cone
+    r0, r1, c0, c1 = _box(row, cone, grid, (rows, cols))
     cos_t, sin_t, cos_h = math.cos(th), math.sin(th), math.cos(half)
     n = 0
     for r in range(r0, r1):
@@ -190,6 +199,7 @@ def _cone_cells(
             cells[n, S_SLOT] = int(s / res) * SECTORS + sec
             cells[n, S_BEARING] = _bearing_bin(beta, k)
             cells[n, S_DIRECTION] = int((beta % _TWO_PI) * (COVERAGE_BINS / _TWO_PI)) % 8
+            cells[n, S_OUTER] = 1 if abs(off) > beam else 0
             n += 1
     return n
 
@@ -224,7 +234,8 @@ def _reading(
         wall_i[b] = -1.0
         for s in range(SECTORS):
             blk[b * SECTORS + s] = 0.0
-    n = _cone_cells(row, reach, state, grid, cells)
+    cone = (min(phys.side * row[C_HALF], 0.45 * _PI), reach)
+    n = _cone_cells(row, cone, state, grid, cells)
     flat_p = state.p.ravel()
     flat_table = state.table.reshape(k, rows * cols)
     seen_flat = seen.ravel()
@@ -237,7 +248,6 @@ def _reading(
         if pc > wall_p[b]:
             wall_p[b] = pc
             wall_i[b] = i
-        seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
     # Exclusive prefix over bins: the transmission into bin b of each sector.
     for s in range(SECTORS):
         acc = 0.0
@@ -249,6 +259,8 @@ def _reading(
     for j in range(n):
         i, slot = cells[j, S_CELL], cells[j, S_SLOT]
         a = blk[slot] * flat_table[cells[j, S_BEARING], i]
+        if cells[j, S_OUTER]:
+            a *= phys.side_answer
         lsum[slot // SECTORS] += math.log1p(-min(a, 0.999999))
     # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
     u_spur = 1.0 / rmax
@@ -286,10 +298,15 @@ def _reading(
     for j in range(n):
         i, slot, m = cells[j, S_CELL], cells[j, S_SLOT], cells[j, S_BEARING]
         trans = blk[slot]
-        if trans < 1e-6:
-            continue
+        if trans < _HIDDEN:
+            continue  # hidden behind surfaces: this reading does not observe the cell
+        seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
         b = slot // SECTORS
         alpha = flat_table[m, i]  # the cell's answer, if reached
+        weight = 1.0
+        if cells[j, S_OUTER]:
+            alpha *= phys.side_answer
+            weight = phys.side_answer  # a side-lobe pass says that much less
         a = trans * alpha
         u_b = math.exp(lsum[b])
         u_rest = min(u_b / max(1.0 - min(a, 0.999999), 1e-12), 1.0)  # the bin without it
@@ -306,7 +323,7 @@ def _reading(
             passed /= like
         r, c = i // cols, i % cols
         causes[m, r, c] += cause
-        passes[m, r, c] += passed
+        passes[m, r, c] += weight * passed
         # Answer statistics of the cells that are most likely occupied (the M-step).
         pc = flat_p[i]
         kc = state.kmap[r, c]
@@ -333,7 +350,7 @@ def e_step(
     model: tuple[AnswerModel, Physics], acc: Accumulators,
 ) -> None:  # fmt: skip
     """Run the E-step of every reading (rows of ``params``) into ``acc`` (zeroed here)."""
-    for name in ("causes", "passes", "stats", "loglik"):
+    for name in ("causes", "passes", "stats", "seen", "loglik"):
         getattr(acc, name)[...] = 0.0
     count = params.shape[0]
     bounds = np.array([count * q // CHUNKS for q in range(CHUNKS + 1)], dtype=np.int64)
@@ -401,16 +418,17 @@ def answer_table(
 @numba.njit(cache=True, nogil=True)
 def posterior(
     causes: NDArray[np.float64], passes: NDArray[np.float64], gains: NDArray[np.float64],
-    priors: NDArray[np.float64], gamma_bins: int, out: tuple,  # type: ignore[type-arg]
+    priors: tuple[NDArray[np.float64], float], gamma_bins: int, out: tuple,  # type: ignore[type-arg]
 ) -> None:  # fmt: skip
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
     ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
-    ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: log prior of a
-    surface of one normal bin, of omni, of free. ``out``: p ``(rows, cols)`` and the
+    ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: the log prior of
+    each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p ``(rows, cols)`` and the
     orientation posterior ``(K + 1, rows, cols)``.
     """
     p_out, orient_out = out
+    occupied_prior, free_prior = priors
     k, rows, cols = causes.shape
     x = np.empty(k)
     w = np.empty(k)
@@ -425,18 +443,18 @@ def posterior(
                 p_all += pm
                 x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
             _window_sums(x, gamma_bins, w)
-            lo = priors[0] + c_all * gains[1, 0] + p_all * gains[1, 1]
-            top = priors[2]
+            lo = c_all * gains[1, 0] + p_all * gains[1, 1]
+            top = free_prior
             for kk in range(k):
-                lj[kk] = lo + w[kk]
+                lj[kk] = occupied_prior[kk, r, c] + lo + w[kk]
                 top = max(top, lj[kk])
-            lj[k] = priors[1] + c_all * gains[2, 0] + p_all * gains[2, 1]
+            lj[k] = occupied_prior[k, r, c] + c_all * gains[2, 0] + p_all * gains[2, 1]
             top = max(top, lj[k])
             occupied = 0.0
             for kk in range(k + 1):
                 lj[kk] = math.exp(lj[kk] - top)
                 occupied += lj[kk]
-            free = math.exp(priors[2] - top)
+            free = math.exp(free_prior - top)
             p_out[r, c] = occupied / (occupied + free)
             for kk in range(k + 1):
                 orient_out[kk, r, c] = lj[kk] / occupied

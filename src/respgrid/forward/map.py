@@ -78,7 +78,8 @@ class ForwardMap:
         )
 
     def observed(self) -> NDArray[np.bool_]:
-        """Cells inside the cone of at least one reading, ``(rows, cols)``."""
+        """Cells that at least one reading reached (inside its cone, not hidden behind likely
+        surfaces), ``(rows, cols)``."""
         return self._seen > 0
 
     def occupancy(self) -> NDArray[np.float64]:

@@ -50,9 +50,9 @@ __all__ = [
 READING_COLUMNS = ("x", "y", "theta", "r", "half", "rmin", "rmax", "no_echo")
 C_X, C_Y, C_THETA, C_R, C_HALF, C_RMIN, C_RMAX, C_NO_ECHO = range(len(READING_COLUMNS))
 
-# Angular sectors of a cone for occlusion: 8 over a 20 degree beam is 2.5 degrees, about
-# three cells at 3 m, narrow enough that a wall covering part of the cone blocks only its part.
-SECTORS = 8
+# Angular sectors of a cone for occlusion: 16 over a 20 degree beam is 1.25 degrees, about
+# 1.5 cells at 3 m, narrow enough that a wall covering part of the cone blocks only its part.
+SECTORS = 16
 # Direction bins (over 2 pi) of the coverage bits, as a response grid with n = 8 has.
 COVERAGE_BINS = 8
 
@@ -79,6 +79,8 @@ class Physics(NamedTuple):
     tau: float  # how much an occupied cell blocks the sound behind it
     sigma0: float  # range noise at 0 m, metres (a cell is added to it)
     sigma_rel: float  # range noise growth, metres per metre
+    side: float  # the cone is widened to this many times its half-angle (side lobes)
+    side_answer: float  # answer of a cell beyond the beam's half-angle, relative to within
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -89,39 +91,55 @@ class ForwardOptions:
     Parameters
     ----------
     orientations : int
-        ``K``, normal directions of a specular surface over ``[0, pi)``, 8..90. Default 36 (5 degrees).
+        ``K``, normal directions of a specular surface over ``[0, pi)``, 8..90. Default 36
+        (5 degrees).
     max_iterations : int
-        Cap on EM iterations, >= 1. Default 30.
+        Cap on EM iterations, >= 1. Default 20.
     tolerance : float
         Stopping rule: stop when no observed cell's p(occupied) moved by more than this in one
         iteration, in (0, 1). Default 0.02.
     damping : float
         Share of the new posterior taken each iteration, in (0, 1]. Default 0.5.
     prior : float
-        A priori p(occupied) of a cell, in (0, 1). Default 0.2.
+        A priori p(occupied) of a cell that readings reached, in (0, 1). Default 0.45: just
+        below 0.5, so a reached cell with no net evidence is not occupied (0.6 scored higher
+        on seeds >= 1000 but keeps every unexplained cell occupied: docs/forward-map.md, 5).
     omni_prior : float
         A priori share of occupied cells that are omni (corners, edges), in (0, 1). Default 0.1.
+    smoothness : float
+        Share of a cell's orientation prior that follows its occupied neighbours (surfaces
+        are continuous), in [0, 1). Default 0 (off: it did not help on seeds >= 1000).
     initial_critical_angle : float
-        Radians; the EM's starting value of ``gamma``. Default 25 degrees.
+        Radians; the EM's starting value of ``gamma``. Default 15 degrees.
     fit_answer : bool
-        Estimate ``gamma`` and the answer rates from the log (EM). Default True.
+        Estimate the critical angle ``gamma`` and the reflectivity ``rho_hi`` from the log
+        (EM). Default True.
+    eps, eps_cause, eps_drop, w_mp, tau, sigma0, sigma_rel : float
+        The fixed constants of the model (:class:`Physics`; ``eps_cause``: the "answer" of a
+        free cell, the floor of the M-step's ratio).
+    side, side_answer : float
+        Side lobes: the cone is widened to ``side`` times its half-angle, where cells answer
+        ``side_answer`` times as often. Default 1.0 (off; docs/forward-map.md, 5).
     """
 
     orientations: int = 36
-    max_iterations: int = 30
+    max_iterations: int = 20
     tolerance: float = 0.02
     damping: float = 0.5
-    prior: float = 0.2
+    prior: float = 0.45
     omni_prior: float = 0.1
-    initial_critical_angle: float = math.radians(25.0)
+    smoothness: float = 0.0
+    initial_critical_angle: float = math.radians(15.0)
     fit_answer: bool = True
     eps: float = 0.05
     eps_cause: float = 0.01
     eps_drop: float = 0.05
     w_mp: float = 0.5
-    tau: float = 0.9
+    tau: float = 0.95
     sigma0: float = 0.01
     sigma_rel: float = 0.01
+    side: float = 1.0
+    side_answer: float = 0.3
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -145,12 +163,19 @@ class ForwardOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
                 raise ConfigError(f"{name} must be in (0, 1) (got {value!r})")
+        if not (isinstance(self.smoothness, int | float) and 0.0 <= self.smoothness < 1.0):
+            raise ConfigError(f"smoothness must be in [0, 1) (got {self.smoothness!r})")
         if not (isinstance(self.damping, int | float) and 0.0 < self.damping <= 1.0):
             raise ConfigError(f"damping must be in (0, 1] (got {self.damping!r})")
         if not 0.0 < self.initial_critical_angle < math.pi / 2:
             raise ConfigError(
-                f"initial_critical_angle must be in (0, pi/2) rad (got {self.initial_critical_angle})"
+                "initial_critical_angle must be in (0, pi/2) rad "
+                f"(got {self.initial_critical_angle})"
             )
+        if not (math.isfinite(self.side) and 1.0 <= self.side <= 4.0):
+            raise ConfigError(f"side must be in [1, 4] (got {self.side!r})")
+        if not 0.0 < self.side_answer <= 1.0:
+            raise ConfigError(f"side_answer must be in (0, 1] (got {self.side_answer!r})")
         for name in ("sigma0", "sigma_rel"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -160,7 +185,8 @@ class ForwardOptions:
         """The kernels' constants."""
         return Physics(
             eps=self.eps, eps_drop=self.eps_drop, w_mp=self.w_mp, tau=self.tau,
-            sigma0=self.sigma0, sigma_rel=self.sigma_rel,
+            sigma0=self.sigma0, sigma_rel=self.sigma_rel, side=self.side,
+            side_answer=self.side_answer,
         )  # fmt: skip
 
     def initial_answer(self) -> AnswerModel:

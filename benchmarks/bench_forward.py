@@ -1,0 +1,147 @@
+"""Forward map: speed, memory and quality on the study's worlds (docs/forward-map.md).
+
+Run: ``python benchmarks/bench_forward.py [--quality] [--seeds 1000,1001] [--udacity DIR]``.
+
+Speed (one row per log): compile time apart (a first build of a tiny log), then the warm
+build of
+
+- the paper's run: ``paper-lab``, seed 1000, 1,440 readings, 4 cm cells, the study's grid;
+- with ``--udacity DIR`` (the folder of ``measurement.txt`` and ``poses.txt``), the Udacity
+  corridor at 5 cm over the extent of its readings, as ``respgrid build --method forward``;
+
+with the EM iterations, seconds per iteration, the cone cells walked per iteration (readings
+x cone cells: the cost model; counted as the response grid's hits over the same readings)
+and the peak memory the build allocates (tracemalloc), against cells and readings. The
+response grid (Bayes, n = 8) over the same readings is the baseline of the same run.
+
+``--quality``: mean top-K F1 (the study's scoring) of the forward map and of the best of the
+nine paper configurations (three methods x n in {1, 8, 16}) on paper-lab and mirror-hallway
+at the study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees), on the given
+seeds. Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from respgrid import ForwardOptions, GridSpec, ResponseGrid, SonarModel, forward_map
+from respgrid.evaluate import evaluate_map
+from respgrid.experiments.study import Run, Variant, _sonar_for, make_run, score_variant
+
+MARGINS_DB = (31.0, 44.0, 55.0)
+PAPER_CONFIGS = [
+    (m, n) for m in ("bayes", "dempster-shafer", "winner-take-all") for n in (1, 8, 16)
+]
+
+
+def _compile() -> float:
+    spec = GridSpec.from_bounds(0.0, 0.0, 2.0, 2.0, resolution=0.1)
+    start = time.perf_counter()
+    forward_map(spec, SonarModel(), [1.0, 1.0], [1.0, 1.0], [0.0, 1.0], [0.6, math.inf])
+    return time.perf_counter() - start
+
+
+def _speed_row(label: str, spec: GridSpec, sonar: object, arrays: tuple[np.ndarray, ...]) -> None:
+    x, y, th, r = arrays
+    models = sonar if isinstance(sonar, list) else None
+    base_sonar = models[0] if models else sonar
+    grid = ResponseGrid(spec, base_sonar, "bayes", 8, coverage=False, hits=True)  # type: ignore[arg-type]
+    start = time.perf_counter()
+    grid.update_many(x, y, th, r, sonar=models)
+    baseline = time.perf_counter() - start
+    cone_cells = int(grid.hits().sum())
+    tracemalloc.start()
+    start = time.perf_counter()
+    fmap = forward_map(spec, sonar, x, y, th, r)  # type: ignore[arg-type]
+    seconds = time.perf_counter() - start
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    it = fmap.iterations
+    print(
+        f"{label:<12} {len(x):>6} readings {spec.size:>8} cells  {seconds:7.2f} s warm "
+        f"({it} iterations, {seconds / it:.3f} s each; Bayes n=8 {baseline:.3f} s)  "
+        f"{cone_cells / 1e6:.2f} M cone cells/iteration  "
+        f"{1e9 * seconds / it / max(cone_cells, 1):.0f} ns per cone cell  "
+        f"peak {peak / 1e6:.1f} MB ({peak / spec.size:.0f} B/cell)"
+    )
+
+
+def _udacity(folder: Path) -> None:
+    from respgrid.io.logs import LogOptions, read_log, sonar_models
+    from respgrid.io.logspec import Units
+    from respgrid.mapper import readings_bounds
+
+    spec_file = Path(__file__).resolve().parents[1] / "docs/examples/udacity-robond-8sonar.toml"
+    target = folder / spec_file.name
+    if not target.exists():
+        target.write_text(spec_file.read_text(encoding="utf-8"), encoding="utf-8")
+    log = read_log(target, LogOptions(units=Units()))
+    rd = log.readings
+    models = sonar_models(log, SonarModel(max_range=5.0))
+    assert models is not None
+    reach = max(m.max_range for m in models)
+    bounds = readings_bounds(rd.x, rd.y, rd.theta, rd.r, max_range=reach, margin=0.5)
+    spec = GridSpec.from_bounds(*bounds, resolution=0.05)
+    _speed_row("udacity", spec, list(models), (rd.x, rd.y, rd.theta, rd.r))
+
+
+def _forward_f1(run: Run, options: ForwardOptions) -> float:
+    sonar, _, _ = _sonar_for(Variant(method="bayes", directions=8), run)
+    rd = run.sim.readings
+    fmap = forward_map(run.truth.spec, sonar, rd.x, rd.y, rd.theta, rd.r, options=options)
+    truth = run.truth
+    return evaluate_map(fmap.occupancy(), "forward", occupied=truth.occupied, seen=truth.seen).f1
+
+
+def _quality(seeds: list[int]) -> None:
+    options = ForwardOptions()
+    for world in ("paper-lab", "mirror-hallway"):
+        for margin in MARGINS_DB:
+            fwd: list[float] = []
+            paper: dict[str, list[float]] = {}
+            for seed in seeds:
+                run = make_run(world, seed, margin_db=margin)
+                fwd.append(_forward_f1(run, options))
+                for method, n in PAPER_CONFIGS:
+                    result = score_variant(
+                        Variant(method=method, directions=n), run, keep_maps=False
+                    )
+                    paper.setdefault(f"{method} n={n}", []).append(result.metrics.f1)
+            best = max(paper, key=lambda k: statistics.fmean(paper[k]))
+            wins = sum(f > b for f, b in zip(fwd, paper[best], strict=True))
+            angle = run.critical_angle_deg
+            print(
+                f"{world:<15} {angle:4.0f} deg  forward {statistics.fmean(fwd):.3f}  best "
+                f"{best} {statistics.fmean(paper[best]):.3f}  "
+                f"diff {statistics.fmean(fwd) - statistics.fmean(paper[best]):+.3f}  "
+                f"wins {wins}/{len(seeds)}"
+            )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quality", action="store_true")
+    parser.add_argument("--seeds", default="1000,1001")
+    parser.add_argument("--udacity", type=Path, default=None)
+    args = parser.parse_args()
+    print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
+    run = make_run("paper-lab", 1000)
+    rd = run.sim.readings
+    sonar, _, _ = _sonar_for(Variant(method="bayes", directions=8), run)
+    _speed_row("paper-lab", run.truth.spec, sonar, (rd.x, rd.y, rd.theta, rd.r))
+    if args.udacity is not None:
+        _udacity(args.udacity)
+    if args.quality:
+        _quality([int(s) for s in args.seeds.split(",")])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
