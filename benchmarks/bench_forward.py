@@ -52,6 +52,8 @@ def _speed_row(label: str, spec: GridSpec, sonar: object, arrays: tuple[np.ndarr
     x, y, th, r = arrays
     models = sonar if isinstance(sonar, list) else None
     base_sonar = models[0] if models else sonar
+    warm = ResponseGrid(spec, base_sonar, "bayes", 8, coverage=False, hits=True)  # type: ignore[arg-type]
+    warm.update_many(x[:1], y[:1], th[:1], r[:1], sonar=models[:1] if models else None)
     grid = ResponseGrid(spec, base_sonar, "bayes", 8, coverage=False, hits=True)  # type: ignore[arg-type]
     start = time.perf_counter()
     grid.update_many(x, y, th, r, sonar=models)

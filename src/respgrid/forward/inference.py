@@ -118,6 +118,10 @@ def _orientation_prior(
     2 cells) follows the neighbours' orientations; the rest is uniform over the normal bins,
     ``omni_prior`` on omni."""
     k = options.orientations
+    base = np.full(k + 1, (1.0 - options.omni_prior) / k)
+    base[k] = options.omni_prior
+    if options.smoothness == 0.0:
+        return np.broadcast_to(base[:, None, None], orient.shape)
     mass = p[None] * orient
     padded = np.pad(mass, ((0, 0), (1, 1), (1, 1)))
     rows, cols = p.shape
@@ -129,8 +133,6 @@ def _orientation_prior(
     total = around.sum(axis=0)
     share = around / np.maximum(total, 1e-12)
     weight = options.smoothness * np.minimum(total / 2.0, 1.0)
-    base = np.full(k + 1, (1.0 - options.omni_prior) / k)
-    base[k] = options.omni_prior
     return np.asarray((1.0 - weight) * base[:, None, None] + weight * share, dtype=np.float64)
 
 
@@ -153,7 +155,9 @@ def _posterior(
         [[math.log(rate) - floor, math.log1p(-rate)]
          for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
     )  # fmt: skip
-    log_prior = math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
+    log_prior = np.ascontiguousarray(
+        math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
+    )
     shape = acc.causes.shape[2:]
     p = np.empty(shape)
     orient = np.empty((k + 1, *shape))

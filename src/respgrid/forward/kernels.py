@@ -418,14 +418,15 @@ def answer_table(
 @numba.njit(cache=True, nogil=True)
 def posterior(
     causes: NDArray[np.float64], passes: NDArray[np.float64], gains: NDArray[np.float64],
-    priors: tuple[NDArray[np.float64], float], gamma_bins: int, out: tuple,  # type: ignore[type-arg]
+    priors: tuple[NDArray[np.float64], float], gamma_bins: int,
+    out: tuple,  # type: ignore[type-arg]
 ) -> None:  # fmt: skip
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
     ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
     ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: the log prior of
-    each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p ``(rows, cols)`` and the
-    orientation posterior ``(K + 1, rows, cols)``.
+    each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p
+    ``(rows, cols)`` and the orientation posterior ``(K + 1, rows, cols)``.
     """
     p_out, orient_out = out
     occupied_prior, free_prior = priors
@@ -444,12 +445,12 @@ def posterior(
                 x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
             _window_sums(x, gamma_bins, w)
             lo = c_all * gains[1, 0] + p_all * gains[1, 1]
-            top = free_prior
+            top = float(free_prior)
             for kk in range(k):
                 lj[kk] = occupied_prior[kk, r, c] + lo + w[kk]
-                top = max(top, lj[kk])
+                top = max(top, float(lj[kk]))
             lj[k] = occupied_prior[k, r, c] + c_all * gains[2, 0] + p_all * gains[2, 1]
-            top = max(top, lj[k])
+            top = max(top, float(lj[k]))
             occupied = 0.0
             for kk in range(k + 1):
                 lj[kk] = math.exp(lj[kk] - top)
