@@ -1,18 +1,19 @@
 """The E-step of the forward map in numba: every reading's likelihood under the current map
-and, for every cell of its cone, what the reading says about that cell's state.
+and, for every cell of its cone, its expected causes and passes (Thrun's EM).
 
-For one reading the cone is walked three times (cost: readings x cone cells, no storage in
-proportion to them):
+For one reading the cone is listed once (bounding box, cell-centre test) and walked three
+times; the cost is readings x cone cells, and nothing is stored in proportion to them:
 
-1. occlusion: per range bin (one cell) and sector, ``sum log(1 - tau p)`` of the cells;
-2. answers: each cell's expected answer ``a = T_sector * p * E[answer | bearing]`` (the
-   table ``answer_table``), summed per range bin as ``L_b = sum log(1 - a)``;
-3. evidence: with ``T_b`` (nothing answered before bin ``b``), ``F_b`` (the echo explained
-   before ``b``) and ``G_b`` (explained at or after ``b``, given nothing before), the
-   reading's likelihood is linear in the no-answer probability ``u`` of one cell's bin, so
-   switching a cell from free to "occupied and answering with probability ``alpha``" changes
-   the log-likelihood by ``log(1 - alpha v)`` with one number ``v`` per cell and reading.
-   The evidence for the three answer rates of the answer model is added to the cell.
+1. occlusion: per range bin (one cell) and sector, ``sum log(1 - tau w(p))`` of the cells
+   (``w = max(0, 2p - 1)``), then the transmission into each bin of each sector;
+2. answers: each cell's expected answer ``a = T_sector * table[bearing]`` (``answer_table``:
+   p(occupied) times the answer rate averaged over the orientation posterior), summed per
+   range bin as ``L_b = sum log(1 - a)``;
+3. evidence: with ``T_b`` (nothing answered before bin ``b``) and ``G_b`` (the reading's
+   likelihood given nothing answered before ``b``; multipath and spurious echoes in its tail),
+   each reached cell gets its expected causes ``T_b a h_b / p(z)`` and its informative passes
+   (``docs/forward-map.md``, section 2), per bearing bin of the ray; cells reached by less
+   than ``_HIDDEN`` of the sound are hidden from the reading and get neither.
 
 Readings are split into :data:`CHUNKS` fixed, contiguous chunks, each with its own
 accumulators, summed in chunk order: the result does not depend on the number of threads.
