@@ -17,6 +17,7 @@ from respgrid.errors import (
     StateFormatError,
     WorldFormatError,
 )
+from respgrid.forward import FitReport, ForwardMap, ForwardOptions, forward_map
 from respgrid.fusion import Method
 from respgrid.mapping.diagnostics import Diagnostics, diagnose
 from respgrid.mapping.mapper import ResponseGrid, UpdateSummary
@@ -27,6 +28,9 @@ __all__ = [
     "BagFormatError",
     "ConfigError",
     "Diagnostics",
+    "FitReport",
+    "ForwardMap",
+    "ForwardOptions",
     "GridRecipe",
     "GridSpec",
     "LogFormatError",
@@ -48,6 +52,7 @@ __all__ = [
     "bin_centres",
     "diagnose",
     "direction_bin",
+    "forward_map",
     "merge",
     "transform_grid",
     "wrap_angle",

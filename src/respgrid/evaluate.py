@@ -65,12 +65,14 @@ __all__ = [
 ]
 
 
-# Names of maps that are not a fusion method's own, by the rule that scores them.
-_SCORED_AS = {"classic": Method.BAYES}
+# Names of maps that are not a fusion method's own, by the rule that scores them: a forward
+# map's p(occupied) is a probability with 0.5 for no evidence (respgrid.forward.map), as Bayes's.
+_SCORED_AS = {"classic": Method.BAYES, "forward": Method.BAYES}
 
 
 def _rule(method: str) -> FusionRule:
-    """The rule that scores ``method``'s maps (``"classic"`` is a Bayesian map)."""
+    """The rule that scores ``method``'s maps (``"classic"`` and ``"forward"`` maps are scored
+    as Bayesian maps)."""
     return rule_for(_SCORED_AS.get(method, method))
 
 

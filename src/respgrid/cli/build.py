@@ -10,16 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
+from respgrid.cli.forward import check_forward_args, forward_summary
 from respgrid.cli.options import _sonar_from_args, check_prefix
 from respgrid.core.grid import GridSpec
 from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
+from respgrid.forward import ForwardMap
 from respgrid.io.logs import LogOptions
 from respgrid.io.readings import Readings
 from respgrid.mapping.freespace import occupied_summary
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe
 from respgrid.pipeline.build import (
+    FORWARD,
     BuildConfig,
     Checkpoints,
     build,
@@ -65,7 +68,12 @@ def recipe_from_args(args: argparse.Namespace) -> GridRecipe:
 
 
 def _config(args: argparse.Namespace) -> BuildConfig:
-    """The build the arguments describe."""
+    """The build the arguments describe (``--method forward``: the forward map's batch step,
+    over a recipe giving its bounds, resolution and sonar)."""
+    method = None
+    if args.method == FORWARD:
+        check_forward_args(args)
+        method, args = FORWARD, argparse.Namespace(**{**vars(args), "method": "bayes"})
     recipe = recipe_from_args(args)
     fleet = None
     if args.workers is not None or args.scheduler is not None:
@@ -79,7 +87,7 @@ def _config(args: argparse.Namespace) -> BuildConfig:
     )  # fmt: skip
     return BuildConfig(
         inputs=tuple(Path(name) for name in args.input), grid=recipe, log=_log_options(args),
-        margin=args.margin, checkpoints=checkpoints, fleet=fleet,
+        margin=args.margin, checkpoints=checkpoints, fleet=fleet, method=method,
     )  # fmt: skip
 
 
@@ -96,12 +104,13 @@ def cmd_build(args: argparse.Namespace) -> int:
     outputs = planned_outputs(config, args.out)
     check_outputs(outputs, overwrite=args.overwrite)
     pyplot()  # fail before any work when the picture cannot be drawn
+    label = "forward map: EM iterations" if config.method == FORWARD else "mapping"
     bar: Progress | None = None
 
     def progress(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = Progress("mapping", total)
+            bar = Progress(label, total)
         bar.advance(done - bar.done)
 
     try:
@@ -119,8 +128,13 @@ def cmd_build(args: argparse.Namespace) -> int:
         raise
     for log in result.inputs.logs:
         print("\n".join(log.summary.lines()))
-    _print_summary(" ".join(args.input), result.inputs.readings, result.grid, result.seconds,
-                   outputs)  # fmt: skip
+    source, readings, grid = " ".join(args.input), result.inputs.readings, result.grid
+    if isinstance(grid, ForwardMap):
+        no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
+        lines = forward_summary(source, readings, grid, result.seconds, no_echo)
+        print("\n".join([*lines, *(f"wrote      {path}" for path in outputs.values())]))
+    else:
+        _print_summary(source, readings, grid, result.seconds, outputs)
     return 0
 
 

@@ -24,9 +24,18 @@ def _check_outputs(paths: list[Path], *, overwrite: bool, folder: bool = False) 
         check_place(path)
 
 
+def _refuse_forward(path: str, what: str, why: str) -> None:
+    """A clear error when ``path`` holds a forward map, which ``what`` does not take."""
+    from respgrid.store.state import FORWARD_KIND, KIND_KEY, read_state
+
+    meta, _ = read_state(path)
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        raise ConfigError(f"{path}: {what} does not apply to a forward map: {why}")
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
-    from respgrid.io.export import ExportOptions, export_grid, export_outputs
+    from respgrid.io.export import ExportOptions, export_grid, export_outputs, load_any
 
     if args.format == "rosbag":
         check_bag_folder(args.out)
@@ -36,6 +45,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "diagnostics":
         from respgrid.viz.diagnostics import diagnostic_outputs, write_diagnostic_pngs
 
+        why = "its layers are a response grid's; export the forward map as png"
+        _refuse_forward(args.state, "export --format diagnostics", why)
         grid = ResponseGrid.load(args.state)
         _check_outputs(diagnostic_outputs(grid, args.out), overwrite=args.overwrite)
         with OutputSet():
@@ -51,9 +62,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     )  # fmt: skip
     _check_outputs(export_outputs(args.format, args.out, args.mode), overwrite=args.overwrite,
                    folder=args.format == "rosbag")  # fmt: skip
-    grid = ResponseGrid.load(args.state)
+    state = load_any(args.state)  # a response grid or a forward map
     with OutputSet():
-        written = export_grid(grid, args.format, args.out, options)
+        written = export_grid(state, args.format, args.out, options)
     for path in written:
         print(f"wrote      {path}")
     return 0
@@ -73,6 +84,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
         print(f"note: --out {args.out}: writing {out} (.npz appended, as build does)",
               file=sys.stderr)  # fmt: skip
     _check_outputs([out], overwrite=args.overwrite)
+    for path in args.states:
+        why = (
+            "a forward map explains one whole log; build one map from all the logs instead "
+            "(respgrid build A B ... --method forward)"
+        )
+        _refuse_forward(path, "merge", why)
     grids = [ResponseGrid.load(path) for path in args.states]
     transforms = None
     if args.transform:

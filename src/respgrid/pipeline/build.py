@@ -33,16 +33,18 @@ from pathlib import Path
 import numpy as np
 
 from respgrid.core.atomic import check_place, check_writable
+from respgrid.core.grid import GridSpec
 from respgrid.core.outputs import OutputSet
 from respgrid.core.sonar import SonarModel
 from respgrid.core.text import printable
 from respgrid.errors import ConfigError
+from respgrid.forward import ForwardMap, ForwardOptions, forward_map
 from respgrid.io.export import ExportOptions, export_grid
 from respgrid.io.logs import LogOptions, log_kind, read_log, sonar_models
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
 from respgrid.io.sanity import check_readings, duplicate_inputs, plan_for
-from respgrid.mapping.mapper import ResponseGrid
+from respgrid.mapping.mapper import ResponseGrid, readings_bounds
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
 from respgrid.pipeline.checkpoint import (
     DEFAULT_CHUNK,
@@ -56,6 +58,7 @@ from respgrid.pipeline.checkpoint import (
 from respgrid.pipeline.fleet import FleetOptions, FleetReport, build_fleet
 
 __all__ = [
+    "FORWARD",
     "BuildConfig",
     "BuildResult",
     "Checkpoints",
@@ -71,6 +74,9 @@ __all__ = [
 ]
 
 AnyGrid = ResponseGrid | TiledGrid
+#: The method name of the forward-model map (respgrid.forward, docs/forward-map.md): a batch
+#: method, built by its own step (:func:`grid_step`), not a fusion method of a grid.
+FORWARD = "forward"
 #: ``say(text)``: a line for the user (stderr in the CLI).
 Say = Callable[[str], None]
 #: ``progress(done, total)``: readings applied so far, of ``total``.
@@ -132,6 +138,10 @@ class BuildConfig:
         Build on a Dask cluster instead of this process (no checkpoints then).
     chunk : int
         Readings per ``update_many`` call of a one-process build.
+    method : str or None
+        A batch method that is no fusion method (``"forward"``: the forward-model map of the
+        whole input over ``grid``'s bounds or the readings' extent, at ``grid``'s resolution,
+        with ``grid``'s sonar); None: ``grid.method``.
     """
 
     inputs: tuple[Path, ...]
@@ -141,16 +151,44 @@ class BuildConfig:
     checkpoints: Checkpoints | None = None
     fleet: FleetOptions | None = None
     chunk: int = DEFAULT_CHUNK
+    method: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "inputs", tuple(Path(p) for p in self.inputs))
         if not (math.isfinite(self.margin) and self.margin >= 0.0):
             raise ConfigError(f"--margin must be a finite length >= 0 m (got {self.margin:g})")
+        if self.method is not None and self.method != FORWARD:
+            raise ConfigError(
+                f"a build's batch method must be {FORWARD!r} or None (got {self.method!r}); "
+                "fusion methods are the grid recipe's"
+            )
+        if self.method == FORWARD:
+            self._check_forward()
         if self.fleet is not None and self.checkpoints is not None and self.checkpoints.active:
             raise ConfigError(
                 "--checkpoint-every/--checkpoint-seconds/--resume apply to one-process builds; "
                 "a fleet build (--workers/--scheduler) recomputes lost shards itself"
             )
+
+    def _check_forward(self) -> None:
+        """Refuse what a forward map cannot do: it is a batch map of one whole log."""
+        why = None
+        if self.grid.half_life is not None:
+            why = "--half-life: a forward map is a batch map of a whole log; it does not forget"
+        elif self.fleet is not None:
+            why = (
+                "--workers/--scheduler: a forward map is built on one process (every reading "
+                "explains every other: it cannot be split into shards)"
+            )
+        elif self.checkpoints is not None and self.checkpoints.active:
+            why = "--checkpoint-every/--checkpoint-seconds/--resume: it has no partial state"
+        if why is not None:
+            raise ConfigError(f"{why} (does not apply to --method forward)")
+
+    @property
+    def name(self) -> str:
+        """The build's method: the batch method, else the grid's fusion method."""
+        return self.method if self.method is not None else self.grid.method
 
     @property
     def has_log(self) -> bool:
@@ -177,7 +215,7 @@ class BuildResult:
     """A finished build: the fixed grid, the inputs and what the build did."""
 
     config: BuildConfig
-    grid: ResponseGrid
+    grid: ResponseGrid | ForwardMap
     inputs: Inputs
     seconds: float
     fleet: FleetReport | None = None
@@ -284,7 +322,9 @@ class _Reporters:
 
 #: A grid step: the readings, the build's settings and its reporters -> the grid built
 #: (fixed or tiled) and the fleet's report (None when built on this process).
-GridStep = Callable[[ReadingBatch, BuildConfig, _Reporters], tuple[AnyGrid, FleetReport | None]]
+GridStep = Callable[
+    [ReadingBatch, BuildConfig, _Reporters], tuple[AnyGrid | ForwardMap, FleetReport | None]
+]
 
 
 def fuse(
@@ -328,19 +368,49 @@ def fuse(
     return grid, None
 
 
+def _forward_spec(batch: ReadingBatch, config: BuildConfig) -> GridSpec:
+    """The recipe's bounds, else the extent of every sensor position and echo plus the margin."""
+    recipe = config.grid
+    if recipe.bounds is not None:
+        return recipe.bounds
+    models = batch.models if batch.models is not None else [recipe.sonar]
+    reach = max(m.max_range for m in models)
+    bounds = readings_bounds(
+        batch.x, batch.y, batch.theta, batch.r, max_range=reach, margin=config.margin
+    )
+    return GridSpec.from_bounds(*bounds, resolution=recipe.resolution)
+
+
+def forward(
+    batch: ReadingBatch, config: BuildConfig, report: _Reporters
+) -> tuple[ForwardMap, None]:
+    """The forward map's step: every reading at once (EM, respgrid.forward); ``progress``
+    counts EM iterations."""
+    models = list(batch.models) if batch.models is not None else None
+    sonar = models if models is not None else config.grid.sonar
+    fmap = forward_map(
+        _forward_spec(batch, config), sonar, batch.x, batch.y, batch.theta, batch.r,
+        t=batch.t, options=ForwardOptions(), progress=report.progress,
+    )  # fmt: skip
+    return fmap, None
+
+
 def grid_step(method: str) -> GridStep:
     """The step that builds the grid for ``method``.
 
     The three fusion methods update the grid reading by reading (:func:`fuse`). A batch
     method, one that needs every reading at once, returns its own step here, keyed by its
-    name; the rest of the pipeline (inputs, the margin, outputs) stays as it is.
+    name (``"forward"``: :func:`forward`); the rest of the pipeline (inputs, the margin,
+    outputs) stays as it is.
     """
+    if method == FORWARD:
+        return forward
     return fuse
 
 
-def _as_fixed(grid: AnyGrid, margin: float) -> ResponseGrid:
+def _as_fixed(grid: AnyGrid | ForwardMap, margin: float) -> ResponseGrid | ForwardMap:
     """A tiled grid as a fixed one over its explored extent plus ``margin`` metres of border."""
-    if isinstance(grid, ResponseGrid):
+    if isinstance(grid, (ResponseGrid, ForwardMap)):
         return grid
     return grid.to_grid(grid.padded_extent(margin))
 
@@ -367,7 +437,7 @@ def build(
     reporters = _Reporters(say=say or (lambda text: None), progress=progress)
     inputs = read_inputs(config, say=reporters.say)
     start = time.perf_counter()
-    grid, fleet = grid_step(config.grid.method)(inputs.batch(), config, reporters)
+    grid, fleet = grid_step(config.name)(inputs.batch(), config, reporters)
     fixed = _as_fixed(grid, config.margin)
     return BuildResult(
         config=config,
@@ -407,6 +477,10 @@ def write_outputs(
 
     config, grid = result.config, result.grid
     outputs = planned_outputs(config, prefix)
+    if isinstance(grid, ForwardMap):
+        method, label = FORWARD, f"forward map ({grid.iterations} EM iterations)"
+    else:
+        method, label = grid.method.value, f"{grid.method.value}, n = {grid.directions}"
     with OutputSet():
         grid.save(outputs["state"], overwrite=overwrite)
         names = ", ".join(path.name for path in config.inputs)
@@ -419,9 +493,9 @@ def write_outputs(
             outputs["picture"],
             grid.occupancy(),
             grid.spec,
-            grid.method.value,
+            method,
             path_xy=path_xy,
-            title=f"{grid.method.value}, n = {grid.directions}: {names}",
+            title=f"{label}: {names}",
             overwrite=overwrite,
         )
         if "map_server" in outputs:

@@ -38,7 +38,7 @@ from respgrid.core.grid import GridSpec
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, StateFormatError
 from respgrid.fusion import Method, get_rule
-from respgrid.store.state import read_state, write_state
+from respgrid.store.state import FORWARD_KIND, KIND_KEY, read_state, write_state
 
 __all__ = [
     "GridParts",
@@ -253,6 +253,10 @@ def read_grid_state(path: str | Path) -> GridParts:
 
 def parts_of(meta: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]], source: str) -> GridParts:
     """The parts a state file's ``(meta, arrays)`` describe (``source`` names it in messages)."""
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        raise StateFormatError(
+            f"{source}: a forward map, not a response grid; read it with ForwardMap.load"
+        )
     try:
         spec = GridSpec.from_dict(meta["grid"])
         sonar = SonarModel.from_dict(meta["sonar"])

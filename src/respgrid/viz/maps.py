@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from respgrid.core.atomic import atomic_write_bytes
 from respgrid.core.grid import GridSpec
-from respgrid.fusion import rule_for
+from respgrid.fusion import FusionRule, Method, rule_for
 from respgrid.viz import pyplot
 
 __all__ = ["DrawablePath", "display_values", "drawable_path", "figure_to_png", "map_figure",
@@ -98,9 +98,18 @@ def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec
     )
 
 
+# The forward map (respgrid.forward) is no fusion method: its p(occupied) is a probability,
+# drawn as a Bayesian map's p(O) is.
+FORWARD = "forward"
+
+
+def _rule(method: str) -> FusionRule:
+    return rule_for(Method.BAYES if method == FORWARD else method)
+
+
 def display_values(occupancy: NDArray[np.float64], method: str) -> NDArray[np.float64]:
     """Occupancy mapped to [0, 1] for display (1 = occupied), by the rules above."""
-    return rule_for(method).display_values(occupancy)
+    return _rule(method).display_values(occupancy)
 
 
 def figure_to_png(fig: Any, path: str | Path, *, overwrite: bool = False, dpi: int = 110) -> Path:
@@ -159,7 +168,7 @@ def map_figure(
     width = 7.0
     fig, ax = plt.subplots(figsize=(width, max(2.5, min(12.0, width * aspect + 0.8))))
     image = draw_map(ax, occupancy, spec, method, path_xy)
-    label = rule_for(method).label
+    label = "p(occupied)" if method == FORWARD else _rule(method).label
     fig.colorbar(image, ax=ax, label=label + " (darker = occupied)", shrink=0.8)
     if title:
         ax.set_title(title)

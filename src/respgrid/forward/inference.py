@@ -1,0 +1,286 @@
+"""MAP inference of the forward map: EM from the response grid's map.
+
+The E-step (:func:`respgrid.forward.kernels.e_step`) evaluates every reading under the current
+map and gives each cell, per hypothesis (free; a surface of normal bin ``k``; omni), the change
+in the log's log-likelihood that hypothesis makes with the rest of the map held (a mean-field,
+Jacobi step: every cell against the same map, so the order of cells cannot matter). The
+M-step sets each cell's posterior over its hypotheses from that evidence and its prior, damped
+(a share ``damping`` of the new posterior), and re-estimates the answer model (critical angle,
+reflectivities) from the expected answers (:func:`respgrid.forward.model.fit_answer_model`).
+
+Stopping rule: stop after the first iteration in which no observed cell's p(occupied) moved by
+more than ``tolerance``, or after ``max_iterations``. Everything is deterministic: the
+readings are processed in fixed chunks summed in order, whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from respgrid.core.grid import GridSpec
+from respgrid.core.sonar import NoEchoPolicy, SonarModel
+from respgrid.errors import ConfigError
+from respgrid.forward import kernels
+from respgrid.forward.map import FitReport, ForwardMap
+from respgrid.forward.model import (
+    COVERAGE_BINS,
+    READING_COLUMNS,
+    AnswerModel,
+    ForwardOptions,
+    fit_answer_model,
+)
+from respgrid.mapping.mapper import ResponseGrid
+
+__all__ = ["forward_map"]
+
+# The response grid the EM starts from (issue 14: "started from the response grid's map").
+_START_DIRECTIONS = 8
+_START_CLIP = 0.02
+# A normal bin stands out when its posterior is this many times the mean of the bins.
+_PEAKED = 4.0
+# p(R) above which a direction bin of the starting response grid counts as answered.
+_RESPONSE_SEEN = 0.6
+# Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
+_MIN_EXPOSURE = 50.0
+
+
+def _as_array(name: str, value: ArrayLike, count: int | None) -> NDArray[np.float64]:
+    arr = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=np.float64)))
+    if arr.ndim != 1 or (count is not None and arr.shape[0] != count):
+        want = f"({count},)" if count is not None else "one dimension"
+        raise ConfigError(f"forward_map: {name} has shape {arr.shape}, expected {want}")
+    return arr
+
+
+def _reading_rows(
+    arrays: tuple[NDArray[np.float64], ...], models: Sequence[SonarModel]
+) -> tuple[NDArray[np.float64], int]:
+    """The kernels' reading rows (:data:`READING_COLUMNS`) of the usable readings; skipped count."""
+    xs, ys, ths, rs = arrays
+    half = np.array([m.beam_width / 2.0 for m in models])
+    rmin = np.array([m.min_range for m in models])
+    rmax = np.array([m.max_range for m in models])
+    ignore = np.array([m.no_echo == NoEchoPolicy.IGNORE.value for m in models])
+    pose_ok = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(ths)
+    with np.errstate(invalid="ignore"):
+        no_echo = rs >= rmax
+        valid = pose_ok & ~np.isnan(rs) & (rs >= 0.0) & (rs >= rmin) & ~(no_echo & ignore)
+    rows = np.empty((int(valid.sum()), len(READING_COLUMNS)), dtype=np.float64)
+    cols = (xs, ys, ths, np.where(no_echo, rmax, rs), half, rmin, rmax, no_echo.astype(float))
+    for j, column in enumerate(cols):
+        rows[:, j] = column[valid]
+    return rows, int((~valid).sum())
+
+
+def _initial_orientation(
+    responses: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The orientation posterior EM starts from: where the response grid holds a response, half
+    the specular mass on the normal bins that face the direction of its strongest one."""
+    k = options.orientations
+    n = responses.shape[0]
+    orient = np.full((k + 1, *responses.shape[1:]), (1.0 - options.omni_prior) / k)
+    orient[k] = options.omni_prior
+    strongest = np.argmax(responses, axis=0)
+    answered = responses.max(axis=0) > _RESPONSE_SEEN
+    # A surface answers a ray along its normal: the normal bin of the ray's direction.
+    normal = np.floor(((strongest + 0.5) * (2.0 * math.pi / n) % math.pi) / (math.pi / k))
+    normal = np.minimum(normal.astype(np.int64), k - 1)
+    width = max(1, round(options.initial_critical_angle / (math.pi / k)))
+    peak = np.zeros_like(orient[:k])
+    for d in range(-(width - 1), width):
+        np.put_along_axis(peak, ((normal + d) % k)[None], 1.0, axis=0)
+    peak *= (1.0 - options.omni_prior) / peak.sum(axis=0, keepdims=True)
+    orient[:k] = np.where(answered, 0.5 * orient[:k] + 0.5 * peak, orient[:k])
+    return orient
+
+
+def _likely_orientation(orient: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Each cell's most likely normal bin; ``K`` (omni) where omni is more likely than not,
+    -1 where no normal bin stands out (the answer model's M-step and the mirrors skip it)."""
+    k = orient.shape[0] - 1
+    out: NDArray[np.int64] = np.argmax(orient[:k], axis=0).astype(np.int64)
+    flat = orient[:k].max(axis=0) < _PEAKED * orient[:k].mean(axis=0)
+    out[flat] = -1
+    out[orient[k] > 0.5] = k
+    return out
+
+
+def _orientation_prior(
+    p: NDArray[np.float64], orient: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The prior over an occupied cell's surface state, ``(K + 1, rows, cols)``: surfaces are
+    continuous, so a share ``smoothness`` (times the occupied mass of the 8 neighbours, up to
+    2 cells) follows the neighbours' orientations; the rest is uniform over the normal bins,
+    ``omni_prior`` on omni."""
+    k = options.orientations
+    base = np.full(k + 1, (1.0 - options.omni_prior) / k)
+    base[k] = options.omni_prior
+    if options.smoothness == 0.0:
+        return np.broadcast_to(base[:, None, None], orient.shape)
+    mass = p[None] * orient
+    padded = np.pad(mass, ((0, 0), (1, 1), (1, 1)))
+    rows, cols = p.shape
+    around = np.zeros_like(mass)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                around += padded[:, 1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+    total = around.sum(axis=0)
+    share = around / np.maximum(total, 1e-12)
+    weight = options.smoothness * np.minimum(total / 2.0, 1.0)
+    return np.asarray((1.0 - weight) * base[:, None, None] + weight * share, dtype=np.float64)
+
+
+def _posterior(
+    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions,
+    current: tuple[NDArray[np.float64], NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+    """The M-step of the map: p(occupied) and the orientation posterior given occupied.
+
+    With ``C_m`` and ``P_m`` a cell's expected causes and passes from bearing bin ``m``, a
+    surface of normal bin ``k`` against a free cell gains ``sum_m C_m log(rho_k(m) / eps_c)
+    + P_m log(1 - rho_k(m))`` (the expected complete-data log-likelihood, Thrun 2003), with
+    ``rho_k(m)`` = ``rho_hi`` within the critical angle, ``rho_lo`` beyond it; omni answers
+    with ``rho_omni`` from everywhere.
+    """
+    k = options.orientations
+    p_map, orient_map = current
+    floor = math.log(options.eps_cause)
+    gains = np.array(
+        [[math.log(rate) - floor, math.log1p(-rate)]
+         for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
+    )  # fmt: skip
+    log_prior = np.ascontiguousarray(
+        math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
+    )
+    shape = acc.causes.shape[2:]
+    p = np.empty(shape)
+    orient = np.empty((k + 1, *shape))
+    kernels.posterior(
+        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains,
+        (log_prior, math.log1p(-options.prior)), answer.gamma_bins,
+        (p, orient),
+    )  # fmt: skip
+    return p, orient
+
+
+def forward_map(
+    spec: GridSpec, sonar: SonarModel | Sequence[SonarModel] | None,
+    x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike, *,
+    t: ArrayLike | None = None, seed: int = 0, options: ForwardOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ForwardMap:  # fmt: skip
+    """The MAP map of a log under the forward sensor model (``docs/forward-map.md``).
+
+    Parameters
+    ----------
+    spec : GridSpec
+        Cells and their place in the map frame.
+    sonar : SonarModel or sequence of SonarModel
+        One model for every reading or one per reading (``None``: ``SonarModel()``).
+    x, y, theta, r : array_like, shape (N,)
+        Sensor poses in the map frame (m, rad) and ranges (m; ``inf`` or ``>= max_range`` is no
+        echo), as :meth:`ResponseGrid.update_many` takes them. Invalid readings are skipped.
+    t : array_like, shape (N,), optional
+        Log times (s); recorded, not used by the model.
+    seed : int
+        Recorded with the map. The inference draws no random numbers: a build is the same for
+        every seed and every thread count.
+    options : ForwardOptions, optional
+        Model and inference settings; default ``ForwardOptions()``.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` after each EM iteration.
+
+    Returns
+    -------
+    ForwardMap
+
+    Examples
+    --------
+    >>> spec = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.05)
+    >>> fm = forward_map(spec, SonarModel(), [0.5] * 4, [1.0] * 4, [0.0] * 4, [2.0] * 4)
+    >>> row, col = spec.to_cell(2.5, 1.0)
+    >>> bool(fm.occupancy()[row, col] > 0.5), fm.occupancy()[0, 0] == 0.5
+    (True, True)
+    """
+    if not isinstance(spec, GridSpec):
+        raise ConfigError(f"spec must be a GridSpec (got {type(spec).__name__})")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ConfigError(f"seed must be an integer (got {seed!r})")
+    options = ForwardOptions() if options is None else options
+    xs = _as_array("x", x, None)
+    count = xs.shape[0]
+    ys, ths, rs = (_as_array(n, v, count) for n, v in (("y", y), ("theta", theta), ("r", r)))
+    ts = None if t is None else _as_array("t", t, count)
+    default = SonarModel() if sonar is None else sonar
+    if isinstance(default, SonarModel):
+        models: Sequence[SonarModel] = [default] * count
+        per_reading = None
+    else:
+        models = list(default)
+        if len(models) != count:
+            raise ConfigError(f"forward_map: got {len(models)} sonar models for {count} readings")
+        if not all(isinstance(m, SonarModel) for m in models):
+            raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
+        per_reading = models
+        default = models[0] if models else SonarModel()
+    start = ResponseGrid(spec, default, "bayes", _START_DIRECTIONS, coverage=False)
+    start.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
+    params, skipped = _reading_rows((xs, ys, ths, rs), models)
+    k = options.orientations
+    p = np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP)
+    orient = _initial_orientation(start.responses(), options)
+    answer = options.initial_answer()
+    physics = options.physics()
+    grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
+    chunks = kernels.CHUNKS
+    acc = kernels.Accumulators(
+        causes=np.zeros((chunks, k, *spec.shape)), passes=np.zeros((chunks, k, *spec.shape)),
+        stats=np.zeros((chunks, 2, k // 2 + 2)),
+        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8), loglik=np.zeros(chunks),
+    )  # fmt: skip
+    table = np.zeros((k, *spec.shape))
+    history: list[float] = []
+    iterations = 0
+    converged = False
+    for iterations in range(1, options.max_iterations + 1):
+        kernels.answer_table(p, orient, answer, table)
+        kmap = _likely_orientation(orient)
+        kernels.e_step(params, kernels.CellState(p=p, table=table, kmap=kmap), grid,
+                       (answer, physics), acc)  # fmt: skip
+        history.append(float(acc.loglik.sum()))
+        p_new, orient_new = _posterior(acc, answer, options, (p, orient))
+        observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0
+        step = float(np.abs(p_new - p)[observed].max()) if observed.any() else 0.0
+        eta = options.damping
+        p = (1.0 - eta) * p + eta * p_new
+        orient = (1.0 - eta) * orient + eta * orient_new
+        stats = acc.stats.sum(axis=0)
+        if options.fit_answer and stats[1, :-1].sum() > _MIN_EXPOSURE:
+            fitted = fit_answer_model(
+                stats[0, :-1], stats[1, :-1], (float(stats[0, -1]), float(stats[1, -1])), k
+            )
+            # The critical angle and the reflectivity come from the log; the rates of turned-away
+            # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
+            answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
+        if progress is not None:
+            progress(iterations, options.max_iterations)
+        if eta * step <= options.tolerance:
+            converged = True
+            break
+    seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
+    report = FitReport(
+        iterations=iterations, converged=converged, log_likelihood=tuple(history),
+        critical_angle=answer.gamma_bins * math.pi / k, rho_hi=answer.rho_hi,
+        rho_lo=answer.rho_lo, rho_omni=answer.rho_omni,
+    )  # fmt: skip
+    assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
+    return ForwardMap(
+        spec=spec, sonar=default, probability=p, orientation=orient, seen_bits=seen_bits,
+        report=report, counts=(int(params.shape[0]), skipped), seed=int(seed), options=options,
+    )  # fmt: skip
