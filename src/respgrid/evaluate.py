@@ -49,14 +49,17 @@ from numpy.typing import NDArray
 from respgrid.errors import ConfigError
 from respgrid.freespace import FreeSpaceThresholds
 from respgrid.fusion import winner_take_all as wta
+from respgrid.grid import GridSpec
 
 __all__ = [
     "MapMetrics",
+    "arc_cells",
     "dilate",
     "evaluate_map",
     "f1_score",
     "map_score",
     "no_evidence_value",
+    "observability_ceiling",
     "roc_auc",
     "tolerant_precision_recall",
     "top_k_mask",
@@ -225,3 +228,86 @@ def evaluate_map(
         specular_hard_recall=hard_recall,
         map_score=map_score(values, method, occupied, seen),
     )
+
+
+def arc_cells(
+    spec: GridSpec,
+    sensor2map: NDArray[np.float64],
+    r: NDArray[np.float64],
+    beam_width: float | NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Cells the echo arcs pass through: ``(rows, cols)`` bool.
+
+    The arc of a reading is the circle of radius ``r`` about the sensor, across the beam:
+    bearings ``theta +- beam_width / 2``. It is sampled every quarter cell of arc length
+    (both ends included), and each sample marks the cell that holds it. Readings whose
+    ``r`` is not finite and positive mark nothing, nor do samples outside the grid.
+
+    Parameters
+    ----------
+    spec : GridSpec
+    sensor2map : array, shape (N, 3)
+        Sensor poses ``(x, y, theta)`` in the map frame (m, rad).
+    r : array, shape (N,)
+        Echo ranges (m).
+    beam_width : float or array, shape (N,)
+        Full beam width (rad).
+
+    Examples
+    --------
+    >>> spec = GridSpec(resolution=1.0, shape=(3, 3), origin=(-1.5, -0.5))
+    >>> arc_cells(spec, np.array([[0.0, 0.0, np.pi / 2]]), np.array([1.2]), 0.2).astype(int)
+    array([[0, 0, 0],
+           [0, 1, 0],
+           [0, 0, 0]])
+    """
+    poses = np.asarray(sensor2map, dtype=np.float64).reshape(-1, 3)
+    ranges = np.asarray(r, dtype=np.float64).reshape(-1)
+    width = np.broadcast_to(np.asarray(beam_width, dtype=np.float64), ranges.shape)
+    out = np.zeros(spec.shape, dtype=bool)
+    ok = np.isfinite(ranges) & (ranges > 0.0)
+    if not ok.any():
+        return out
+    poses, ranges, width = poses[ok], ranges[ok], width[ok]
+    counts = np.maximum(2, np.ceil(ranges * width / (0.25 * spec.resolution)).astype(np.int64) + 1)
+    which = np.repeat(np.arange(ranges.size), counts)
+    first = np.cumsum(counts) - counts
+    step = (np.arange(which.size) - first[which]) / (counts[which] - 1)
+    bearing = poses[which, 2] + width[which] * (step - 0.5)
+    px = poses[which, 0] + ranges[which] * np.cos(bearing)
+    py = poses[which, 1] + ranges[which] * np.sin(bearing)
+    rows, cols = spec.to_cell(px, py)
+    inside = spec.contains(rows, cols)
+    out[rows[inside], cols[inside]] = True
+    return out
+
+
+def observability_ceiling(
+    arcs: NDArray[np.bool_], occupied: NDArray[np.bool_], seen: NDArray[np.bool_]
+) -> tuple[float, NDArray[np.bool_]]:
+    """The top-K F1 of the best map the echoes allow, and that map.
+
+    The map marks exactly the truly occupied seen cells within one cell of an echo arc
+    (``arcs``, from :func:`arc_cells` of the direct echoes); scored as
+    :func:`evaluate_map` scores top-K (it has at most K cells, all of them true), so its
+    precision is 1 and its F1 is ``2 R / (1 + R)`` with ``R`` the share of the truly
+    occupied seen cells within one cell of a marked one. A surface no echo came from is
+    invisible to any method that maps from those readings: this is what they can reach.
+
+    Examples
+    --------
+    >>> occupied = np.array([[True, True, True, True, True]])
+    >>> arcs = np.array([[True, False, False, False, False]])
+    >>> f1, best = observability_ceiling(arcs, occupied, np.ones_like(occupied))
+    >>> best.astype(int).tolist(), round(f1, 4)
+    ([[1, 1, 0, 0, 0]], 0.75)
+    """
+    shapes = {a.shape for a in (arcs, occupied, seen)}
+    if len(shapes) != 1:
+        raise ConfigError(
+            f"observability_ceiling: arrays must share one shape (got {sorted(shapes)})"
+        )
+    truth = occupied & seen
+    best = dilate(arcs, 1) & truth
+    precision, recall = tolerant_precision_recall(best, truth)
+    return f1_score(precision, recall), best

@@ -13,6 +13,7 @@ from respgrid.experiments.demo import DemoConfig
 
 ROW_KEYS = {
     "world",
+    "odometry",
     "method",
     "directions",
     "seeds",
@@ -29,8 +30,18 @@ ROW_KEYS = {
     "map_score",
     "us_per_reading",
     "bytes_per_cell",
+    "ceiling",
+    "ceiling_share",
 }
-METRICS = ROW_KEYS - {"world", "method", "directions", "seeds", "alpha", "critical_angle_deg"}
+METRICS = ROW_KEYS - {
+    "world",
+    "odometry",
+    "method",
+    "directions",
+    "seeds",
+    "alpha",
+    "critical_angle_deg",
+}
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,9 @@ results are those of the primary world (``paper-lab``), the default alpha and th
 critical angle; means are over seeds. Some verdicts follow from the equations before
 running (C6 by construction; C8 fails because eq. 27 with ``p(r|R) = 0.05`` in front
 takes ``p(O)`` below 0.5): they are still measured, never assumed.
+
+:func:`forward_targets` checks issue 14's targets for the forward map against the best of
+the paper's nine configurations and the runs' observability ceiling.
 """
 
 from __future__ import annotations
@@ -16,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from respgrid.experiments.study import MapResult
+from respgrid.experiments.study import FORWARD, PAPER_CONFIGS, MapResult, Variant
 
-__all__ = ["SENSOR_RATE_HZ", "check_claims"]
+__all__ = ["SENSOR_RATE_HZ", "check_claims", "forward_targets"]
 
 # A Polaroid ranger waits for the echo of its longest range (10.7 m: 62 ms there and back)
 # before the next pulse; 20 readings per second is a generous upper bound on its rate.
@@ -122,7 +125,7 @@ def c3(results: list[MapResult], others: list[MapResult]) -> dict[str, Any]:
 
 def c4(results: list[MapResult]) -> dict[str, Any]:
     parts, holds = [], True
-    ns = sorted({r.variant.directions for r in results if r.variant.method == "bayes"})
+    ns = sorted({n for r in results if r.variant.method == "bayes" and (n := r.variant.directions)})
     for m in ("bayes", "dempster-shafer", "winner-take-all"):
         n8, n16 = _mean(results, m, 8, "noise_cells"), _mean(results, m, 16, "noise_cells")
         curve = {n: _mean(results, m, n, "f1") for n in ns}
@@ -270,3 +273,93 @@ def check_claims(
     """
     others = other_angles or []
     return [c3(results, others) if check is c3 else check(results) for check in CHECKS]
+
+
+# The cells of issue 14's targets: worlds scored at every critical angle with drifting
+# odometry, and the office with perfect odometry (forward at least the best there).
+TARGET_WORLDS = ("paper-lab", "mirror-hallway")
+PERFECT_ODOMETRY_WORLD = "office"
+TARGET_MIN_GAIN = 0.03
+TARGET_SEED_SHARE = 0.8  # forward above the best in at least 8 of 10 paired seeds
+
+
+def _f1_by_seed(items: list[MapResult], variant: Variant) -> dict[int, float]:
+    return {r.run.seed: r.metrics.f1 for r in items if r.variant == variant}
+
+
+def _target_cell(
+    items: list[MapResult], world: str, angle: float, odometry: str
+) -> dict[str, Any] | None:
+    """One cell of the targets table (None when the cell has no paper configuration)."""
+    configs = {v: _f1_by_seed(items, v) for v in PAPER_CONFIGS}
+    configs = {v: f for v, f in configs.items() if f}
+    if not configs:
+        return None
+    means = {v: statistics.fmean(f.values()) for v, f in configs.items()}
+    best = max(means, key=lambda v: means[v])
+    ceilings = {r.run.seed: r.run.ceiling for r in items}
+    ceiling = statistics.fmean(ceilings.values())
+    strict = odometry == "drift"
+    target = (
+        means[best] + max(TARGET_MIN_GAIN, (ceiling - means[best]) / 3.0) if strict else means[best]
+    )
+    forward = _f1_by_seed(items, FORWARD)
+    cell: dict[str, Any] = {
+        "world": world,
+        "critical_angle_deg": angle,
+        "odometry": odometry,
+        "best": best.label,
+        "best_f1": means[best],
+        "ceiling": ceiling,
+        "target": target,
+        "forward_f1": None,
+        "seeds": len(configs[best]),
+        "forward_above_best_seeds": None,
+        "passes": None,
+    }
+    if forward:
+        paired = sorted(set(forward) & set(configs[best]))
+        above = sum(forward[s] > configs[best][s] for s in paired)
+        mean = statistics.fmean(forward.values())
+        enough = above >= math.ceil(TARGET_SEED_SHARE * len(paired) - 1e-9)
+        cell.update(
+            forward_f1=mean,
+            seeds=len(paired),
+            forward_above_best_seeds=above,
+            passes=bool(mean >= target and (enough or not strict)),
+        )
+    return cell
+
+
+def forward_targets(results: list[MapResult]) -> list[dict[str, Any]]:
+    """Issue 14's targets for the forward map, cell by cell.
+
+    For each of :data:`TARGET_WORLDS` at each critical angle (drifting odometry): ``best``
+    is the paper configuration (:data:`PAPER_CONFIGS`) with the highest mean top-K F1 in
+    that cell, ``target = best + max(0.03, (ceiling - best) / 3)`` with ``ceiling`` the
+    mean observability ceiling of the cell's runs, and the forward map passes when its mean
+    F1 reaches the target and it beats ``best`` in at least 80 % of the paired seeds. With
+    perfect odometry (the office) it passes when its mean F1 reaches ``best``. Cells
+    without forward maps report ``forward_f1`` and ``passes`` as None.
+    """
+    cells = sorted(
+        {
+            (r.run.world, round(r.run.critical_angle_deg, 1), r.run.odometry)
+            for r in results
+            if (r.run.world in TARGET_WORLDS and r.run.odometry == "drift")
+            or (r.run.world == PERFECT_ODOMETRY_WORLD and r.run.odometry == "perfect")
+        }
+    )
+    out = []
+    for world, angle, odometry in cells:
+        items = [
+            r
+            for r in results
+            if r.run.world == world
+            and r.run.odometry == odometry
+            and round(r.run.critical_angle_deg, 1) == angle
+        ]
+        cell = _target_cell(items, world, angle, odometry)
+        if cell is not None:
+            out.append(cell)
+    return out

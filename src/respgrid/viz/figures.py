@@ -6,6 +6,7 @@ matplotlib is imported inside the functions.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ from respgrid.grid import GridSpec
 from respgrid.viz import pyplot
 from respgrid.viz.maps import draw_map, figure_to_png
 
-__all__ = ["CAUSE_COLOURS", "write_figure2", "write_truth_figure"]
+__all__ = ["CAUSE_COLOURS", "PanelMap", "write_figure2", "write_map_panel", "write_truth_figure"]
 
 CAUSE_COLOURS = {
     "plane": "tab:blue",
@@ -81,6 +82,58 @@ def write_figure2(
             ax.set_ylabel("")
     if title:
         fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return figure_to_png(fig, path, overwrite=overwrite, dpi=120)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class PanelMap:
+    """One map of a panel: its ``(rows, cols)`` values, the method that says how to draw
+    them (:func:`respgrid.viz.maps.display_values`) and its title."""
+
+    values: NDArray[np.float64]
+    method: str
+    title: str
+
+
+def write_map_panel(
+    path: str | Path,
+    panels: Sequence[Sequence[PanelMap]],
+    spec: GridSpec,
+    *,
+    path_xy: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    truth: NDArray[np.bool_] | None = None,
+    title: str | None = None,
+    overwrite: bool = True,
+) -> Path:
+    """Maps of one grid in rows and columns, drawn as :func:`write_figure2` draws them."""
+    plt = pyplot()
+
+    rows, cols = len(panels), max(len(row) for row in panels)
+    xmin, ymin, xmax, ymax = spec.bounds
+    aspect = (ymax - ymin) / (xmax - xmin)
+    cell_w = 3.6
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(cell_w * cols, (max(cell_w * aspect, 1.2) + 0.55) * rows + 0.6),
+        squeeze=False,
+    )
+    for i, row in enumerate(panels):
+        for j in range(cols):
+            ax = axes[i][j]
+            if j >= len(row):
+                ax.axis("off")
+                continue
+            draw_map(ax, row[j].values, spec, row[j].method, path_xy)
+            if truth is not None:
+                _outline(ax, truth, spec)
+            ax.set_title(row[j].title, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return figure_to_png(fig, path, overwrite=overwrite, dpi=120)
 
