@@ -9,14 +9,17 @@ import pytest
 
 from respgrid import ConfigError
 from respgrid.evaluate import (
+    arc_cells,
     dilate,
     evaluate_map,
     f1_score,
     map_score,
+    observability_ceiling,
     roc_auc,
     tolerant_precision_recall,
     top_k_mask,
 )
+from respgrid.grid import GridSpec
 
 
 def test_roc_auc_hand_computed() -> None:
@@ -122,3 +125,40 @@ def test_evaluate_map_shape_mismatch() -> None:
         evaluate_map(
             np.zeros((2, 2)), "bayes", occupied=np.zeros((2, 3), bool), seen=np.zeros((2, 2), bool)
         )
+
+
+def test_arc_cells_hand_computed() -> None:
+    # 10 cm cells, x from -1 m, y from -0.5 m. An echo at 1.05 m straight up, 20 degree beam:
+    # the arc spans x = +-1.05 sin(10 deg) = +-0.182 m at y 1.034..1.05 m, i.e. row 15
+    # (y 1.0..1.1) and columns 8..11 (x -0.2..0.2).
+    spec = GridSpec(resolution=0.1, shape=(20, 20), origin=(-1.0, -0.5))
+    pose = np.array([[0.0, 0.0, math.pi / 2]])
+    arcs = arc_cells(spec, pose, np.array([1.05]), math.radians(20.0))
+    assert sorted(map(tuple, np.argwhere(arcs).tolist())) == [(15, c) for c in range(8, 12)]
+    # no echo, a zero range and an arc that leaves the grid mark nothing outside it
+    none = arc_cells(spec, np.repeat(pose, 2, axis=0), np.array([np.inf, 0.0]), 0.3)
+    assert not none.any()
+    far = arc_cells(spec, pose, np.array([30.0]), 0.3)
+    assert not far.any()
+
+
+def test_observability_ceiling_hand_computed() -> None:
+    # A wall along row 15, seen at columns 4..15 (12 cells); the echo arc of the test above
+    # (row 15, columns 8..11). The best map marks the wall cells within one cell of the arc,
+    # columns 7..12; within one cell of those lie columns 6..13 of the 12: recall 8 / 12,
+    # precision 1, F1 = 2 (2/3) / (1 + 2/3) = 0.8.
+    occupied = np.zeros((20, 20), dtype=bool)
+    occupied[15, :] = True
+    seen = np.zeros_like(occupied)
+    seen[10:18, 4:16] = True
+    arcs = np.zeros_like(occupied)
+    arcs[15, 8:12] = True
+    f1, best = observability_ceiling(arcs, occupied, seen)
+    assert f1 == pytest.approx(0.8)
+    assert sorted(map(tuple, np.argwhere(best).tolist())) == [(15, c) for c in range(7, 13)]
+    # the ceiling is the top-K F1 evaluate_map gives the map of exactly those cells
+    metrics = evaluate_map(best.astype(np.float64), "winner-take-all", occupied=occupied, seen=seen)
+    assert metrics.f1 == pytest.approx(f1)
+    assert observability_ceiling(np.zeros_like(arcs), occupied, seen)[0] == 0.0
+    with pytest.raises(ConfigError, match=r"observability_ceiling: arrays must share one shape"):
+        observability_ceiling(arcs[:5], occupied, seen)
