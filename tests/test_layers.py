@@ -22,7 +22,7 @@ LEVELS = {
     "merge": 2, "diagnostics": 2,
     "fleet": 3,
     "io": 3,
-    "sim": 4, "evaluate": 4, "viz": 4,
+    "sim": 4, "evaluate": 4, "logquality": 4, "viz": 4,
     "experiments": 5,
     "cli": 6,
 }  # fmt: skip
