@@ -17,7 +17,8 @@ settings.register_profile(
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+# ../shared beside the checkout; RESPGRID_SHARED points elsewhere (a worktree's checkout)
+SHARED = Path(os.environ.get("RESPGRID_SHARED", REPO.parent / "shared"))
 
 
 @pytest.fixture

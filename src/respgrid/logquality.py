@@ -17,19 +17,21 @@ the export threshold) on a corridor log, all in the map frame, metres:
     within ``tolerance`` (0.15 m) of the wall line along the whole stretch, no gap between
     them (or from the stretch's ends) longer than ``max_gap`` (0.1 m, two 5 cm cells). The
     walls are estimated from the echo points (:func:`corridor_walls`): the driven path is
-    cut into straight legs; on each side of a leg the wall is the line fitted (least
-    squares) to the echo points within 0.15 m of the densest offset from the leg, spanning
-    the along-leg extent of those points, cut into whole 1 m stretches from its start.
+    cut into straight legs (:func:`path_legs`); on each side of a leg the wall is the line
+    fitted (least squares) to the echo points within 0.15 m of the densest offset from the
+    leg. It spans the along-leg extent of those points, cut where more than 1 m passes
+    without one (an opening), and each piece of at least 1 m and ten echo points is laid
+    out in whole 1 m stretches from its start.
 ``touched``
     The looser reading of completeness: the share of those stretches that hold at least one
     occupied cell within ``tolerance`` of the wall.
 
 Why the gap rule: the walls are fitted to the echo points, so a "map" of nothing but the
 cells of the beam-axis echo points has one within 0.15 m of the wall in almost every
-stretch (on the Udacity corridor it touches 37 of 38 stretches, more than Bayes n = 8's 36)
-and 100 % echo support, yet it draws each wall as dots where a side sonar happened to
-echo. Asking for the wall along the stretch, not one cell of it, tells the two apart: the
-echo points hold 7 of those 38 stretches, Bayes n = 8 27 (docs/real-logs.md).
+stretch (on the Udacity corridor it touches all 34, more than Bayes n = 8's 33) and 100 %
+echo support, yet it draws each wall as dots where a side sonar happened to echo. Asking
+for the wall along the stretch, not one cell of it, tells the two apart: the echo points
+hold 7 of those 34 stretches, Bayes n = 8 26 (docs/real-logs.md).
 
 :class:`LogEvidence` holds what the measures read from a log (path, echo points, walls);
 :func:`corridor_measures` computes the three for one map.
@@ -271,10 +273,10 @@ def path_legs(
     ]
 
 
-def _side_wall(
+def _side_walls(
     start: NDArray[np.float64], end: NDArray[np.float64], side: int, echoes: NDArray[np.float64]
-) -> Wall | None:
-    """The wall on one side (+1 left, -1 right) of a leg, or None without enough echoes."""
+) -> list[Wall]:
+    """The walls on one side (+1 left, -1 right) of a leg: one line, cut at openings."""
     u = (end - start) / float(np.hypot(*(end - start)))
     n = np.array([-u[1], u[0]]) * side
     rel = echoes - start
@@ -283,20 +285,33 @@ def _side_wall(
     lo, hi = WALL_OFFSETS
     near = (along >= 0.0) & (along <= length) & (across >= lo) & (across <= hi)
     if int(near.sum()) < MIN_WALL_POINTS:
-        return None
+        return []
     # the densest offset: the most echo points within the tolerance of it, nearest first
     offsets = np.arange(lo, hi + 1e-9, 0.025)
     counts = [int(np.sum(np.abs(across[near] - o) <= WALL_TOLERANCE)) for o in offsets]
     best = float(offsets[int(np.argmax(counts))])
     inlier = near & (np.abs(across - best) <= WALL_TOLERANCE)
     if int(inlier.sum()) < MIN_WALL_POINTS:
-        return None
-    a, c = along[inlier], across[inlier]
+        return []
+    order = np.argsort(along[inlier], kind="stable")
+    a, c = along[inlier][order], across[inlier][order]
     slope, offset = np.polyfit(a, c, 1) if np.ptp(a) > 0 else (0.0, float(c.mean()))
-    a0, a1 = float(a.min()), float(a.max())
-    p0 = start + a0 * u + (offset + slope * a0) * n
-    p1 = start + a1 * u + (offset + slope * a1) * n
-    return Wall(start=(float(p0[0]), float(p0[1])), end=(float(p1[0]), float(p1[1])), points=a.size)
+    walls = []
+    # an opening: more than a stretch of the line without an echo on it
+    for part in np.split(np.arange(a.size), np.flatnonzero(np.diff(a) > STRETCH) + 1):
+        a0, a1 = float(a[part[0]]), float(a[part[-1]])
+        if part.size < MIN_WALL_POINTS or a1 - a0 < STRETCH:
+            continue
+        p0 = start + a0 * u + (offset + slope * a0) * n
+        p1 = start + a1 * u + (offset + slope * a1) * n
+        walls.append(
+            Wall(
+                start=(float(p0[0]), float(p0[1])),
+                end=(float(p1[0]), float(p1[1])),
+                points=int(part.size),
+            )
+        )
+    return walls
 
 
 def corridor_walls(path: ArrayLike, echoes: ArrayLike) -> tuple[Wall, ...]:
@@ -316,9 +331,7 @@ def corridor_walls(path: ArrayLike, echoes: ArrayLike) -> tuple[Wall, ...]:
     walls = []
     for start, end in path_legs(pts):
         for side in (1, -1):
-            wall = _side_wall(start, end, side, points)
-            if wall is not None:
-                walls.append(wall)
+            walls += _side_walls(start, end, side, points)
     return tuple(walls)
 
 

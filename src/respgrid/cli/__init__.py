@@ -102,9 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
         "figures", help="reproduce the figures beyond the paper", description=cmd_figures.__doc__
     )
     figures.add_argument(
-        "name", choices=("diagnostics", "forgetting", "headline", "transforms", "all")
+        "name", choices=("diagnostics", "forgetting", "headline", "transforms", "corridor", "all")
     )
     figures.add_argument("--out", required=True, help="output folder")
+    figures.add_argument(
+        "--log", default=None, help="corridor: the log to measure (a log spec, bag or column log)"
+    )
     figures.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     figures.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     figures.set_defaults(func=cmd_figures)

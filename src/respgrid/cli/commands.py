@@ -71,15 +71,28 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """``respgrid figures NAME --out DIR``: reproduce a figure of docs/beyond-the-paper.md
-    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json."""
+    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json.
+    ``corridor --log LOG`` measures every paper configuration's map of a real corridor log
+    (and the forward map's) against the log's echoes; ``all`` includes it when given --log."""
     import json
 
-    from respgrid.experiments.beyond import FIGURES, run_figure
+    from respgrid.experiments.beyond import FIGURES, LOG_FIGURES, corridor_table, run_figure
 
-    names = FIGURES if args.name == "all" else (args.name,)
+    log = getattr(args, "log", None)
+    if args.name == "all":
+        names = FIGURES + (LOG_FIGURES if log is not None else ())
+    else:
+        names = (args.name,)
     pyplot()  # fail before any work when the pictures cannot be drawn
     for name in names:
-        numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+        numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite, log=log)
+        if name in LOG_FIGURES:
+            print(
+                f"{name}: {numbers['log']}, {numbers['readings']} readings, "
+                f"{numbers['resolution'] * 100:g} cm cells, {len(numbers['walls'])} walls"
+            )
+            print("\n".join(corridor_table(numbers)))
+            continue
         print(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
     print(f"wrote      {Path(args.out)}/")
     return 0

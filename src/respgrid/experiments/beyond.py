@@ -11,6 +11,9 @@
   side by side, with the wall cells the classic grid erases marked.
 - :func:`transform_losses`: what merging through a transform that does not land cells on
   cells costs, against building in the target frame.
+- :func:`corridor_reproduction`: a real corridor log (the Udacity one, or any), mapped by
+  the paper's nine configurations and the forward map, each map's occupied cells measured
+  against the log's own echoes (:mod:`respgrid.logquality`).
 
 Each returns a JSON-ready dict of its numbers and writes ``<name>.png`` and ``<name>.json``
 into an output folder. ``docs/beyond-the-paper.md`` shows the figures and the numbers.
@@ -30,6 +33,7 @@ from numpy.typing import NDArray
 
 from respgrid.atomic import atomic_write_text, check_writable
 from respgrid.diagnostics import diagnose
+from respgrid.errors import ConfigError
 from respgrid.evaluate import dilate
 from respgrid.freespace import FreeSpaceThresholds
 from respgrid.grid import GridSpec
@@ -45,6 +49,9 @@ from respgrid.viz.maps import draw_map, figure_to_png
 
 __all__ = [
     "FIGURES",
+    "LOG_FIGURES",
+    "corridor_reproduction",
+    "corridor_table",
     "diagnostics_reproduction",
     "forgetting_reproduction",
     "headline_reproduction",
@@ -53,6 +60,8 @@ __all__ = [
 ]
 
 FIGURES = ("diagnostics", "forgetting", "headline", "transforms")
+LOG_FIGURES = ("corridor",)  # these read a log: ``respgrid figures corridor --log LOG``
+CORRIDOR_RESOLUTION = 0.05
 _REMOVED_BOX = "box-2"
 
 
@@ -460,15 +469,188 @@ def _lattice_spec(spec: GridSpec, t: Transform2D) -> GridSpec:
                     origin=(spec.origin[0] + c0 * res, spec.origin[1] + r0 * res))  # fmt: skip
 
 
-def run_figure(name: str, out_dir: str | Path, *, seed: int = 0, overwrite: bool = False
-               ) -> dict[str, Any]:  # fmt: skip
-    """Run one reproduction by name (:data:`FIGURES`)."""
-    from respgrid.errors import ConfigError
+def _log_extent(readings: Readings, reach: float, resolution: float) -> GridSpec:
+    """The cells within ``reach`` of any sensor position, on a lattice through (0, 0)."""
+    lo = [
+        math.floor((float(v.min()) - reach) / resolution) * resolution
+        for v in (readings.x, readings.y)
+    ]
+    hi = [
+        math.ceil((float(v.max()) + reach) / resolution) * resolution
+        for v in (readings.x, readings.y)
+    ]
+    return GridSpec.from_bounds(lo[0], lo[1], hi[0], hi[1], resolution=resolution)
 
+
+def _corridor_maps(
+    spec: GridSpec, readings: Readings, models: list[SonarModel]
+) -> dict[str, tuple[NDArray[np.float64], str]]:
+    """Every map of the corridor study: values and the method that reads them, by label."""
+    from respgrid.experiments.study import PAPER_CONFIGS
+
+    out = {}
+    for variant in PAPER_CONFIGS:
+        assert variant.directions is not None  # the nine are response grids
+        grid = ResponseGrid(spec, _sonar(), variant.method, variant.directions)
+        grid.update_many(
+            readings.x, readings.y, readings.theta, readings.r, t=readings.t, sonar=models
+        )
+        out[variant.label] = (grid.occupancy(), variant.method)
+    return out
+
+
+def corridor_table(numbers: dict[str, Any]) -> list[str]:
+    """The corridor's measures as lines of a terminal table."""
+    lines = [
+        f"{'map':22} {'occupied':>8} {'echo support':>12} {'path occupied':>13} "
+        f"{'completeness':>12} {'touched':>7}"
+    ]
+    for label, m in numbers["maps"].items():
+        lines.append(
+            f"{label:22} {m['occupied_cells']:>8} {100 * m['echo_support']:>11.1f}% "
+            f"{100 * m['path_occupied']:>12.2f}% {m['stretches_held']:>5}/{m['stretches']:<2} "
+            f"{100 * m['completeness']:>4.0f}% {100 * m['touched']:>6.0f}%"
+        )
+    return lines
+
+
+def corridor_reproduction(
+    out_dir: str | Path,
+    *,
+    log: str | Path,
+    resolution: float = CORRIDOR_RESOLUTION,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """A corridor log mapped by the paper's nine configurations (and the forward map),
+    each measured against the log's own echoes.
+
+    The log is read as ``respgrid build`` reads it (each reading with its sensor's beam and
+    ranges, the other sonar constants the defaults), mapped on ``resolution`` cells over
+    everything within the longest range of the path, and each map's occupied cells (above
+    its export threshold, :meth:`FreeSpaceThresholds.for_method`) measured by
+    :func:`respgrid.logquality.corridor_measures`: echo support, share of the path's cells
+    occupied, and wall completeness (held and touched stretches). The cells of the
+    beam-axis echo points, as a map of their own, are measured too (``echo points``): the
+    map any measure should tell apart from a drawing of the walls. Writes
+    ``corridor.json`` and ``corridor.png`` (Bayes n = 8, the forward map when present, and
+    the echo points, occupied cells black, the walls the measures found in red).
+    """
+    from respgrid.io.logs import read_log, sonar_models
+    from respgrid.logquality import LogEvidence, corridor_measures
+
+    out = Path(out_dir)
+    for name in ("corridor.png", "corridor.json"):
+        check_writable(out / name, overwrite=overwrite)
+    robot_log = read_log(log)
+    readings = robot_log.readings
+    if robot_log.path is None:
+        raise ConfigError(f"{log}: the corridor measures need the robot's path (poses)")
+    models = sonar_models(robot_log, _sonar())
+    spec = _log_extent(readings, max(m.max_range for m in models), resolution)
+    evidence = LogEvidence.from_readings(
+        robot_log.path, readings.x, readings.y, readings.theta, readings.r
+    )
+    maps = _corridor_maps(spec, readings, models)
+    occupied = {}
+    for label, (values, method) in maps.items():
+        occupied[label] = values > FreeSpaceThresholds.for_method(method).occupied
+    dots = np.zeros(spec.shape, dtype=bool)
+    rows, cols = spec.to_cell(evidence.echoes[:, 0], evidence.echoes[:, 1])
+    inside = spec.contains(rows, cols)
+    dots[rows[inside], cols[inside]] = True
+    occupied["echo points"] = dots
+    numbers: dict[str, Any] = {
+        "log": Path(log).name,
+        "readings": len(readings),
+        "resolution": resolution,
+        "grid": spec.to_dict(),
+        "walls": [
+            {
+                "start": list(w.start),
+                "end": list(w.end),
+                "echo_points": w.points,
+                "stretches": w.stretches,
+            }
+            for w in evidence.walls
+        ],
+        "maps": {},
+    }
+    for label, occ in occupied.items():
+        m = corridor_measures(occ, spec, evidence)
+        numbers["maps"][label] = {
+            "occupied_cells": m.occupied_cells,
+            "echo_support": round(m.echo_support, 4),
+            "path_occupied": round(m.path_occupied, 4),
+            "completeness": round(m.completeness, 4),
+            "touched": round(m.touched, 4),
+            "stretches_held": m.stretches.held,
+            "stretches_touched": m.stretches.touched,
+            "stretches": m.stretches.total,
+        }
+    out.mkdir(parents=True, exist_ok=True)
+    _corridor_figure(out / "corridor.png", spec, occupied, evidence, overwrite)
+    _write(out, "corridor", numbers, overwrite)
+    return numbers
+
+
+def _corridor_figure(
+    path: Path,
+    spec: GridSpec,
+    occupied: dict[str, NDArray[np.bool_]],
+    evidence: Any,
+    overwrite: bool,
+) -> None:
+    plt = pyplot()
+    shown = [k for k in ("bayes n=8", "forward", "echo points") if k in occupied]
+    ex, ey = evidence.echoes[:, 0], evidence.echoes[:, 1]
+    pad = 0.5
+    box = (ex.min() - pad, ex.max() + pad, ey.min() - pad, ey.max() + pad)
+    aspect = (box[3] - box[2]) / (box[1] - box[0])
+    fig, axes = plt.subplots(
+        1, len(shown), figsize=(6.0 * len(shown), 6.0 * aspect + 0.8), squeeze=False
+    )
+    for ax, label in zip(axes[0], shown, strict=True):
+        draw_map(
+            ax,
+            occupied[label].astype(np.float64),
+            spec,
+            "dempster-shafer",
+            (evidence.path[:, 0], evidence.path[:, 1]),
+        )
+        for w in evidence.walls:
+            ax.plot(
+                [w.start[0], w.end[0]],
+                [w.start[1], w.end[1]],
+                color="tab:red",
+                linewidth=0.8,
+                alpha=0.7,
+            )
+        ax.set_xlim(box[0], box[1])
+        ax.set_ylim(box[2], box[3])
+        ax.set_title(f"{label}: occupied cells", fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(
+        "corridor log: occupied cells (export threshold), the walls fitted to the "
+        "echo points (red) and the path (dotted)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    figure_to_png(fig, path, overwrite=overwrite, dpi=110)
+
+
+def run_figure(
+    name: str, out_dir: str | Path, *, seed: int = 0, overwrite: bool = False,
+    log: str | Path | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Run one reproduction by name (:data:`FIGURES`, or :data:`LOG_FIGURES` with ``log``)."""
     runners = {
         "diagnostics": diagnostics_reproduction, "forgetting": forgetting_reproduction,
         "headline": headline_reproduction, "transforms": transform_losses,
     }  # fmt: skip
+    if name in LOG_FIGURES:
+        if log is None:
+            raise ConfigError(f"figure {name!r} reads a log: give it with --log LOG")
+        return corridor_reproduction(out_dir, log=log, overwrite=overwrite)
     if name not in runners:
-        raise ConfigError(f"unknown figure {name!r}; valid: {', '.join(FIGURES)}")
+        raise ConfigError(f"unknown figure {name!r}; valid: {', '.join(FIGURES + LOG_FIGURES)}")
     return runners[name](out_dir, seed=seed, overwrite=overwrite)
