@@ -18,6 +18,8 @@ MODULES = (
     "respgrid.tiles",
     "respgrid.tiles.grid",
     "respgrid.tiles.recipe",
+    "respgrid.evaluate",
+    "respgrid.logquality",
 )
 
 
