@@ -32,6 +32,7 @@ ROW_KEYS = {
     "bytes_per_cell",
     "ceiling",
     "ceiling_share",
+    "iterations",
 }
 METRICS = ROW_KEYS - {
     "world",

@@ -18,7 +18,9 @@ from respgrid.experiments.study import (
     MapResult,
     Run,
     Variant,
+    aggregate,
     run_ceiling,
+    score_variant,
 )
 from respgrid.grid import GridSpec
 from respgrid.io.rigs import Rig, SensorMount
@@ -146,3 +148,52 @@ def test_forward_targets_hand_computed() -> None:
     # without forward maps the cell is reported, unjudged
     nine = [r for r in passes if r.variant != FORWARD]
     assert forward_targets(nine)[0]["passes"] is None
+
+
+def test_every_study_row_scores_a_tiny_run() -> None:
+    # A mirror-walled box, the rotating head on a short path: every row of the study is
+    # built from the same readings and lands in one aggregate row of its own.
+    world = World(
+        name="box",
+        polylines=(
+            Polyline(
+                name="walls",
+                points=[[-1.5, -1.0], [1.5, -1.0], [1.5, 1.0], [-1.5, 1.0]],
+                closed=True,
+                material="mirror",
+            ),
+        ),
+    )
+    sim = simulate(
+        world,
+        "rotating",
+        trajectory=Trajectory(waypoints=np.array([[-0.5, 0.0], [0.5, 0.0]]), sweeps=2),
+        rng=0,
+    )
+    truth = sim.truth(GridSpec(resolution=0.05, shape=(48, 68), origin=(-1.7, -1.2)))
+    ceiling, ceiling_map = run_ceiling(sim, truth)
+    run = Run(
+        world="box",
+        seed=0,
+        sim=sim,
+        truth=truth,
+        critical_angle_deg=40.5,
+        margin_db=55.0,
+        ceiling=ceiling,
+        ceiling_map=ceiling_map,
+    )
+    results = [score_variant(v, run, keep_maps=False) for v in STUDY_ROWS]
+    forward = results[-1]
+    assert forward.variant == FORWARD
+    assert forward.bytes_per_cell is None
+    assert isinstance(forward.iterations, int)
+    assert forward.iterations >= 1
+    assert 0.0 <= forward.metrics.f1 <= 1.0
+    assert results[0].iterations is None
+    assert results[0].bytes_per_cell == 8  # Bayes n = 1: 4 (n + 1)
+    rows = aggregate(results)
+    assert [(r["method"], r["directions"]) for r in rows] == [
+        (v.method, v.directions) for v in STUDY_ROWS
+    ]
+    share = next(r for r in rows if r["method"] == "forward")["ceiling_share"]["mean"]
+    assert share == pytest.approx(forward.metrics.f1 / ceiling)

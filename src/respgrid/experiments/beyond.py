@@ -35,6 +35,7 @@ from respgrid.atomic import atomic_write_text, check_writable
 from respgrid.diagnostics import diagnose
 from respgrid.errors import ConfigError
 from respgrid.evaluate import dilate
+from respgrid.forward import forward_map
 from respgrid.freespace import FreeSpaceThresholds
 from respgrid.grid import GridSpec
 from respgrid.io.readings import Readings
@@ -496,6 +497,10 @@ def _corridor_maps(
             readings.x, readings.y, readings.theta, readings.r, t=readings.t, sonar=models
         )
         out[variant.label] = (grid.occupancy(), variant.method)
+    fmap = forward_map(
+        spec, models, readings.x, readings.y, readings.theta, readings.r, t=readings.t
+    )
+    out["forward"] = (fmap.occupancy(), "forward")
     return out
 
 

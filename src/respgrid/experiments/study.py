@@ -37,6 +37,7 @@ from respgrid.evaluate import (
     observability_ceiling,
     top_k_mask,
 )
+from respgrid.forward import forward_map
 from respgrid.grid import GridSpec
 from respgrid.mapper import ResponseGrid
 from respgrid.sim import (
@@ -82,6 +83,7 @@ METRIC_NAMES = (
     "bytes_per_cell",
     "ceiling",
     "ceiling_share",
+    "iterations",
 )
 PAPER_METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 PAPER_N = (1, 8, 16)
@@ -153,6 +155,7 @@ class MapResult:
     occupied_below_half: float  # share of the truly occupied seen cells below 0.5
     occupancy: NDArray[np.float64] | None = None
     top_k: NDArray[np.bool_] | None = None
+    iterations: int | None = None  # the forward map's inference iterations
 
     @property
     def ceiling_share(self) -> float:
@@ -259,6 +262,7 @@ class _Built:
     values: NDArray[np.float64]
     us_per_reading: float
     bytes_per_cell: int | None
+    iterations: int | None = None
 
 
 def _response_grid(variant: Variant, run: Run) -> _Built:
@@ -268,8 +272,36 @@ def _response_grid(variant: Variant, run: Run) -> _Built:
     )
 
 
+def _forward(variant: Variant, run: Run) -> _Built:
+    """The forward map from the same readings and sensor model as the response grids.
+
+    Timed once (a build takes seconds, not microseconds); a first build in the process
+    includes the kernels' compilation.
+    """
+    sonar, _, _ = _sonar_for(Variant(method="bayes", directions=1), run)
+    readings = run.sim.readings
+    start = time.perf_counter()
+    fmap = forward_map(
+        run.truth.spec,
+        sonar,
+        readings.x,
+        readings.y,
+        readings.theta,
+        readings.r,
+        t=readings.t,
+        seed=run.seed,
+    )
+    seconds = time.perf_counter() - start
+    return _Built(
+        values=fmap.occupancy(),
+        us_per_reading=1e6 * seconds / max(len(readings), 1),
+        bytes_per_cell=None,
+        iterations=fmap.iterations,
+    )
+
+
 # How each kind of row is built; every other method is a response grid.
-_BUILDERS: dict[str, Callable[[Variant, Run], _Built]] = {}
+_BUILDERS: dict[str, Callable[[Variant, Run], _Built]] = {FORWARD.method: _forward}
 
 
 def score_variant(variant: Variant, run: Run, *, keep_maps: bool = True) -> MapResult:
@@ -297,6 +329,7 @@ def score_variant(variant: Variant, run: Run, *, keep_maps: bool = True) -> MapR
         occupied_below_half=float((values[occ_seen] < 0.5).mean()) if occ_seen.any() else math.nan,
         occupancy=values if keep_maps else None,
         top_k=top if keep_maps else None,
+        iterations=built.iterations,
     )
 
 
@@ -346,6 +379,10 @@ def aggregate(results: list[MapResult]) -> list[dict[str, Any]]:
                 row[name] = _stats(r.run.ceiling for r in items)
             elif name == "ceiling_share":
                 row[name] = _stats(r.ceiling_share for r in items)
+            elif name == "iterations":
+                row[name] = _stats(
+                    None if r.iterations is None else float(r.iterations) for r in items
+                )
             else:
                 row[name] = _stats(r.metrics.to_dict()[name] for r in items)
         rows.append(row)
