@@ -104,3 +104,13 @@ def test_demo_config_errors(capsys: pytest.CaptureFixture[str]) -> None:
         DemoConfig(seeds=0)
     assert main(["demo", "--worlds", "atlantis"]) == 1
     assert "error: unknown world atlantis" in capsys.readouterr().err
+
+
+def test_which_runs_get_the_forward_row() -> None:
+    from respgrid.experiments.demo import QUICK_DEMO_FORWARD, _study_rows
+    from respgrid.experiments.study import FORWARD, STUDY_ROWS
+
+    assert _study_rows(DemoConfig(worlds=("all",))) == list(STUDY_ROWS)
+    assert FORWARD not in _study_rows(DemoConfig(worlds=("all",), forward=False))
+    assert (FORWARD in _study_rows(DemoConfig())) is QUICK_DEMO_FORWARD
+    assert FORWARD in _study_rows(DemoConfig(forward=True))

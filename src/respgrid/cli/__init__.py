@@ -130,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--worlds", default="paper-lab", help="comma-separated worlds, or 'all' (default paper-lab)"
     )
+    demo.add_argument(
+        "--forward",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="score the forward map on every run too (default: in the full study only)",
+    )
     demo.set_defaults(func=cmd_demo)
 
     simulate = sub.add_parser(

@@ -153,7 +153,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from respgrid.experiments.demo import DemoConfig, run_demo
 
     config = DemoConfig(
-        out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
+        out_dir=Path(args.out),
+        seeds=args.seeds,
+        worlds=tuple(args.worlds.split(",")),
+        forward=getattr(args, "forward", None),
     )
     run_demo(config)
     return 0

@@ -81,11 +81,17 @@ class DemoConfig:
         Simulated runs per world (seeds 0 .. seeds - 1), >= 1; 10 for the full study.
     worlds : tuple of str
         Bundled world names, or ``("all",)``.
+    forward : bool or None
+        Whether every run also gets the forward map's row. ``None`` (default): the full
+        study does, the quick demo only while :data:`QUICK_DEMO_FORWARD` says its warm run
+        stays under 30 s. ``False`` skips it (a forward build takes seconds per run where
+        the response grids take milliseconds).
     """
 
     out_dir: Path = Path("respgrid-demo")
     seeds: int = 3
     worlds: tuple[str, ...] = (PRIMARY,)
+    forward: bool | None = None
     extended: bool = field(init=False, default=False)
 
     def __post_init__(self) -> None:
@@ -106,14 +112,16 @@ class DemoConfig:
         object.__setattr__(self, "worlds", names)
 
 
-def _study_rows(extended: bool) -> list[Variant]:
+def _study_rows(config: DemoConfig) -> list[Variant]:
     """The rows every run scores, at every critical angle and odometry."""
-    return [v for v in STUDY_ROWS if extended or QUICK_DEMO_FORWARD or v != FORWARD]
+    forward = (config.extended or QUICK_DEMO_FORWARD) if config.forward is None else config.forward
+    return [v for v in STUDY_ROWS if forward or v != FORWARD]
 
 
-def _variants(extended: bool) -> list[Variant]:
+def _variants(config: DemoConfig) -> list[Variant]:
     """The rows of the preset's runs: the study rows, the rest of the n curve, alphas."""
-    out = _study_rows(extended)
+    extended = config.extended
+    out = _study_rows(config)
     out += [Variant(method=m, directions=n) for m in METHODS for n in CURVE_N if n not in PAPER_N]
     if extended:
         out += [
@@ -458,7 +466,7 @@ def _row_label(row: dict[str, Any]) -> str:
 
 def _every_row_lines(config: DemoConfig, rows: list[dict[str, Any]]) -> list[str]:
     """Top-K F1 (and share of the ceiling) of every study row at every critical angle."""
-    labels = [v.label for v in _study_rows(config.extended)]
+    labels = [v.label for v in _study_rows(config)]
     lines = [
         "## Every study row at every critical angle",
         "",
@@ -577,7 +585,7 @@ def run_demo(config: DemoConfig) -> dict[str, Any]:
     if replaced:
         print(f"replacing the earlier demo output in {config.out_dir}: {', '.join(replaced)}")
     jobs = _jobs(config)
-    preset_rows, study_rows = _variants(config.extended), _study_rows(config.extended)
+    preset_rows, study_rows = _variants(config), _study_rows(config)
     bar = Progress("simulating", len(jobs))
     runs = []
     for world, seed, margin, perfect in jobs:
