@@ -354,7 +354,9 @@ def _report(
         "",
         f"respgrid {__version__}; worlds {', '.join(config.worlds)}; {config.seeds} seeds; "
         f"{seconds:.1f} s. Rerun: `respgrid demo --out {config.out_dir} --seeds {config.seeds} "
-        f"--worlds {'all' if config.extended else ','.join(config.worlds)}`.",
+        f"--worlds {'all' if config.extended else ','.join(config.worlds)}"
+        + ("" if config.forward is None else " --forward" if config.forward else " --no-forward")
+        + "`.",
         "",
         "![Figure 2](figure2.png)",
         "",
