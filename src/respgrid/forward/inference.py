@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from respgrid.errors import ConfigError
 from respgrid.forward import kernels
-from respgrid.forward.map import ForwardMap, FitReport
+from respgrid.forward.map import FitReport, ForwardMap
 from respgrid.forward.model import (
     COVERAGE_BINS,
     READING_COLUMNS,
@@ -40,6 +40,10 @@ __all__ = ["forward_map"]
 # The response grid the EM starts from (issue 14: "started from the response grid's map").
 _START_DIRECTIONS = 8
 _START_CLIP = 0.02
+# A normal bin stands out when its posterior is this many times the mean of the bins.
+_PEAKED = 4.0
+# p(R) above which a direction bin of the starting response grid counts as answered.
+_RESPONSE_SEEN = 0.6
 # Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
 _MIN_EXPOSURE = 50.0
 
@@ -72,25 +76,70 @@ def _reading_rows(
     return rows, int((~valid).sum())
 
 
+def _initial_orientation(
+    responses: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The orientation posterior EM starts from: where the response grid holds a response, half
+    the specular mass on the normal bins that face the direction of its strongest one."""
+    k = options.orientations
+    n = responses.shape[0]
+    orient = np.full((k + 1, *responses.shape[1:]), (1.0 - options.omni_prior) / k)
+    orient[k] = options.omni_prior
+    strongest = np.argmax(responses, axis=0)
+    answered = responses.max(axis=0) > _RESPONSE_SEEN
+    # A surface answers a ray along its normal: the normal bin of the ray's direction.
+    normal = np.floor(((strongest + 0.5) * (2.0 * math.pi / n) % math.pi) / (math.pi / k))
+    normal = np.minimum(normal.astype(np.int64), k - 1)
+    width = max(1, round(options.initial_critical_angle / (math.pi / k)))
+    peak = np.zeros_like(orient[:k])
+    for d in range(-(width - 1), width):
+        np.put_along_axis(peak, ((normal + d) % k)[None], 1.0, axis=0)
+    peak *= (1.0 - options.omni_prior) / peak.sum(axis=0, keepdims=True)
+    orient[:k] = np.where(answered, 0.5 * orient[:k] + 0.5 * peak, orient[:k])
+    return orient
+
+
 def _likely_orientation(orient: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Each cell's most likely normal bin, or ``K`` (omni) where omni is more likely than not."""
+    """Each cell's most likely normal bin; ``K`` (omni) where omni is more likely than not,
+    -1 where no normal bin stands out (the answer model's M-step and the mirrors skip it)."""
     k = orient.shape[0] - 1
-    out = np.argmax(orient[:k], axis=0).astype(np.int64)
+    out: NDArray[np.int64] = np.argmax(orient[:k], axis=0).astype(np.int64)
+    flat = orient[:k].max(axis=0) < _PEAKED * orient[:k].mean(axis=0)
+    out[flat] = -1
     out[orient[k] > 0.5] = k
     return out
 
 
-def _windowed(values: NDArray[np.float64], gamma_bins: int) -> NDArray[np.float64]:
-    """``out[k] = sum of values[m]`` over the bearing bins ``m`` within ``gamma_bins`` of ``k``."""
-    out = np.zeros_like(values)
-    for d in range(-(gamma_bins - 1), gamma_bins):
-        out += np.roll(values, d, axis=0)
-    return out
+def _orientation_prior(
+    p: NDArray[np.float64], orient: NDArray[np.float64], options: ForwardOptions
+) -> NDArray[np.float64]:
+    """The prior over an occupied cell's surface state, ``(K + 1, rows, cols)``: surfaces are
+    continuous, so a share ``smoothness`` (times the occupied mass of the 8 neighbours, up to
+    2 cells) follows the neighbours' orientations; the rest is uniform over the normal bins,
+    ``omni_prior`` on omni."""
+    k = options.orientations
+    base = np.full(k + 1, (1.0 - options.omni_prior) / k)
+    base[k] = options.omni_prior
+    if options.smoothness == 0.0:
+        return np.broadcast_to(base[:, None, None], orient.shape)
+    mass = p[None] * orient
+    padded = np.pad(mass, ((0, 0), (1, 1), (1, 1)))
+    rows, cols = p.shape
+    around = np.zeros_like(mass)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                around += padded[:, 1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+    total = around.sum(axis=0)
+    share = around / np.maximum(total, 1e-12)
+    weight = options.smoothness * np.minimum(total / 2.0, 1.0)
+    return np.asarray((1.0 - weight) * base[:, None, None] + weight * share, dtype=np.float64)
 
 
 def _posterior(
-    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions,
+    current: tuple[NDArray[np.float64], NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
     """The M-step of the map: p(occupied) and the orientation posterior given occupied.
 
     With ``C_m`` and ``P_m`` a cell's expected causes and passes from bearing bin ``m``, a
@@ -100,44 +149,24 @@ def _posterior(
     with ``rho_omni`` from everywhere.
     """
     k = options.orientations
-    causes = acc.causes.sum(axis=0)
-    passes = acc.passes.sum(axis=0)
-    if options.exact:
-        log_joint = np.empty((k + 1, *causes.shape[1:]))
-        log_joint[:k] = (
-            math.log(options.prior * (1.0 - options.omni_prior) / k) + passes.sum(axis=0)
-            + _windowed(causes, answer.gamma_bins)
-        )  # fmt: skip
-        log_joint[k] = math.log(options.prior * options.omni_prior) + acc.omni.sum(axis=0)
-        return _normalise(log_joint, options.prior)
-    c_all, p_all = causes.sum(axis=0), passes.sum(axis=0)
+    p_map, orient_map = current
     floor = math.log(options.eps_cause)
-
-    def gain(rate: float) -> tuple[float, float]:
-        return math.log(rate) - floor, math.log1p(-rate)
-
-    hi_c, hi_p = gain(answer.rho_hi)
-    lo_c, lo_p = gain(answer.rho_lo)
-    om_c, om_p = gain(answer.rho_omni)
-    log_joint = np.empty((k + 1, *c_all.shape))
-    log_joint[:k] = (
-        math.log(options.prior * (1.0 - options.omni_prior) / k)
-        + c_all * lo_c + p_all * lo_p
-        + _windowed(causes * (hi_c - lo_c) + passes * (hi_p - lo_p), answer.gamma_bins)
+    gains = np.array(
+        [[math.log(rate) - floor, math.log1p(-rate)]
+         for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
     )  # fmt: skip
-    log_joint[k] = math.log(options.prior * options.omni_prior) + c_all * om_c + p_all * om_p
-    return _normalise(log_joint, options.prior)
-
-
-def _normalise(
-    log_joint: NDArray[np.float64], prior: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """p(occupied) and the orientation posterior from the log joint of each occupied state."""
-    top = np.maximum(log_joint.max(axis=0), math.log1p(-prior))
-    weights = np.exp(log_joint - top)
-    occupied = weights.sum(axis=0)
-    free = np.exp(math.log1p(-prior) - top)
-    return occupied / (occupied + free), weights / occupied
+    log_prior = np.ascontiguousarray(
+        math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
+    )
+    shape = acc.causes.shape[2:]
+    p = np.empty(shape)
+    orient = np.empty((k + 1, *shape))
+    kernels.posterior(
+        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains,
+        (log_prior, math.log1p(-options.prior)), answer.gamma_bins,
+        (p, orient),
+    )  # fmt: skip
+    return p, orient
 
 
 def forward_map(
@@ -205,15 +234,14 @@ def forward_map(
     params, skipped = _reading_rows((xs, ys, ths, rs), models)
     k = options.orientations
     p = np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP)
-    orient = np.full((k + 1, *spec.shape), (1.0 - options.omni_prior) / k)
-    orient[k] = options.omni_prior
+    orient = _initial_orientation(start.responses(), options)
     answer = options.initial_answer()
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
     acc = kernels.Accumulators(
         causes=np.zeros((chunks, k, *spec.shape)), passes=np.zeros((chunks, k, *spec.shape)),
-        omni=np.zeros((chunks, *spec.shape)), stats=np.zeros((chunks, 2, k // 2 + 2)),
+        stats=np.zeros((chunks, 2, k // 2 + 2)),
         seen=np.zeros((chunks, *spec.shape), dtype=np.uint8), loglik=np.zeros(chunks),
     )  # fmt: skip
     table = np.zeros((k, *spec.shape))
@@ -226,7 +254,7 @@ def forward_map(
         kernels.e_step(params, kernels.CellState(p=p, table=table, kmap=kmap), grid,
                        (answer, physics), acc)  # fmt: skip
         history.append(float(acc.loglik.sum()))
-        p_new, orient_new = _posterior(acc, answer, options)
+        p_new, orient_new = _posterior(acc, answer, options, (p, orient))
         observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0
         step = float(np.abs(p_new - p)[observed].max()) if observed.any() else 0.0
         eta = options.damping
@@ -234,9 +262,12 @@ def forward_map(
         orient = (1.0 - eta) * orient + eta * orient_new
         stats = acc.stats.sum(axis=0)
         if options.fit_answer and stats[1, :-1].sum() > _MIN_EXPOSURE:
-            answer = fit_answer_model(
+            fitted = fit_answer_model(
                 stats[0, :-1], stats[1, :-1], (float(stats[0, -1]), float(stats[1, -1])), k
             )
+            # The critical angle and the reflectivity come from the log; the rates of turned-away
+            # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
+            answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
         if progress is not None:
             progress(iterations, options.max_iterations)
         if eta * step <= options.tolerance:
