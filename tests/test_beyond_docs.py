@@ -18,6 +18,8 @@ MODULES = (
     "respgrid.mapping.tiles",
     "respgrid.mapping.tiles.grid",
     "respgrid.mapping.tiles.recipe",
+    "respgrid.evaluate",
+    "respgrid.logquality",
 )
 
 

@@ -55,12 +55,24 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
             "viz",
         },
         "io": {"core", "errors", "forward", "fusion", "mapping", "store"},
-        "evaluate": {"errors", "fusion", "mapping"},
+        "evaluate": {"core", "errors", "fusion", "mapping"},
+        "logquality": {"core", "errors"},  # a real log's map against its own echoes
         "viz": {"core", "errors", "fusion", "io", "mapping"},
         # sim.output draws truth.png with viz.worlds; viz.worlds names sim's types only for
         # annotations (under TYPE_CHECKING), so viz stays below sim.
         "sim": {"core", "errors", "io", "viz"},
-        "experiments": {"_version", "core", "errors", "evaluate", "io", "mapping", "sim", "viz"},
+        "experiments": {
+            "_version",
+            "core",
+            "errors",
+            "evaluate",
+            "forward",
+            "io",
+            "logquality",
+            "mapping",
+            "sim",
+            "viz",
+        },
         "live": {"core", "errors", "io", "mapping", "pipeline"},
         "cli": {
             "_version",

@@ -121,19 +121,32 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """``respgrid figures NAME --out DIR``: reproduce a figure of docs/beyond-the-paper.md
-    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json."""
+    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json.
+    ``corridor --log LOG`` measures every paper configuration's map of a real corridor log
+    (and the forward map's) against the log's echoes; ``all`` includes it when given --log."""
     import json
 
-    from respgrid.experiments.beyond import FIGURES, run_figure
+    from respgrid.experiments.beyond import FIGURES, LOG_FIGURES, corridor_table, run_figure
 
-    names = FIGURES if args.name == "all" else (args.name,)
+    log = getattr(args, "log", None)
+    if args.name == "all":
+        names = FIGURES + (LOG_FIGURES if log is not None else ())
+    else:
+        names = (args.name,)
     check_folder(args.out)
     check_place(Path(args.out) / f"{names[0]}.png")
     pyplot()  # fail before any work when the pictures cannot be drawn
     with OutputSet():
         lines = []
         for name in names:
-            numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+            numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite, log=log)
+            if name in LOG_FIGURES:
+                lines.append(
+                    f"{name}: {numbers['log']}, {numbers['readings']} readings, "
+                    f"{numbers['resolution'] * 100:g} cm cells, {len(numbers['walls'])} walls"
+                )
+                lines.extend(corridor_table(numbers))
+                continue
             lines.append(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
     print("\n".join(lines))
     print(f"wrote      {Path(args.out)}/")
@@ -183,7 +196,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     check_folder(args.out)
     config = DemoConfig(
-        out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
+        out_dir=Path(args.out),
+        seeds=args.seeds,
+        worlds=tuple(args.worlds.split(",")),
+        forward=getattr(args, "forward", None),
     )
     check_place(config.out_dir / "report.md")
     with OutputSet():
