@@ -14,6 +14,7 @@ from respgrid.experiments.demo import DemoConfig
 
 ROW_KEYS = {
     "world",
+    "odometry",
     "method",
     "directions",
     "seeds",
@@ -30,8 +31,19 @@ ROW_KEYS = {
     "map_score",
     "us_per_reading",
     "bytes_per_cell",
+    "ceiling",
+    "ceiling_share",
+    "iterations",
 }
-METRICS = ROW_KEYS - {"world", "method", "directions", "seeds", "alpha", "critical_angle_deg"}
+METRICS = ROW_KEYS - {
+    "world",
+    "odometry",
+    "method",
+    "directions",
+    "seeds",
+    "alpha",
+    "critical_angle_deg",
+}
 
 
 @pytest.fixture(scope="module")
@@ -101,3 +113,13 @@ def test_demo_config_errors(capsys: pytest.CaptureFixture[str]) -> None:
         DemoConfig(seeds=0)
     assert main(["demo", "--worlds", "atlantis"]) == 1
     assert "error: unknown world atlantis" in capsys.readouterr().err
+
+
+def test_which_runs_get_the_forward_row() -> None:
+    from respgrid.experiments.demo import QUICK_DEMO_FORWARD, _study_rows
+    from respgrid.experiments.study import FORWARD, STUDY_ROWS
+
+    assert _study_rows(DemoConfig(worlds=("all",))) == list(STUDY_ROWS)
+    assert FORWARD not in _study_rows(DemoConfig(worlds=("all",), forward=False))
+    assert (FORWARD in _study_rows(DemoConfig())) is QUICK_DEMO_FORWARD
+    assert FORWARD in _study_rows(DemoConfig(forward=True))

@@ -143,9 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
         "figures", help="reproduce the figures beyond the paper", description=cmd_figures.__doc__
     )
     figures.add_argument(
-        "name", choices=("diagnostics", "forgetting", "headline", "transforms", "all")
+        "name", choices=("diagnostics", "forgetting", "headline", "transforms", "corridor", "all")
     )
     figures.add_argument("--out", required=True, help="output folder")
+    figures.add_argument(
+        "--log", default=None, help="corridor: the log to measure (a log spec, bag or column log)"
+    )
     figures.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
     figures.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     figures.set_defaults(func=cmd_figures)
@@ -167,6 +170,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seeds", type=int, default=3, help="simulated runs per world (default 3)")
     demo.add_argument(
         "--worlds", default="paper-lab", help="comma-separated worlds, or 'all' (default paper-lab)"
+    )
+    demo.add_argument(
+        "--forward",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="score the forward map on every run too (default: in the full study only)",
     )
     demo.set_defaults(func=cmd_demo)
 

@@ -24,9 +24,18 @@ def _check_outputs(paths: list[Path], *, overwrite: bool, folder: bool = False) 
         check_place(path)
 
 
+def _refuse_forward(path: str, what: str, why: str) -> None:
+    """A clear error when ``path`` holds a forward map, which ``what`` does not take."""
+    from respgrid.store.state import FORWARD_KIND, KIND_KEY, read_state
+
+    meta, _ = read_state(path)
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        raise ConfigError(f"{path}: {what} does not apply to a forward map: {why}")
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     """``respgrid export STATE.npz --format map-server|png|rosbag|diagnostics --out PREFIX``."""
-    from respgrid.io.export import ExportOptions, export_grid, export_outputs
+    from respgrid.io.export import ExportOptions, export_grid, export_outputs, load_any
 
     if args.format == "rosbag":
         check_bag_folder(args.out)
@@ -36,6 +45,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "diagnostics":
         from respgrid.viz.diagnostics import diagnostic_outputs, write_diagnostic_pngs
 
+        why = "its layers are a response grid's; export the forward map as png"
+        _refuse_forward(args.state, "export --format diagnostics", why)
         grid = ResponseGrid.load(args.state)
         _check_outputs(diagnostic_outputs(grid, args.out), overwrite=args.overwrite)
         with OutputSet():
@@ -51,9 +62,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     )  # fmt: skip
     _check_outputs(export_outputs(args.format, args.out, args.mode), overwrite=args.overwrite,
                    folder=args.format == "rosbag")  # fmt: skip
-    grid = ResponseGrid.load(args.state)
+    state = load_any(args.state)  # a response grid or a forward map
     with OutputSet():
-        written = export_grid(grid, args.format, args.out, options)
+        written = export_grid(state, args.format, args.out, options)
     for path in written:
         print(f"wrote      {path}")
     return 0
@@ -73,6 +84,12 @@ def cmd_merge(args: argparse.Namespace) -> int:
         print(f"note: --out {args.out}: writing {out} (.npz appended, as build does)",
               file=sys.stderr)  # fmt: skip
     _check_outputs([out], overwrite=args.overwrite)
+    for path in args.states:
+        why = (
+            "a forward map explains one whole log; build one map from all the logs instead "
+            "(respgrid build A B ... --method forward)"
+        )
+        _refuse_forward(path, "merge", why)
     grids = [ResponseGrid.load(path) for path in args.states]
     transforms = None
     if args.transform:
@@ -104,19 +121,32 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """``respgrid figures NAME --out DIR``: reproduce a figure of docs/beyond-the-paper.md
-    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json."""
+    (diagnostics, forgetting, headline, transforms or all); writes DIR/NAME.png and .json.
+    ``corridor --log LOG`` measures every paper configuration's map of a real corridor log
+    (and the forward map's) against the log's echoes; ``all`` includes it when given --log."""
     import json
 
-    from respgrid.experiments.beyond import FIGURES, run_figure
+    from respgrid.experiments.beyond import FIGURES, LOG_FIGURES, corridor_table, run_figure
 
-    names = FIGURES if args.name == "all" else (args.name,)
+    log = getattr(args, "log", None)
+    if args.name == "all":
+        names = FIGURES + (LOG_FIGURES if log is not None else ())
+    else:
+        names = (args.name,)
     check_folder(args.out)
     check_place(Path(args.out) / f"{names[0]}.png")
     pyplot()  # fail before any work when the pictures cannot be drawn
     with OutputSet():
         lines = []
         for name in names:
-            numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite)
+            numbers = run_figure(name, args.out, seed=args.seed, overwrite=args.overwrite, log=log)
+            if name in LOG_FIGURES:
+                lines.append(
+                    f"{name}: {numbers['log']}, {numbers['readings']} readings, "
+                    f"{numbers['resolution'] * 100:g} cm cells, {len(numbers['walls'])} walls"
+                )
+                lines.extend(corridor_table(numbers))
+                continue
             lines.append(f"{name}: {json.dumps(_headline_numbers(name, numbers))}")
     print("\n".join(lines))
     print(f"wrote      {Path(args.out)}/")
@@ -166,7 +196,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     check_folder(args.out)
     config = DemoConfig(
-        out_dir=Path(args.out), seeds=args.seeds, worlds=tuple(args.worlds.split(","))
+        out_dir=Path(args.out),
+        seeds=args.seeds,
+        worlds=tuple(args.worlds.split(",")),
+        forward=getattr(args, "forward", None),
     )
     check_place(config.out_dir / "report.md")
     with OutputSet():

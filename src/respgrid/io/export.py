@@ -30,6 +30,8 @@ from numpy.typing import NDArray
 from respgrid.core.atomic import atomic_write_bytes, check_writable
 from respgrid.core.grid import GridSpec, bin_centres
 from respgrid.errors import ConfigError
+from respgrid.forward import ForwardMap
+from respgrid.fusion import FusionRule, Method, rule_for
 from respgrid.io.mapserver import (
     FREE_PIXEL,
     OCCUPIED_PIXEL,
@@ -41,6 +43,7 @@ from respgrid.io.mapserver import (
 )
 from respgrid.mapping.freespace import FreeSpaceThresholds, check_threshold_range, classify
 from respgrid.mapping.mapper import ResponseGrid
+from respgrid.store.state import FORWARD_KIND, KIND_KEY, read_state
 
 __all__ = [
     "EXPORT_FORMATS",
@@ -50,6 +53,8 @@ __all__ = [
     "export_state",
     "free_space_from",
     "free_space_map",
+    "load_any",
+    "map_method",
 ]
 
 EXPORT_FORMATS = ("map-server", "png", "rosbag")
@@ -87,8 +92,22 @@ class ExportOptions:
             raise ConfigError(f"bag storage must be 'sqlite3' or 'mcap' (got {self.storage!r})")
 
 
+def map_method(grid: ResponseGrid | ForwardMap) -> str:
+    """The name whose thresholds and display rules apply: the fusion method, or ``forward``."""
+    return "forward" if isinstance(grid, ForwardMap) else grid.method.value
+
+
+def _image_rule(grid: ResponseGrid | ForwardMap) -> FusionRule:
+    """The rule scaling ``grid``'s exported image: its own, or Bayes's for a forward map (whose
+    p(occupied) is a probability too)."""
+    return rule_for(Method.BAYES) if isinstance(grid, ForwardMap) else grid.rule
+
+
 def free_space_map(
-    grid: ResponseGrid, thresholds: FreeSpaceThresholds | None = None, *, mode: str = "trinary"
+    grid: ResponseGrid | ForwardMap,
+    thresholds: FreeSpaceThresholds | None = None,
+    *,
+    mode: str = "trinary",
 ) -> MapServerMap:
     """The free / occupied / unknown map of ``grid`` as a :class:`MapServerMap`.
 
@@ -105,7 +124,7 @@ def free_space_map(
     >>> bool(m.occupied.any()), bool(m.unknown[0, 0])
     (True, True)
     """
-    th = thresholds or FreeSpaceThresholds.for_method(grid.method.value)
+    th = thresholds or FreeSpaceThresholds.for_method(map_method(grid))
     return free_space_from(grid.spec, grid.occupancy(), grid.coverage(), th, mode=mode)
 
 
@@ -180,11 +199,13 @@ def _hsv_to_rgb(hue: NDArray[np.float64], value: NDArray[np.float64]) -> NDArray
     return np.clip(np.rint(255.0 * rgb), 0, 255).astype(np.uint8)
 
 
-def _layers(grid: ResponseGrid, th: FreeSpaceThresholds) -> dict[str, NDArray[np.uint8]]:
+def _layers(
+    grid: ResponseGrid | ForwardMap, th: FreeSpaceThresholds
+) -> dict[str, NDArray[np.uint8]]:
     occupancy = grid.occupancy()
     coverage = grid.coverage()
     classes = classify(occupancy, coverage, th)
-    shown = grid.rule.image_values(occupancy)
+    shown = _image_rule(grid).image_values(occupancy)
     grey = np.clip(np.rint(255.0 * (1.0 - np.clip(shown, 0.0, 1.0))), 0, 255).astype(np.uint8)
     responses = grid.responses()
     strongest = np.argmax(responses, axis=0)
@@ -205,7 +226,10 @@ def _layers(grid: ResponseGrid, th: FreeSpaceThresholds) -> dict[str, NDArray[np
 
 
 def export_grid(
-    grid: ResponseGrid, fmt: str, prefix: str | Path, options: ExportOptions | None = None
+    grid: ResponseGrid | ForwardMap,
+    fmt: str,
+    prefix: str | Path,
+    options: ExportOptions | None = None,
 ) -> list[Path]:
     """Export ``grid`` as ``fmt`` (``map-server``, ``png`` or ``rosbag``) under ``prefix``.
 
@@ -237,9 +261,9 @@ def export_grid(
         if fmt != "rosbag":
             check_writable(path, overwrite=opts.overwrite)
     th = FreeSpaceThresholds.for_method(
-        grid.method.value, occupied=opts.occupied, free=opts.free, coverage=opts.coverage
+        map_method(grid), occupied=opts.occupied, free=opts.free, coverage=opts.coverage
     )
-    check_threshold_range(grid.method.value, th, grid.sonar.min_range)
+    check_threshold_range(map_method(grid), th, grid.sonar.min_range)
     if fmt == "map-server":
         m = free_space_map(grid, th, mode=opts.mode)
         yaml_path, image_path = write_map_server(
@@ -271,7 +295,8 @@ def export_grid(
 def export_state(
     state: str | Path, fmt: str, prefix: str | Path, options: ExportOptions | None = None
 ) -> list[Path]:
-    """Load a saved state (``.npz`` from :meth:`ResponseGrid.save`) and export it.
+    """Load a saved state (``.npz`` from :meth:`ResponseGrid.save` or :meth:`ForwardMap.save`)
+    and export it.
 
     Raises
     ------
@@ -279,4 +304,13 @@ def export_state(
         The state is missing, corrupt, foreign or of another version.
     """
     export_outputs(fmt, prefix)  # an unknown format fails before the state is read
-    return export_grid(ResponseGrid.load(state), fmt, prefix, options)
+    return export_grid(load_any(state), fmt, prefix, options)
+
+
+def load_any(state: str | Path) -> ResponseGrid | ForwardMap:
+    """A state file as the map it holds: a :class:`ForwardMap` for kind ``forward-map``, else a
+    :class:`ResponseGrid`."""
+    meta, _ = read_state(state)
+    if meta.get(KIND_KEY) == FORWARD_KIND:
+        return ForwardMap.load(state)
+    return ResponseGrid.load(state)

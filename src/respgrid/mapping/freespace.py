@@ -29,6 +29,10 @@ from respgrid.fusion import Method, rule_for
 
 __all__ = ["CellClasses", "FreeSpaceThresholds", "classify"]
 
+# The forward map's (occupied, free) defaults (see FreeSpaceThresholds.for_method).
+_FORWARD = "forward"
+_FORWARD_THRESHOLDS = (0.5, 0.1)
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FreeSpaceThresholds:
@@ -84,14 +88,23 @@ class FreeSpaceThresholds:
         free: float | None = None,
         coverage: float | None = None,
     ) -> FreeSpaceThresholds:
-        """The default thresholds for a fusion method (its value), with any of them replaced."""
-        if method not in tuple(Method):
+        """The default thresholds for a fusion method (its value), with any of them replaced.
+
+        ``"forward"`` (the forward map, respgrid.forward) is taken too: its p(occupied) is a
+        posterior (prior 0.2, respgrid.forward.model): above 0.5 the map holds a surface more
+        likely than not; below 0.1 the readings cleared it.
+        """
+        if method == _FORWARD:
+            default_occupied, default_free = _FORWARD_THRESHOLDS
+        elif method not in tuple(Method):
             valid = ", ".join(repr(m.value) for m in Method)
             raise ConfigError(f"method must be one of {valid} (got {method!r})")
-        rule = rule_for(method)
+        else:
+            rule = rule_for(method)
+            default_occupied, default_free = rule.occupied_threshold, rule.free_threshold
         return cls(
-            occupied=rule.occupied_threshold if occupied is None else occupied,
-            free=rule.free_threshold if free is None else free,
+            occupied=default_occupied if occupied is None else occupied,
+            free=default_free if free is None else free,
             coverage=0.25 if coverage is None else coverage,
         )
 

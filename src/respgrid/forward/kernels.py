@@ -1,0 +1,462 @@
+"""The E-step of the forward map in numba: every reading's likelihood under the current map
+and, for every cell of its cone, its expected causes and passes (Thrun's EM).
+
+For one reading the cone is listed once (bounding box, cell-centre test) and walked three
+times; the cost is readings x cone cells, and nothing is stored in proportion to them:
+
+1. occlusion: per range bin (one cell) and sector, ``sum log(1 - tau w(p))`` of the cells
+   (``w = max(0, 2p - 1)``), then the transmission into each bin of each sector;
+2. answers: each cell's expected answer ``a = T_sector * table[bearing]`` (``answer_table``:
+   p(occupied) times the answer rate averaged over the orientation posterior), summed per
+   range bin as ``L_b = sum log(1 - a)``;
+3. evidence: with ``T_b`` (nothing answered before bin ``b``) and ``G_b`` (the reading's
+   likelihood given nothing answered before ``b``; multipath and spurious echoes in its tail),
+   each reached cell gets its expected causes ``T_b a h_b / p(z)`` and its informative passes
+   (``docs/forward-map.md``, section 2), per bearing bin of the ray; cells reached by less
+   than ``_HIDDEN`` of the sound are hidden from the reading and get neither.
+
+Readings are split into :data:`CHUNKS` fixed, contiguous chunks, each with its own
+accumulators, summed in chunk order: the result does not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from respgrid.forward.model import (
+    C_HALF,
+    C_NO_ECHO,
+    C_R,
+    C_RMAX,
+    C_RMIN,
+    C_THETA,
+    C_X,
+    C_Y,
+    COVERAGE_BINS,
+    SECTORS,
+    AnswerModel,
+    Physics,
+    incidence_bins,
+)
+
+__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step"]
+
+CHUNKS = 2
+# A cell that less than this share of a reading's sound reaches (one confident surface in
+# front, with tau = 0.95, lets 5 % through) is hidden from it: no evidence, no coverage.
+_HIDDEN = 0.1
+# The slots of a listed cone cell (pass 1 lists them, passes 2 and 3 read them).
+CELL_SLOTS = ("cell", "slot", "bearing", "direction", "outer")
+S_CELL, S_SLOT, S_BEARING, S_DIRECTION, S_OUTER = range(len(CELL_SLOTS))
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+class Accumulators(NamedTuple):
+    """Per chunk: the expected counts and the answer statistics of one E-step.
+
+    ``causes``, ``passes``: ``(chunks, K, rows, cols)``, per bearing bin of the ray (over
+    ``[0, pi)``), the expected number of readings the cell answered (and so caused) and of
+    readings that reached it and that it did not answer; ``stats``: ``(chunks, 2, K // 2 +
+    2)`` expected answers and exposures per incidence bin of the likely occupied cells (the
+    last column: omni cells); ``seen``: ``(chunks, rows, cols)`` coverage bits; ``loglik``:
+    ``(chunks,)``.
+    """
+
+    causes: NDArray[np.float64]
+    passes: NDArray[np.float64]
+    stats: NDArray[np.float64]
+    seen: NDArray[np.uint8]
+    loglik: NDArray[np.float64]
+
+
+class CellState(NamedTuple):
+    """The current map, as the kernels read it."""
+
+    p: NDArray[np.float64]  # (rows, cols) p(occupied)
+    table: NDArray[np.float64]  # (K, rows, cols) expected answer per bearing bin over [0, pi)
+    kmap: NDArray[np.int64]  # (rows, cols) most likely orientation bin, K for omni
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrap(a: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (a + _PI) % _TWO_PI - _PI
+
+
+@numba.njit(cache=True, nogil=True)
+def _bearing_bin(beta: float, k: int) -> int:
+    m = int((beta % _PI) * (k / _PI))
+    return m if m < k else k - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _box(
+    row: NDArray[np.float64], cone: tuple[float, float], grid: NDArray[np.float64],
+    shape: tuple[int, int],
+) -> tuple[int, int, int, int]:  # fmt: skip
+    """Rows and columns ``[r0, r1) x [c0, c1)`` of the bounding box of the cone of half-angle
+    and reach ``cone``, on the grid."""
+    sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
+    half, reach = cone
+    xmin = xmax = sx
+    ymin = ymax = sy
+    for a in (th - half, th + half, 0.0, 0.5 * _PI, _PI, 1.5 * _PI):
+        if abs(_wrap(a - th)) <= half + 1e-12:
+            px, py = sx + reach * math.cos(a), sy + reach * math.sin(a)
+            xmin, xmax = min(xmin, px), max(xmax, px)
+            ymin, ymax = min(ymin, py), max(ymax, py)
+    ox, oy, res = grid[0], grid[1], grid[2]
+    c0 = max(math.floor((xmin - ox) / res), 0)
+    c1 = min(math.floor((xmax - ox) / res) + 1, shape[1])
+    r0 = max(math.floor((ymin - oy) / res), 0)
+    r1 = min(math.floor((ymax - oy) / res) + 1, shape[0])
+    return r0, r1, c0, c1
+
+
+@numba.njit(cache=True, nogil=True)
+def _sigma(r: float, res: float, phys: Physics) -> float:
+    return math.sqrt(res * res + (phys.sigma0 + phys.sigma_rel * r) ** 2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mirror_answer(
+    row: NDArray[np.float64], wall: tuple[int, int, int], state: CellState,
+    grid: NDArray[np.float64],
+) -> float:  # fmt: skip
+    """Probability that the sensor's image in the wall cell ``wall`` (row, col, normal bin)
+    sees an answering surface at the measured range: a single-bounce multipath path."""
+    k = state.table.shape[0]
+    rows, cols = state.p.shape
+    ox, oy, res = grid[0], grid[1], grid[2]
+    wx = ox + (wall[1] + 0.5) * res
+    wy = oy + (wall[0] + 0.5) * res
+    nu = (wall[2] + 0.5) * (_PI / k)
+    nx, ny = math.cos(nu), math.sin(nu)
+    sx, sy, th, z, half = row[C_X], row[C_Y], row[C_THETA], row[C_R], row[C_HALF]
+    side = (sx - wx) * nx + (sy - wy) * ny
+    mx, my = sx - 2.0 * side * nx, sy - 2.0 * side * ny
+    dx, dy = math.cos(th), math.sin(th)
+    dn = dx * nx + dy * ny
+    mth = math.atan2(dy - 2.0 * dn * ny, dx - 2.0 * dn * nx)
+    samples = min(max(int(2.0 * half * z / res) + 1, 3), 64)
+    miss = 1.0
+    for j in range(samples):
+        phi = mth + half * (2.0 * j / (samples - 1) - 1.0)
+        px, py = mx + z * math.cos(phi), my + z * math.sin(phi)
+        if ((px - wx) * nx + (py - wy) * ny) * side <= 0.0:
+            continue  # behind the mirror: not a path that came back into the room
+        c = math.floor((px - ox) / res)
+        r = math.floor((py - oy) / res)
+        if 0 <= r < rows and 0 <= c < cols:
+            miss *= 1.0 - state.table[_bearing_bin(phi, k), r, c]
+    return 1.0 - miss
+
+
+@numba.njit(cache=True, nogil=True)
+def _blocking(p: float, tau: float) -> float:
+    """``log(1 - tau w(p))``: only cells more likely occupied than not block the sound
+    (``w = 2p - 1`` above one half), so cells the log left near the prior are not a fog."""
+    w = 2.0 * p - 1.0
+    return math.log1p(-tau * w) if w > 0.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _cone_cells(
+    row: NDArray[np.float64], cone: tuple[float, float], state: CellState,
+    grid: NDArray[np.float64], cells: NDArray[np.int64],
+) -> int:  # fmt: skip
+    """List the cells of the widened cone (half-angle, reach: ``cone``) into ``cells``
+    (``CELL_SLOTS`` per cell, ``S_OUTER`` 1 beyond the beam's own half-angle); return their
+    number."""
+    k = state.table.shape[0]
+    rows, cols = state.p.shape
+    ox, oy, res = grid[0], grid[1], grid[2]
+    sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
+    rmin, beam = row[C_RMIN], row[C_HALF]
+    half, reach = cone
+    r0, r1, c0, c1 = _box(row, cone, grid, (rows, cols))
+    cos_t, sin_t, cos_h = math.cos(th), math.sin(th), math.cos(half)
+    n = 0
+    for r in range(r0, r1):
+        dy = oy + (r + 0.5) * res - sy
+        for c in range(c0, c1):
+            dx = ox + (c + 0.5) * res - sx
+            s = math.sqrt(dx * dx + dy * dy)
+            along = dx * cos_t + dy * sin_t
+            if s < rmin or s > reach or s <= 0.0 or along < s * cos_h:
+                continue
+            off = math.atan2(dx * sin_t - dy * cos_t, along)
+            sec = min(max(int((off + half) / (2.0 * half) * SECTORS), 0), SECTORS - 1)
+            beta = math.atan2(dy, dx)
+            cells[n, S_CELL] = r * cols + c
+            cells[n, S_SLOT] = int(s / res) * SECTORS + sec
+            cells[n, S_BEARING] = _bearing_bin(beta, k)
+            cells[n, S_DIRECTION] = int((beta % _TWO_PI) * (COVERAGE_BINS / _TWO_PI)) % 8
+            cells[n, S_OUTER] = 1 if abs(off) > beam else 0
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _reading(
+    row: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
+) -> float:  # fmt: skip
+    """One reading's E-step; returns its log-likelihood."""
+    phys = model[1]
+    causes, passes, stats, seen = out
+    bins_f, cells = scratch
+    k = state.table.shape[0]
+    rows, cols = state.p.shape
+    res = grid[2]
+    z, rmax = row[C_R], row[C_RMAX]
+    no_echo = row[C_NO_ECHO] > 0.5
+    sigma = _sigma(0.0 if no_echo else z, res, phys)
+    reach = rmax if no_echo else min(rmax, z + 3.0 * sigma)
+    nb = int(reach / res) + 1
+    blk = bins_f[0]  # (bins * SECTORS) occlusion log-sums, then transmissions
+    lsum = bins_f[1]  # (bins) log no-answer per bin
+    tb = bins_f[2]  # (bins + 1) nothing answered before bin b
+    gb = bins_f[3]  # (bins + 1) the reading's likelihood given nothing answered before b
+    hb = bins_f[4]  # (bins) range likelihood of an answer from bin b
+    wall_p = bins_f[5]  # (bins) the most likely occupied cell of each bin
+    wall_i = bins_f[6]
+    for b in range(nb):
+        lsum[b] = 0.0
+        wall_p[b] = 0.0
+        wall_i[b] = -1.0
+        for s in range(SECTORS):
+            blk[b * SECTORS + s] = 0.0
+    cone = (min(phys.side * row[C_HALF], 0.45 * _PI), reach)
+    n = _cone_cells(row, cone, state, grid, cells)
+    flat_p = state.p.ravel()
+    flat_table = state.table.reshape(k, rows * cols)
+    seen_flat = seen.ravel()
+    # Pass 1: occlusion per bin and sector; the first surfaces.
+    for j in range(n):
+        i, slot = cells[j, S_CELL], cells[j, S_SLOT]
+        b = slot // SECTORS
+        pc = flat_p[i]
+        blk[slot] += _blocking(pc, phys.tau)
+        if pc > wall_p[b]:
+            wall_p[b] = pc
+            wall_i[b] = i
+    # Exclusive prefix over bins: the transmission into bin b of each sector.
+    for s in range(SECTORS):
+        acc = 0.0
+        for b in range(nb):
+            here = blk[b * SECTORS + s]
+            blk[b * SECTORS + s] = math.exp(acc)
+            acc += here
+    # Pass 2: expected answers per bin.
+    for j in range(n):
+        i, slot = cells[j, S_CELL], cells[j, S_SLOT]
+        a = blk[slot] * flat_table[cells[j, S_BEARING], i]
+        if cells[j, S_OUTER]:
+            a *= phys.side_answer
+        lsum[slot // SECTORS] += math.log1p(-min(a, 0.999999))
+    # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
+    u_spur = 1.0 / rmax
+    h0 = 1.0 / (sigma * _SQRT_2PI)
+    tb[0] = 1.0
+    for b in range(nb):
+        hb[b] = 0.0 if no_echo else h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
+        tb[b + 1] = tb[b] * math.exp(lsum[b])
+    if no_echo:
+        like = tb[nb] + phys.eps_drop * (1.0 - tb[nb])
+    else:
+        mp = u_spur
+        # Multipath: the first bin after which the cone is mostly blocked is the mirror.
+        for b in range(nb - 1):
+            if (b + 1) * res > z - 2.0 * sigma:
+                break
+            blocked = 0.0
+            for s in range(SECTORS):
+                blocked += 1.0 - blk[(b + 1) * SECTORS + s]
+            if blocked > 0.5 * SECTORS and wall_i[b] >= 0.0:
+                wi = int(wall_i[b])
+                kw = state.kmap[wi // cols, wi % cols]
+                if 0 <= kw < k:
+                    m_a = _mirror_answer(row, (wi // cols, wi % cols, kw), state, grid)
+                    mp = m_a * h0 + (1.0 - m_a) * u_spur
+                break
+        # Nothing answered up to the end of the cone: multipath, or a spurious echo.
+        gb[nb] = phys.w_mp * mp + phys.eps * u_spur
+        for b in range(nb - 1, -1, -1):
+            u = math.exp(lsum[b])
+            gb[b] = (1.0 - u) * hb[b] + u * gb[b + 1]
+        like = gb[0]
+    # Pass 3: each reached cell's expected causes and passes (EM's E-step).
+    stat_omni = stats.shape[1] - 1
+    for j in range(n):
+        i, slot, m = cells[j, S_CELL], cells[j, S_SLOT], cells[j, S_BEARING]
+        trans = blk[slot]
+        if trans < _HIDDEN:
+            continue  # hidden behind surfaces: this reading does not observe the cell
+        seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
+        b = slot // SECTORS
+        alpha = flat_table[m, i]  # the cell's answer, if reached
+        weight = 1.0
+        if cells[j, S_OUTER]:
+            alpha *= phys.side_answer
+            weight = phys.side_answer  # a side-lobe pass says that much less
+        a = trans * alpha
+        u_b = math.exp(lsum[b])
+        u_rest = min(u_b / max(1.0 - min(a, 0.999999), 1e-12), 1.0)  # the bin without it
+        if no_echo:
+            silent = u_rest * tb[nb] / max(tb[b + 1], 1e-300)
+            # An answer lost to dropout is no evidence of a surface: no cause counted.
+            cause = 0.0
+            passed = trans * tb[b] * (1.0 - alpha) * silent * (1.0 - phys.eps_drop) / like
+        else:
+            cause = trans * tb[b] * alpha * hb[b] / like
+            # A pass counts only where an answer would have changed the reading: not where
+            # the bin's other cells answered, nor at the echo's own range.
+            passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - hb[b] / h0)
+            passed /= like
+        r, c = i // cols, i % cols
+        causes[m, r, c] += cause
+        passes[m, r, c] += weight * passed
+        # Answer statistics of the cells that are most likely occupied (the M-step).
+        pc = flat_p[i]
+        kc = state.kmap[r, c]
+        if pc > 0.8 and kc >= 0:
+            col = stat_omni if kc >= k else incidence_bins(m, kc, k)
+            stats[0, col] += cause
+            stats[1, col] += cause + passed
+    return math.log(max(like, 1e-300))
+
+
+@numba.njit(cache=True, nogil=True)
+def _chunk(
+    params: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
+) -> float:  # fmt: skip
+    total = 0.0
+    for j in range(params.shape[0]):
+        total += _reading(params[j], state, grid, model, scratch, out)
+    return total
+
+
+def e_step(
+    params: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics], acc: Accumulators,
+) -> None:  # fmt: skip
+    """Run the E-step of every reading (rows of ``params``) into ``acc`` (zeroed here)."""
+    for name in ("causes", "passes", "stats", "seen", "loglik"):
+        getattr(acc, name)[...] = 0.0
+    count = params.shape[0]
+    bounds = np.array([count * q // CHUNKS for q in range(CHUNKS + 1)], dtype=np.int64)
+    reach = float(params[:, C_RMAX].max()) if count else 1.0
+    bins = int(reach / grid[2]) + 2
+    size = state.p.size
+
+    def run(q: int) -> None:
+        scratch = (
+            np.zeros((7, bins * SECTORS + 1)), np.zeros((size, len(CELL_SLOTS)), dtype=np.int64)
+        )  # fmt: skip
+        out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
+        part = params[bounds[q] : bounds[q + 1]]
+        acc.loglik[q] = _chunk(part, state, grid, model, scratch, out)
+
+    # The chunks run on threads (the kernel releases the GIL); each owns its accumulators.
+    workers = min(CHUNKS, numba.get_num_threads())
+    if workers > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, range(CHUNKS)))
+    else:
+        for q in range(CHUNKS):
+            run(q)
+
+
+@numba.njit(cache=True, nogil=True)
+def _window_sums(values: NDArray[np.float64], gamma_bins: int, out: NDArray[np.float64]) -> None:
+    """``out[k] = sum of values[m]`` over the bins ``m`` within ``gamma_bins`` of ``k``
+    (circular, a box of ``2 gamma_bins - 1`` bins)."""
+    k = values.shape[0]
+    width = min(2 * gamma_bins - 1, k)
+    acc = 0.0
+    for d in range(width):
+        acc += values[(d - (gamma_bins - 1)) % k]
+    for m in range(k):
+        out[m] = acc
+        acc += values[(m + gamma_bins) % k] - values[(m - (gamma_bins - 1)) % k]
+
+
+@numba.njit(cache=True, nogil=True)
+def answer_table(
+    p: NDArray[np.float64], orient: NDArray[np.float64], answer: AnswerModel,
+    out: NDArray[np.float64],
+) -> None:  # fmt: skip
+    """``out[m, r, c]``: expected answer of cell ``(r, c)`` to a ray of bearing bin ``m``,
+    ``p * (sum_k q_k rho(incidence(m, k)) + q_omni rho_omni)``; ``orient`` is ``(K + 1, rows,
+    cols)``, the orientation posterior given occupied."""
+    k = out.shape[0]
+    rows, cols = p.shape
+    q = np.empty(k)
+    w = np.empty(k)
+    for r in range(rows):
+        for c in range(cols):
+            total = 0.0
+            for kk in range(k):
+                q[kk] = orient[kk, r, c]
+                total += q[kk]
+            _window_sums(q, answer.gamma_bins, w)
+            base = orient[k, r, c] * answer.rho_omni
+            for m in range(k):
+                rate = answer.rho_hi * w[m] + answer.rho_lo * (total - w[m])
+                out[m, r, c] = p[r, c] * (base + rate)
+
+
+@numba.njit(cache=True, nogil=True)
+def posterior(
+    causes: NDArray[np.float64], passes: NDArray[np.float64], gains: NDArray[np.float64],
+    priors: tuple[NDArray[np.float64], float], gamma_bins: int,
+    out: tuple,  # type: ignore[type-arg]
+) -> None:  # fmt: skip
+    """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
+
+    ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
+    ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: the log prior of
+    each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p
+    ``(rows, cols)`` and the orientation posterior ``(K + 1, rows, cols)``.
+    """
+    p_out, orient_out = out
+    occupied_prior, free_prior = priors
+    k, rows, cols = causes.shape
+    x = np.empty(k)
+    w = np.empty(k)
+    lj = np.empty(k + 1)
+    for r in range(rows):
+        for c in range(cols):
+            c_all = 0.0
+            p_all = 0.0
+            for m in range(k):
+                cm, pm = causes[m, r, c], passes[m, r, c]
+                c_all += cm
+                p_all += pm
+                x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
+            _window_sums(x, gamma_bins, w)
+            lo = c_all * gains[1, 0] + p_all * gains[1, 1]
+            top = float(free_prior)
+            for kk in range(k):
+                lj[kk] = occupied_prior[kk, r, c] + lo + w[kk]
+                top = max(top, float(lj[kk]))
+            lj[k] = occupied_prior[k, r, c] + c_all * gains[2, 0] + p_all * gains[2, 1]
+            top = max(top, float(lj[k]))
+            occupied = 0.0
+            for kk in range(k + 1):
+                lj[kk] = math.exp(lj[kk] - top)
+                occupied += lj[kk]
+            free = math.exp(free_prior - top)
+            p_out[r, c] = occupied / (occupied + free)
+            for kk in range(k + 1):
+                orient_out[kk, r, c] = lj[kk] / occupied
