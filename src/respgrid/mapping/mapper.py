@@ -52,7 +52,7 @@ from respgrid.store.persistence import (
     write_grid_state,
 )
 
-__all__ = ["ResponseGrid", "UpdateSummary"]
+__all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
 _STRIPE_ROWS = 4
@@ -680,3 +680,46 @@ class ResponseGrid:
         if not self._has_hits:
             raise ConfigError("this grid was built with hits=False; hits() needs the layer")
         return self._hits.copy()
+
+
+def readings_bounds(
+    x: ArrayLike,
+    y: ArrayLike,
+    theta: ArrayLike,
+    r: ArrayLike,
+    *,
+    max_range: float,
+    margin: float = 0.5,
+) -> tuple[float, float, float, float]:
+    """``(xmin, ymin, xmax, ymax)`` holding every sensor position and echo point, plus ``margin``.
+
+    Echo points are ``(x + r cos theta, y + r sin theta)`` for the finite ranges below
+    ``max_range``; no-echo and invalid readings contribute only their sensor position. The
+    extent of a batch method's map (the forward map) when no bounds are given.
+
+    Raises
+    ------
+    ConfigError
+        No reading has a finite pose.
+
+    Examples
+    --------
+    >>> readings_bounds([0.0], [0.0], [0.0], [2.0], max_range=10.0, margin=0.5)
+    (-0.5, -0.5, 2.5, 0.5)
+    """
+    xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    th = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+    rs = np.atleast_1d(np.asarray(r, dtype=np.float64))
+    pose_ok = np.isfinite(xs) & np.isfinite(ys) & np.isfinite(th)
+    if not pose_ok.any():
+        raise ConfigError("cannot derive bounds: no reading has a finite pose")
+    echo = pose_ok & np.isfinite(rs) & (rs >= 0) & (rs < max_range)
+    px = np.concatenate([xs[pose_ok], xs[echo] + rs[echo] * np.cos(th[echo])])
+    py = np.concatenate([ys[pose_ok], ys[echo] + rs[echo] * np.sin(th[echo])])
+    return (
+        float(px.min() - margin),
+        float(py.min() - margin),
+        float(px.max() + margin),
+        float(py.max() + margin),
+    )
