@@ -52,24 +52,32 @@ def _batch(count: int, workload: str, seed: int = 3) -> ReadingBatch:
         along = s - 100.0 * lane
         x = np.where(lane % 2 == 0, along, 100.0 - along)
         y = 1.0 + 2.0 * lane
-    return ReadingBatch.of(x, y, rng.uniform(0.0, 2 * np.pi, count), rng.uniform(1.0, 5.0, count),
-                           t=np.arange(count) * 0.01)  # fmt: skip
+    return ReadingBatch.of(
+        x,
+        y,
+        rng.uniform(0.0, 2 * np.pi, count),
+        rng.uniform(1.0, 5.0, count),
+        t=np.arange(count) * 0.01,
+    )
 
 
 def _same(a: TiledGrid, b: TiledGrid) -> bool:
     spec = b.extent()
     la, lb = a.to_grid(spec).layers(), b.to_grid(spec).layers()
-    return a.extent() == spec and all(
-        np.allclose(la[k], lb[k], rtol=1e-5, atol=1e-4) for k in lb
-    )  # fmt: skip
+    return a.extent() == spec and all(np.allclose(la[k], lb[k], rtol=1e-5, atol=1e-4) for k in lb)
 
 
 def _fleet(batch: ReadingBatch, recipe: GridRecipe, workers: int) -> dict[str, Any]:
     """Build on a fresh local cluster of ``workers`` processes with 1 kernel thread each."""
     import dask.distributed as dd
 
-    cluster = dd.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                              dashboard_address=":0", silence_logs=50)  # fmt: skip
+    cluster = dd.LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=50,
+    )
     try:
         with dd.Client(cluster) as client:
             opts = FleetOptions(workers=workers, kernel_threads=1)
@@ -85,8 +93,13 @@ def _fleet(batch: ReadingBatch, recipe: GridRecipe, workers: int) -> dict[str, A
 
 def _workload(name: str, count: int) -> list[dict[str, Any]]:
     batch = _batch(count, name)
-    recipe = GridRecipe(resolution=0.04, sonar=SonarModel(max_range=5.5), method="bayes",
-                        directions=8, tile_cells=256)  # fmt: skip
+    recipe = GridRecipe(
+        resolution=0.04,
+        sonar=SonarModel(max_range=5.5),
+        method="bayes",
+        directions=8,
+        tile_cells=256,
+    )
     warm = recipe.make()
     build_in_chunks(warm, batch.part(0, 2000))  # compile / load the kernels first
     seq = recipe.make()
@@ -94,10 +107,16 @@ def _workload(name: str, count: int) -> list[dict[str, Any]]:
     build_in_chunks(seq, batch)
     seq_wall = time.perf_counter() - start
     assert isinstance(seq, TiledGrid)
-    rows: list[dict[str, Any]] = [{
-        "workload": name, "run": "seq", "workers": 0, "wall_s": seq_wall,
-        "tiles": len(seq.tiles), "state_mb_full": seq.nbytes / 1e6,
-    }]  # fmt: skip
+    rows: list[dict[str, Any]] = [
+        {
+            "workload": name,
+            "run": "seq",
+            "workers": 0,
+            "wall_s": seq_wall,
+            "tiles": len(seq.tiles),
+            "state_mb_full": seq.nbytes / 1e6,
+        }
+    ]
     one = None
     for workers in (1, 2):
         out = _fleet(batch, recipe, workers)
@@ -106,14 +125,22 @@ def _workload(name: str, count: int) -> list[dict[str, Any]]:
         rep = out["report"]
         merge = sum(rep.merge_seconds)
         one = out["wall"] if workers == 1 else one
-        rows.append({
-            "workload": name, "run": f"fleet-{workers}", "workers": workers,
-            "wall_s": out["wall"], "shards": rep.shards, "build_s": sum(rep.build_seconds),
-            "merge_s": merge, "merges": len(rep.merge_seconds),
-            "merge_share": merge / out["wall"], "state_mb": sum(rep.state_bytes) / 1e6,
-            "speedup_vs_seq": seq_wall / out["wall"],
-            "speedup_vs_fleet1": (one or out["wall"]) / out["wall"],
-        })  # fmt: skip
+        rows.append(
+            {
+                "workload": name,
+                "run": f"fleet-{workers}",
+                "workers": workers,
+                "wall_s": out["wall"],
+                "shards": rep.shards,
+                "build_s": sum(rep.build_seconds),
+                "merge_s": merge,
+                "merges": len(rep.merge_seconds),
+                "merge_share": merge / out["wall"],
+                "state_mb": sum(rep.state_bytes) / 1e6,
+                "speedup_vs_seq": seq_wall / out["wall"],
+                "speedup_vs_fleet1": (one or out["wall"]) / out["wall"],
+            }
+        )
     return rows
 
 
@@ -124,22 +151,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workloads", default="path,uniform")
     parser.add_argument("--json", help="also write the results here")
     args = parser.parse_args(argv)
-    print(f"{args.readings:,} readings, 100 x 100 m, 4 cm cells, bayes n = 8, 256-cell tiles; "
-          f"{os.cpu_count()} cores, numba {numba.__version__}")  # fmt: skip
-    print(f"{'workload':<8} {'run':<8} {'wall s':>7} {'shards':>6} {'build s':>8} {'merge s':>8} "
-          f"{'merge %':>7} {'MB in':>7} {'vs seq':>7} {'vs 1 w':>7}")  # fmt: skip
+    print(
+        f"{args.readings:,} readings, 100 x 100 m, 4 cm cells, bayes n = 8, 256-cell tiles; "
+        f"{os.cpu_count()} cores, numba {numba.__version__}"
+    )
+    print(
+        f"{'workload':<8} {'run':<8} {'wall s':>7} {'shards':>6} {'build s':>8} {'merge s':>8} "
+        f"{'merge %':>7} {'MB in':>7} {'vs seq':>7} {'vs 1 w':>7}"
+    )
     rows: list[dict[str, Any]] = []
     for name in args.workloads.split(","):
         for r in _workload(name, args.readings):
             rows.append(r)
             if r["workers"] == 0:
-                print(f"{name:<8} {'seq':<8} {r['wall_s']:>7.2f}   ({r['tiles']} tiles, "
-                      f"{r['state_mb_full']:.0f} MB of state)")  # fmt: skip
+                print(
+                    f"{name:<8} {'seq':<8} {r['wall_s']:>7.2f}   ({r['tiles']} tiles, "
+                    f"{r['state_mb_full']:.0f} MB of state)"
+                )
                 continue
-            print(f"{name:<8} {r['run']:<8} {r['wall_s']:>7.2f} {r['shards']:>6} "
-                  f"{r['build_s']:>8.2f} {r['merge_s']:>8.2f} {100 * r['merge_share']:>6.1f}% "
-                  f"{r['state_mb']:>7.0f} {r['speedup_vs_seq']:>6.2f}x "
-                  f"{r['speedup_vs_fleet1']:>6.2f}x")  # fmt: skip
+            print(
+                f"{name:<8} {r['run']:<8} {r['wall_s']:>7.2f} {r['shards']:>6} "
+                f"{r['build_s']:>8.2f} {r['merge_s']:>8.2f} {100 * r['merge_share']:>6.1f}% "
+                f"{r['state_mb']:>7.0f} {r['speedup_vs_seq']:>6.2f}x "
+                f"{r['speedup_vs_fleet1']:>6.2f}x"
+            )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump(rows, handle, indent=2)

@@ -39,8 +39,12 @@ def main() -> int:
     args = parser.parse_args()
     paper = load_world("paper-lab")
     simulate(paper, rng=0)  # compile the kernels (cached on disk afterwards)
-    base = timed("paper-lab, multipath off (baseline)", world=paper,
-                 echo=EchoModel.paper().replace(multipath_order=0), rng=0)  # fmt: skip
+    base = timed(
+        "paper-lab, multipath off (baseline)",
+        world=paper,
+        echo=EchoModel.paper().replace(multipath_order=0),
+        rng=0,
+    )
     full = timed("paper-lab, 30 sweeps x 48 (paper run)", world=paper, rng=0)
     print(f"{'':<38} multipath costs x{base / full:.2f}")
     office = office_world(columns=16, bands=5)
@@ -48,8 +52,12 @@ def main() -> int:
     length = float(np.hypot(*np.diff(office.path.waypoints, axis=0).T).sum())
     # P3-DX: 16 sonars cycled continuously; spread N readings along the whole path.
     interval = length / 0.4 / args.readings
-    trajectory = Trajectory(waypoints=office.path.waypoints, speed=0.4, mode=MotionMode.CONTINUOUS,
-                            reading_interval=interval)  # fmt: skip
+    trajectory = Trajectory(
+        waypoints=office.path.waypoints,
+        speed=0.4,
+        mode=MotionMode.CONTINUOUS,
+        reading_interval=interval,
+    )
     bar = Progress("office", args.readings, stream=sys.stderr, delay=0.5)
 
     def advance(done: int, total: int) -> None:
@@ -57,8 +65,15 @@ def main() -> int:
         bar.advance(done - bar.done)
 
     echo = EchoModel.paper().replace(multipath_order=1)
-    timed("office 100 x 100 m, p3dx, multipath 1", world=office, rig="p3dx",
-          trajectory=trajectory, echo=echo, rng=0, progress=advance)  # fmt: skip
+    timed(
+        "office 100 x 100 m, p3dx, multipath 1",
+        world=office,
+        rig="p3dx",
+        trajectory=trajectory,
+        echo=echo,
+        rng=0,
+        progress=advance,
+    )
     bar.close()
     return 0
 

@@ -63,9 +63,11 @@ Arrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 def random_readings(count: int, size: float, seed: int) -> Arrays:
     rng = np.random.default_rng(seed)
     return (
-        rng.uniform(0.0, size, count), rng.uniform(0.0, size, count),
-        rng.uniform(-math.pi, math.pi, count), rng.uniform(1.0, 5.0, count),
-    )  # fmt: skip
+        rng.uniform(0.0, size, count),
+        rng.uniform(0.0, size, count),
+        rng.uniform(-math.pi, math.pi, count),
+        rng.uniform(1.0, 5.0, count),
+    )
 
 
 def w1_readings() -> tuple[Arrays, str, float | None]:
@@ -100,8 +102,12 @@ def w3_readings(count: int) -> tuple[Arrays, str, float | None]:
     trajectory = Trajectory.from_path(world.path, sweeps=sweeps)
     bar = Progress("simulating W3", count, delay=0.5, force=True)
     start = time.perf_counter()
-    run = simulate(world, rng=0, trajectory=trajectory,
-                   progress=lambda done, total: bar.advance(done - bar.done))  # fmt: skip
+    run = simulate(
+        world,
+        rng=0,
+        trajectory=trajectory,
+        progress=lambda done, total: bar.advance(done - bar.done),
+    )
     seconds = time.perf_counter() - start
     bar.close()
     r = run.readings
@@ -172,13 +178,15 @@ def cells_touched(spec: GridSpec, readings: Arrays) -> int:
     return int(grid.hits().sum(dtype=np.int64))
 
 
-def build_time(spec: GridSpec, method: str, n: int, readings: Arrays, repeats: int,
-               coverage: bool = False) -> float:  # fmt: skip
+def build_time(
+    spec: GridSpec, method: str, n: int, readings: Arrays, repeats: int, coverage: bool = False
+) -> float:
     """Median seconds of ``update_many`` over all readings on a fresh grid (not timed)."""
     return median_time(
-        lambda grid: grid.update_many(*readings), repeats,
+        lambda grid: grid.update_many(*readings),
+        repeats,
         setup=lambda: ResponseGrid(spec, SONAR, method, n, coverage=coverage),
-    )  # fmt: skip
+    )
 
 
 def peak_memory(spec: GridSpec, method: str, n: int, readings: Arrays) -> tuple[int, int]:
@@ -284,8 +292,12 @@ def mrpt_compare(readings: Arrays, repeats: int, tmp: Path) -> dict[str, Any]:
     # Bounds holding every cone, so MRPT never grows its grid and both maps are the same.
     x, y, _th, r = readings
     reach = float(np.max(r)) + RES
-    bounds = (float(x.min() - reach), float(y.min() - reach),
-              float(x.max() + reach), float(y.max() + reach))  # fmt: skip
+    bounds = (
+        float(x.min() - reach),
+        float(y.min() - reach),
+        float(x.max() + reach),
+        float(y.max() + reach),
+    )
     spec = GridSpec.from_bounds(*bounds, resolution=RES)
     # MRPT and respgrid alternate, so a change of load on a shared machine hits both.
     theirs_s, ours_s, ours_one_s = [], [], []
@@ -310,9 +322,13 @@ def mrpt_compare(readings: Arrays, repeats: int, tmp: Path) -> dict[str, Any]:
     theirs[np.ix_(ok_r, ok_c)] = np.abs(prob[np.ix_(rows[ok_r], cols[ok_c])] - 0.5) > 1e-3
     jaccard = float((mine & theirs).sum() / max((mine | theirs).sum(), 1))
     return {
-        "seconds": statistics.median(theirs_s), "ours_bayes8": ours, "ours_bayes1": ours_one,
-        "cells": cells_touched(spec, readings), "jaccard": jaccard, "grid": list(spec.shape),
-    }  # fmt: skip
+        "seconds": statistics.median(theirs_s),
+        "ours_bayes8": ours,
+        "ours_bayes1": ours_one,
+        "cells": cells_touched(spec, readings),
+        "jaccard": jaccard,
+        "grid": list(spec.shape),
+    }
 
 
 # -- the run ----------------------------------------------------------------------------------
@@ -345,12 +361,17 @@ def machine() -> dict[str, Any]:
         pass
     mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     return {
-        "cpu": model, "cores": os.cpu_count(), "numba_threads": numba.get_num_threads(),
-        "threading_layer": numba.config.THREADING_LAYER, "memory_gib": round(mem, 1),
-        "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "load_average": os.getloadavg(),
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "numba_threads": numba.get_num_threads(),
+        "threading_layer": numba.config.THREADING_LAYER,
+        "memory_gib": round(mem, 1),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "load_average": os.getloadavg(),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-    }  # fmt: skip
+    }
 
 
 def main() -> None:
@@ -363,22 +384,29 @@ def main() -> None:
     reps = 3 if args.quick else args.repeats
     info = machine()
     results: dict[str, Any] = {"machine": info, "rows": [], "baselines": {}, "targets": []}
-    print(f"machine: {info['cpu']}, {info['cores']} cores, {info['memory_gib']} GiB, "
-          f"numba {info['numba']} ({info['numba_threads']} threads), numpy {info['numpy']}, "
-          f"load {info['load_average'][0]:.1f}")  # fmt: skip
+    print(
+        f"machine: {info['cpu']}, {info['cores']} cores, {info['memory_gib']} GiB, "
+        f"numba {info['numba']} ({info['numba_threads']} threads), numpy {info['numpy']}, "
+        f"load {info['load_average'][0]:.1f}"
+    )
 
     small = GridSpec.from_bounds(0.0, 0.0, 10.0, 10.0, resolution=RES)
     big = GridSpec.from_bounds(0.0, 0.0, 100.0, 100.0, resolution=RES)
     w1, w1_src, w1_sim = w1_readings()
     w1_spec = GridSpec.from_bounds(
-        float(w1[0].min()) - 0.5, float(w1[1].min()) - 0.5,
-        float(w1[0].min()) + 9.5, float(w1[1].min()) + 9.5, resolution=RES,
-    )  # fmt: skip
+        float(w1[0].min()) - 0.5,
+        float(w1[1].min()) - 0.5,
+        float(w1[0].min()) + 9.5,
+        float(w1[1].min()) + 9.5,
+        resolution=RES,
+    )
     w2 = random_readings(100_000, 10.0, 2)
     w3, w3_src, w3_sim = w3_readings(100_000 if args.quick else 1_000_000)
     workloads = {"W1": (w1_spec, w1), "W2": (small, w2), "W3": (big, w3)}
-    print(f"W1: {len(w1[0]):,} readings, {w1_src}; W2: 100,000 random, 10 x 10 m; "
-          f"W3: {len(w3[0]):,} readings, {w3_src}")  # fmt: skip
+    print(
+        f"W1: {len(w1[0]):,} readings, {w1_src}; W2: 100,000 random, 10 x 10 m; "
+        f"W3: {len(w3[0]):,} readings, {w3_src}"
+    )
 
     # Correctness first: a figure is printed only for a kernel that equals the reference.
     for method in METHODS:
@@ -390,9 +418,11 @@ def main() -> None:
             ResponseGrid(small, SONAR, method, n, coverage=False).update_many(*w2)
 
     cells = {name: cells_touched(spec, rd) for name, (spec, rd) in workloads.items()}
-    header = (f"{'method':16} {'n':>2} {'work':4} {'readings/s':>12} {'Gcells/s':>8} "
-              f"{'cells/rd':>8} {'peak MB':>8} {'B/cell':>6} {'stream med':>10} "
-              f"{'p99 us':>7}")  # fmt: skip
+    header = (
+        f"{'method':16} {'n':>2} {'work':4} {'readings/s':>12} {'Gcells/s':>8} "
+        f"{'cells/rd':>8} {'peak MB':>8} {'B/cell':>6} {'stream med':>10} "
+        f"{'p99 us':>7}"
+    )
     print("\n" + header + "\n" + "-" * len(header))
     rates: dict[tuple[str, int, str], float] = {}
     for method in METHODS:
@@ -409,24 +439,38 @@ def main() -> None:
                     print(f"{method:16} {n:>2} {name:4} skipped: {exc}")
                     continue
                 peak, _ = peak_memory(spec, method, n, rd) if name != "W3" or n == 8 else (0, 0)
-                bpc = ResponseGrid(GridSpec.from_bounds(0, 0, 1, 1, resolution=0.5), SONAR,
-                                   method, n, coverage=False).state_bytes_per_cell  # fmt: skip
+                bpc = ResponseGrid(
+                    GridSpec.from_bounds(0, 0, 1, 1, resolution=0.5),
+                    SONAR,
+                    method,
+                    n,
+                    coverage=False,
+                ).state_bytes_per_cell
                 rate = count / seconds
                 rates[(method, n, name)] = cells[name] / seconds
                 stream = f"{med * 1e6:8.1f}us {p99 * 1e6:7.1f}" if name == "W2" else ""
                 peak_txt = f"{peak / 2**20:8.1f}" if peak else f"{'-':>8}"
                 gcells = cells[name] / seconds / 1e9
-                print(f"{method:16} {n:>2} {name:4} {rate:>12,.0f} {gcells:>8.3f} "
-                      f"{cells[name] / count:>8.0f} {peak_txt} {bpc:>6} {stream}")  # fmt: skip
-                results["rows"].append({
-                    "method": method, "n": n, "workload": name, "readings": count,
-                    "seconds": seconds, "readings_per_s": rate,
-                    "cell_updates_per_s": cells[name] / seconds,
-                    "cells_per_reading": cells[name] / count, "peak_bytes": peak,
-                    "state_bytes_per_cell": bpc,
-                    "stream_median_s": med if name == "W2" else None,
-                    "stream_p99_s": p99 if name == "W2" else None,
-                })  # fmt: skip
+                print(
+                    f"{method:16} {n:>2} {name:4} {rate:>12,.0f} {gcells:>8.3f} "
+                    f"{cells[name] / count:>8.0f} {peak_txt} {bpc:>6} {stream}"
+                )
+                results["rows"].append(
+                    {
+                        "method": method,
+                        "n": n,
+                        "workload": name,
+                        "readings": count,
+                        "seconds": seconds,
+                        "readings_per_s": rate,
+                        "cell_updates_per_s": cells[name] / seconds,
+                        "cells_per_reading": cells[name] / count,
+                        "peak_bytes": peak,
+                        "state_bytes_per_cell": bpc,
+                        "stream_median_s": med if name == "W2" else None,
+                        "stream_p99_s": p99 if name == "W2" else None,
+                    }
+                )
 
     # The ratios the targets use: contenders taking turns on W2 (see interleaved()).
     packing = batching.Packing.for_grid(small, get_rule("bayes"), 8, SONAR)
@@ -563,9 +607,10 @@ def main() -> None:
 
     # Targets of issue 6, each as a ratio from this run.
     p99_8 = next(
-        r["stream_p99_s"] for r in results["rows"]
+        r["stream_p99_s"]
+        for r in results["rows"]
         if (r["method"], r["n"], r["workload"]) == ("bayes", 8, "W2")
-    )  # fmt: skip
+    )
     ref8 = base["bayes"]["reference_readings_per_s"] * cells["W2"] / 1e5
     num8 = base["bayes"]["numpy_readings_per_s"] * cells["W2"] / 1e5
     targets = [
@@ -580,7 +625,7 @@ def main() -> None:
         ("W2 100 x 100 m within 1.3x of 10 x 10 m (1.3 / ratio)", 1.3 / (t_big / t_b8), 1.0),
         ("W1 end to end warm < 2 s (2 s / time)", 2.0 / e2e["warm"], 1.0),
         ("fusion state 4(n+1) / 4(2n+1) B per cell (measured / formula)", state_ratio(), 1.0),
-    ]  # fmt: skip
+    ]
     print("\ntargets (pass when value >= goal):")
     for label, value, goal in targets:
         if value is None:

@@ -21,16 +21,30 @@ def main(name: str, argv: Sequence[str]) -> None:
     # Instrumented bytecode cannot be compiled by numba: the kernels stay as they are (they
     # take arrays, never bytes), every reader and parser gets coverage feedback.
     jitted = [
-        "respgrid.core.cone", "respgrid.fusion.kernels", "respgrid.fusion.forgetting",
-        "respgrid.sim.rays", "respgrid.sim.physics", "respgrid.sim.truth",
+        "respgrid.core.cone",
+        "respgrid.fusion.kernels",
+        "respgrid.fusion.forgetting",
+        "respgrid.sim.rays",
+        "respgrid.sim.physics",
+        "respgrid.sim.truth",
         "respgrid.sim.kernel",
-    ]  # fmt: skip
+    ]
     readers = [
-        "rosbags.highlevel", "rosbags.rosbag1", "rosbags.rosbag2", "respgrid.pipeline.checkpoint",
-        "respgrid.io.logspec", "respgrid.io.mapserver", "respgrid.io.readings",
-        "respgrid.io.rigs", "respgrid.io.rosbag", "respgrid.io.textlog", "respgrid.mapping.mapper",
-        "respgrid.sim.world", "respgrid.store.state", "respgrid.mapping.tiles",
-    ]  # fmt: skip
+        "rosbags.highlevel",
+        "rosbags.rosbag1",
+        "rosbags.rosbag2",
+        "respgrid.pipeline.checkpoint",
+        "respgrid.io.logspec",
+        "respgrid.io.mapserver",
+        "respgrid.io.readings",
+        "respgrid.io.rigs",
+        "respgrid.io.rosbag",
+        "respgrid.io.textlog",
+        "respgrid.mapping.mapper",
+        "respgrid.sim.world",
+        "respgrid.store.state",
+        "respgrid.mapping.tiles",
+    ]
     with atheris.instrument_imports(include=["respgrid", "rosbags"], exclude=jitted):
         for module in readers:
             importlib.import_module(module)

@@ -38,13 +38,21 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--seconds", type=float, default=60.0, help="total budget (default 60)")
     parser.add_argument("--targets", default=",".join(TARGETS), help="comma-separated targets")
     parser.add_argument("--corpus", type=Path, help="corpus root (default: a temporary folder)")
-    parser.add_argument("--artifacts", type=Path, default=Path("fuzz-artifacts"),
-                        help="where findings are written (default ./fuzz-artifacts)")  # fmt: skip
+    parser.add_argument(
+        "--artifacts",
+        type=Path,
+        default=Path("fuzz-artifacts"),
+        help="where findings are written (default ./fuzz-artifacts)",
+    )
     parser.add_argument("--timeout", type=int, default=10, help="seconds per input (default 10)")
     parser.add_argument("--rss-limit-mb", type=int, default=2048, help="memory limit (2048)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="libFuzzer's random seed; 0 (default) picks one, a fixed seed "
-                        "makes a run repeatable (the CI run uses 1)")  # fmt: skip
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="libFuzzer's random seed; 0 (default) picks one, a fixed seed "
+        "makes a run repeatable (the CI run uses 1)",
+    )
     return parser.parse_args(argv)
 
 
@@ -55,23 +63,39 @@ def _run_one(name: str, seconds: int, corpus: Path, args: argparse.Namespace) ->
         (folder / f"seed-{k}").write_bytes(data)
     args.artifacts.mkdir(parents=True, exist_ok=True)
     cmd = [
-        sys.executable, str(HERE / f"fuzz_{name}.py"), f"-max_total_time={seconds}",
-        f"-timeout={args.timeout}", f"-rss_limit_mb={args.rss_limit_mb}",
-        f"-malloc_limit_mb={args.rss_limit_mb}", f"-artifact_prefix={args.artifacts}/{name}-",
-        "-print_final_stats=1", f"-seed={args.seed}", str(folder),
-    ]  # fmt: skip
+        sys.executable,
+        str(HERE / f"fuzz_{name}.py"),
+        f"-max_total_time={seconds}",
+        f"-timeout={args.timeout}",
+        f"-rss_limit_mb={args.rss_limit_mb}",
+        f"-malloc_limit_mb={args.rss_limit_mb}",
+        f"-artifact_prefix={args.artifacts}/{name}-",
+        "-print_final_stats=1",
+        f"-seed={args.seed}",
+        str(folder),
+    ]
     start = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE, check=False,
-                          timeout=seconds + 5 * args.timeout + 120)  # fmt: skip
+    proc = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        cwd=HERE,
+        check=False,
+        timeout=seconds + 5 * args.timeout + 120,
+    )
     runs = _RUNS.findall(proc.stderr)
     found = proc.stderr.find("Uncaught Python exception")
     log = proc.stderr[found - 200 : found + 4000] if found >= 0 else proc.stderr[-3000:]
     cov = _COV.findall(proc.stderr)
     return {
-        "target": name, "ok": proc.returncode == 0, "seconds": time.monotonic() - start,
-        "runs": int(runs[-1][0]) if runs else 0, "coverage": int(cov[-1]) if cov else 0,
-        "corpus": len(list(folder.iterdir())), "log": log,
-    }  # fmt: skip
+        "target": name,
+        "ok": proc.returncode == 0,
+        "seconds": time.monotonic() - start,
+        "runs": int(runs[-1][0]) if runs else 0,
+        "coverage": int(cov[-1]) if cov else 0,
+        "corpus": len(list(folder.iterdir())),
+        "log": log,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,8 +116,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'target':<10} {'result':<8} {'runs':>8} {'cov':>6} {'corpus':>7} {'seconds':>8}")
     for r in results:
         verdict = "ok" if r["ok"] else "FINDING"
-        print(f"{r['target']!s:<10} {verdict:<8} {r['runs']:>8} {r['coverage']:>6} "
-              f"{r['corpus']:>7} {r['seconds']:>8.1f}")  # fmt: skip
+        print(
+            f"{r['target']!s:<10} {verdict:<8} {r['runs']:>8} {r['coverage']:>6} "
+            f"{r['corpus']:>7} {r['seconds']:>8.1f}"
+        )
     failed = [r for r in results if not r["ok"]]
     for r in failed:
         print(f"\n--- {r['target']} ---\n{r['log']}")

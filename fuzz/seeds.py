@@ -23,8 +23,10 @@ def _join(*parts: bytes) -> bytes:
 
 def _readings() -> list[bytes]:
     lines = ["t,x,y,theta,range,sensor"]
-    lines += [f"{0.1 * i},{1 + 0.01 * i},1.5,{0.13 * i},{1 + 0.1 * i if i % 5 else 'inf'},s0"
-              for i in range(12)]  # fmt: skip
+    lines += [
+        f"{0.1 * i},{1 + 0.01 * i},1.5,{0.13 * i},{1 + 0.1 * i if i % 5 else 'inf'},s0"
+        for i in range(12)
+    ]
     return ["\n".join(lines).encode(), b"# comment\nx,y,theta,range\n0,0,0,1\n1,1,1,nan\n"]
 
 
@@ -73,8 +75,10 @@ def _world() -> list[bytes]:
 
 
 def _mapserver() -> list[bytes]:
-    yaml = (b"image: map.pgm\nresolution: 0.05\norigin: [-1.0, -2.0, 0.0]\nnegate: 0\n"
-            b"occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")  # fmt: skip
+    yaml = (
+        b"image: map.pgm\nresolution: 0.05\norigin: [-1.0, -2.0, 0.0]\nnegate: 0\n"
+        b"occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n"
+    )
     pixels = np.array([[0, 205, 254, 254], [254, 0, 0, 205], [254, 254, 254, 0]], np.uint8)
     pgm = b"P5\n# made by respgrid\n4 3\n255\n" + pixels.tobytes()
     ascii_pgm = b"P2\n2 2\n255\n0 128\n254 205\n"
@@ -89,8 +93,12 @@ def _state() -> list[bytes]:
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        fixed = ResponseGrid(GridSpec(resolution=0.1, shape=(4, 5)), method="dempster-shafer",
-                             directions=4, hits=True)  # fmt: skip
+        fixed = ResponseGrid(
+            GridSpec(resolution=0.1, shape=(4, 5)),
+            method="dempster-shafer",
+            directions=4,
+            hits=True,
+        )
         fixed.update(0.05, 0.2, 0.0, 0.3)
         out.append(fixed.save(Path(tmp) / "a.npz").read_bytes())
         tiled = TiledGrid(0.1, directions=2, tile_cells=3)
@@ -128,10 +136,15 @@ def _bag(kind: str) -> list[bytes]:
 
 
 _MAKERS = {
-    "readings": _readings, "textlog": _textlog, "rig": _rig, "world": _world,
-    "mapserver": _mapserver, "state": _state, "bag1": lambda: _bag("ros1"),
+    "readings": _readings,
+    "textlog": _textlog,
+    "rig": _rig,
+    "world": _world,
+    "mapserver": _mapserver,
+    "state": _state,
+    "bag1": lambda: _bag("ros1"),
     "mcap": lambda: _bag("mcap"),
-}  # fmt: skip
+}
 
 
 def seeds(target: str) -> list[bytes]:

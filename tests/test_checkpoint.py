@@ -38,8 +38,9 @@ def _batch(count: int, seed: int = 0) -> ReadingBatch:
     rng = np.random.default_rng(seed)
     walk = np.cumsum(rng.normal(0.0, 0.02, (count, 2)), axis=0)
     r = rng.uniform(0.2, 6.0, count)
-    return ReadingBatch.of(walk[:, 0], walk[:, 1], rng.uniform(0, 2 * np.pi, count), r,
-                           t=np.arange(count) * 0.01)  # fmt: skip
+    return ReadingBatch.of(
+        walk[:, 0], walk[:, 1], rng.uniform(0, 2 * np.pi, count), r, t=np.arange(count) * 0.01
+    )
 
 
 def _write_csv(path: Path, batch: ReadingBatch) -> Path:
@@ -73,8 +74,10 @@ def test_sigkill_at_a_random_point_then_resume_equals_an_uninterrupted_build(
     env = {**os.environ, "NUMBA_NUM_THREADS": "1"}  # slower, so the kill lands mid-build
     proc = subprocess.Popen(
         [sys.executable, "-m", "respgrid.cli", *args],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 120
         while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
@@ -101,8 +104,9 @@ def test_sigkill_at_a_random_point_then_resume_equals_an_uninterrupted_build(
 def test_resume_in_process_is_bit_identical(tmp_path: Path, method: str, tiled: bool) -> None:
     batch = _batch(3000, seed=1)
     bounds = None if tiled else GridSpec.from_bounds(-5, -5, 5, 5, resolution=0.05)
-    recipe = GridRecipe(resolution=0.05, sonar=SONAR, method=method, tile_cells=64,
-                        bounds=bounds, hits=True)  # fmt: skip
+    recipe = GridRecipe(
+        resolution=0.05, sonar=SONAR, method=method, tile_cells=64, bounds=bounds, hits=True
+    )
     reference = recipe.make()
     build_in_chunks(reference, batch)
     policy = CheckpointPolicy(path=tmp_path / "c.npz", every_readings=700)
@@ -187,9 +191,15 @@ def test_corrupt_foreign_and_mismatched_checkpoints_are_refused(tmp_path: Path) 
     fixed_meta = {"kind": "fixed", "grid": {"resolution": 0.1}}
     with pytest.raises(StateFormatError, match=r"incomplete or invalid grid metadata"):
         grid_from_state(fixed_meta, {}, "x")
-    bad_sonar = {"kind": "fixed", "method": "bayes", "directions": 0, "coverage": True,
-                 "hits": False, "grid": GridSpec(resolution=0.1, shape=(2, 2)).to_dict(),
-                 "sonar": SONAR.to_dict()}  # fmt: skip
+    bad_sonar = {
+        "kind": "fixed",
+        "method": "bayes",
+        "directions": 0,
+        "coverage": True,
+        "hits": False,
+        "grid": GridSpec(resolution=0.1, shape=(2, 2)).to_dict(),
+        "sonar": SONAR.to_dict(),
+    }
     with pytest.raises(StateFormatError, match=r"invalid grid metadata: directions"):
         grid_from_state(bad_sonar, {}, "x")
     fixed = ResponseGrid(GridSpec(resolution=0.1, shape=(2, 2)), SONAR)

@@ -20,8 +20,12 @@ SPEC = GridSpec.from_bounds(0.0, 0.0, 3.0, 3.0, resolution=0.05)
 def _grid(seed: int, method: str = "dempster-shafer", n: int = 8) -> ResponseGrid:
     rng = np.random.default_rng(seed)
     grid = ResponseGrid(SPEC, method=method, directions=n, hits=True)
-    grid.update_many(rng.uniform(0.5, 2.5, 50), rng.uniform(0.5, 2.5, 50),
-                     rng.uniform(-math.pi, math.pi, 50), rng.uniform(0.3, 1.5, 50))  # fmt: skip
+    grid.update_many(
+        rng.uniform(0.5, 2.5, 50),
+        rng.uniform(0.5, 2.5, 50),
+        rng.uniform(-math.pi, math.pi, 50),
+        rng.uniform(0.3, 1.5, 50),
+    )
     return grid
 
 
@@ -41,8 +45,17 @@ def test_merge_command_with_transforms(tmp_path: Path, capsys: pytest.CaptureFix
     a, b = _grid(1), _grid(2)
     pa, pb = a.save(tmp_path / "a.npz"), b.save(tmp_path / "b.npz")
     out = tmp_path / "m.npz"
-    args = ["merge", str(pa), str(pb), "--out", str(out), "--transform", "0,0,0",
-            "--transform", "3,0,90"]  # fmt: skip
+    args = [
+        "merge",
+        str(pa),
+        str(pb),
+        "--out",
+        str(out),
+        "--transform",
+        "0,0,0",
+        "--transform",
+        "3,0,90",
+    ]
     assert main(args) == 0
     assert "(exact)" in capsys.readouterr().out
     expected = merge(a, b, transforms=[None, Transform2D.from_degrees(3.0, 0.0, 90.0)])
@@ -67,8 +80,13 @@ def test_export_diagnostics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     prefix = tmp_path / "d"
     assert main(["export", str(state), "--format", "diagnostics", "--out", str(prefix)]) == 0
     names = sorted(p.name for p in tmp_path.glob("d-*.png"))
-    assert names == ["d-conflict.png", "d-coverage.png", "d-direction.png", "d-hits.png",
-                     "d-specularity.png"]  # fmt: skip
+    assert names == [
+        "d-conflict.png",
+        "d-coverage.png",
+        "d-direction.png",
+        "d-hits.png",
+        "d-specularity.png",
+    ]
     from PIL import Image
 
     with Image.open(tmp_path / "d-direction.png") as image:
@@ -109,7 +127,14 @@ def test_build_with_a_half_life(tmp_path: Path, capsys: pytest.CaptureFixture[st
     untimed = tmp_path / "untimed.csv"
     untimed.write_text("x,y,theta,range\n0.5,1.5,0.0,1.0\n")
     capsys.readouterr()
-    args = ["build", str(untimed), "--half-life", "30", "--bounds=0,0,3,3", "--out",
-            str(tmp_path / "u")]  # fmt: skip
+    args = [
+        "build",
+        str(untimed),
+        "--half-life",
+        "30",
+        "--bounds=0,0,3,3",
+        "--out",
+        str(tmp_path / "u"),
+    ]
     assert main(args) == 1
     assert "forgetting (half_life) needs times" in capsys.readouterr().err

@@ -55,9 +55,11 @@ def test_conflict_hand_value_and_per_direction() -> None:
     w = np.zeros((2, 1, 1), np.float32)
     w[1] = math.log(2.0)  # m = 0.5 for and 0.5 against: kappa = 0.25
     grid = ResponseGrid.from_layers(
-        GridSpec(resolution=1.0, shape=(1, 1)), SONAR, "dempster-shafer",
+        GridSpec(resolution=1.0, shape=(1, 1)),
+        SONAR,
+        "dempster-shafer",
         {"w_response": w, "w_no_response": w.copy()},
-    )  # fmt: skip
+    )
     assert conflict(grid)[0, 0] == pytest.approx(0.25)
     np.testing.assert_allclose(conflict(grid, per_direction=True)[:, 0, 0], [0.0, 0.25])
 
@@ -71,8 +73,14 @@ def test_diagnose_layers_per_grid() -> None:
     grid = ResponseGrid(SPEC, SONAR, "dempster-shafer", 8, hits=True)
     grid.update_many([0.55, 0.55], [1.55, 1.45], [0.0, 0.1], [1.0, 1.0])
     d = diagnose(grid)
-    assert set(d.layers()) == {"coverage", "direction", "strength", "specularity", "conflict",
-                               "hits"}  # fmt: skip
+    assert set(d.layers()) == {
+        "coverage",
+        "direction",
+        "strength",
+        "specularity",
+        "conflict",
+        "hits",
+    }
     np.testing.assert_array_equal(d.hits, grid.hits())
     np.testing.assert_array_equal(d.coverage, grid.coverage())
     np.testing.assert_array_equal(d.measured, grid.coverage_bits().sum(axis=0))
@@ -109,9 +117,11 @@ def test_pooling_asks_about_the_object() -> None:
     w = np.zeros((2, 3, 3), np.float32)
     w[:, 1, 1:] = 3.0
     grid = ResponseGrid.from_layers(
-        GridSpec(resolution=1.0, shape=(3, 3)), SONAR, "dempster-shafer",
+        GridSpec(resolution=1.0, shape=(3, 3)),
+        SONAR,
+        "dempster-shafer",
         {"w_response": w * (r > 0), "w_no_response": np.where(r > 0, 0, w).astype(np.float32)},
-    )  # fmt: skip
+    )
     assert diagnose(grid, pool=0).specularity[1, 1] == pytest.approx(1.0)
     assert diagnose(grid, pool=1).specularity[1, 1] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ConfigError, match=r"pool must be a whole number of cells >= 0 \(got -1\)"):

@@ -37,9 +37,12 @@ METHODS = ["bayes", "dempster-shafer", "winner-take-all"]
 @pytest.fixture(scope="module")
 def client() -> Iterator[Any]:
     cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
         silence_logs=50,
-    )  # fmt: skip
+    )
     with distributed.Client(cluster) as c:
         yield c
     cluster.close()
@@ -49,10 +52,13 @@ def _batch(count: int, seed: int = 0, models: bool = False) -> ReadingBatch:
     rng = np.random.default_rng(seed)
     wide = SonarModel(max_range=4.0, beam_width=0.5)
     return ReadingBatch.of(
-        rng.uniform(0, 12, count), rng.uniform(0, 12, count), rng.uniform(-4, 4, count),
-        rng.uniform(0.05, 6.0, count), t=np.arange(count, dtype=float),
+        rng.uniform(0, 12, count),
+        rng.uniform(0, 12, count),
+        rng.uniform(-4, 4, count),
+        rng.uniform(0.05, 6.0, count),
+        t=np.arange(count, dtype=float),
         models=[SONAR if i % 4 else wide for i in range(count)] if models else None,
-    )  # fmt: skip
+    )
 
 
 def _assert_equal(fleet: ResponseGrid, seq: ResponseGrid) -> None:
@@ -91,8 +97,9 @@ def test_tiled_fleet_build_equals_sequential(client: Any, method: str) -> None:
 def test_fixed_fleet_build_equals_sequential(client: Any) -> None:
     batch = _batch(3000, seed=2)
     spec = GridSpec.from_bounds(1.0, 1.0, 9.0, 9.0, resolution=0.05)
-    recipe = GridRecipe(resolution=0.05, sonar=SONAR, method="dempster-shafer", bounds=spec,
-                        hits=True)  # fmt: skip
+    recipe = GridRecipe(
+        resolution=0.05, sonar=SONAR, method="dempster-shafer", bounds=spec, hits=True
+    )
     grid, _ = build_fleet(batch, recipe, FleetOptions(workers=2, shards=3), client=client)
     seq = sequential_equivalent(batch, recipe)
     assert isinstance(grid, ResponseGrid)
@@ -180,8 +187,9 @@ def test_helpers_and_refusals() -> None:
         merge_grids(fixed, ResponseGrid(GridSpec(resolution=0.05, shape=(3, 2))))
     with pytest.raises(ConfigError, match=r"recipe bounds have 0.1 m cells, resolution is 0.05"):
         GridRecipe(resolution=0.05, bounds=GridSpec(resolution=0.1, shape=(2, 2)))
-    report = FleetReport(shards=1, workers=1, readings=1, build_seconds=(0.5,),
-                         merge_seconds=(), wall_seconds=1.0)  # fmt: skip
+    report = FleetReport(
+        shards=1, workers=1, readings=1, build_seconds=(0.5,), merge_seconds=(), wall_seconds=1.0
+    )
     assert "0 in a tree" in report.text()
 
 
@@ -189,8 +197,9 @@ def test_unreachable_scheduler_is_a_clear_error() -> None:
     with pytest.raises(
         ConfigError, match=r"cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"
     ):
-        build_fleet(_batch(3), GridRecipe(resolution=0.05),
-                    FleetOptions(scheduler="tcp://127.0.0.1:9"))  # fmt: skip
+        build_fleet(
+            _batch(3), GridRecipe(resolution=0.05), FleetOptions(scheduler="tcp://127.0.0.1:9")
+        )
 
 
 def test_a_local_cluster_is_started_and_closed() -> None:

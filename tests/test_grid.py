@@ -41,9 +41,12 @@ def test_to_world_gives_cell_centres_row_zero_lowest_y() -> None:
 
 
 @given(
-    st.floats(-50, 50), st.floats(-50, 50), st.floats(0.01, 1.0),
-    st.integers(0, 200), st.integers(0, 200),
-)  # fmt: skip
+    st.floats(-50, 50),
+    st.floats(-50, 50),
+    st.floats(0.01, 1.0),
+    st.integers(0, 200),
+    st.integers(0, 200),
+)
 def test_cell_centre_round_trip(ox: float, oy: float, res: float, row: int, col: int) -> None:
     spec = GridSpec(resolution=res, shape=(201, 201), origin=(ox, oy))
     x, y = spec.to_world(row, col)

@@ -263,8 +263,16 @@ def test_image_paths_relative_and_absolute_are_read_and_anything_else_refused(
 @pytest.mark.skipif(importlib.util.find_spec("atheris") is None, reason="atheris not installed")
 def test_fuzzing_harness_runs_for_a_bounded_time_without_a_finding(tmp_path: Path) -> None:
     # A fixed seed makes CI's run repeatable; `python fuzz/run.py` alone explores afresh.
-    cmd = [sys.executable, str(FUZZ / "run.py"), "--seconds", "40", "--seed", "1",
-           "--artifacts", str(tmp_path / "artifacts")]  # fmt: skip
+    cmd = [
+        sys.executable,
+        str(FUZZ / "run.py"),
+        "--seconds",
+        "40",
+        "--seed",
+        "1",
+        "--artifacts",
+        str(tmp_path / "artifacts"),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stdout[-4000:]
     for name in TARGETS:

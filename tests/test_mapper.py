@@ -28,9 +28,11 @@ METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 def _random_readings(count: int, seed: int = 0) -> tuple[np.ndarray, ...]:
     rng = np.random.default_rng(seed)
     return (
-        rng.uniform(0.2, 3.8, count), rng.uniform(0.2, 3.8, count),
-        rng.uniform(-math.pi, math.pi, count), rng.uniform(0.3, 3.0, count),
-    )  # fmt: skip
+        rng.uniform(0.2, 3.8, count),
+        rng.uniform(0.2, 3.8, count),
+        rng.uniform(-math.pi, math.pi, count),
+        rng.uniform(0.3, 3.0, count),
+    )
 
 
 def _params(method: str, readings: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -42,8 +44,13 @@ def _params(method: str, readings: tuple[np.ndarray, ...]) -> np.ndarray:
 def test_public_api_is_pinned() -> None:
     assert respgrid.__all__ == sorted(respgrid.__all__)
     assert set(respgrid.__all__) >= {
-        "GridSpec", "SonarModel", "ResponseGrid", "UpdateSummary", "RespgridError", "direction_bin",
-    }  # fmt: skip
+        "GridSpec",
+        "SonarModel",
+        "ResponseGrid",
+        "UpdateSummary",
+        "RespgridError",
+        "direction_bin",
+    }
 
 
 def test_contract_snippet() -> None:
@@ -286,8 +293,11 @@ def test_save_load_round_trip(tmp_path: Path, method: str) -> None:
     path = grid.save(tmp_path / "map.npz")
     loaded = ResponseGrid.load(path)
     assert (loaded.method, loaded.directions, loaded.spec, loaded.sonar) == (
-        grid.method, grid.directions, grid.spec, grid.sonar,
-    )  # fmt: skip
+        grid.method,
+        grid.directions,
+        grid.spec,
+        grid.sonar,
+    )
     assert (loaded.used, loaded.skipped, loaded.clipped, loaded.time) == (
         200,
         0,

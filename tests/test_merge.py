@@ -82,15 +82,23 @@ def test_bayes_hand_merge_subtracts_the_prior_k_minus_one_times() -> None:
 def test_dempster_shafer_hand_merge_adds_weights() -> None:
     spec = GridSpec(resolution=1.0, shape=(1, 1))
     a = ResponseGrid.from_layers(
-        spec, SONAR, "dempster-shafer",
-        {"w_response": np.full((1, 1, 1), 0.5, np.float32),
-         "w_no_response": np.full((1, 1, 1), 0.0, np.float32)},
-    )  # fmt: skip
+        spec,
+        SONAR,
+        "dempster-shafer",
+        {
+            "w_response": np.full((1, 1, 1), 0.5, np.float32),
+            "w_no_response": np.full((1, 1, 1), 0.0, np.float32),
+        },
+    )
     b = ResponseGrid.from_layers(
-        spec, SONAR, "dempster-shafer",
-        {"w_response": np.full((1, 1, 1), 0.25, np.float32),
-         "w_no_response": np.full((1, 1, 1), 1.0, np.float32)},
-    )  # fmt: skip
+        spec,
+        SONAR,
+        "dempster-shafer",
+        {
+            "w_response": np.full((1, 1, 1), 0.25, np.float32),
+            "w_no_response": np.full((1, 1, 1), 1.0, np.float32),
+        },
+    )
     merged = merge(a, b)
     assert merged.layers()["w_response"][0, 0, 0] == pytest.approx(0.75)
     assert merged.layers()["w_no_response"][0, 0, 0] == pytest.approx(1.0)
@@ -274,8 +282,15 @@ def test_coverage_bits_rotate_with_the_bins() -> None:
     moved = transform_grid(grid, Transform2D.from_degrees(0.0, 0.0, 90.0))
     row, col = moved.spec.to_cell(-1.55, 1.55)
     assert moved.coverage_bits()[:, row, col].tolist() == [
-        False, False, True, False, False, False, False, False,
-    ]  # fmt: skip
+        False,
+        False,
+        True,
+        False,
+        False,
+        False,
+        False,
+        False,
+    ]
 
 
 def _moved_readings(data: tuple[np.ndarray, ...], t: Transform2D) -> tuple[np.ndarray, ...]:
@@ -426,9 +441,11 @@ def test_any_random_split_in_any_order_merges_to_the_whole(
 
 @pytest.mark.parametrize("method", METHODS)
 @given(
-    quarter=st.integers(0, 3), dx=st.integers(-20, 20), dy=st.integers(-20, 20),
+    quarter=st.integers(0, 3),
+    dx=st.integers(-20, 20),
+    dy=st.integers(-20, 20),
     seed=st.integers(0, 1000),
-)  # fmt: skip
+)
 def test_exact_transform_and_back_is_the_identity(
     method: str, quarter: int, dx: int, dy: int, seed: int
 ) -> None:

@@ -44,8 +44,15 @@ def _assert_same(fixed: ResponseGrid, tiled: TiledGrid, spec: GridSpec) -> None:
 @pytest.mark.parametrize("tile_cells", [3, 17, 64])
 def test_tiled_equals_fixed_grid_over_the_explored_extent(method: str, tile_cells: int) -> None:
     x, y, theta, r = _readings(1, 150 if tile_cells == 3 else 1500)
-    tiled = TiledGrid(0.05, SONAR, method=method, directions=8, tile_cells=tile_cells,
-                      origin=(0.3, -0.1), hits=True)  # fmt: skip
+    tiled = TiledGrid(
+        0.05,
+        SONAR,
+        method=method,
+        directions=8,
+        tile_cells=tile_cells,
+        origin=(0.3, -0.1),
+        hits=True,
+    )
     for part in np.array_split(np.arange(x.size), 3):
         tiled.update_many(x[part], y[part], theta[part], r[part])
     spec = tiled.extent()
@@ -90,8 +97,9 @@ def test_memory_follows_the_explored_area_not_the_bounding_box() -> None:
     tiled = TiledGrid(0.05, SONAR, directions=8, tile_cells=40)  # 2 m tiles
     # Two small explored patches 1 km apart: a bounding box would hold 400 million cells.
     for cx in (0.0, 1000.0):
-        tiled.update_many(np.full(50, cx), np.full(50, cx), np.linspace(0, 6.2, 50),
-                          np.full(50, 1.0))  # fmt: skip
+        tiled.update_many(
+            np.full(50, cx), np.full(50, cx), np.linspace(0, 6.2, 50), np.full(50, 1.0)
+        )
     assert len(tiled.tiles) <= 8
     assert tiled.nbytes == len(tiled.tiles) * 40 * 40 * (4 * 9 + 1)
     assert tiled.extent().shape[0] > 19_000

@@ -34,8 +34,12 @@ def _box_log() -> tuple[list[float], ...]:
     for i in range(72):
         a = math.radians(5.0 * i)
         c, s = math.cos(a), math.sin(a)
-        d = min((3.0 - 1.0) / c if c > 1e-9 else math.inf, -1.0 / c if c < -1e-9 else math.inf,
-                1.0 / s if s > 1e-9 else math.inf, -1.0 / s if s < -1e-9 else math.inf)  # fmt: skip
+        d = min(
+            (3.0 - 1.0) / c if c > 1e-9 else math.inf,
+            -1.0 / c if c < -1e-9 else math.inf,
+            1.0 / s if s > 1e-9 else math.inf,
+            -1.0 / s if s < -1e-9 else math.inf,
+        )
         x.append(1.0), y.append(1.0), th.append(a), r.append(d if i % 9 else math.inf)
     return x, y, th, r
 
@@ -111,9 +115,13 @@ def test_load_refuses_inconsistent_files(fmap: ForwardMap, tmp_path: Path) -> No
         ForwardMap.load(tmp_path / "meta.npz")
     good = ForwardMap.load(fmap.save(tmp_path / "ok.npz"))
     full_meta = {
-        "grid": SPEC.to_dict(), "sonar": good.sonar.to_dict(), "counts": {"used": 1, "skipped": 0},
-        "seed": 0, "options": {"orientations": 3}, "report": {},
-    }  # fmt: skip
+        "grid": SPEC.to_dict(),
+        "sonar": good.sonar.to_dict(),
+        "counts": {"used": 1, "skipped": 0},
+        "seed": 0,
+        "options": {"orientations": 3},
+        "report": {},
+    }
     write_forward(tmp_path / "bad-options.npz", full_meta, arrays)
     with pytest.raises(StateFormatError, match="invalid metadata: orientations"):
         ForwardMap.load(tmp_path / "bad-options.npz")
@@ -154,12 +162,16 @@ def test_evaluate_and_thresholds_know_the_forward_map(fmap: ForwardMap) -> None:
         (lambda: forward_map(SPEC, None, [0.0], [0.0], [0.0], [1.0], seed=1.5), "seed must be"),  # type: ignore[arg-type]
         (lambda: forward_map(SPEC, None, [0.0, 1.0], [0.0], [0.0], [1.0]), r"y has shape \(1,\)"),
         (lambda: forward_map(SPEC, None, [[0.0]], [0.0], [0.0], [1.0]), "x has shape"),
-        (lambda: forward_map(SPEC, [SonarModel()] * 2, [0.0], [0.0], [0.0], [1.0]),
-         "got 2 sonar models for 1 readings"),
-        (lambda: forward_map(SPEC, ["sonar"], [0.0], [0.0], [0.0], [1.0]),  # type: ignore[list-item]
-         "sonar must be a SonarModel or a sequence"),
+        (
+            lambda: forward_map(SPEC, [SonarModel()] * 2, [0.0], [0.0], [0.0], [1.0]),
+            "got 2 sonar models for 1 readings",
+        ),
+        (
+            lambda: forward_map(SPEC, ["sonar"], [0.0], [0.0], [0.0], [1.0]),  # type: ignore[list-item]
+            "sonar must be a SonarModel or a sequence",
+        ),
     ],
-)  # fmt: skip
+)
 def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         call()  # type: ignore[operator]

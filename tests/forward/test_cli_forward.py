@@ -18,9 +18,11 @@ def _readings(tmp_path: Path, count: int = 96) -> Path:
         x = 1.0 + 0.01 * i
         c, s = math.cos(theta), math.sin(theta)
         d = min(
-            (4.0 - x) / c if c > 1e-9 else math.inf, (0.0 - x) / c if c < -1e-9 else math.inf,
-            1.5 / s if s > 1e-9 else math.inf, -1.5 / s if s < -1e-9 else math.inf,
-        )  # fmt: skip
+            (4.0 - x) / c if c > 1e-9 else math.inf,
+            (0.0 - x) / c if c < -1e-9 else math.inf,
+            1.5 / s if s > 1e-9 else math.inf,
+            -1.5 / s if s < -1e-9 else math.inf,
+        )
         lines.append(f"{0.1 * i},{x},1.5,{theta},{d if i % 10 else 'inf'},head")
     path = tmp_path / "run.csv"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -30,8 +32,21 @@ def _readings(tmp_path: Path, count: int = 96) -> Path:
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("forward")
-    assert main(["build", str(_readings(tmp)), "--method", "forward", "--resolution", "0.05",
-                 "--out", str(tmp / "map")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "build",
+                str(_readings(tmp)),
+                "--method",
+                "forward",
+                "--resolution",
+                "0.05",
+                "--out",
+                str(tmp / "map"),
+            ]
+        )
+        == 0
+    )
     return tmp / "map"
 
 
@@ -48,8 +63,19 @@ def test_build_writes_a_forward_map(built: Path, capsys: pytest.CaptureFixture[s
 
 def test_build_reports_iterations(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     csv = _readings(tmp_path, 48)
-    code = main(["build", str(csv), "--method", "forward", "--bounds=-0.5,-0.5,4.5,3.5",
-                 "--resolution", "0.05", "--out", str(tmp_path / "m")])  # fmt: skip
+    code = main(
+        [
+            "build",
+            str(csv),
+            "--method",
+            "forward",
+            "--bounds=-0.5,-0.5,4.5,3.5",
+            "--resolution",
+            "0.05",
+            "--out",
+            str(tmp_path / "m"),
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0
     assert "method     forward" in out
@@ -73,8 +99,9 @@ def test_build_refuses_incremental_options(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], option: list[str], match: str
 ) -> None:
     csv = _readings(tmp_path, 10)
-    assert main(["build", str(csv), "--method", "forward", "--out", str(tmp_path / "m"),
-                 *option]) == 1  # fmt: skip
+    assert (
+        main(["build", str(csv), "--method", "forward", "--out", str(tmp_path / "m"), *option]) == 1
+    )
     assert match in capsys.readouterr().err
     assert not (tmp_path / "m.npz").exists()
 
@@ -83,8 +110,10 @@ def test_export_takes_a_forward_map(built: Path, tmp_path: Path) -> None:
     assert main(["export", f"{built}.npz", "--format", "png", "--out", str(tmp_path / "e")]) == 0
     assert (tmp_path / "e-occupancy.png").exists()
     assert (tmp_path / "e-direction.png").exists()
-    assert main(["export", f"{built}.npz", "--format", "map-server",
-                 "--out", str(tmp_path / "ms")]) == 0  # fmt: skip
+    assert (
+        main(["export", f"{built}.npz", "--format", "map-server", "--out", str(tmp_path / "ms")])
+        == 0
+    )
     assert (tmp_path / "ms.yaml").exists()
 
 

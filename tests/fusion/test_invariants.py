@@ -17,11 +17,14 @@ SONAR = SonarModel(max_range=1.4)
 
 readings_strategy = st.lists(
     st.tuples(
-        st.floats(0.0, 1.2), st.floats(0.0, 1.2), st.floats(-math.pi, math.pi),
+        st.floats(0.0, 1.2),
+        st.floats(0.0, 1.2),
+        st.floats(-math.pi, math.pi),
         st.one_of(st.floats(0.1, 1.6), st.just(math.inf)),
     ),
-    min_size=1, max_size=30,
-)  # fmt: skip
+    min_size=1,
+    max_size=30,
+)
 
 
 def _build(method: str, n: int, readings: list[tuple[float, float, float, float]]) -> ResponseGrid:

@@ -66,9 +66,13 @@ def test_fast_equals_reference_with_other_settings(method: str) -> None:
     rng = np.random.default_rng(7)
     readings = _scene(rng, 20)
     sonar = SonarModel(
-        max_range=1.2, min_range=0.3, beam_width=math.radians(40.0), alpha="per-cell",
-        tol=0.08, no_echo="ignore",
-    )  # fmt: skip
+        max_range=1.2,
+        min_range=0.3,
+        beam_width=math.radians(40.0),
+        alpha="per-cell",
+        tol=0.08,
+        no_echo="ignore",
+    )
     fast, slow = _both(method, 8, sonar, readings)
     _check(method, fast, slow)
 

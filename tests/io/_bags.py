@@ -76,13 +76,23 @@ def odometry(ts: Any, t: float, x: float, y: float, yaw: float) -> Any:
 
 
 def sonar_range(
-    ts: Any, t: float, frame: str, r: float, *, fov: float = 0.35, radiation: int = 0,
+    ts: Any,
+    t: float,
+    frame: str,
+    r: float,
+    *,
+    fov: float = 0.35,
+    radiation: int = 0,
     max_range: float = 4.0,
-) -> Any:  # fmt: skip
+) -> Any:
     return ts.types["sensor_msgs/msg/Range"](
-        header=header(ts, t, frame), radiation_type=radiation, field_of_view=fov,
-        min_range=0.1, max_range=max_range, range=r,
-    )  # fmt: skip
+        header=header(ts, t, frame),
+        radiation_type=radiation,
+        field_of_view=fov,
+        min_range=0.1,
+        max_range=max_range,
+        range=r,
+    )
 
 
 def point_cloud(ts: Any, t: float, points: Sequence[tuple[float, float]]) -> Any:
@@ -96,10 +106,17 @@ def point_cloud(ts: Any, t: float, points: Sequence[tuple[float, float]]) -> Any
 
 def laser_scan(ts: Any, t: float) -> Any:
     return ts.types["sensor_msgs/msg/LaserScan"](
-        header=header(ts, t, "laser"), angle_min=0.0, angle_max=1.0, angle_increment=0.5,
-        time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=10.0,
-        ranges=np.zeros(3, np.float32), intensities=np.zeros(3, np.float32),
-    )  # fmt: skip
+        header=header(ts, t, "laser"),
+        angle_min=0.0,
+        angle_max=1.0,
+        angle_increment=0.5,
+        time_increment=0.0,
+        scan_time=0.1,
+        range_min=0.1,
+        range_max=10.0,
+        ranges=np.zeros(3, np.float32),
+        intensities=np.zeros(3, np.float32),
+    )
 
 
 def write_bag(path: Path, kind: str, ts: Any, messages: Sequence[Message]) -> Path:
@@ -130,8 +147,14 @@ def point_cloud2(
 ) -> Any:
     """A PointCloud2 with float32 x, y, z fields (12-byte points, 4 bytes of padding)."""
     T = ts.types
-    dtype = np.dtype([("x", ">f4" if big_endian else "<f4"), ("y", ">f4" if big_endian else "<f4"),
-                      ("z", ">f4" if big_endian else "<f4"), ("pad", "V4")])  # fmt: skip
+    dtype = np.dtype(
+        [
+            ("x", ">f4" if big_endian else "<f4"),
+            ("y", ">f4" if big_endian else "<f4"),
+            ("z", ">f4" if big_endian else "<f4"),
+            ("pad", "V4"),
+        ]
+    )
     cloud = np.zeros(len(points), dtype=dtype)
     for i, (x, y) in enumerate(points):
         cloud[i]["x"], cloud[i]["y"] = x, y
@@ -140,7 +163,13 @@ def point_cloud2(
         for k, n in enumerate("xyz")
     ]
     return T["sensor_msgs/msg/PointCloud2"](
-        header=header(ts, t, "base_link"), height=1, width=len(points), fields=fields,
-        is_bigendian=big_endian, point_step=16, row_step=16 * len(points),
-        data=np.frombuffer(cloud.tobytes(), dtype=np.uint8), is_dense=True,
-    )  # fmt: skip
+        header=header(ts, t, "base_link"),
+        height=1,
+        width=len(points),
+        fields=fields,
+        is_bigendian=big_endian,
+        point_step=16,
+        row_step=16 * len(points),
+        data=np.frombuffer(cloud.tobytes(), dtype=np.uint8),
+        is_dense=True,
+    )

@@ -64,10 +64,21 @@ def test_build_log_spec_writes_state_picture_and_map(
 def test_build_column_log_by_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _corridor_log(tmp_path)
     args = [
-        "build", str(tmp_path / "ranges.txt"), "--poses", str(tmp_path / "poses.txt"),
-        "--rig", str(tmp_path / "rig.toml"), "--length-unit", "mm", "--angle-unit", "deg",
-        "--no-echo-value", "5000", "--out", str(tmp_path / "opt"),
-    ]  # fmt: skip
+        "build",
+        str(tmp_path / "ranges.txt"),
+        "--poses",
+        str(tmp_path / "poses.txt"),
+        "--rig",
+        str(tmp_path / "rig.toml"),
+        "--length-unit",
+        "mm",
+        "--angle-unit",
+        "deg",
+        "--no-echo-value",
+        "5000",
+        "--out",
+        str(tmp_path / "opt"),
+    ]
     assert main(args) == 0
     assert "no echo: 6 (7.5 %)" in capsys.readouterr().out
 
@@ -119,9 +130,13 @@ def test_build_and_info_on_bags(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
     ts = typestore("ros1")
     messages = [
-        ("/tf_static", "tf2_msgs/msg/TFMessage", 0.0,
-         tf(ts, [transform(ts, 0.0, "base_link", "sonar", 0.1, 0.0, 0.0)])),
-    ]  # fmt: skip
+        (
+            "/tf_static",
+            "tf2_msgs/msg/TFMessage",
+            0.0,
+            tf(ts, [transform(ts, 0.0, "base_link", "sonar", 0.1, 0.0, 0.0)]),
+        ),
+    ]
     for i in range(20):
         t = 1.0 + 0.1 * i
         messages.append(("/odom", "nav_msgs/msg/Odometry", t, odometry(ts, t, 0.05 * i, 0, 0)))
@@ -168,10 +183,14 @@ def test_udacity_corridor_walls_are_straight_and_parallel(tmp_path: Path, method
     # metre by metre.
     walls = []
     for lo, hi in ((0.3, 2.0), (-2.0, -0.3)):
-        walls.append(np.array([
-            np.median(y[m.occupied & (x >= a) & (x < a + 1) & (y > lo) & (y < hi)])
-            for a in range(1, 10)
-        ]))  # fmt: skip
+        walls.append(
+            np.array(
+                [
+                    np.median(y[m.occupied & (x >= a) & (x < a + 1) & (y > lo) & (y < hi)])
+                    for a in range(1, 10)
+                ]
+            )
+        )
     left, right = walls
     assert np.ptp(left) <= 0.2  # straight: within four 5 cm cells over 9 m
     assert np.ptp(right) <= 0.2

@@ -77,8 +77,11 @@ def test_png_layers(tmp_path: Path) -> None:
     grid = _grid()
     paths = export_grid(grid, "png", tmp_path / "p")
     assert [p.name for p in paths] == [
-        "p-occupancy.png", "p-coverage.png", "p-direction.png", "p-classes.png",
-    ]  # fmt: skip
+        "p-occupancy.png",
+        "p-coverage.png",
+        "p-direction.png",
+        "p-classes.png",
+    ]
     with Image.open(paths[1]) as img:
         coverage = np.flipud(np.asarray(img))
     np.testing.assert_array_equal(coverage, np.rint(255 * grid.coverage()).astype(np.uint8))

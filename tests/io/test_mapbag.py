@@ -56,14 +56,17 @@ def _grid_message(
     return T["nav_msgs/msg/OccupancyGrid"](
         header=header(ts, 0.0, "map"),
         info=T["nav_msgs/msg/MapMetaData"](
-            map_load_time=stamp, resolution=0.1, width=width, height=height,
+            map_load_time=stamp,
+            resolution=0.1,
+            width=width,
+            height=height,
             origin=T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
                 orientation=quaternion(ts, yaw),
             ),
         ),
         data=np.zeros(cells, np.int8),
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize(

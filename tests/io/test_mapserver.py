@@ -145,9 +145,13 @@ def test_scale_round_trip_keeps_in_between_cells(tmp_path: Path) -> None:
     probability[0, 2] = (255 - 150) / 255  # an in-between cell
     probability[1, 0] = np.nan  # never measured: transparent
     m = MapServerMap(
-        spec=base.spec, occupied=base.occupied, free=base.free, unknown=base.unknown,
-        probability=probability, mode="scale",
-    )  # fmt: skip
+        spec=base.spec,
+        occupied=base.occupied,
+        free=base.free,
+        unknown=base.unknown,
+        probability=probability,
+        mode="scale",
+    )
     yaml_path, image_path = write_map_server(tmp_path / "s.yaml", m, mode="scale")
     assert image_path.suffix == ".png"
     back = read_map_server(yaml_path)
@@ -180,16 +184,29 @@ def test_map_validation() -> None:
     yes = np.array([[True, True]])
     no = np.array([[False, False]])
     with pytest.raises(ConfigError, match=r"free must be an array of shape \(1, 2\)"):
-        MapServerMap(spec=spec, occupied=yes, free=np.zeros(3, bool), unknown=no,
-                     probability=np.zeros((1, 2)))  # fmt: skip
+        MapServerMap(
+            spec=spec,
+            occupied=yes,
+            free=np.zeros(3, bool),
+            unknown=no,
+            probability=np.zeros((1, 2)),
+        )
     with pytest.raises(ConfigError, match=r"exactly one of occupied, free, unknown \(2 are not\)"):
         MapServerMap(spec=spec, occupied=yes, free=yes, unknown=no, probability=np.zeros((1, 2)))
     with pytest.raises(ConfigError, match="mode must be one of"):
-        MapServerMap(spec=spec, occupied=yes, free=no, unknown=no, probability=np.zeros((1, 2)),
-                     mode="fancy")  # fmt: skip
+        MapServerMap(
+            spec=spec, occupied=yes, free=no, unknown=no, probability=np.zeros((1, 2)), mode="fancy"
+        )
     with pytest.raises(ConfigError, match="free_thresh <= occupied_thresh"):
-        MapServerMap(spec=spec, occupied=yes, free=no, unknown=no, probability=np.zeros((1, 2)),
-                     free_thresh=0.9, occupied_thresh=0.1)  # fmt: skip
+        MapServerMap(
+            spec=spec,
+            occupied=yes,
+            free=no,
+            unknown=no,
+            probability=np.zeros((1, 2)),
+            free_thresh=0.9,
+            occupied_thresh=0.1,
+        )
 
 
 @pytest.mark.parametrize(

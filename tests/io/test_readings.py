@@ -83,9 +83,14 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
     r = rng.uniform(0.1, 5.0, n)
     r[::5] = math.inf
     original = Readings(
-        x=rng.normal(size=n), y=rng.normal(size=n), theta=rng.uniform(-3, 3, n), r=r,
-        t=np.arange(n) * 0.1, sensor=np.array(["head"] * n), cause=np.array(["plane"] * n),
-    )  # fmt: skip
+        x=rng.normal(size=n),
+        y=rng.normal(size=n),
+        theta=rng.uniform(-3, 3, n),
+        r=r,
+        t=np.arange(n) * 0.1,
+        sensor=np.array(["head"] * n),
+        cause=np.array(["plane"] * n),
+    )
     path = write_readings_csv(tmp_path / "out.csv", original)
     back = read_readings_csv(path)
     for name in ("x", "y", "theta", "r", "t"):

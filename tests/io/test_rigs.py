@@ -93,8 +93,11 @@ def test_toml_round_trip_of_builtins() -> None:
             assert a.name == b.name
             assert (a.x, a.y, a.yaw, a.beam_width) == pytest.approx((b.x, b.y, b.yaw, b.beam_width))
             assert (a.min_range, a.max_range, a.rotating, a.steps) == (
-                b.min_range, b.max_range, b.rotating, b.steps,
-            )  # fmt: skip
+                b.min_range,
+                b.max_range,
+                b.rotating,
+                b.steps,
+            )
 
 
 def test_defaults_and_file_loading(tmp_path: Path) -> None:
@@ -115,8 +118,11 @@ def test_sonar_model_takes_beam_and_ranges() -> None:
     mount = SensorMount(name="a", beam_width=0.3, min_range=0.2, max_range=4.0)
     model = mount.sonar_model(SonarModel(echo_cap=0.9))
     assert (model.beam_width, model.min_range, model.max_range, model.echo_cap) == (
-        0.3, 0.2, 4.0, 0.9,
-    )  # fmt: skip
+        0.3,
+        0.2,
+        4.0,
+        0.9,
+    )
 
 
 @pytest.mark.parametrize(

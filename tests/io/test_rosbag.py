@@ -38,11 +38,14 @@ def _name(tmp_path: Path, kind: str) -> Path:
 
 def range_bag(tmp_path: Path, kind: str) -> Path:
     ts = typestore(kind)
-    static = tf(ts, [
-        transform(ts, 0.0, "base_link", "sonar_front", 0.2, 0.0, 0.0),
-        transform(ts, 0.0, "base_link", "mount", 0.0, 0.1, 0.0),
-        transform(ts, 0.0, "mount", "sonar_left", 0.0, 0.0, math.pi / 2),
-    ])  # fmt: skip
+    static = tf(
+        ts,
+        [
+            transform(ts, 0.0, "base_link", "sonar_front", 0.2, 0.0, 0.0),
+            transform(ts, 0.0, "base_link", "mount", 0.0, 0.1, 0.0),
+            transform(ts, 0.0, "mount", "sonar_left", 0.0, 0.0, math.pi / 2),
+        ],
+    )
     messages = [
         ("/tf_static", TF, 0.5, static),
         ("/odom", ODOM, 1.0, odometry(ts, 1.0, 1.0, 0.0, 0.0)),
@@ -139,8 +142,13 @@ def test_rosaria_sonar_cloud(tmp_path: Path, kind: str) -> None:
 def test_topics_listed(tmp_path: Path) -> None:
     topics = bag_topics(range_bag(tmp_path, "ros1"))
     assert [t.name for t in topics] == [
-        "/ir", "/odom", "/scan", "/sonar/front", "/sonar/left", "/tf_static",
-    ]  # fmt: skip
+        "/ir",
+        "/odom",
+        "/scan",
+        "/sonar/front",
+        "/sonar/left",
+        "/tf_static",
+    ]
     assert topics[3].count == 3
 
 
@@ -315,11 +323,14 @@ def test_corrupt_message_data(tmp_path: Path) -> None:
 
 def test_static_frames_that_do_not_reach_the_robot(tmp_path: Path) -> None:
     ts = typestore("ros1")
-    static = tf(ts, [
-        transform(ts, 0.0, "a", "b", 0, 0, 0),
-        transform(ts, 0.0, "b", "a", 0, 0, 0),  # a cycle
-        transform(ts, 0.0, "elsewhere", "c", 0, 0, 0),
-    ])  # fmt: skip
+    static = tf(
+        ts,
+        [
+            transform(ts, 0.0, "a", "b", 0, 0, 0),
+            transform(ts, 0.0, "b", "a", 0, 0, 0),  # a cycle
+            transform(ts, 0.0, "elsewhere", "c", 0, 0, 0),
+        ],
+    )
     for frame in ("a", "c", "ghost"):
         messages = [
             ("/tf_static", TF, 0.0, static),
@@ -454,8 +465,14 @@ def test_rosaria_pointcloud2(tmp_path: Path, big_endian: bool) -> None:
         for t in (0, 1)
     ]
     pts = [(1.1, 0.0), (0.0, 0.6), (0.0, 0.0)]
-    messages.append(("/RosAria/sonar_pointcloud2", "sensor_msgs/msg/PointCloud2", 0.5,
-                     point_cloud2(ts, 0.5, pts, big_endian=big_endian)))  # fmt: skip
+    messages.append(
+        (
+            "/RosAria/sonar_pointcloud2",
+            "sensor_msgs/msg/PointCloud2",
+            0.5,
+            point_cloud2(ts, 0.5, pts, big_endian=big_endian),
+        )
+    )
     log = read_bag(
         write_bag(tmp_path / "b", "sqlite3", ts, messages), BagOptions(rig=TRIO, time_tolerance=0.5)
     )

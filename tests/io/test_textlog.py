@@ -67,9 +67,11 @@ def test_two_files_matched_by_time_with_units(tmp_path: Path) -> None:
             path=tmp_path / "poses.csv", columns={"t": "t", "x": "x", "y": "y", "yaw": 4}
         ),
         ranges=TableSpec(path=tmp_path / "ranges.tsv", columns={"t": 1, "ranges": (2, 3)}),
-        rig=TWO, units=Units(length="mm", angle="tenth-deg", time="ms"), no_echo=9999,
+        rig=TWO,
+        units=Units(length="mm", angle="tenth-deg", time="ms"),
+        no_echo=9999,
         time_tolerance=0.6,
-    )  # fmt: skip
+    )
     log = read_text_log(spec)
     rd = log.readings
     assert rd.sensor is not None
@@ -101,8 +103,9 @@ def test_one_file_long_format_with_rotating_head(tmp_path: Path) -> None:
             path=tmp_path / "run.txt",
             columns={"t": 1, "x": 2, "y": 3, "yaw": 4, "sensor": 5, "head": 6, "range": 7},
         ),
-        rig=rig, units=Units(angle="deg"),
-    )  # fmt: skip
+        rig=rig,
+        units=Units(angle="deg"),
+    )
     log = read_text_log(spec)
     np.testing.assert_allclose(log.readings.theta, [math.pi / 2, math.pi])
     np.testing.assert_allclose(log.readings.x, [1.0, 1.0])

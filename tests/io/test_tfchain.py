@@ -61,8 +61,11 @@ def test_poses_composed_up_the_chain(tmp_path: Path) -> None:
 
 def test_missing_chain_names_the_transforms(tmp_path: Path) -> None:
     bag = chain_bag(tmp_path, with_map=False)
-    with pytest.raises(BagFormatError, match=r"no chain of transforms from 'world' to the "
-                       r"poses' frame 'odom'.*base_link -> sonar"):  # fmt: skip
+    with pytest.raises(
+        BagFormatError,
+        match=r"no chain of transforms from 'world' to the "
+        r"poses' frame 'odom'.*base_link -> sonar",
+    ):
         read_bag(bag, BagOptions(map_frame="world"))
     with pytest.raises(ConfigError, match="map_frame must not be empty"):
         BagOptions(map_frame="/")
@@ -70,8 +73,13 @@ def test_missing_chain_names_the_transforms(tmp_path: Path) -> None:
 
 def test_readings_mapped_in_stamp_order(tmp_path: Path) -> None:
     ts = typestore("ros1")
-    static = tf(ts, [transform(ts, 0.0, "base_link", "a", 0.0, 0.0, 0.0),
-                     transform(ts, 0.0, "base_link", "b", 0.0, 0.0, 1.0)])  # fmt: skip
+    static = tf(
+        ts,
+        [
+            transform(ts, 0.0, "base_link", "a", 0.0, 0.0, 0.0),
+            transform(ts, 0.0, "base_link", "b", 0.0, 0.0, 1.0),
+        ],
+    )
     messages = [("/tf_static", TF, 0.0, static)]
     stamps = np.arange(1, 21) / 10.0
     messages += [("/odom", ODOM, t, odometry(ts, t, t, 0.0, 0.0)) for t in stamps.tolist()]
@@ -97,8 +105,9 @@ def test_chain_arithmetic_by_hand() -> None:
     empty = ChainLink("map", "odom", series=PoseSeries("map", "odom"))
     assert compose_chain(np.array([0.0]), np.zeros((1, 3)), [empty])[1].tolist() == [False]
     outer = np.array([[2.0, 1.0, math.pi]])
-    np.testing.assert_allclose(compose_poses(outer, np.array([[1.0, 1.0, 0.5]])),
-                               [[1.0, 0.0, math.pi + 0.5]], atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        compose_poses(outer, np.array([[1.0, 1.0, 0.5]])), [[1.0, 0.0, math.pi + 0.5]], atol=1e-15
+    )
 
 
 def test_find_chain_prefers_static_and_stops_on_loops() -> None:
@@ -128,6 +137,10 @@ def test_pointcloud2_data_as_bytes() -> None:
     data = np.array([(1.5, -2.0)], dtype="<f4").tobytes()
     msg = SimpleNamespace(
         fields=[field(name="x", offset=0, datatype=7), field(name="y", offset=4, datatype=7)],
-        point_step=8, width=1, height=1, data=data, is_bigendian=False,
-    )  # fmt: skip
+        point_step=8,
+        width=1,
+        height=1,
+        data=data,
+        is_bigendian=False,
+    )
     np.testing.assert_array_equal(cloud2_points(msg, "/c"), [[1.5, -2.0]])

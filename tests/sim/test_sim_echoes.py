@@ -163,8 +163,13 @@ def test_two_wall_ghost_range_is_half_its_image_path() -> None:
 def test_no_echo_readings_are_flagged_in_a_run() -> None:
     # One wall ahead; the head's other directions face open space.
     stay = Trajectory(waypoints=[[0.0, 0.0]], sweeps=1)
-    run = simulate(long_wall(2.0), "rotating", trajectory=stay, echo=EchoModel.ideal(),
-                   odometry=OdometryModel.perfect())  # fmt: skip
+    run = simulate(
+        long_wall(2.0),
+        "rotating",
+        trajectory=stay,
+        echo=EchoModel.ideal(),
+        odometry=OdometryModel.perfect(),
+    )
     cause = run.readings.cause
     assert cause is not None
     no_echo = cause == "no-echo"
@@ -177,8 +182,14 @@ def fixed_sensor_run(echo: EchoModel, n: int, seed: int = 0) -> np.ndarray:
     rig = Rig(
         name="one", sensors=(SensorMount(name="s", yaw=math.pi / 2, max_range=10.7, min_range=0.1),)
     )
-    run = simulate(long_wall(2.0), rig, trajectory=Trajectory(waypoints=[[0.0, 0.0]], sweeps=n),
-                   echo=echo, odometry=OdometryModel.perfect(), rng=seed)  # fmt: skip
+    run = simulate(
+        long_wall(2.0),
+        rig,
+        trajectory=Trajectory(waypoints=[[0.0, 0.0]], sweeps=n),
+        echo=echo,
+        odometry=OdometryModel.perfect(),
+        rng=seed,
+    )
     return run.readings.r
 
 
@@ -201,8 +212,14 @@ def test_spurious_short_readings_at_their_rate() -> None:
     rig = Rig(
         name="one", sensors=(SensorMount(name="s", yaw=math.pi / 2, max_range=10.7, min_range=0.1),)
     )
-    run = simulate(long_wall(2.0), rig, trajectory=Trajectory(waypoints=[[0.0, 0.0]], sweeps=2000),
-                   echo=echo, odometry=OdometryModel.perfect(), rng=3)  # fmt: skip
+    run = simulate(
+        long_wall(2.0),
+        rig,
+        trajectory=Trajectory(waypoints=[[0.0, 0.0]], sweeps=2000),
+        echo=echo,
+        odometry=OdometryModel.perfect(),
+        rng=3,
+    )
     cause = run.readings.cause
     assert cause is not None
     spurious = cause == "spurious"

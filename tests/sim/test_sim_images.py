@@ -18,9 +18,12 @@ def our_lengths(multipath_order: int) -> np.ndarray:
     room = World(name="pentagon", materials=smooth, polylines=(walls,))
     # No pattern and a huge margin: every geometric path is heard; blanking 0, range 20 m.
     echo = EchoModel.ideal().replace(
-        side_lobes="omni", margin_db=400.0, blanking=0.0, max_range=20.0,
+        side_lobes="omni",
+        margin_db=400.0,
+        blanking=0.0,
+        max_range=20.0,
         multipath_order=multipath_order,
-    )  # fmt: skip
+    )
     paths = echo_paths(room, SENSOR[0], SENSOR[1], 0.0, echo=echo)
     return np.sort(2.0 * paths["half_path"])
 

@@ -84,8 +84,13 @@ def test_scale_error_and_heading_bias_by_hand() -> None:
     # A straight 10 m run in one step: odometry reports 10 * (1 + 0.01) = 10.1 m, turned by
     # half the heading bias before the step and half after: 0.01 rad/m * 10 m / 2 each.
     truth = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
-    model = OdometryModel(translation_noise=0.0, rotation_noise=0.0, drift_noise=0.0,
-                          scale_error=0.01, heading_bias=0.01)  # fmt: skip
+    model = OdometryModel(
+        translation_noise=0.0,
+        rotation_noise=0.0,
+        drift_noise=0.0,
+        scale_error=0.01,
+        heading_bias=0.01,
+    )
     odo = odometry_poses(truth, model, np.random.default_rng(0))
     np.testing.assert_allclose(
         odo[1], [10.1 * math.cos(0.05), 10.1 * math.sin(0.05), 0.1], atol=1e-12

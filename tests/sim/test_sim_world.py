@@ -63,8 +63,9 @@ def test_closed_thin_square_has_corners_inside_and_edges_outside() -> None:
 def test_solid_box_has_only_edges_and_an_l_shape_one_corner() -> None:
     box = Polyline(name="box", points=[[0, 0], [1, 0], [1, 1], [0, 1]], closed=True, solid=True)
     assert kinds(World(name="b", polylines=(box,))) == {"corner": 0, "edge": 4, "pole": 0}
-    ell = Polyline(name="L", points=[[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], closed=True,
-                   solid=True)  # fmt: skip
+    ell = Polyline(
+        name="L", points=[[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], closed=True, solid=True
+    )
     assert kinds(World(name="l", polylines=(ell,))) == {"corner": 1, "edge": 5, "pole": 0}
 
 

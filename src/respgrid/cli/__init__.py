@@ -80,10 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
         "mapped together, in order",
     )
     build.add_argument(
-        "--out", required=True, metavar="PREFIX",
+        "--out",
+        required=True,
+        metavar="PREFIX",
         help="output prefix: writes PREFIX.npz and PREFIX.png (robot logs: also PREFIX.yaml "
         "and PREFIX.pgm); not a folder: maps/lab, not maps/",
-    )  # fmt: skip
+    )
     build.add_argument("--overwrite", action="store_true", help="replace existing output files")
     _add_map_options(build)
     _add_log_options(build)
@@ -103,13 +105,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--format", required=True, choices=("map-server", "png", "rosbag", "diagnostics")
     )
     export.add_argument(
-        "--out", required=True, metavar="PREFIX",
+        "--out",
+        required=True,
+        metavar="PREFIX",
         help="output prefix (rosbag: the bag folder); see respgrid --help",
-    )  # fmt: skip
+    )
     export.add_argument(
-        "--mode", choices=("trinary", "scale"), default="trinary",
+        "--mode",
+        choices=("trinary", "scale"),
+        default="trinary",
         help="map-server and rosbag: trinary (default) or scale (undecided cells in grey)",
-    )  # fmt: skip
+    )
     export.add_argument(
         "--storage", choices=("sqlite3", "mcap"), default="sqlite3", help="rosbag storage"
     )
@@ -125,18 +131,24 @@ def build_parser() -> argparse.ArgumentParser:
     merge_cmd = sub.add_parser("merge", help="merge saved maps", description=cmd_merge.__doc__)
     merge_cmd.add_argument("states", nargs="+", help="state files (.npz) to merge")
     merge_cmd.add_argument(
-        "--out", required=True, metavar="FILE",
+        "--out",
+        required=True,
+        metavar="FILE",
         help="the merged state file; .npz is appended when missing (as build does)",
-    )  # fmt: skip
+    )
     merge_cmd.add_argument(
-        "--transform", type=_transform, action="append", default=[],
+        "--transform",
+        type=_transform,
+        action="append",
+        default=[],
         help="X,Y,YAW_DEG of a map's frame in the first map's frame, once per map",
-    )  # fmt: skip
+    )
     merge_cmd.add_argument("--overwrite", action="store_true", help="replace an existing file")
     merge_cmd.add_argument(
-        "--allow-duplicates", action="store_true",
+        "--allow-duplicates",
+        action="store_true",
         help="merge maps holding the same state (refused by default: evidence counted twice)",
-    )  # fmt: skip
+    )
     merge_cmd.set_defaults(func=cmd_merge)
 
     figures = sub.add_parser(

@@ -44,15 +44,20 @@ def _log_options(args: argparse.Namespace) -> LogOptions:
         rig=None if args.rig is None else load_rig(args.rig),
         poses=None if args.poses is None else Path(args.poses),
         units=Units(
-            length=args.length_unit, range=args.range_unit, angle=args.angle_unit,
+            length=args.length_unit,
+            range=args.range_unit,
+            angle=args.angle_unit,
             time=args.time_unit,
         ),
-        no_echo=args.no_echo_value, time_tolerance=args.time_tolerance,
+        no_echo=args.no_echo_value,
+        time_tolerance=args.time_tolerance,
         bag=BagOptions(
-            topics=tuple(args.topic), robot_frame=args.robot_frame,
-            keep_repeats=args.keep_repeats, map_frame=args.map_frame,
+            topics=tuple(args.topic),
+            robot_frame=args.robot_frame,
+            keep_repeats=args.keep_repeats,
+            map_frame=args.map_frame,
         ),
-    )  # fmt: skip
+    )
 
 
 def recipe_from_args(args: argparse.Namespace) -> GridRecipe:
@@ -61,10 +66,14 @@ def recipe_from_args(args: argparse.Namespace) -> GridRecipe:
     if args.bounds is not None:
         bounds = GridSpec.from_bounds(*args.bounds, resolution=args.resolution)
     return GridRecipe(
-        resolution=args.resolution, sonar=_sonar_from_args(args), method=args.method,
-        directions=args.directions, tile_cells=getattr(args, "tile_cells", 256), bounds=bounds,
+        resolution=args.resolution,
+        sonar=_sonar_from_args(args),
+        method=args.method,
+        directions=args.directions,
+        tile_cells=getattr(args, "tile_cells", 256),
+        bounds=bounds,
         half_life=args.half_life,
-    )  # fmt: skip
+    )
 
 
 def _config(args: argparse.Namespace) -> BuildConfig:
@@ -82,13 +91,19 @@ def _config(args: argparse.Namespace) -> BuildConfig:
         fleet = FleetOptions(workers=args.workers, scheduler=args.scheduler, shards=args.shards)
     checkpoints = Checkpoints(
         path=Path(args.checkpoint) if args.checkpoint else with_suffix(args.out, ".checkpoint.npz"),
-        every_readings=args.checkpoint_every, every_seconds=args.checkpoint_seconds,
+        every_readings=args.checkpoint_every,
+        every_seconds=args.checkpoint_seconds,
         resume=args.resume,
-    )  # fmt: skip
+    )
     return BuildConfig(
-        inputs=tuple(Path(name) for name in args.input), grid=recipe, log=_log_options(args),
-        margin=args.margin, checkpoints=checkpoints, fleet=fleet, method=method,
-    )  # fmt: skip
+        inputs=tuple(Path(name) for name in args.input),
+        grid=recipe,
+        log=_log_options(args),
+        margin=args.margin,
+        checkpoints=checkpoints,
+        fleet=fleet,
+        method=method,
+    )
 
 
 def cmd_build(args: argparse.Namespace) -> int:

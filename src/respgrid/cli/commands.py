@@ -50,18 +50,26 @@ def cmd_export(args: argparse.Namespace) -> int:
         grid = ResponseGrid.load(args.state)
         _check_outputs(diagnostic_outputs(grid, args.out), overwrite=args.overwrite)
         with OutputSet():
-            written = write_diagnostic_pngs(grid, args.out, pool=args.pool,
-                                            overwrite=args.overwrite)  # fmt: skip
+            written = write_diagnostic_pngs(
+                grid, args.out, pool=args.pool, overwrite=args.overwrite
+            )
         for path in written:
             print(f"wrote      {path}")
         return 0
 
     options = ExportOptions(
-        occupied=args.occupied_thresh, free=args.free_thresh, coverage=args.coverage,
-        mode=args.mode, storage=args.storage, overwrite=args.overwrite,
-    )  # fmt: skip
-    _check_outputs(export_outputs(args.format, args.out, args.mode), overwrite=args.overwrite,
-                   folder=args.format == "rosbag")  # fmt: skip
+        occupied=args.occupied_thresh,
+        free=args.free_thresh,
+        coverage=args.coverage,
+        mode=args.mode,
+        storage=args.storage,
+        overwrite=args.overwrite,
+    )
+    _check_outputs(
+        export_outputs(args.format, args.out, args.mode),
+        overwrite=args.overwrite,
+        folder=args.format == "rosbag",
+    )
     state = load_any(args.state)  # a response grid or a forward map
     with OutputSet():
         written = export_grid(state, args.format, args.out, options)
@@ -81,8 +89,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
     check_prefix(args.out, writes="PREFIX.npz")
     out = Path(args.out if args.out.endswith(".npz") else args.out + ".npz")
     if out.name != Path(args.out).name:
-        print(f"note: --out {args.out}: writing {out} (.npz appended, as build does)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"note: --out {args.out}: writing {out} (.npz appended, as build does)", file=sys.stderr
+        )
     _check_outputs([out], overwrite=args.overwrite)
     for path in args.states:
         why = (
@@ -109,8 +118,10 @@ def cmd_merge(args: argparse.Namespace) -> int:
         if transforms is not None and not transforms[i].is_identity:
             exact = is_exact(grid.spec, grid.directions, transforms[i], spec)
             note = "  (exact)" if exact else "  (resampled: nearest cell and bin)"
-        print(f"input      {path}: {grid.spec.rows} x {grid.spec.cols} cells, {grid.used} readings"
-              f"{note}")  # fmt: skip
+        print(
+            f"input      {path}: {grid.spec.rows} x {grid.spec.cols} cells, {grid.used} readings"
+            f"{note}"
+        )
     print(
         f"merged     {merged.method.value}, n = {merged.directions}, {spec.rows} x {spec.cols} "
         f"cells of {spec.resolution} m, {merged.used} readings"
@@ -166,8 +177,10 @@ def _headline_numbers(name: str, numbers: dict[str, object]) -> object:
     if name == "transforms":
         rows = numbers["transforms"]
         assert isinstance(rows, list)
-        return [[r["x"], r["y"], r["yaw_deg"], r["mean_abs_dp"], r["occupied_disagree_1cell"]]
-                for r in rows]  # fmt: skip
+        return [
+            [r["x"], r["y"], r["yaw_deg"], r["mean_abs_dp"], r["occupied_disagree_1cell"]]
+            for r in rows
+        ]
     return {k: v for k, v in numbers.items() if k not in ("cells",)}
 
 

@@ -23,15 +23,19 @@ __all__ = ["check_forward_args", "forward_summary"]
 # (attribute, option, why it does not apply)
 _REFUSED = (
     ("half_life", "--half-life", "a forward map is a batch map of a whole log; it does not forget"),
-    ("workers", "--workers", "a forward map is built on one process (every reading explains "
-     "every other: it cannot be split into shards)"),
+    (
+        "workers",
+        "--workers",
+        "a forward map is built on one process (every reading explains "
+        "every other: it cannot be split into shards)",
+    ),
     ("scheduler", "--scheduler", "a forward map is built on one process"),
     ("shards", "--shards", "a forward map is built on one process"),
     ("checkpoint_every", "--checkpoint-every", "a forward map has no partial state to resume"),
     ("checkpoint_seconds", "--checkpoint-seconds", "a forward map has no partial state to resume"),
     ("resume", "--resume", "a forward map has no partial state to resume"),
     ("checkpoint", "--checkpoint", "a forward map has no partial state to resume"),
-)  # fmt: skip
+)
 
 
 def check_forward_args(args: argparse.Namespace) -> None:

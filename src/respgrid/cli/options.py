@@ -107,10 +107,11 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
     """Method, grid and sonar-model options shared by every command that builds a map."""
     methods = ", ".join(m.value for m in Method)
     parser.add_argument(
-        "--method", default="bayes",
+        "--method",
+        default="bayes",
         help=f"fusion method: {methods} (default bayes); build also takes forward, the "
         "forward-model map of the whole log (docs/forward-map.md)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--directions", "-n", type=int, default=8, help="direction bins per cell (default 8)"
     )
@@ -155,9 +156,12 @@ def _add_map_options(parser: argparse.ArgumentParser) -> None:
         "--tol", type=float, default=None, help="arc half-width in metres (default half a cell)"
     )
     parser.add_argument(
-        "--half-life", type=float, default=None, metavar="SECONDS",
+        "--half-life",
+        type=float,
+        default=None,
+        metavar="SECONDS",
         help="forget evidence with this half-life in log seconds (default: never, the paper's)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--no-echo",
         choices=("free", "ignore"),
@@ -188,9 +192,11 @@ def _positive_float(text: str) -> float:
 
 def _add_tile_option(group: argparse._ActionsContainer) -> None:
     group.add_argument(
-        "--tile-cells", type=_positive_int, default=256,
+        "--tile-cells",
+        type=_positive_int,
+        default=256,
         help="unbounded maps (no --bounds): tile side in cells (default 256)",
-    )  # fmt: skip
+    )
 
 
 def _add_scale_options(parser: argparse.ArgumentParser) -> None:
@@ -198,32 +204,42 @@ def _add_scale_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("large builds")
     _add_tile_option(group)
     group.add_argument(
-        "--checkpoint-every", type=_positive_int, metavar="N",
+        "--checkpoint-every",
+        type=_positive_int,
+        metavar="N",
         help="write a checkpoint every N readings",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--checkpoint-seconds", type=_positive_float, metavar="S",
+        "--checkpoint-seconds",
+        type=_positive_float,
+        metavar="S",
         help="write a checkpoint every S seconds",
-    )  # fmt: skip
+    )
     group.add_argument(
         "--checkpoint", metavar="PATH", help="checkpoint file (default PREFIX.checkpoint.npz)"
     )
     group.add_argument(
-        "--resume", action="store_true",
+        "--resume",
+        action="store_true",
         help="continue from the checkpoint of an interrupted build (same input and options)",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--workers", type=_positive_int, metavar="N",
+        "--workers",
+        type=_positive_int,
+        metavar="N",
         help="build on a local Dask cluster of N worker processes (extra [dask])",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--scheduler", metavar="ADDRESS",
+        "--scheduler",
+        metavar="ADDRESS",
         help="build on an existing Dask cluster, e.g. tcp://host:8786 (extra [dask])",
-    )  # fmt: skip
+    )
     group.add_argument(
-        "--shards", type=_positive_int, metavar="K",
+        "--shards",
+        type=_positive_int,
+        metavar="K",
         help="fleet builds: split the readings into K shards by time (default 2 per worker)",
-    )  # fmt: skip
+    )
 
 
 def _sonar_from_args(args: argparse.Namespace) -> SonarModel:
@@ -231,9 +247,13 @@ def _sonar_from_args(args: argparse.Namespace) -> SonarModel:
     if not (math.isfinite(beam) and 0.0 < beam < 180.0):
         raise ConfigError(f"--beam-width-deg must be in (0, 180) degrees (got {beam:g})")
     return SonarModel(
-        beam_width=math.radians(beam), max_range=args.max_range, min_range=args.min_range,
-        alpha=args.alpha, tol=args.tol, no_echo=args.no_echo,
-    )  # fmt: skip
+        beam_width=math.radians(beam),
+        max_range=args.max_range,
+        min_range=args.min_range,
+        alpha=args.alpha,
+        tol=args.tol,
+        no_echo=args.no_echo,
+    )
 
 
 def _add_robot_options(group: argparse._ActionsContainer) -> None:
@@ -243,18 +263,21 @@ def _add_robot_options(group: argparse._ActionsContainer) -> None:
     rigs = "|".join(sorted(BUILTIN_RIGS))
     group.add_argument("--rig", help=f"sensor mounts: {rigs} or a rig TOML file")
     group.add_argument(
-        "--time-tolerance", type=float, default=0.1,
+        "--time-tolerance",
+        type=float,
+        default=0.1,
         help="seconds between a reading and its nearest pose (default 0.1)",
-    )  # fmt: skip
+    )
     group.add_argument(
         "--keep-repeats", action="store_true", help="RosAria: keep stale repeated sonar values"
     )
     group.add_argument("--robot-frame", default="base_link", help="tf frame of the robot")
     group.add_argument(
-        "--map-frame", metavar="FRAME",
+        "--map-frame",
+        metavar="FRAME",
         help="compose the robot poses up the tf chain to this frame (e.g. map above odom; "
         "default: the poses' own frame)",
-    )  # fmt: skip
+    )
 
 
 def _add_log_options(parser: argparse.ArgumentParser) -> None:

@@ -49,9 +49,15 @@ class Progress:
     """
 
     def __init__(
-        self, label: str, total: int, *, delay: float = 2.0, stream: TextIO | None = sys.stderr,
-        force: bool = False, interval: float = PLAIN_INTERVAL,
-    ) -> None:  # fmt: skip
+        self,
+        label: str,
+        total: int,
+        *,
+        delay: float = 2.0,
+        stream: TextIO | None = sys.stderr,
+        force: bool = False,
+        interval: float = PLAIN_INTERVAL,
+    ) -> None:
         self.label = label
         self.total = max(int(total), 1)
         self.done = 0

@@ -78,8 +78,9 @@ def _build(spec: GridSpec, readings: Readings, method: str, n: int, **options: A
 
 
 def _write(out_dir: Path, name: str, numbers: dict[str, Any], overwrite: bool) -> None:
-    atomic_write_text(out_dir / f"{name}.json", json.dumps(numbers, indent=2) + "\n",
-                      overwrite=overwrite)  # fmt: skip
+    atomic_write_text(
+        out_dir / f"{name}.json", json.dumps(numbers, indent=2) + "\n", overwrite=overwrite
+    )
 
 
 def _strongest_cell(
@@ -93,8 +94,9 @@ def _strongest_cell(
     return round(cx, 3), round(cy, 3)
 
 
-def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool = False
-                             ) -> dict[str, Any]:  # fmt: skip
+def diagnostics_reproduction(
+    out_dir: str | Path, *, seed: int = 0, overwrite: bool = False
+) -> dict[str, Any]:
     """The diagnostic layers of the ``paper-lab`` map (Dempster-Shafer, ``n = 8``).
 
     Writes ``diagnostics.png`` and ``diagnostics.json`` (per cell shown: responses, measured
@@ -118,13 +120,22 @@ def diagnostics_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: b
     }
     make_folder(out)
     diagnostics_figure(
-        grid, out / "diagnostics.png", cells=cells, overwrite=overwrite, pool=1,
+        grid,
+        out / "diagnostics.png",
+        cells=cells,
+        overwrite=overwrite,
+        pool=1,
         title=f"paper-lab, seed {seed}: what each cell tells",
-    )  # fmt: skip
+    )
     responses = grid.responses()
     measured = grid.coverage_bits()
-    numbers: dict[str, Any] = {"world": "paper-lab", "seed": seed, "method": "dempster-shafer",
-                               "directions": 8, "cells": {}}  # fmt: skip
+    numbers: dict[str, Any] = {
+        "world": "paper-lab",
+        "seed": seed,
+        "method": "dempster-shafer",
+        "directions": 8,
+        "cells": {},
+    }
     for label, (x, y) in cells.items():
         row, col = spec.to_cell(x, y)
         numbers["cells"][label] = {
@@ -157,17 +168,22 @@ def _splice(first: Readings, second: Readings, t_switch: float) -> Readings:
     assert first.t is not None
     before = first.t < t_switch
     return Readings(
-        x=np.where(before, first.x, second.x), y=np.where(before, first.y, second.y),
-        theta=np.where(before, first.theta, second.theta), r=np.where(before, first.r, second.r),
+        x=np.where(before, first.x, second.x),
+        y=np.where(before, first.y, second.y),
+        theta=np.where(before, first.theta, second.theta),
+        r=np.where(before, first.r, second.r),
         t=first.t,
-    )  # fmt: skip
+    )
 
 
 def forgetting_reproduction(
-    out_dir: str | Path, *, seed: int = 0,
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
     half_lives: Sequence[float | None] = (None, 120.0, 60.0, 30.0),
-    methods: Sequence[str] = ("dempster-shafer", "winner-take-all"), overwrite: bool = False,
-) -> dict[str, Any]:  # fmt: skip
+    methods: Sequence[str] = ("dempster-shafer", "winner-take-all"),
+    overwrite: bool = False,
+) -> dict[str, Any]:
     """A box taken away halfway through a run: does it leave the map, do the walls stay?
 
     The robot drives the ``paper-lab`` path there and back twice (four legs, 60 sweeps); at
@@ -218,10 +234,14 @@ def forgetting_reproduction(
             )
     assert log.t is not None
     numbers = {
-        "world": "paper-lab", "seed": seed, "directions": 8, "removed": _REMOVED_BOX,
-        "removed_at_s": round(t_switch, 2), "end_s": round(float(log.t[-1]), 2),
+        "world": "paper-lab",
+        "seed": seed,
+        "directions": 8,
+        "removed": _REMOVED_BOX,
+        "removed_at_s": round(t_switch, 2),
+        "end_s": round(float(log.t[-1]), 2),
         "runs": series,
-    }  # fmt: skip
+    }
     make_folder(out)
     _forgetting_figure(out / "forgetting.png", numbers, finals, spec, overwrite)
     _write(out, "forgetting", numbers, overwrite)
@@ -247,12 +267,15 @@ def _replay(
             static_at_switch = int((masks["static"] & dilate(occupied, 1)).sum())
     final = grid.occupancy() > threshold
     return {
-        "half_life_s": grid.half_life, "times_s": times, "box_cells_occupied": box_counts,
+        "half_life_s": grid.half_life,
+        "times_s": times,
+        "box_cells_occupied": box_counts,
         "box_cells_at_removal": _at(times, box_counts, t_switch),
         "box_leaves_after_s": _leaves(times, box_counts, t_switch),
-        "box_cells_at_end": box_counts[-1], "static_found_at_removal": static_at_switch,
+        "box_cells_at_end": box_counts[-1],
+        "static_found_at_removal": static_at_switch,
         "static_found_at_end": int((masks["static"] & dilate(final, 1)).sum()),
-    }  # fmt: skip
+    }
 
 
 def _at(times: list[float], counts: list[int], t: float) -> int:
@@ -275,9 +298,12 @@ def _leaves(times: list[float], counts: list[int], t_switch: float) -> float | N
 
 
 def _forgetting_figure(
-    path: Path, numbers: dict[str, Any], finals: dict[tuple[str, str], NDArray[np.float64]],
-    spec: GridSpec, overwrite: bool,
-) -> None:  # fmt: skip
+    path: Path,
+    numbers: dict[str, Any],
+    finals: dict[tuple[str, str], NDArray[np.float64]],
+    spec: GridSpec,
+    overwrite: bool,
+) -> None:
     plt = pyplot()
     methods = list(numbers["runs"])
     keys = list(numbers["runs"][methods[0]])
@@ -296,8 +322,11 @@ def _forgetting_figure(
             leaves = run["box_leaves_after_s"]
             label = "no forgetting" if run["half_life_s"] is None else f"half-life {key} s"
             left = run["box_cells_at_end"]
-            gone = (f"box: {left} cell{'s' if left != 1 else ''} left" if leaves is None
-                    else f"box gone {leaves:g} s after")  # fmt: skip
+            gone = (
+                f"box: {left} cell{'s' if left != 1 else ''} left"
+                if leaves is None
+                else f"box gone {leaves:g} s after"
+            )
             kept = run["static_vs_no_forgetting"]
             walls = "" if kept is None else f", walls {100 * kept:.0f} %"
             ax.set_title(f"{method}, {label}\n{gone}{walls}", fontsize=8)
@@ -314,15 +343,18 @@ def _forgetting_figure(
         ax.set_ylabel(f"{_REMOVED_BOX} cells\noccupied ({method})", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7, ncol=len(keys) + 1)
-    fig.suptitle(f"paper-lab there and back twice, {_REMOVED_BOX} (dashed) removed halfway; "
-                 "n = 8, maps at the end; walls: static cells found, share of no forgetting",
-                 fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"paper-lab there and back twice, {_REMOVED_BOX} (dashed) removed halfway; "
+        "n = 8, maps at the end; walls: static cells found, share of no forgetting",
+        fontsize=9,
+    )
     fig.tight_layout()
     figure_to_png(fig, path, overwrite=overwrite, dpi=110)
 
 
-def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool = False
-                          ) -> dict[str, Any]:  # fmt: skip
+def headline_reproduction(
+    out_dir: str | Path, *, seed: int = 0, overwrite: bool = False
+) -> dict[str, Any]:
     """``mirror-hallway``: the classic grid (n = 1) against the response grid (n = 8).
 
     Both maps are built from the same simulated log (the paper's rotating sonar); a wall
@@ -349,18 +381,25 @@ def headline_reproduction(out_dir: str | Path, *, seed: int = 0, overwrite: bool
     found_response = truth & dilate(response.top_k, 1)
     erased = found_response & ~found_classic
     numbers = {
-        "world": "mirror-hallway", "seed": seed, "truth_cells": int(truth.sum()),
+        "world": "mirror-hallway",
+        "seed": seed,
+        "truth_cells": int(truth.sum()),
         "classic": {"f1": round(classic.metrics.f1, 4), "found": int(found_classic.sum())},
         "response": {"f1": round(response.metrics.f1, 4), "found": int(found_response.sum())},
         "erased_by_classic": int(erased.sum()),
-        "specularity_pool1": _region_specularity(run, {
-            "south wall": (0.5, -0.1, 3.8, 0.1), "north wall": (3.1, 1.7, 5.4, 1.9),
-            "extinguisher": (4.05, 0.0, 4.35, 0.25),
-        }),
-    }  # fmt: skip
+        "specularity_pool1": _region_specularity(
+            run,
+            {
+                "south wall": (0.5, -0.1, 3.8, 0.1),
+                "north wall": (3.1, 1.7, 5.4, 1.9),
+                "extinguisher": (4.05, 0.0, 4.35, 0.25),
+            },
+        ),
+    }
     make_folder(out)
-    _headline_figure(out / "headline.png", run, classic.occupancy, response.occupancy,
-                     erased, numbers, overwrite)  # fmt: skip
+    _headline_figure(
+        out / "headline.png", run, classic.occupancy, response.occupancy, erased, numbers, overwrite
+    )
     _write(out, "headline", numbers, overwrite)
     return numbers
 
@@ -380,9 +419,14 @@ def _region_specularity(
 
 
 def _headline_figure(
-    path: Path, run: Any, classic: NDArray[np.float64], response: NDArray[np.float64],
-    erased: NDArray[np.bool_], numbers: dict[str, Any], overwrite: bool,
-) -> None:  # fmt: skip
+    path: Path,
+    run: Any,
+    classic: NDArray[np.float64],
+    response: NDArray[np.float64],
+    erased: NDArray[np.bool_],
+    numbers: dict[str, Any],
+    overwrite: bool,
+) -> None:
     plt = pyplot()
     spec = run.truth.spec
     xmin, ymin, xmax, ymax = spec.bounds
@@ -392,10 +436,14 @@ def _headline_figure(
     ey, ex = np.nonzero(erased)
     wx, wy = spec.to_world(ey, ex)
     for ax, values, title in (
-        (axes[0], classic, f"classic grid (n = 1, 0.7 / 0.3): F1 {numbers['classic']['f1']:.2f}, "
-                           f"{numbers['erased_by_classic']} wall cells erased (red)"),
+        (
+            axes[0],
+            classic,
+            f"classic grid (n = 1, 0.7 / 0.3): F1 {numbers['classic']['f1']:.2f}, "
+            f"{numbers['erased_by_classic']} wall cells erased (red)",
+        ),
         (axes[1], response, f"response grid (Bayes, n = 8): F1 {numbers['response']['f1']:.2f}"),
-    ):  # fmt: skip
+    ):
         draw_map(ax, values, spec, "bayes", path_xy)
         ax.set_title(title, fontsize=10)
         ax.tick_params(labelsize=7)
@@ -406,12 +454,22 @@ def _headline_figure(
 
 
 def transform_losses(
-    out_dir: str | Path | None = None, *, seed: int = 0, overwrite: bool = False,
+    out_dir: str | Path | None = None,
+    *,
+    seed: int = 0,
+    overwrite: bool = False,
     transforms: Sequence[tuple[float, float, float]] = (
-        (0.0, 0.0, 90.0), (0.4, -0.08, 180.0), (0.04, 0.0, 0.0), (0.02, 0.0, 0.0),
-        (0.01, 0.01, 0.0), (0.0, 0.0, 45.0), (0.0, 0.0, 30.0), (0.0, 0.0, 10.0), (0.0, 0.0, 1.0),
+        (0.0, 0.0, 90.0),
+        (0.4, -0.08, 180.0),
+        (0.04, 0.0, 0.0),
+        (0.02, 0.0, 0.0),
+        (0.01, 0.01, 0.0),
+        (0.0, 0.0, 45.0),
+        (0.0, 0.0, 30.0),
+        (0.0, 0.0, 10.0),
+        (0.0, 0.0, 1.0),
     ),
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """The cost of moving a ``paper-lab`` map (Bayes, n = 8) through each transform.
 
     For each ``(x, y, yaw_deg)``: the map built in the source frame and moved by
@@ -434,23 +492,41 @@ def transform_losses(
         # onto the source's own lattice, as merging with a map on it does
         moved = transform_grid(source, t, spec=_lattice_spec(source.spec, t))
         mx, my = t.apply(readings.x, readings.y)
-        direct = _build(moved.spec, dataclasses.replace(
-            readings, x=mx, y=my, theta=readings.theta + t.yaw), "bayes", 8)  # fmt: skip
+        direct = _build(
+            moved.spec,
+            dataclasses.replace(readings, x=mx, y=my, theta=readings.theta + t.yaw),
+            "bayes",
+            8,
+        )
         a, b = moved.occupancy(), direct.occupancy()
         seen = (moved.coverage() > 0) | (direct.coverage() > 0)
         diff = np.abs(a - b)[seen]
         occ_a, occ_b = a > 0.65, b > 0.65
         union = int((occ_a | occ_b).sum())
-        rows.append({
-            "x": x, "y": y, "yaw_deg": yaw_deg, "exact": is_exact(spec, 8, t, moved.spec),
-            "mean_abs_dp": round(float(diff.mean()), 5), "max_abs_dp": round(float(diff.max()), 5),
-            "occupied_disagree": round(1.0 - int((occ_a & occ_b).sum()) / max(union, 1), 4),
-            "occupied_disagree_1cell": round(
-                int(((occ_a & ~dilate(occ_b, 1)) | (occ_b & ~dilate(occ_a, 1))).sum())
-                / max(union, 1), 4),
-        })  # fmt: skip
-    numbers = {"world": "paper-lab", "seed": seed, "method": "bayes", "directions": 8,
-               "resolution": spec.resolution, "transforms": rows}  # fmt: skip
+        rows.append(
+            {
+                "x": x,
+                "y": y,
+                "yaw_deg": yaw_deg,
+                "exact": is_exact(spec, 8, t, moved.spec),
+                "mean_abs_dp": round(float(diff.mean()), 5),
+                "max_abs_dp": round(float(diff.max()), 5),
+                "occupied_disagree": round(1.0 - int((occ_a & occ_b).sum()) / max(union, 1), 4),
+                "occupied_disagree_1cell": round(
+                    int(((occ_a & ~dilate(occ_b, 1)) | (occ_b & ~dilate(occ_a, 1))).sum())
+                    / max(union, 1),
+                    4,
+                ),
+            }
+        )
+    numbers = {
+        "world": "paper-lab",
+        "seed": seed,
+        "method": "bayes",
+        "directions": 8,
+        "resolution": spec.resolution,
+        "transforms": rows,
+    }
     if out_dir is not None:
         out = Path(out_dir)
         make_folder(out)
@@ -467,8 +543,11 @@ def _lattice_spec(spec: GridSpec, t: Transform2D) -> GridSpec:
     c1 = math.ceil((float(xs.max()) - spec.origin[0]) / res - 1e-6)
     r0 = math.floor((float(ys.min()) - spec.origin[1]) / res + 1e-6)
     r1 = math.ceil((float(ys.max()) - spec.origin[1]) / res - 1e-6)
-    return GridSpec(resolution=res, shape=(r1 - r0, c1 - c0),
-                    origin=(spec.origin[0] + c0 * res, spec.origin[1] + r0 * res))  # fmt: skip
+    return GridSpec(
+        resolution=res,
+        shape=(r1 - r0, c1 - c0),
+        origin=(spec.origin[0] + c0 * res, spec.origin[1] + r0 * res),
+    )
 
 
 def _log_extent(readings: Readings, reach: float, resolution: float) -> GridSpec:
@@ -645,14 +724,20 @@ def _corridor_figure(
 
 
 def run_figure(
-    name: str, out_dir: str | Path, *, seed: int = 0, overwrite: bool = False,
+    name: str,
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
+    overwrite: bool = False,
     log: str | Path | None = None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """Run one reproduction by name (:data:`FIGURES`, or :data:`LOG_FIGURES` with ``log``)."""
     runners = {
-        "diagnostics": diagnostics_reproduction, "forgetting": forgetting_reproduction,
-        "headline": headline_reproduction, "transforms": transform_losses,
-    }  # fmt: skip
+        "diagnostics": diagnostics_reproduction,
+        "forgetting": forgetting_reproduction,
+        "headline": headline_reproduction,
+        "transforms": transform_losses,
+    }
     if name in LOG_FIGURES:
         if log is None:
             raise ConfigError(f"figure {name!r} reads a log: give it with --log LOG")

@@ -137,9 +137,11 @@ def _orientation_prior(
 
 
 def _posterior(
-    acc: kernels.Accumulators, answer: AnswerModel, options: ForwardOptions,
+    acc: kernels.Accumulators,
+    answer: AnswerModel,
+    options: ForwardOptions,
     current: tuple[NDArray[np.float64], NDArray[np.float64]],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The M-step of the map: p(occupied) and the orientation posterior given occupied.
 
     With ``C_m`` and ``P_m`` a cell's expected causes and passes from bearing bin ``m``, a
@@ -152,9 +154,11 @@ def _posterior(
     p_map, orient_map = current
     floor = math.log(options.eps_cause)
     gains = np.array(
-        [[math.log(rate) - floor, math.log1p(-rate)]
-         for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)]
-    )  # fmt: skip
+        [
+            [math.log(rate) - floor, math.log1p(-rate)]
+            for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)
+        ]
+    )
     log_prior = np.ascontiguousarray(
         math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
     )
@@ -162,19 +166,29 @@ def _posterior(
     p = np.empty(shape)
     orient = np.empty((k + 1, *shape))
     kernels.posterior(
-        acc.causes.sum(axis=0), acc.passes.sum(axis=0), gains,
-        (log_prior, math.log1p(-options.prior)), answer.gamma_bins,
+        acc.causes.sum(axis=0),
+        acc.passes.sum(axis=0),
+        gains,
+        (log_prior, math.log1p(-options.prior)),
+        answer.gamma_bins,
         (p, orient),
-    )  # fmt: skip
+    )
     return p, orient
 
 
 def forward_map(
-    spec: GridSpec, sonar: SonarModel | Sequence[SonarModel] | None,
-    x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike, *,
-    t: ArrayLike | None = None, seed: int = 0, options: ForwardOptions | None = None,
+    spec: GridSpec,
+    sonar: SonarModel | Sequence[SonarModel] | None,
+    x: ArrayLike,
+    y: ArrayLike,
+    theta: ArrayLike,
+    r: ArrayLike,
+    *,
+    t: ArrayLike | None = None,
+    seed: int = 0,
+    options: ForwardOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
-) -> ForwardMap:  # fmt: skip
+) -> ForwardMap:
     """The MAP map of a log under the forward sensor model (``docs/forward-map.md``).
 
     Parameters
@@ -240,10 +254,12 @@ def forward_map(
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
     acc = kernels.Accumulators(
-        causes=np.zeros((chunks, k, *spec.shape)), passes=np.zeros((chunks, k, *spec.shape)),
+        causes=np.zeros((chunks, k, *spec.shape)),
+        passes=np.zeros((chunks, k, *spec.shape)),
         stats=np.zeros((chunks, 2, k // 2 + 2)),
-        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8), loglik=np.zeros(chunks),
-    )  # fmt: skip
+        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
+        loglik=np.zeros(chunks),
+    )
     table = np.zeros((k, *spec.shape))
     history: list[float] = []
     iterations = 0
@@ -251,8 +267,9 @@ def forward_map(
     for iterations in range(1, options.max_iterations + 1):
         kernels.answer_table(p, orient, answer, table)
         kmap = _likely_orientation(orient)
-        kernels.e_step(params, kernels.CellState(p=p, table=table, kmap=kmap), grid,
-                       (answer, physics), acc)  # fmt: skip
+        kernels.e_step(
+            params, kernels.CellState(p=p, table=table, kmap=kmap), grid, (answer, physics), acc
+        )
         history.append(float(acc.loglik.sum()))
         p_new, orient_new = _posterior(acc, answer, options, (p, orient))
         observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0
@@ -275,12 +292,23 @@ def forward_map(
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
     report = FitReport(
-        iterations=iterations, converged=converged, log_likelihood=tuple(history),
-        critical_angle=answer.gamma_bins * math.pi / k, rho_hi=answer.rho_hi,
-        rho_lo=answer.rho_lo, rho_omni=answer.rho_omni,
-    )  # fmt: skip
+        iterations=iterations,
+        converged=converged,
+        log_likelihood=tuple(history),
+        critical_angle=answer.gamma_bins * math.pi / k,
+        rho_hi=answer.rho_hi,
+        rho_lo=answer.rho_lo,
+        rho_omni=answer.rho_omni,
+    )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(
-        spec=spec, sonar=default, probability=p, orientation=orient, seen_bits=seen_bits,
-        report=report, counts=(int(params.shape[0]), skipped), seed=int(seed), options=options,
-    )  # fmt: skip
+        spec=spec,
+        sonar=default,
+        probability=p,
+        orientation=orient,
+        seen_bits=seen_bits,
+        report=report,
+        counts=(int(params.shape[0]), skipped),
+        seed=int(seed),
+        options=options,
+    )

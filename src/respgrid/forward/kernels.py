@@ -99,9 +99,11 @@ def _bearing_bin(beta: float, k: int) -> int:
 
 @numba.njit(cache=True, nogil=True)
 def _box(
-    row: NDArray[np.float64], cone: tuple[float, float], grid: NDArray[np.float64],
+    row: NDArray[np.float64],
+    cone: tuple[float, float],
+    grid: NDArray[np.float64],
     shape: tuple[int, int],
-) -> tuple[int, int, int, int]:  # fmt: skip
+) -> tuple[int, int, int, int]:
     """Rows and columns ``[r0, r1) x [c0, c1)`` of the bounding box of the cone of half-angle
     and reach ``cone``, on the grid."""
     sx, sy, th = row[C_X], row[C_Y], row[C_THETA]
@@ -128,9 +130,11 @@ def _sigma(r: float, res: float, phys: Physics) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _mirror_answer(
-    row: NDArray[np.float64], wall: tuple[int, int, int], state: CellState,
+    row: NDArray[np.float64],
+    wall: tuple[int, int, int],
+    state: CellState,
     grid: NDArray[np.float64],
-) -> float:  # fmt: skip
+) -> float:
     """Probability that the sensor's image in the wall cell ``wall`` (row, col, normal bin)
     sees an answering surface at the measured range: a single-bounce multipath path."""
     k = state.table.shape[0]
@@ -170,9 +174,12 @@ def _blocking(p: float, tau: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _cone_cells(
-    row: NDArray[np.float64], cone: tuple[float, float], state: CellState,
-    grid: NDArray[np.float64], cells: NDArray[np.int64],
-) -> int:  # fmt: skip
+    row: NDArray[np.float64],
+    cone: tuple[float, float],
+    state: CellState,
+    grid: NDArray[np.float64],
+    cells: NDArray[np.int64],
+) -> int:
     """List the cells of the widened cone (half-angle, reach: ``cone``) into ``cells``
     (``CELL_SLOTS`` per cell, ``S_OUTER`` 1 beyond the beam's own half-angle); return their
     number."""
@@ -207,9 +214,13 @@ def _cone_cells(
 
 @numba.njit(cache=True, nogil=True)
 def _reading(
-    row: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
-    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
-) -> float:  # fmt: skip
+    row: NDArray[np.float64],
+    state: CellState,
+    grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics],
+    scratch: tuple,  # type: ignore[type-arg]
+    out: tuple,  # type: ignore[type-arg]
+) -> float:
     """One reading's E-step; returns its log-likelihood."""
     phys = model[1]
     causes, passes, stats, seen = out
@@ -337,9 +348,13 @@ def _reading(
 
 @numba.njit(cache=True, nogil=True)
 def _chunk(
-    params: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
-    model: tuple[AnswerModel, Physics], scratch: tuple, out: tuple,  # type: ignore[type-arg]
-) -> float:  # fmt: skip
+    params: NDArray[np.float64],
+    state: CellState,
+    grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics],
+    scratch: tuple,  # type: ignore[type-arg]
+    out: tuple,  # type: ignore[type-arg]
+) -> float:
     total = 0.0
     for j in range(params.shape[0]):
         total += _reading(params[j], state, grid, model, scratch, out)
@@ -347,9 +362,12 @@ def _chunk(
 
 
 def e_step(
-    params: NDArray[np.float64], state: CellState, grid: NDArray[np.float64],
-    model: tuple[AnswerModel, Physics], acc: Accumulators,
-) -> None:  # fmt: skip
+    params: NDArray[np.float64],
+    state: CellState,
+    grid: NDArray[np.float64],
+    model: tuple[AnswerModel, Physics],
+    acc: Accumulators,
+) -> None:
     """Run the E-step of every reading (rows of ``params``) into ``acc`` (zeroed here)."""
     for name in ("causes", "passes", "stats", "seen", "loglik"):
         getattr(acc, name)[...] = 0.0
@@ -361,8 +379,9 @@ def e_step(
 
     def run(q: int) -> None:
         scratch = (
-            np.zeros((7, bins * SECTORS + 1)), np.zeros((size, len(CELL_SLOTS)), dtype=np.int64)
-        )  # fmt: skip
+            np.zeros((7, bins * SECTORS + 1)),
+            np.zeros((size, len(CELL_SLOTS)), dtype=np.int64),
+        )
         out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
         part = params[bounds[q] : bounds[q + 1]]
         acc.loglik[q] = _chunk(part, state, grid, model, scratch, out)
@@ -393,9 +412,11 @@ def _window_sums(values: NDArray[np.float64], gamma_bins: int, out: NDArray[np.f
 
 @numba.njit(cache=True, nogil=True)
 def answer_table(
-    p: NDArray[np.float64], orient: NDArray[np.float64], answer: AnswerModel,
+    p: NDArray[np.float64],
+    orient: NDArray[np.float64],
+    answer: AnswerModel,
     out: NDArray[np.float64],
-) -> None:  # fmt: skip
+) -> None:
     """``out[m, r, c]``: expected answer of cell ``(r, c)`` to a ray of bearing bin ``m``,
     ``p * (sum_k q_k rho(incidence(m, k)) + q_omni rho_omni)``; ``orient`` is ``(K + 1, rows,
     cols)``, the orientation posterior given occupied."""
@@ -418,10 +439,13 @@ def answer_table(
 
 @numba.njit(cache=True, nogil=True)
 def posterior(
-    causes: NDArray[np.float64], passes: NDArray[np.float64], gains: NDArray[np.float64],
-    priors: tuple[NDArray[np.float64], float], gamma_bins: int,
+    causes: NDArray[np.float64],
+    passes: NDArray[np.float64],
+    gains: NDArray[np.float64],
+    priors: tuple[NDArray[np.float64], float],
+    gamma_bins: int,
     out: tuple,  # type: ignore[type-arg]
-) -> None:  # fmt: skip
+) -> None:
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
     ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause

@@ -37,10 +37,18 @@ class ForwardMap:
     """
 
     def __init__(
-        self, *, spec: GridSpec, sonar: SonarModel, probability: NDArray[np.float64],
-        orientation: NDArray[np.float64], seen_bits: NDArray[np.uint8], report: FitReport,
-        counts: tuple[int, int], seed: int, options: ForwardOptions,
-    ) -> None:  # fmt: skip
+        self,
+        *,
+        spec: GridSpec,
+        sonar: SonarModel,
+        probability: NDArray[np.float64],
+        orientation: NDArray[np.float64],
+        seen_bits: NDArray[np.uint8],
+        report: FitReport,
+        counts: tuple[int, int],
+        seed: int,
+        options: ForwardOptions,
+    ) -> None:
         self._spec = spec
         self._sonar = sonar
         self._p = np.asarray(probability, dtype=np.float64)
@@ -147,8 +155,9 @@ class ForwardMap:
             spec = GridSpec.from_dict(meta["grid"])
             sonar = SonarModel.from_dict(meta["sonar"])
             options = ForwardOptions(**meta["options"])
-            report = FitReport(**{**meta["report"], "log_likelihood": tuple(
-                meta["report"]["log_likelihood"])})  # fmt: skip
+            report = FitReport(
+                **{**meta["report"], "log_likelihood": tuple(meta["report"]["log_likelihood"])}
+            )
             counts = (int(meta["counts"]["used"]), int(meta["counts"]["skipped"]))
             seed = int(meta["seed"])
         except (KeyError, TypeError, ValueError) as exc:
@@ -157,9 +166,10 @@ class ForwardMap:
             raise StateFormatError(f"{source}: invalid metadata: {exc}") from None
         k = options.orientations
         expected = {
-            "probability": spec.shape, "orientation": (k + 1, *spec.shape),
+            "probability": spec.shape,
+            "orientation": (k + 1, *spec.shape),
             "coverage_bits": spec.shape,
-        }  # fmt: skip
+        }
         for name, shape in expected.items():
             got = arrays[name].shape if name in arrays else "missing"
             if got != shape:
@@ -167,11 +177,16 @@ class ForwardMap:
                     f"{source}: array {name!r} should have shape {shape}, got {got}"
                 )
         return cls(
-            spec=spec, sonar=sonar, probability=arrays["probability"].astype(np.float64),
+            spec=spec,
+            sonar=sonar,
+            probability=arrays["probability"].astype(np.float64),
             orientation=arrays["orientation"].astype(np.float64),
-            seen_bits=arrays["coverage_bits"].astype(np.uint8), report=report, counts=counts,
-            seed=seed, options=options,
-        )  # fmt: skip
+            seen_bits=arrays["coverage_bits"].astype(np.uint8),
+            report=report,
+            counts=counts,
+            seed=seed,
+            options=options,
+        )
 
     def arrays(self) -> dict[str, NDArray[np.generic]]:
         """The stored arrays by name (what :meth:`save` writes)."""

@@ -184,18 +184,25 @@ class ForwardOptions:
     def physics(self) -> Physics:
         """The kernels' constants."""
         return Physics(
-            eps=self.eps, eps_drop=self.eps_drop, w_mp=self.w_mp, tau=self.tau,
-            sigma0=self.sigma0, sigma_rel=self.sigma_rel, side=self.side,
+            eps=self.eps,
+            eps_drop=self.eps_drop,
+            w_mp=self.w_mp,
+            tau=self.tau,
+            sigma0=self.sigma0,
+            sigma_rel=self.sigma_rel,
+            side=self.side,
             side_answer=self.side_answer,
-        )  # fmt: skip
+        )
 
     def initial_answer(self) -> AnswerModel:
         """The answer model EM starts from."""
         k = int(self.orientations)
         return AnswerModel(
             gamma_bins=max(1, round(self.initial_critical_angle / (math.pi / k))),
-            rho_hi=0.8, rho_lo=0.05, rho_omni=0.3,
-        )  # fmt: skip
+            rho_hi=0.8,
+            rho_lo=0.05,
+            rho_omni=0.3,
+        )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -206,9 +213,11 @@ def incidence_bins(m: int, k: int, orientations: int) -> int:
 
 
 def fit_answer_model(
-    answered: NDArray[np.float64], exposed: NDArray[np.float64], omni: tuple[float, float],
+    answered: NDArray[np.float64],
+    exposed: NDArray[np.float64],
+    omni: tuple[float, float],
     orientations: int,
-) -> AnswerModel:  # fmt: skip
+) -> AnswerModel:
     """The M-step of the answer model: the step function of incidence that best explains the
     expected answers of the map's occupied cells.
 

@@ -35,9 +35,12 @@ def report_to_dict(report: FitReport) -> dict[str, Any]:
 
 
 def write_forward(
-    path: str | Path, meta: dict[str, Any], arrays: dict[str, NDArray[Any]], *,
+    path: str | Path,
+    meta: dict[str, Any],
+    arrays: dict[str, NDArray[Any]],
+    *,
     overwrite: bool = False,
-) -> Path:  # fmt: skip
+) -> Path:
     """Write a forward map's ``meta`` and ``arrays`` as a state file of kind ``forward-map``."""
     return write_state(path, {**meta, KIND_KEY: FORWARD_KIND}, arrays, overwrite=overwrite)
 

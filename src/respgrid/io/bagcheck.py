@@ -180,9 +180,15 @@ def check_ros1_sizes(path: str | Path) -> None:
             op = header.get(b"op", b"")
             for key in (b"index_pos", b"chunk_pos"):
                 value = header.get(key)
-                if value is not None and len(value) == 8 and op[:1] in (
-                    bytes([_OP_BAG_HEADER]), bytes([_OP_CHUNK_INFO]),
-                ):  # fmt: skip
+                if (
+                    value is not None
+                    and len(value) == 8
+                    and op[:1]
+                    in (
+                        bytes([_OP_BAG_HEADER]),
+                        bytes([_OP_CHUNK_INFO]),
+                    )
+                ):
                     positions.append((where, struct.unpack("<Q", value)[0]))
             starts.add(pos)
             pos += 8 + header_len + data_len

@@ -88,9 +88,13 @@ def read_log(path: str | Path, options: LogOptions | None = None) -> RobotLog:
             f"{source}: a column log needs a rig (--rig p3dx|rotating|FILE) or a log spec (.toml)"
         )
     spec = LogSpec.from_options(
-        source, rig=opts.rig, poses_path=opts.poses, units=opts.units, no_echo=opts.no_echo,
+        source,
+        rig=opts.rig,
+        poses_path=opts.poses,
+        units=opts.units,
+        no_echo=opts.no_echo,
         time_tolerance=opts.time_tolerance,
-    )  # fmt: skip
+    )
     return read_text_log(spec)
 
 

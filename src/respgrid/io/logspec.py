@@ -252,9 +252,13 @@ class LogSpec:
             cols["ranges"] = tuple(range(2 + head, 2 + head + n))
             ranges = TableSpec(path=Path(ranges_path), columns=cols)
         return cls(
-            poses=poses, ranges=ranges, rig=rig, units=units or Units(), no_echo=no_echo,
+            poses=poses,
+            ranges=ranges,
+            rig=rig,
+            units=units or Units(),
+            no_echo=no_echo,
             time_tolerance=time_tolerance,
-        )  # fmt: skip
+        )
 
 
 # ---------------------------------------------------------------------------- the spec
@@ -315,9 +319,11 @@ def _table(
     assert path is not None
     try:
         return TableSpec(
-            path=path, columns=converted, delimiter=raw.get("delimiter", "auto"),
+            path=path,
+            columns=converted,
+            delimiter=raw.get("delimiter", "auto"),
             header=None if header == "auto" else bool(header),
-        )  # fmt: skip
+        )
     except ConfigError as exc:
         raise LogFormatError(f"{where(name, 'columns')}: [{name}] {exc}") from None
 
@@ -400,9 +406,12 @@ def read_log_spec(path: str | Path) -> LogSpec:
             raise LogFormatError(f"{where(None, key)}: {key} must be a number (got {value!r})")
     try:
         return LogSpec(
-            poses=poses, ranges=ranges, rig=rig, units=units,
+            poses=poses,
+            ranges=ranges,
+            rig=rig,
+            units=units,
             no_echo=None if data.get("no_echo") is None else float(data["no_echo"]),
             time_tolerance=float(data.get("time_tolerance", 0.1)),
-        )  # fmt: skip
+        )
     except ConfigError as exc:
         raise LogFormatError(f"{source}: {exc}") from None

@@ -89,11 +89,16 @@ def write_occupancy_grid_bag(
     # RViz's Map display (transient local by default) receives it whenever it subscribes.
     zero = QosTime(sec=0, nsec=0)
     latched = Qos(
-        history=QosHistory.KEEP_LAST, depth=1, reliability=QosReliability.RELIABLE,
-        durability=QosDurability.TRANSIENT_LOCAL, deadline=zero, lifespan=zero,
-        liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
+        history=QosHistory.KEEP_LAST,
+        depth=1,
+        reliability=QosReliability.RELIABLE,
+        durability=QosDurability.TRANSIENT_LOCAL,
+        deadline=zero,
+        lifespan=zero,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=zero,
         avoid_ros_namespace_conventions=False,
-    )  # fmt: skip
+    )
     ts = get_typestore(Stores.ROS2_HUMBLE)
     T = ts.types
     stamp = T["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
@@ -101,14 +106,17 @@ def write_occupancy_grid_bag(
     message = T[OCCUPANCY_GRID](
         header=T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id),
         info=T["nav_msgs/msg/MapMetaData"](
-            map_load_time=stamp, resolution=spec.resolution, width=spec.cols, height=spec.rows,
+            map_load_time=stamp,
+            resolution=spec.resolution,
+            width=spec.cols,
+            height=spec.rows,
             origin=T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=ox, y=oy, z=0.0),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
             ),
         ),
         data=np.ascontiguousarray(grid.reshape(-1)),
-    )  # fmt: skip
+    )
     with atomic_folder(target, overwrite=overwrite) as built:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         with Writer(built, version=8, storage_plugin=plugin) as writer:
@@ -148,7 +156,7 @@ def read_occupancy_grid_bag(
             resolution=float(str(np.float32(info.resolution))),
             shape=(int(info.height), int(info.width)),
             origin=(float(info.origin.position.x), float(info.origin.position.y)),
-        )  # fmt: skip
+        )
     except ConfigError as exc:
         raise BagFormatError(f"{source}: {exc}") from None
     data = np.asarray(last.data, dtype=np.int8)

@@ -144,9 +144,12 @@ class MapServerMap:
             pixels = np.where(occupied, OCCUPIED_PIXEL, np.where(free, FREE_PIXEL, UNKNOWN_PIXEL))
             probability = (255.0 - pixels) / 255.0
         return cls(
-            spec=spec, occupied=occupied, free=free, unknown=unknown,
+            spec=spec,
+            occupied=occupied,
+            free=free,
+            unknown=unknown,
             probability=np.asarray(probability, dtype=np.float64),
-        )  # fmt: skip
+        )
 
 
 def occupancy_grid_values(m: MapServerMap) -> NDArray[np.int8]:
@@ -285,10 +288,14 @@ def map_server_yaml(image: str, spec: GridSpec, mode: str) -> str:
     """
     ox, oy = spec.origin
     document = {
-        "image": image, "mode": mode, "resolution": _round(spec.resolution),
-        "origin": [_round(ox), _round(oy), 0.0], "negate": 0,
-        "occupied_thresh": WRITE_OCCUPIED_THRESH, "free_thresh": WRITE_FREE_THRESH,
-    }  # fmt: skip
+        "image": image,
+        "mode": mode,
+        "resolution": _round(spec.resolution),
+        "origin": [_round(ox), _round(oy), 0.0],
+        "negate": 0,
+        "occupied_thresh": WRITE_OCCUPIED_THRESH,
+        "free_thresh": WRITE_FREE_THRESH,
+    }
     return yaml.safe_dump(
         document, sort_keys=False, default_flow_style=None, allow_unicode=True, width=1 << 20
     )
@@ -515,9 +522,15 @@ def _classify_pixels(
             free &= ~transparent
             probability = np.where(transparent, np.nan, probability)
     return MapServerMap(
-        spec=spec, occupied=occupied, free=free, unknown=~(occupied | free),
-        probability=probability, mode=mode, occupied_thresh=occ_th, free_thresh=free_th,
-    )  # fmt: skip
+        spec=spec,
+        occupied=occupied,
+        free=free,
+        unknown=~(occupied | free),
+        probability=probability,
+        mode=mode,
+        occupied_thresh=occ_th,
+        free_thresh=free_th,
+    )
 
 
 # ---------------------------------------------------------------------------- writing

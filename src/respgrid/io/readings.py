@@ -70,10 +70,15 @@ class Readings:
             return None if a is None else a[mask]
 
         return Readings(
-            x=self.x[mask], y=self.y[mask], theta=self.theta[mask], r=self.r[mask],
-            t=pick(self.t), sensor=pick(self.sensor), cause=pick(self.cause),  # type: ignore[arg-type]
+            x=self.x[mask],
+            y=self.y[mask],
+            theta=self.theta[mask],
+            r=self.r[mask],
+            t=pick(self.t),  # type: ignore[arg-type]
+            sensor=pick(self.sensor),  # type: ignore[arg-type]
+            cause=pick(self.cause),  # type: ignore[arg-type]
             line=pick(self.line),  # type: ignore[arg-type]
-        )  # fmt: skip
+        )
 
 
 def _parse_float(text: str, where: str, column: str) -> float:

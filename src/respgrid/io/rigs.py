@@ -140,18 +140,34 @@ class Rig:
 def _p3dx() -> Rig:
     # ARIA's p3dx parameter file: (x mm, y mm, heading deg), front ring then rear ring.
     table = [
-        (69, 136, 90), (114, 119, 50), (148, 78, 30), (166, 27, 10),
-        (166, -27, -10), (148, -78, -30), (114, -119, -50), (69, -136, -90),
-        (-157, -136, -90), (-203, -119, -130), (-237, -78, -150), (-255, -27, -170),
-        (-255, 27, 170), (-237, 78, 150), (-203, 119, 130), (-157, 136, 90),
-    ]  # fmt: skip
+        (69, 136, 90),
+        (114, 119, 50),
+        (148, 78, 30),
+        (166, 27, 10),
+        (166, -27, -10),
+        (148, -78, -30),
+        (114, -119, -50),
+        (69, -136, -90),
+        (-157, -136, -90),
+        (-203, -119, -130),
+        (-237, -78, -150),
+        (-255, -27, -170),
+        (-255, 27, 170),
+        (-237, 78, 150),
+        (-203, 119, 130),
+        (-157, 136, 90),
+    ]
     sensors = tuple(
         SensorMount(
-            name=f"s{i}", x=x_mm / 1000.0, y=y_mm / 1000.0, yaw=math.radians(yaw_deg),
-            min_range=0.1, max_range=5.0,
+            name=f"s{i}",
+            x=x_mm / 1000.0,
+            y=y_mm / 1000.0,
+            yaw=math.radians(yaw_deg),
+            min_range=0.1,
+            max_range=5.0,
         )
         for i, (x_mm, y_mm, yaw_deg) in enumerate(table)
-    )  # fmt: skip
+    )
     return Rig(name="p3dx", sensors=sensors)
 
 
@@ -164,8 +180,16 @@ def _rotating() -> Rig:
 BUILTIN_RIGS: dict[str, Rig] = {"p3dx": _p3dx(), "rotating": _rotating()}
 
 _FIELDS = {
-    "name", "x", "y", "yaw_deg", "beam_width_deg", "min_range", "max_range", "rotating", "steps",
-}  # fmt: skip
+    "name",
+    "x",
+    "y",
+    "yaw_deg",
+    "beam_width_deg",
+    "min_range",
+    "max_range",
+    "rotating",
+    "steps",
+}
 
 
 def _number(where: str, table: dict[str, Any], key: str, default: float) -> float:

@@ -97,11 +97,17 @@ def summarise(
     r = readings.r
     t = readings.t if readings.t is not None and len(readings) else np.zeros(1)
     return LogSummary(
-        source=source, kind=kind, sensors=sensors, start=float(t.min()), end=float(t.max()),
-        readings=len(readings), no_echo=int(np.count_nonzero(r == np.inf)),
+        source=source,
+        kind=kind,
+        sensors=sensors,
+        start=float(t.min()),
+        end=float(t.max()),
+        readings=len(readings),
+        no_echo=int(np.count_nonzero(r == np.inf)),
         too_close=int(np.count_nonzero(r == -np.inf)),
-        invalid=int(np.count_nonzero(np.isnan(r) | ((r < 0) & np.isfinite(r)))), **counts,
-    )  # fmt: skip
+        invalid=int(np.count_nonzero(np.isnan(r) | ((r < 0) & np.isfinite(r)))),
+        **counts,
+    )
 
 
 def interpolate_poses(

@@ -181,10 +181,19 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     # A truncated or corrupt file surfaces from rosbags' parsers as any of these; they are
     # input errors here, reported with the bag's name.
     return (
-        AnyReaderError, Reader1Error, Reader2Error, SerdeError, OSError, EOFError,
-        struct.error, ValueError, KeyError, IndexError, AssertionError,
+        AnyReaderError,
+        Reader1Error,
+        Reader2Error,
+        SerdeError,
+        OSError,
+        EOFError,
+        struct.error,
+        ValueError,
+        KeyError,
+        IndexError,
+        AssertionError,
         OverflowError,  # a size inside an mcap chunk beyond what a seek can take
-    )  # fmt: skip
+    )
 
 
 @contextlib.contextmanager
@@ -323,9 +332,10 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
     out.robot.child = robot
     chain = options.map_frame is not None
     wanted = [
-        c for c in reader.connections
+        c
+        for c in reader.connections
         if c.topic in chosen or c.topic == "/tf_static" or (chain and c.topic == "/tf")
-    ]  # fmt: skip
+    ]
     for connection, timestamp, raw in reader.messages(connections=wanted):
         msg = reader.deserialize(raw, connection.msgtype)
         kind = connection.msgtype
@@ -334,19 +344,28 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
                 v = tr.transform.translation
                 yaw = quaternion_yaw(tr.transform.rotation)
                 out.static[_frame(tr.child_frame_id)] = (
-                    _frame(tr.header.frame_id), float(v.x), float(v.y), yaw,
-                )  # fmt: skip
+                    _frame(tr.header.frame_id),
+                    float(v.x),
+                    float(v.y),
+                    yaw,
+                )
             if connection.topic not in chosen:
                 continue
         if kind == RANGE:
             if int(msg.radiation_type) != ULTRASOUND:
                 out.skip("not ultrasound (radiation_type INFRARED)")
                 continue
-            out.ranges.append((
-                _stamp(msg.header, timestamp), _frame(msg.header.frame_id), connection.topic,
-                float(msg.range), float(msg.field_of_view), float(msg.min_range),
-                float(msg.max_range),
-            ))  # fmt: skip
+            out.ranges.append(
+                (
+                    _stamp(msg.header, timestamp),
+                    _frame(msg.header.frame_id),
+                    connection.topic,
+                    float(msg.range),
+                    float(msg.field_of_view),
+                    float(msg.min_range),
+                    float(msg.max_range),
+                )
+            )
         elif kind == POINT_CLOUD:
             out.clouds.append((_stamp(msg.header, timestamp), cloud_points(msg)))
         elif kind == POINT_CLOUD2:
@@ -365,9 +384,11 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
             for tr in msg.transforms:
                 v = tr.transform.translation
                 pose = (
-                    _stamp(tr.header, timestamp), float(v.x), float(v.y),
+                    _stamp(tr.header, timestamp),
+                    float(v.x),
+                    float(v.y),
                     quaternion_yaw(tr.transform.rotation),
-                )  # fmt: skip
+                )
                 child, parent = _frame(tr.child_frame_id), _frame(tr.header.frame_id)
                 if child == robot and poses_here:
                     out.add_pose(parent, *pose)
@@ -386,8 +407,9 @@ def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, 
         name = frame or topic
         if name not in order:
             try:
-                mounts[name] = range_mount(data.static, (frame, topic, fov, rmin, rmax),
-                                           options.rig, robot)  # fmt: skip
+                mounts[name] = range_mount(
+                    data.static, (frame, topic, fov, rmin, rmax), options.rig, robot
+                )
             except BagFormatError as exc:
                 raise BagFormatError(f"{path}: {exc}") from None
             order[name] = len(order)
@@ -423,8 +445,10 @@ def _robot_poses(path: Path, data: _Collected, options: BagOptions) -> PoseSerie
     target = _frame(options.map_frame)
     links = find_chain(data.robot.parent, target, data.static, data.links)
     if links is None:
-        known = sorted({f"{s.parent} -> {c}" for c, s in data.links.items()}
-                       | {f"{p[0]} -> {c}" for c, p in data.static.items()})  # fmt: skip
+        known = sorted(
+            {f"{s.parent} -> {c}" for c, s in data.links.items()}
+            | {f"{p[0]} -> {c}" for c, p in data.static.items()}
+        )
         raise BagFormatError(
             f"{path}: no chain of transforms from {target!r} to the poses' frame "
             f"{data.robot.parent!r} in /tf or /tf_static (transforms there: "
@@ -488,15 +512,23 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
             data.skip(reason, count)
     poses = _robot_poses(source, data, opts)
     readings, ok = readings_in_stamp_order(
-        np.array(times, dtype=np.float64), np.array(sensor_list, dtype=np.int64),
-        np.array(ranges, dtype=np.float64), rig, poses, opts.time_tolerance,
-    )  # fmt: skip
+        np.array(times, dtype=np.float64),
+        np.array(sensor_list, dtype=np.int64),
+        np.array(ranges, dtype=np.float64),
+        rig,
+        poses,
+        opts.time_tolerance,
+    )
     kind = "ROS 1 bag" if source.suffix == ".bag" else "ROS 2 bag"
     summary = summarise(
-        readings, source=str(source), kind=kind, sensors=tuple(s.name for s in rig.sensors),
-        stale_repeats=stale, no_pose=int(np.count_nonzero(~ok)),
+        readings,
+        source=str(source),
+        kind=kind,
+        sensors=tuple(s.name for s in rig.sensors),
+        stale_repeats=stale,
+        no_pose=int(np.count_nonzero(~ok)),
         topics=tuple((tp.name, tp.msgtype, tp.count) for tp in topics),
         skipped=tuple(sorted(data.skipped.items())),
-    )  # fmt: skip
+    )
     robot_path = np.array(poses.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
     return RobotLog(readings=readings, summary=summary, rig=rig, path=robot_path)

@@ -100,18 +100,24 @@ def plan_for(
 ) -> MapPlan:
     """The :class:`MapPlan` of a build from ``recipe`` with per-reading ``models`` (or none)."""
     template = ResponseGrid(
-        GridSpec(resolution=recipe.resolution, shape=(1, 1)), recipe.sonar, recipe.method,
-        recipe.directions, coverage=recipe.coverage, hits=recipe.hits,
+        GridSpec(resolution=recipe.resolution, shape=(1, 1)),
+        recipe.sonar,
+        recipe.method,
+        recipe.directions,
+        coverage=recipe.coverage,
+        hits=recipe.hits,
         half_life=recipe.half_life,
-    )  # fmt: skip
+    )
     distinct = {id(m): m for m in models} if models is not None else {}
     max_range = max([recipe.sonar.max_range, *(m.max_range for m in distinct.values())])
     bounds = recipe.bounds.bounds if recipe.bounds is not None else None
     return MapPlan(
-        resolution=recipe.resolution, max_range=max_range,
-        bytes_per_cell=raster_bytes_per_cell(template), bounds=bounds,
+        resolution=recipe.resolution,
+        max_range=max_range,
+        bytes_per_cell=raster_bytes_per_cell(template),
+        bounds=bounds,
         margin=margin if math.isfinite(margin) else 0.0,
-    )  # fmt: skip
+    )
 
 
 def locate(readings: Readings, source: str, index: int) -> str:

@@ -88,10 +88,14 @@ def cloud2_points(msg: Any, topic: str) -> NDArray[np.float64]:
             f"{offsets}, holds {len(data)} bytes"
         )
     order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype({
-        "names": ["x", "y"], "formats": [order + k for k in kinds], "offsets": offsets,
-        "itemsize": step,
-    })  # fmt: skip
+    dtype = np.dtype(
+        {
+            "names": ["x", "y"],
+            "formats": [order + k for k in kinds],
+            "offsets": offsets,
+            "itemsize": step,
+        }
+    )
     points = np.frombuffer(data, dtype=dtype, count=count)
     return np.column_stack([points["x"], points["y"]]).astype(np.float64)
 
@@ -162,9 +166,14 @@ def range_mount(
         )
     try:
         return SensorMount(
-            name=frame or topic, x=placed[0], y=placed[1], yaw=placed[2], beam_width=beam,
-            min_range=max(rmin, 0.0), max_range=rmax,
-        )  # fmt: skip
+            name=frame or topic,
+            x=placed[0],
+            y=placed[1],
+            yaw=placed[2],
+            beam_width=beam,
+            min_range=max(rmin, 0.0),
+            max_range=rmax,
+        )
     except RigFormatError as exc:
         raise BagFormatError(f"topic {topic!r}: {exc}") from None
 

@@ -239,9 +239,11 @@ def read_text_log(spec: LogSpec) -> RobotLog:
         refs = refs if isinstance(refs, tuple) else (refs,)
         n_s = len(refs)
         raw = np.column_stack(
-            [_column(range_rows, ref, f"range of {spec.rig.sensors[k].name}", empty=math.inf)
-             for k, ref in enumerate(refs)]
-        ).reshape(-1)  # fmt: skip
+            [
+                _column(range_rows, ref, f"range of {spec.rig.sensors[k].name}", empty=math.inf)
+                for k, ref in enumerate(refs)
+            ]
+        ).reshape(-1)
         sensor = np.tile(np.arange(n_s), n_rows)
         take = np.repeat(np.arange(n_rows), n_s)
     else:
@@ -259,10 +261,13 @@ def read_text_log(spec: LogSpec) -> RobotLog:
         r = np.where(raw >= spec.no_echo, math.inf, r)
     keep = row_ok[take]
     readings = readings_from_robot_poses(
-        row_pose[take][keep], sensor[keep], r[keep], spec.rig,
+        row_pose[take][keep],
+        sensor[keep],
+        r[keep],
+        spec.rig,
         t=None if row_t is None else row_t[take][keep],
         head_angle=None if row_head is None else row_head[take][keep],
-    )  # fmt: skip
+    )
     source = (
         str(spec.poses.path) if spec.ranges is None else f"{spec.ranges.path} + {spec.poses.path}"
     )

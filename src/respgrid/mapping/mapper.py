@@ -261,9 +261,10 @@ class ResponseGrid:
     def extra_bytes_per_cell(self) -> int:
         """Bytes per cell of the optional layers (coverage bits, hit counts, forgetting times)."""
         return (
-            (((self._n + 7) // 8) if self._has_coverage else 0) + (4 if self._has_hits else 0)
+            (((self._n + 7) // 8) if self._has_coverage else 0)
+            + (4 if self._has_hits else 0)
             + (8 * self._n if self._half_life is not None else 0)
-        )  # fmt: skip
+        )
 
     def __repr__(self) -> str:
         rows, cols = self._spec.shape
@@ -293,10 +294,17 @@ class ResponseGrid:
         if self._half_life is not None:
             layers["t_last"] = self._t_last  # the lazy state as it is: values and their times
         return GridParts(
-            spec=self._spec, sonar=self._sonar, method=self._rule.method, directions=self._n,
-            layers=layers, used=self.used, skipped=self.skipped, clipped=self.clipped,
-            time=self.time, half_life=self._half_life,
-        )  # fmt: skip
+            spec=self._spec,
+            sonar=self._sonar,
+            method=self._rule.method,
+            directions=self._n,
+            layers=layers,
+            used=self.used,
+            skipped=self.skipped,
+            clipped=self.clipped,
+            time=self.time,
+            half_life=self._half_life,
+        )
 
     @classmethod
     def from_parts(cls, parts: GridParts) -> Self:
@@ -312,9 +320,14 @@ class ResponseGrid:
         if n != parts.directions:
             raise ConfigError(f"the layers hold {n} direction bins, not {parts.directions}")
         grid = cls(
-            parts.spec, parts.sonar, parts.method, n, coverage="coverage_bits" in parts.layers,
-            hits="hits" in parts.layers, half_life=parts.half_life,
-        )  # fmt: skip
+            parts.spec,
+            parts.sonar,
+            parts.method,
+            n,
+            coverage="coverage_bits" in parts.layers,
+            hits="hits" in parts.layers,
+            half_life=parts.half_life,
+        )
         grid._a[...] = parts.layers[grid._rule.stored[0]]
         if len(grid._rule.stored) == 2:
             grid._b[...] = parts.layers[grid._rule.stored[1]]
@@ -346,10 +359,15 @@ class ResponseGrid:
 
     @classmethod
     def from_layers(
-        cls, spec: GridSpec, sonar: SonarModel, method: str | Method,
-        layers: Mapping[str, NDArray[Any]], *, time: float | None = None,
+        cls,
+        spec: GridSpec,
+        sonar: SonarModel,
+        method: str | Method,
+        layers: Mapping[str, NDArray[Any]],
+        *,
+        time: float | None = None,
         half_life: float | None = None,
-    ) -> Self:  # fmt: skip
+    ) -> Self:
         """A grid holding given state arrays (copied), such as a merge of maps.
 
         Parameters
@@ -385,10 +403,17 @@ class ResponseGrid:
         (4, 0.9502)
         """
         n = check_layers(method, spec, layers, half_life)
-        return cls.from_parts(GridParts(
-            spec=spec, sonar=sonar, method=rule_for(method).method, directions=n, layers=layers,
-            time=time, half_life=half_life,
-        ))  # fmt: skip
+        return cls.from_parts(
+            GridParts(
+                spec=spec,
+                sonar=sonar,
+                method=rule_for(method).method,
+                directions=n,
+                layers=layers,
+                time=time,
+                half_life=half_life,
+            )
+        )
 
     def state_arrays(self) -> dict[str, NDArray[Any]]:
         """The stored state as :meth:`from_layers` takes it: copies, not decayed.
@@ -561,9 +586,12 @@ class ResponseGrid:
         if self._decayed is None or self._decayed[0] != self.time:
             two = len(self._rule.stored) == 2
             a, b = forgetting.decayed(
-                self._a, self._b if two else None, self._t_last, self.time,
+                self._a,
+                self._b if two else None,
+                self._t_last,
+                self.time,
                 (self._prior32(), self._half_life),
-            )  # fmt: skip
+            )
             self._decayed = (self.time, a, self._b if b is None else b)
             self._dirty = True
         return self._decayed[1], self._decayed[2]

@@ -389,9 +389,16 @@ def forward(
     models = list(batch.models) if batch.models is not None else None
     sonar = models if models is not None else config.grid.sonar
     fmap = forward_map(
-        _forward_spec(batch, config), sonar, batch.x, batch.y, batch.theta, batch.r,
-        t=batch.t, options=ForwardOptions(), progress=report.progress,
-    )  # fmt: skip
+        _forward_spec(batch, config),
+        sonar,
+        batch.x,
+        batch.y,
+        batch.theta,
+        batch.r,
+        t=batch.t,
+        options=ForwardOptions(),
+        progress=report.progress,
+    )
     return fmap, None
 
 

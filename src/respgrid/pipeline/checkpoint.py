@@ -97,16 +97,27 @@ class ReadingBatch:
 
     @classmethod
     def of(
-        cls, x: ArrayLike, y: ArrayLike, theta: ArrayLike, r: ArrayLike,
-        t: ArrayLike | None = None, models: Sequence[SonarModel] | None = None,
-    ) -> ReadingBatch:  # fmt: skip
+        cls,
+        x: ArrayLike,
+        y: ArrayLike,
+        theta: ArrayLike,
+        r: ArrayLike,
+        t: ArrayLike | None = None,
+        models: Sequence[SonarModel] | None = None,
+    ) -> ReadingBatch:
         """A batch from array-likes (converted to 1-D float64)."""
 
         def arr(v: ArrayLike) -> NDArray[np.float64]:
             return np.atleast_1d(np.asarray(v, dtype=np.float64))
 
-        return cls(x=arr(x), y=arr(y), theta=arr(theta), r=arr(r),
-                   t=None if t is None else arr(t), models=models)  # fmt: skip
+        return cls(
+            x=arr(x),
+            y=arr(y),
+            theta=arr(theta),
+            r=arr(r),
+            t=None if t is None else arr(t),
+            models=models,
+        )
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -115,10 +126,13 @@ class ReadingBatch:
         """Readings ``begin..end-1`` (views)."""
         s = slice(begin, end)
         return ReadingBatch(
-            x=self.x[s], y=self.y[s], theta=self.theta[s], r=self.r[s],
+            x=self.x[s],
+            y=self.y[s],
+            theta=self.theta[s],
+            r=self.r[s],
             t=None if self.t is None else self.t[s],
             models=None if self.models is None else self.models[s],
-        )  # fmt: skip
+        )
 
     def apply_to(self, grid: AnyGrid) -> None:
         """``grid.update_many`` with these readings."""
@@ -285,10 +299,14 @@ def _fixed_from_state(
     sonar = SonarModel.from_dict(meta["sonar"])
     half_life = None if meta.get("half_life") is None else float(meta["half_life"])
     template = ResponseGrid(
-        GridSpec(resolution=spec.resolution, shape=(1, 1), origin=spec.origin), sonar,
-        method=meta["method"], directions=int(meta["directions"]),
-        coverage=bool(meta["coverage"]), hits=bool(meta["hits"]), half_life=half_life,
-    )  # fmt: skip
+        GridSpec(resolution=spec.resolution, shape=(1, 1), origin=spec.origin),
+        sonar,
+        method=meta["method"],
+        directions=int(meta["directions"]),
+        coverage=bool(meta["coverage"]),
+        hits=bool(meta["hits"]),
+        half_life=half_life,
+    )
     layers = layers_from_state(template, spec.shape, arrays, (source, ""))
     extra = sorted(set(arrays) - set(layers))
     if extra:
@@ -351,9 +369,11 @@ def _remove_stale_temporaries(path: Path) -> None:
 
 
 def build_in_chunks(
-    grid: AnyGrid, batch: ReadingBatch, plan: BuildPlan | None = None,
+    grid: AnyGrid,
+    batch: ReadingBatch,
+    plan: BuildPlan | None = None,
     progress: Callable[[int], None] | None = None,
-) -> int:  # fmt: skip
+) -> int:
     """Apply ``batch[plan.start:]`` to ``grid`` in order, in chunks, writing checkpoints.
 
     A final checkpoint is written when the last reading is applied, so resuming a finished

@@ -103,8 +103,9 @@ class FleetOptions:
             )
         for name in ("workers", "shards", "kernel_threads"):
             value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                      or value < 1):  # fmt: skip
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int) or value < 1
+            ):
                 raise ConfigError(f"fleet {name} must be an integer >= 1 (got {value!r})")
 
 
@@ -209,10 +210,14 @@ def build_shard(
 
 def _check_compatible(a: AnyGrid, b: AnyGrid) -> None:
     same = (
-        type(a) is type(b) and a.method == b.method and a.directions == b.directions
-        and a.has_coverage == b.has_coverage and a.has_hits == b.has_hits
-        and a.sonar == b.sonar and a.half_life == b.half_life
-    )  # fmt: skip
+        type(a) is type(b)
+        and a.method == b.method
+        and a.directions == b.directions
+        and a.has_coverage == b.has_coverage
+        and a.has_hits == b.has_hits
+        and a.sonar == b.sonar
+        and a.half_life == b.half_life
+    )
     if same and isinstance(a, TiledGrid) and isinstance(b, TiledGrid):
         same = a.compatible_with(b)
     if same and isinstance(a, ResponseGrid) and isinstance(b, ResponseGrid):
@@ -258,8 +263,10 @@ def merge_states(a: PartialState, b: PartialState) -> PartialState:
     """Merge two partial states (runs on a worker); records the merge time in the meta."""
     start = time.perf_counter()
     spent = [*a[0].get("fleet_merges", []), *b[0].get("fleet_merges", [])]
-    builds = [*a[0].get("fleet_builds", [a[0].get("fleet_seconds", 0.0)]),
-              *b[0].get("fleet_builds", [b[0].get("fleet_seconds", 0.0)])]  # fmt: skip
+    builds = [
+        *a[0].get("fleet_builds", [a[0].get("fleet_seconds", 0.0)]),
+        *b[0].get("fleet_builds", [b[0].get("fleet_seconds", 0.0)]),
+    ]
     sizes = [*a[0].get("fleet_bytes", [_nbytes(a)]), *b[0].get("fleet_bytes", [_nbytes(b)])]
     meta, arrays = _merge_partial(a, b)
     meta["fleet_merges"] = [*spent, time.perf_counter() - start]
@@ -320,9 +327,12 @@ def _client(options: FleetOptions) -> tuple[Any, Callable[[], None], int]:
         return client, client.close, workers
     workers = int(options.workers or 1)
     cluster = dd.LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
         silence_logs=50,
-    )  # fmt: skip
+    )
     client = dd.Client(cluster)
 
     def close() -> None:
@@ -390,12 +400,14 @@ def build_fleet(
         close()
     grid = grid_from_state(meta, arrays, "fleet result")
     report = FleetReport(
-        shards=len(shard_ranges(len(batch), shards)), workers=workers, readings=len(batch),
+        shards=len(shard_ranges(len(batch), shards)),
+        workers=workers,
+        readings=len(batch),
         build_seconds=tuple(meta.get("fleet_builds", [meta.get("fleet_seconds", 0.0)])),
         merge_seconds=tuple(meta.get("fleet_merges", [])),
         wall_seconds=time.perf_counter() - start,
         state_bytes=tuple(meta.get("fleet_bytes", [])),
-    )  # fmt: skip
+    )
     return grid, report
 
 

@@ -26,8 +26,14 @@ from respgrid.core.grid import GridSpec
 from respgrid.fusion import FusionRule, Method, rule_for
 from respgrid.viz import pyplot
 
-__all__ = ["DrawablePath", "display_values", "drawable_path", "figure_to_png", "map_figure",
-           "write_map_png"]  # fmt: skip
+__all__ = [
+    "DrawablePath",
+    "display_values",
+    "drawable_path",
+    "figure_to_png",
+    "map_figure",
+    "write_map_png",
+]
 
 # A drawn path keeps at most this many vertices (or points): more add nothing at the
 # picture's ~800 pixels, and a long jumping path overflows Agg's cell blocks.
@@ -85,9 +91,10 @@ def drawable_path(x: NDArray[np.float64], y: NDArray[np.float64], spec: GridSpec
         step = max(1, len(cells) // MAX_PATH_VERTICES + (len(cells) % MAX_PATH_VERTICES > 0))
         cells = cells[::step]
         return DrawablePath(
-            x=xmin + (cells[:, 0] + 0.5) * pixel, y=ymin + (cells[:, 1] + 0.5) * pixel,
+            x=xmin + (cells[:, 0] + 0.5) * pixel,
+            y=ymin + (cells[:, 1] + 0.5) * pixel,
             as_points=True,
-        )  # fmt: skip
+        )
     if x.size > MAX_PATH_VERTICES:
         keep = np.linspace(0, x.size - 1, MAX_PATH_VERTICES).astype(np.intp)
         x, y = x[keep], y[keep]

@@ -394,8 +394,10 @@ class TiledGrid:
     ) -> None:
         xs, ys, ths, rs = readings
         with np.errstate(over="ignore", invalid="ignore"):
-            reach = (np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
-                     + cones[1]) / self._res  # fmt: skip
+            reach = (
+                np.maximum(abs(xs[idx] - self._origin[0]), abs(ys[idx] - self._origin[1]))
+                + cones[1]
+            ) / self._res
         if idx.size and not bool(reach.max() < _MAX_CELL_INDEX):
             i = int(idx[int(np.argmax(reach))])
             raise ReadingError(
@@ -512,9 +514,10 @@ class TiledGrid:
         pad = round(margin / extent.resolution)
         ox, oy = extent.origin
         return GridSpec(
-            resolution=extent.resolution, shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
+            resolution=extent.resolution,
+            shape=(extent.rows + 2 * pad, extent.cols + 2 * pad),
             origin=(ox - pad * extent.resolution, oy - pad * extent.resolution),
-        )  # fmt: skip
+        )
 
     def _cell_offset(self, spec: GridSpec) -> tuple[int, int]:
         """Lattice ``(row, col)`` of ``spec``'s cell (0, 0); ``spec`` must lie on the lattice."""
@@ -613,12 +616,20 @@ class TiledGrid:
         (views; :meth:`state_arrays` names copies)."""
         t = self._template.parts()
         return TiledParts(
-            resolution=self._res, sonar=t.sonar, method=t.method, directions=t.directions,
-            tile_cells=self._t, origin=self._origin, optional=t.optional,
-            half_life=t.half_life, extent=None if self._extent is None else list(self._extent),
+            resolution=self._res,
+            sonar=t.sonar,
+            method=t.method,
+            directions=t.directions,
+            tile_cells=self._t,
+            origin=self._origin,
+            optional=t.optional,
+            half_life=t.half_life,
+            extent=None if self._extent is None else list(self._extent),
             tiles={key: tile.parts().layers for key, tile in self._tiles.items()},
-            used=self.used, skipped=self.skipped, time=self.time,
-        )  # fmt: skip
+            used=self.used,
+            skipped=self.skipped,
+            time=self.time,
+        )
 
     @classmethod
     def from_parts(cls, parts: TiledParts) -> Self:
@@ -630,19 +641,28 @@ class TiledGrid:
             Invalid settings, or tile layers that do not fit them.
         """
         grid = cls(
-            parts.resolution, parts.sonar, method=parts.method, directions=parts.directions,
-            tile_cells=parts.tile_cells, origin=parts.origin,
-            coverage="coverage_bits" in parts.optional, hits="hits" in parts.optional,
+            parts.resolution,
+            parts.sonar,
+            method=parts.method,
+            directions=parts.directions,
+            tile_cells=parts.tile_cells,
+            origin=parts.origin,
+            coverage="coverage_bits" in parts.optional,
+            hits="hits" in parts.optional,
             half_life=parts.half_life,
-        )  # fmt: skip
+        )
         grid.used, grid.skipped, grid.time = parts.used, parts.skipped, parts.time
         grid._extent = None if parts.extent is None else list(parts.extent)
         t = grid._template
         for key, layers in parts.tiles.items():
             tile = ResponseGrid.from_layers(
-                grid.tile_spec(key), t.sonar, t.method, layers, time=grid.time,
+                grid.tile_spec(key),
+                t.sonar,
+                t.method,
+                layers,
+                time=grid.time,
                 half_life=t.half_life,
-            )  # fmt: skip
+            )
             grid._adopt(key, tile)
         return grid
 

@@ -16,9 +16,11 @@ __all__ = ["STATE_KIND", "TileKey", "layers_from_state"]
 
 
 def layers_from_state(
-    template: ResponseGrid, shape: tuple[int, int], arrays: Mapping[str, NDArray[Any]],
+    template: ResponseGrid,
+    shape: tuple[int, int],
+    arrays: Mapping[str, NDArray[Any]],
     where: tuple[str, str],
-) -> dict[str, NDArray[Any]]:  # fmt: skip
+) -> dict[str, NDArray[Any]]:
     """The state arrays a grid like ``template`` of ``shape`` cells needs, checked.
 
     ``where`` is ``(source, prefix)``: the file named in messages and the prefix of the
