@@ -141,6 +141,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "checkpoint": set(),
         "fleet": {"checkpoint"},
         "build": {"checkpoint", "fleet"},
+        "sources": {"build", "checkpoint", "fleet"},
+        "remote": {"build", "checkpoint", "fleet", "sources"},
     },
     "respgrid.io": {
         "readings": set(),
@@ -154,7 +156,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "sonarmsgs": {"readings", "rigs", "robotlog", "tfchain"},
         "rosbag": {"bagcheck", "rigs", "robotlog", "sonarmsgs", "tfchain"},
         "mapbag": {"rosbag"},
-        "logs": {"logspec", "rigs", "robotlog", "rosbag", "textlog"},
+        "bagwindow": {"rigs", "robotlog", "rosbag", "tfchain"},
+        "logs": {"bagwindow", "logspec", "rigs", "robotlog", "rosbag", "textlog"},
         "export": {"mapbag", "mapserver"},
         "sanity": {"readings"},
     },

@@ -17,7 +17,6 @@ from respgrid.core.progress import Progress
 from respgrid.errors import ConfigError
 from respgrid.forward import ForwardMap
 from respgrid.io.logs import LogOptions
-from respgrid.io.readings import Readings
 from respgrid.mapping.freespace import occupied_summary
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe
@@ -32,6 +31,8 @@ from respgrid.pipeline.build import (
     with_suffix,
     write_outputs,
 )
+from respgrid.pipeline.remote import build_from_paths
+from respgrid.pipeline.sources import list_inputs
 from respgrid.viz import pyplot
 
 
@@ -95,10 +96,11 @@ def _config(args: argparse.Namespace) -> BuildConfig:
         every_seconds=args.checkpoint_seconds,
         resume=args.resume,
     )
+    log = _log_options(args)
     return BuildConfig(
-        inputs=tuple(Path(name) for name in args.input),
+        inputs=list_inputs(args.input, log),  # a folder of inputs gives its inputs, by name
         grid=recipe,
-        log=_log_options(args),
+        log=log,
         margin=args.margin,
         checkpoints=checkpoints,
         fleet=fleet,
@@ -128,8 +130,14 @@ def cmd_build(args: argparse.Namespace) -> int:
             bar = Progress(label, total)
         bar.advance(done - bar.done)
 
+    def say(text: str) -> None:
+        print(text, file=sys.stderr)
+
     try:
-        result = build(config, progress=progress, say=lambda text: print(text, file=sys.stderr))
+        if config.fleet is not None:  # the workers read the inputs where they lie
+            result = build_from_paths(config, say=say)
+        else:
+            result = build(config, progress=progress, say=say)
         if bar is not None:
             bar.close()
         write_outputs(result, args.out, overwrite=args.overwrite)
@@ -149,20 +157,26 @@ def cmd_build(args: argparse.Namespace) -> int:
         lines = forward_summary(source, readings, grid, result.seconds, no_echo)
         print("\n".join([*lines, *(f"wrote      {path}" for path in outputs.values())]))
     else:
-        _print_summary(source, readings, grid, result.seconds, outputs)
+        count, no_echo = len(readings), None
+        if result.fleet is not None and result.fleet.no_echo is not None:
+            count, no_echo = result.fleet.readings, result.fleet.no_echo  # read by the workers
+        if no_echo is None:
+            no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
+        _print_summary(
+            f"{source}: {count} readings ({no_echo} no echo)", grid, result.seconds, outputs
+        )
     return 0
 
 
 def _print_summary(
-    source: str, readings: Readings, grid: ResponseGrid, seconds: float, outputs: dict[str, Path]
+    source: str, grid: ResponseGrid, seconds: float, outputs: dict[str, Path]
 ) -> None:
     spec = grid.spec
     xmin, ymin, xmax, ymax = spec.bounds
-    no_echo = int(np.sum(np.isinf(readings.r) | (readings.r >= grid.sonar.max_range)))
     occ_text = occupied_summary(grid.method.value, grid.occupancy())
     rate = grid.used / seconds if seconds > 0 else float("inf")
     lines = [
-        f"input      {source}: {len(readings)} readings ({no_echo} no echo)",
+        f"input      {source}",
         f"applied    {grid.used} used, {grid.skipped} skipped (invalid or ignored), "
         f"{grid.clipped} with cones reaching off the grid",
         f"grid       {spec.rows} x {spec.cols} cells of {spec.resolution} m, "

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, LogFormatError
+from respgrid.io.bagwindow import BagWindow, read_bag_window
 from respgrid.io.logspec import LogSpec, Units, read_log_spec
 from respgrid.io.rigs import Rig
 from respgrid.io.robotlog import RobotLog
@@ -63,8 +64,13 @@ def log_kind(path: str | Path) -> str:
     return "columns"
 
 
-def read_log(path: str | Path, options: LogOptions | None = None) -> RobotLog:
+def read_log(
+    path: str | Path, options: LogOptions | None = None, window: BagWindow | None = None
+) -> RobotLog:
     """Read any log respgrid knows into map-frame readings (see the module docstring).
+
+    ``window``: a bag's readings stamped inside it only, as the whole read gives them
+    (:func:`respgrid.io.bagwindow.read_bag_window`; what a fleet worker reads).
 
     Raises
     ------
@@ -76,11 +82,14 @@ def read_log(path: str | Path, options: LogOptions | None = None) -> RobotLog:
     opts = LogOptions() if options is None else options
     source = Path(path)
     kind = log_kind(source)
+    if window is not None and kind != "bag":
+        raise ConfigError(f"{source}: a time window is read from a bag, not from a {kind} log")
     if kind == "spec":
         return read_text_log(read_log_spec(source))
     if kind == "bag":
         base = opts.bag or BagOptions()
-        return read_bag(source, replace(base, rig=opts.rig, time_tolerance=opts.time_tolerance))
+        bag = replace(base, rig=opts.rig, time_tolerance=opts.time_tolerance)
+        return read_bag(source, bag) if window is None else read_bag_window(source, window, bag)
     if not source.exists():
         raise LogFormatError(f"{source}: no such log")
     if opts.rig is None:

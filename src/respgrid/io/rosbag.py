@@ -316,6 +316,7 @@ class _Collected:
     ranges: list[tuple[float, str, str, float, float, float, float]] = field(default_factory=list)
     clouds: list[tuple[float, NDArray[np.float64]]] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)
+    lag: float = 0.0  # the largest |stamp - recording time| seen, seconds (windowed reads)
 
     def skip(self, reason: str, count: int = 1) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + count
@@ -325,8 +326,31 @@ class _Collected:
             self.robot.parent = frame
         self.robot.add(t, x, y, yaw)
 
+    def stamped(self, t: float, timestamp: int) -> float:
+        """``t``, with the lag between it and the message's recording time noted."""
+        lag = abs(t - 1e-9 * timestamp)
+        if lag > self.lag:
+            self.lag = lag
+        return t
 
-def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Collected:
+
+#: ``(start, stop)`` recording times of the messages to read, ns (None: unbounded), or None:
+#: every message. ``/tf_static`` is read whole either way (it is published once, at start).
+Span = tuple[int | None, int | None] | None
+
+
+def _passes(connections: list[Any], chosen: dict[str, str], span: Span) -> list[Any]:
+    """The reads of a collection: ``(connections, start, stop)``, none of them empty."""
+    if span is None:
+        return [(connections, None, None)]
+    static = [c for c in connections if c.topic == "/tf_static" and c.topic not in chosen]
+    rest = [c for c in connections if c.topic != "/tf_static" or c.topic in chosen]
+    return [p for p in ((static, None, None), (rest, *span)) if p[0]]
+
+
+def _collect(
+    reader: Any, chosen: dict[str, str], options: BagOptions, span: Span = None
+) -> _Collected:
     out = _Collected()
     robot = _frame(options.robot_frame)
     out.robot.child = robot
@@ -336,65 +360,88 @@ def _collect(reader: Any, chosen: dict[str, str], options: BagOptions) -> _Colle
         for c in reader.connections
         if c.topic in chosen or c.topic == "/tf_static" or (chain and c.topic == "/tf")
     ]
-    for connection, timestamp, raw in reader.messages(connections=wanted):
-        msg = reader.deserialize(raw, connection.msgtype)
-        kind = connection.msgtype
-        if connection.topic == "/tf_static" and kind == TF:
-            for tr in msg.transforms:
-                v = tr.transform.translation
-                yaw = quaternion_yaw(tr.transform.rotation)
-                out.static[_frame(tr.child_frame_id)] = (
-                    _frame(tr.header.frame_id),
-                    float(v.x),
-                    float(v.y),
-                    yaw,
-                )
-            if connection.topic not in chosen:
-                continue
-        if kind == RANGE:
-            if int(msg.radiation_type) != ULTRASOUND:
-                out.skip("not ultrasound (radiation_type INFRARED)")
-                continue
-            out.ranges.append(
-                (
-                    _stamp(msg.header, timestamp),
-                    _frame(msg.header.frame_id),
-                    connection.topic,
-                    float(msg.range),
-                    float(msg.field_of_view),
-                    float(msg.min_range),
-                    float(msg.max_range),
-                )
+    for connections, start, stop in _passes(wanted, chosen, span):
+        for connection, timestamp, raw in reader.messages(connections, start, stop):
+            _take(
+                out,
+                connection,
+                timestamp,
+                reader.deserialize(raw, connection.msgtype),
+                chosen,
+                options,
             )
-        elif kind == POINT_CLOUD:
-            out.clouds.append((_stamp(msg.header, timestamp), cloud_points(msg)))
-        elif kind == POINT_CLOUD2:
-            out.clouds.append((_stamp(msg.header, timestamp), cloud2_points(msg, connection.topic)))
-        elif kind == ODOMETRY:
-            p = msg.pose.pose
-            out.add_pose(
-                _frame(msg.header.frame_id),
-                _stamp(msg.header, timestamp),
-                p.position.x,
-                p.position.y,
-                quaternion_yaw(p.orientation),
-            )
-        elif kind == TF:
-            poses_here = connection.topic in chosen
-            for tr in msg.transforms:
-                v = tr.transform.translation
-                pose = (
-                    _stamp(tr.header, timestamp),
-                    float(v.x),
-                    float(v.y),
-                    quaternion_yaw(tr.transform.rotation),
-                )
-                child, parent = _frame(tr.child_frame_id), _frame(tr.header.frame_id)
-                if child == robot and poses_here:
-                    out.add_pose(parent, *pose)
-                elif child != robot and chain:
-                    record_transform(out.links, parent, child, (pose[0], pose[1:]))
     return out
+
+
+def _take(
+    out: _Collected,
+    connection: Any,
+    timestamp: int,
+    msg: Any,
+    chosen: dict[str, str],
+    options: BagOptions,
+) -> None:
+    """One message into ``out``."""
+    robot = _frame(options.robot_frame)
+    chain = options.map_frame is not None
+    kind = connection.msgtype
+    if connection.topic == "/tf_static" and kind == TF:
+        for tr in msg.transforms:
+            v = tr.transform.translation
+            yaw = quaternion_yaw(tr.transform.rotation)
+            out.static[_frame(tr.child_frame_id)] = (
+                _frame(tr.header.frame_id),
+                float(v.x),
+                float(v.y),
+                yaw,
+            )
+        if connection.topic not in chosen:
+            return
+    if kind == RANGE:
+        if int(msg.radiation_type) != ULTRASOUND:
+            out.skip("not ultrasound (radiation_type INFRARED)")
+            return
+        out.ranges.append(
+            (
+                out.stamped(_stamp(msg.header, timestamp), timestamp),
+                _frame(msg.header.frame_id),
+                connection.topic,
+                float(msg.range),
+                float(msg.field_of_view),
+                float(msg.min_range),
+                float(msg.max_range),
+            )
+        )
+    elif kind == POINT_CLOUD:
+        t = out.stamped(_stamp(msg.header, timestamp), timestamp)
+        out.clouds.append((t, cloud_points(msg)))
+    elif kind == POINT_CLOUD2:
+        t = out.stamped(_stamp(msg.header, timestamp), timestamp)
+        out.clouds.append((t, cloud2_points(msg, connection.topic)))
+    elif kind == ODOMETRY:
+        p = msg.pose.pose
+        out.add_pose(
+            _frame(msg.header.frame_id),
+            out.stamped(_stamp(msg.header, timestamp), timestamp),
+            p.position.x,
+            p.position.y,
+            quaternion_yaw(p.orientation),
+        )
+    elif kind == TF:
+        poses_here = connection.topic in chosen
+        for tr in msg.transforms:
+            v = tr.transform.translation
+            pose = (
+                out.stamped(_stamp(tr.header, timestamp), timestamp),
+                float(v.x),
+                float(v.y),
+                quaternion_yaw(tr.transform.rotation),
+            )
+            child, parent = _frame(tr.child_frame_id), _frame(tr.header.frame_id)
+            if child == robot and poses_here:
+                out.add_pose(parent, *pose)
+            elif child != robot and chain:
+                record_transform(out.links, parent, child, (pose[0], pose[1:]))
 
 
 def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, list[int]]:
@@ -418,13 +465,15 @@ def _range_rig(path: Path, data: _Collected, options: BagOptions) -> tuple[Rig, 
 
 
 def _cloud_readings(
-    data: _Collected, rig: Rig, options: BagOptions, path: Path
+    data: _Collected, rig: Rig, options: BagOptions, path: Path, window: Window = None
 ) -> tuple[list[float], list[int], list[float]]:
     cloud = CloudFilter(rig, keep_repeats=options.keep_repeats)
     times: list[float] = []
     sensors: list[int] = []
     ranges: list[float] = []
+    stale = absent = 0
     for t, points in data.clouds:
+        before = (cloud.stale, cloud.absent)
         try:
             index, r = cloud.readings(points, where=f"t = {t:.3f} s")
         except BagFormatError as exc:
@@ -432,9 +481,12 @@ def _cloud_readings(
         times += [t] * len(index)
         sensors += index
         ranges += r
-    if cloud.absent:
-        data.skip("absent transducer, point (0, 0)", cloud.absent)
-    data.skip("__stale__", cloud.stale)
+        if window is None or window[0] <= t < window[1]:  # count a window's clouds only
+            stale += cloud.stale - before[0]
+            absent += cloud.absent - before[1]
+    if absent:
+        data.skip("absent transducer, point (0, 0)", absent)
+    data.skip("__stale__", stale)
     return times, sensors, ranges
 
 
@@ -494,6 +546,23 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
     chosen = _select(source, topics, opts)
     with open_bag(source) as reader:
         data = _collect(reader, chosen, opts)
+    return _bag_log(source, opts, (topics, chosen, data))
+
+
+#: ``(start, end)`` stamps, seconds: the readings a windowed read keeps (start <= t < end).
+Window = tuple[float, float] | None
+
+
+def _bag_log(
+    source: Path,
+    opts: BagOptions,
+    read: tuple[list[BagTopic], dict[str, str], _Collected],
+    window: Window = None,
+) -> RobotLog:
+    """The log of what :func:`_collect` gathered; with a ``window``, only the readings and
+    robot poses stamped inside it, and only its counts (what :mod:`respgrid.io.bagwindow`
+    reads)."""
+    topics, chosen, data = read
     if any(m == RANGE for m in chosen.values()) and any(m in CLOUDS for m in chosen.values()):
         raise BagFormatError(
             f"{source}: read Range topics or a sonar cloud, not both; pick with --topic"
@@ -505,20 +574,30 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
         ranges = [math.inf if rec[3] >= rec[6] else rec[3] for rec in data.ranges]
     else:
         rig = opts.rig if opts.rig is not None else BUILTIN_RIGS["p3dx"]
-        times, sensor_list, ranges = _cloud_readings(data, rig, opts, source)
+        times, sensor_list, ranges = _cloud_readings(data, rig, opts, source, window)
     stale = data.skipped.pop("__stale__", 0)
     for series in (data.robot, *data.links.values()):
         for reason, count in series.skipped.items():
             data.skip(reason, count)
     poses = _robot_poses(source, data, opts)
+    stamps = np.array(times, dtype=np.float64)
     readings, ok = readings_in_stamp_order(
-        np.array(times, dtype=np.float64),
+        stamps,
         np.array(sensor_list, dtype=np.int64),
         np.array(ranges, dtype=np.float64),
         rig,
         poses,
         opts.time_tolerance,
     )
+    no_pose = ~ok
+    robot_path = np.array(poses.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
+    if window is not None:
+        assert readings.t is not None
+        readings = readings.select((readings.t >= window[0]) & (readings.t < window[1]))
+        ordered = np.sort(stamps)  # ``ok`` is in stamp order
+        no_pose &= (ordered >= window[0]) & (ordered < window[1])
+        pose_t = np.array(poses.t, dtype=np.float64)
+        robot_path = robot_path[(pose_t >= window[0]) & (pose_t < window[1])]
     kind = "ROS 1 bag" if source.suffix == ".bag" else "ROS 2 bag"
     summary = summarise(
         readings,
@@ -526,9 +605,8 @@ def read_bag(path: str | Path, options: BagOptions | None = None) -> RobotLog:
         kind=kind,
         sensors=tuple(s.name for s in rig.sensors),
         stale_repeats=stale,
-        no_pose=int(np.count_nonzero(~ok)),
+        no_pose=int(np.count_nonzero(no_pose)),
         topics=tuple((tp.name, tp.msgtype, tp.count) for tp in topics),
         skipped=tuple(sorted(data.skipped.items())),
     )
-    robot_path = np.array(poses.poses, dtype=np.float64).reshape(-1, 3)[:, :2]
     return RobotLog(readings=readings, summary=summary, rig=rig, path=robot_path)

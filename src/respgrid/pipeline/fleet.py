@@ -61,8 +61,11 @@ __all__ = [
     "Shard",
     "build_fleet",
     "build_shard",
+    "connect",
+    "default_threads",
     "merge_grids",
     "merge_states",
+    "merge_tree",
     "sequential_equivalent",
     "shard_ranges",
     "tree_depth",
@@ -120,10 +123,22 @@ class FleetReport:
     merge_seconds: tuple[float, ...]  # per merge task, on its worker
     wall_seconds: float
     state_bytes: tuple[int, ...] = field(default=())  # per partial state sent to a merge
+    # Workers that read their own inputs (respgrid.pipeline.remote): the inputs, the bytes
+    # the client sent for them (pickled tasks) and the no-echo readings; else None.
+    inputs: int | None = None
+    sent_bytes: int | None = None
+    no_echo: int | None = None
 
     def text(self) -> str:
         """A few lines for the terminal."""
         moved = sum(self.state_bytes) / 1e6
+        sent = []
+        if self.inputs is not None and self.sent_bytes is not None:
+            sent = [
+                f"client     sent {self.sent_bytes / 1e3:.1f} kB to the workers: paths and "
+                f"ranges of {self.inputs} inputs ({self.sent_bytes / max(self.inputs, 1) / 1e3:.2f}"
+                " kB each); the workers read the inputs"
+            ]
         return "\n".join(
             [
                 f"fleet      {self.readings} readings in {self.shards} shards on "
@@ -132,6 +147,7 @@ class FleetReport:
                 f"(longest {max(self.build_seconds, default=0.0):.2f} s)",
                 f"merges     {len(self.merge_seconds)} in a tree, "
                 f"{sum(self.merge_seconds):.3f} s in all, {moved:.1f} MB of partial states",
+                *sent,
             ]
         )
 
@@ -373,29 +389,15 @@ def build_fleet(
     if not len(batch):
         raise ConfigError("a fleet build needs at least one reading")
     start = time.perf_counter()
-    close: Callable[[], None] = lambda: None  # noqa: E731 - a no-op for a caller's client
-    if client is None:
-        client, close, workers = _client(options)
-    else:
-        workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+    client, close, workers = connect(options, client)
     try:
         shards = options.shards or 2 * workers
-        threads = options.kernel_threads
-        if threads is None and options.workers is not None:
-            threads = max(1, (os.cpu_count() or 1) // workers)
+        threads = default_threads(options, workers)
         futures = []
         for begin, end in shard_ranges(len(batch), shards):
             data = client.scatter(Shard.of(batch.part(begin, end)))
             futures.append(client.submit(build_shard, data, recipe, threads, pure=False))
-        while len(futures) > 1:  # a balanced tree, neighbours first (log order kept)
-            level = [
-                client.submit(merge_states, futures[i], futures[i + 1], pure=False)
-                for i in range(0, len(futures) - 1, 2)
-            ]
-            if len(futures) % 2:
-                level.append(futures[-1])
-            futures = level
-        meta, arrays = futures[0].result()
+        meta, arrays = merge_tree(client, futures).result()
     finally:
         close()
     grid = grid_from_state(meta, arrays, "fleet result")
@@ -409,6 +411,50 @@ def build_fleet(
         state_bytes=tuple(meta.get("fleet_bytes", [])),
     )
     return grid, report
+
+
+def merge_tree(client: Any, futures: list[Any]) -> Any:
+    """The future of the merge of ``futures`` (partial states, in log order) on ``client``.
+
+    A balanced tree, neighbours first, fixed by the order alone: the same states merge in the
+    same pairs whichever worker runs a task, or reruns it after a lost worker, so the result
+    is the same bit for bit.
+    """
+    if not futures:
+        raise ConfigError("a merge tree needs at least one partial state")
+    while len(futures) > 1:
+        level = [
+            client.submit(merge_states, futures[i], futures[i + 1], pure=False)
+            for i in range(0, len(futures) - 1, 2)
+        ]
+        if len(futures) % 2:
+            level.append(futures[-1])
+        futures = level
+    return futures[0]
+
+
+def default_threads(options: FleetOptions, workers: int) -> int | None:
+    """Numba threads per task: the option, else the cores divided among local workers."""
+    if options.kernel_threads is None and options.workers is not None:
+        return max(1, (os.cpu_count() or 1) // workers)
+    return options.kernel_threads
+
+
+def connect(options: FleetOptions, client: Any = None) -> tuple[Any, Callable[[], None], int]:
+    """A client (``client``, or the cluster ``options`` describe), a function closing what was
+    opened, and the number of workers.
+
+    Raises
+    ------
+    MissingDependencyError
+        dask.distributed is not installed.
+    ConfigError
+        The scheduler cannot be reached.
+    """
+    if client is None:
+        return _client(options)
+    workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+    return client, lambda: None, workers
 
 
 def sequential_equivalent(batch: ReadingBatch, recipe: GridRecipe) -> AnyGrid:
