@@ -26,7 +26,7 @@ from respgrid.io.rosbag import BagOptions, read_bag
 from respgrid.mapping.mapper import ResponseGrid
 from respgrid.mapping.tiles import GridRecipe
 from respgrid.pipeline.build import BuildConfig, build
-from respgrid.pipeline.fleet import FleetOptions
+from respgrid.pipeline.fleet import FleetOptions, merge_tree
 from respgrid.pipeline.remote import RangeTask, build_from_paths, build_range
 from respgrid.pipeline.sources import (
     ReadRange,
@@ -445,6 +445,11 @@ def test_an_input_without_readings_is_refused(tmp_path: Path, client: Any, shard
         build_from_paths(config, client=client)
     with pytest.raises(ConfigError, match=r"needs fleet options \(--workers or --scheduler\)"):
         build_from_paths(BuildConfig(inputs=(bag,), grid=GridRecipe(resolution=0.05)))
+    nothing = BuildConfig(inputs=(), grid=GridRecipe(resolution=0.05), fleet=config.fleet)
+    with pytest.raises(ConfigError, match=r"a build needs at least one input"):
+        build_from_paths(nothing, client=client)
+    with pytest.raises(ConfigError, match=r"a merge tree needs at least one partial state"):
+        merge_tree(client, [])
 
 
 def test_a_lost_worker_changes_nothing(inputs: Path) -> None:
