@@ -27,6 +27,10 @@ int32 sonar-model code when readings carry their own models), and each partial s
 per tree level (``4 (n + 1)`` or ``4 (2n + 1)`` bytes per cell of the tiles the shard
 touched, plus the optional layers). See ``docs/fleet.md``.
 
+``respgrid build --workers/--scheduler`` does not scatter readings: its workers read their
+own inputs (:mod:`respgrid.pipeline.remote`) and build with :func:`build_shard`, merged by
+:func:`merge_tree`; :func:`build_fleet` is for readings already in memory.
+
 ``dask.distributed`` is imported only here, inside the functions (extra ``[dask]``).
 """
 
