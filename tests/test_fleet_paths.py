@@ -273,6 +273,12 @@ def test_a_folder_lists_its_inputs(inputs: Path, tmp_path: Path) -> None:
     bag = inputs / "c_cloud_db3"
     assert folder_inputs(bag, LogOptions()) == [bag]  # metadata.yaml: one bag
     assert list_inputs([inputs / "i_run.csv", bag]) == (inputs / "i_run.csv", bag)
+    loose = tmp_path / "loose"
+    loose.mkdir()
+    (loose / "run.mcap").write_bytes((inputs / "e_cloud_mcap" / "e_cloud_mcap.mcap").read_bytes())
+    assert folder_inputs(loose, LogOptions()) == [loose / "run.mcap"]
+    with pytest.raises(BagFormatError, match=r"run.mcap: a ROS 2 .mcap file is read from its bag"):
+        read_log(loose / "run.mcap")
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match=r"empty: no inputs in this folder \(readings .csv"):
         folder_inputs(tmp_path / "empty", LogOptions())

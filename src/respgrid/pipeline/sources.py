@@ -65,9 +65,11 @@ def folder_inputs(folder: Path, log: LogOptions) -> list[Path]:
     """The inputs in ``folder``, sorted by name (not recursive).
 
     A folder with a ``metadata.yaml`` is one ROS 2 bag. Otherwise its inputs are ROS 2 bag
-    folders, ``.bag`` files, log specs (``.toml`` files with a ``[poses]`` table; other
-    TOML files, rigs, are left alone), and readings CSVs (``.csv``; with a rig, column logs
-    ending in .csv, .txt, .tsv, .dat or .log), except the files a log spec there reads.
+    folders, ``.bag`` files (and ``.db3`` or ``.mcap`` files, which the bag reader refuses
+    without their bag folder's ``metadata.yaml``: data is not skipped silently), log specs
+    (``.toml`` files with a ``[poses]`` table; other TOML files, rigs, are left alone), and
+    readings CSVs (``.csv``; with a rig, column logs ending in .csv, .txt, .tsv, .dat or
+    .log), except the files a log spec there reads.
 
     Raises
     ------
@@ -94,7 +96,7 @@ def folder_inputs(folder: Path, log: LogOptions) -> list[Path]:
         for p in entries
         if (p.is_dir() and (p / "metadata.yaml").is_file())
         or p in specs
-        or (p.is_file() and p.suffix == ".bag")
+        or (p.is_file() and p.suffix in (".bag", ".db3", ".mcap"))  # loose .db3/.mcap: refused
         or (p.is_file() and p.suffix in columns and p.resolve() not in taken)
     ]
     if not found:
