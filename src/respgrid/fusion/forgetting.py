@@ -16,18 +16,22 @@ For winner-take-all, whose evidence combines by ``max`` (eq. 31), both ``Ev(R)``
 ``Ev(not R)`` decay toward 0, so the stored value is ``max_i Ev_i * 2 ** (-age_i / h)``: the best
 piece of evidence, discounted by its age.
 
-Lazy: the kernel decays a bin only when a reading touches it (one ``exp2`` per touched cell),
-so forgetting costs nothing where nothing is updated; :func:`decayed` gives every bin's value at
-one time when results are read. A reading *older* than a bin's reference time (readings out
-of time order) adds its evidence discounted to that reference time instead, so the state is
-the same function of the readings' times whatever order they are applied in, and two maps
-decayed to a common time combine exactly (see ``docs/beyond-the-paper.md``).
+Lazy: the kernel decays a bin only when a reading touches it (one ``exp2`` per touched cell,
+vectorised: :mod:`respgrid.fusion.exp2`), so forgetting costs nothing where nothing is
+updated; :func:`decayed` gives every bin's value at one time when results are read. A
+reading *older* than a bin's reference time (readings out of time order) adds its evidence
+discounted to that reference time instead, so the state is the same function of the
+readings' times whatever order they are applied in, and two maps decayed to a common time
+combine exactly (see ``docs/beyond-the-paper.md``).
 
 Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns of
 :data:`respgrid.core.params.PARAM_COLUMNS` and the reading's time in seconds (column
 :data:`respgrid.core.params.T`), read by name.
-The kernel walks the cone with :func:`respgrid.core.cone.row_spans` (the exact path); the parallel
-variant splits the rows among threads as the update kernels do, with the same result.
+The kernel walks the cone as the update kernels do, sixteen rows at a time
+(:func:`respgrid.core.cone.row_block`), each fast row in one vectorised loop that decays, adds
+and moves ``t_last``, the others cell by cell on :func:`respgrid.core.cone.row_spans`'s spans,
+with the same operations, so both give the same bits; the parallel variant splits the rows
+among threads as the update kernels do, with the same result.
 """
 
 from __future__ import annotations
@@ -41,13 +45,16 @@ from numpy.typing import NDArray
 
 from respgrid.core.cone import (
     ARC,
+    BLOCK_ROWS,
     GEOM_SIZE,
     MAX_SPANS_PER_ROW,
+    ROW_EMPTY,
+    ROW_EXACT,
+    ROW_FIELDS,
     Cone,
-    cone_row_range,
-    exact_geom,
+    cone_setup,
+    row_block,
     row_spans,
-    sector_bbox_edges,
 )
 from respgrid.core.params import (
     BIN,
@@ -67,7 +74,8 @@ from respgrid.core.params import (
     Y,
 )
 from respgrid.fusion import kernels
-from respgrid.fusion.kernels import Job, Layers, Threads
+from respgrid.fusion.exp2 import EXP2_MIN, exp2
+from respgrid.fusion.kernels import Cells, Job, Layers, Threads
 
 __all__ = [
     "FORGETTING_COLUMNS",
@@ -109,20 +117,226 @@ def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[
     return np.asarray(np.exp2(-np.asarray(age, dtype=np.float64) / half_life))
 
 
-@numba.njit(cache=True, inline="always")
-def _decay_cell(
-    a: NDArray[np.float32],
-    b: NDArray[np.float32],
-    two: bool,
-    j: tuple[int, int],
-    decay: Decay,
-    f: float,
+# The kernel's groups of values: named tuples made inside the kernel, where they cost nothing.
+class _Flat(NamedTuple):
+    """The flat views of the layers ``a`` and ``b`` and of ``t_last``."""
+
+    a: NDArray[np.float32]
+    b: NDArray[np.float32]
+    t: NDArray[np.float64]
+
+
+class _Now(NamedTuple):
+    """One reading as the cell updates take it: its time, the half-life, the value ``a``
+    decays toward, and the reading's front and arc deltas (float64, as packed)."""
+
+    t: float
+    half_life: float
+    prior: float
+    d_front: float
+    d_arc: float
+
+
+class _Offsets(NamedTuple):
+    """Winner-take-all's distances on one row (metres): cell ``c`` is
+    ``dx = ox + (c + 0.5) res - sx`` and ``dy`` from the sensor."""
+
+    ox: float
+    res: float
+    sx: float
+    dy: float
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _factors(tl: float, now: _Now) -> tuple[float, float, bool, bool]:
+    """``(f, scale, newer, far)`` for a bin whose reference time is ``tl``.
+
+    ``newer``: the reading is later than ``tl``, and the bin decays by ``f`` to the
+    reading's time first (0 for a bin never touched). Otherwise the reading's evidence
+    counts with ``scale``: an older reading's, discounted to the bin's time, 1 at the same
+    time. ``far``: the exponent lies below :data:`EXP2_MIN`, where :func:`exp2` does not
+    hold (ages over 928 half-lives); :func:`_cell` handles those bins.
+    """
+    t = now.t
+    newer = t > tl
+    x = -(t - tl if newer else tl - t) / now.half_life
+    e = exp2(x)
+    never = tl == -math.inf
+    f = 0.0 if never else e
+    scale = e if t < tl else 1.0
+    return f, scale, newer, (x < EXP2_MIN) and not never
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _decay(v: np.float32, f: float, prior: float) -> np.float32:
+    """``prior + (v - prior) f`` in float64, stored as float32."""
+    return np.float32(prior + (np.float64(v) - prior) * f)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _cell(method: int, flat: _Flat, j: tuple[int, int], arc: bool, now: _Now, s: float) -> None:
+    """One bin of one reading, one cell at a time: the exact rows' path, and the bins a fast
+    row leaves (``far``). ``j``: the bin's index in ``a`` and ``t_last``, and in ``b``;
+    ``s``: the cell's distance to the sensor (read by winner-take-all only)."""
+    fa, fb, ft = flat
+    ja, jb = j
+    tl = ft[ja]
+    t, half_life = now.t, now.half_life
+    scale = 1.0
+    if t >= tl:
+        if t > tl:
+            f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
+            fa[ja] = _decay(fa[ja], f, now.prior)
+            if method != kernels.BAYES:
+                fb[jb] = np.float32(np.float64(fb[jb]) * f)
+            ft[ja] = t
+    else:
+        # An older reading: its evidence, discounted to the bin's time.
+        scale = 2.0 ** (-(tl - t) / half_life)
+    if method == kernels.BAYES:
+        fa[ja] += np.float32(scale * (now.d_arc if arc else now.d_front))
+    elif method == kernels.DEMPSTER_SHAFER:
+        if arc:
+            fa[ja] += np.float32(scale * now.d_arc)
+        else:
+            fb[jb] += np.float32(scale * now.d_front)
+    else:
+        ev = np.float32(scale / s)
+        if arc:
+            fa[ja] = max(fa[ja], ev)
+        else:
+            fb[jb] = max(fb[jb], ev)
+
+
+# The fast rows (kernels.Cells from row_block). As in the plain kernels' row loops
+# (fusion/kernels.py), each row is one loop of selects that the compiler vectorises,
+# :func:`exp2` included, run to a multiple of 8 cells where the row allows; the unseen
+# cells and those past the row's end keep their values (they belong to the same row, which
+# one worker owns). Each loop decays, adds and moves ``t_last`` in one pass, with the very
+# operations of :func:`_cell`, so either path gives the same bits. Bins whose factor is
+# ``far`` are left as they are and counted; :func:`_far_cells` then applies them.
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _padded_end(first: int, last: int, cols: int) -> int:
+    """The last column a loop over ``first..last`` runs to: a multiple of 8 cells in all."""
+    top = first + ((last - first) | 7)
+    return top if top < cols else last
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _bayes_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now) -> int:
+    """Bayes: every bin decayed, then ``log_odds += scale * delta``; the bins left."""
+    fa, _, ft = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    left = 0
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        v = fa[j]
+        f, scale, newer, far = _factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi
+        skip = masked or far
+        d = now.d_front if (c >= f_lo and c <= f_hi) else now.d_arc
+        kept = _decay(v, f, now.prior) if newer else v
+        fa[j] = v if skip else kept + np.float32(scale * d)
+        ft[j] = now.t if (newer and not skip) else tl
+        left += 1 if (far and not masked) else 0
+    return left
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _ds_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now) -> int:
+    """Dempster-Shafer: both layers decayed, then the weight added to ``w_no_response`` in
+    front or ``w_response`` on the arc; the bins left."""
+    fa, fb, ft = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    left = 0
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        va = fa[j]
+        vb = fb[j]
+        f, scale, newer, far = _factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi
+        skip = masked or far
+        front = c >= f_lo and c <= f_hi
+        add = np.float32(scale * (now.d_front if front else now.d_arc))
+        ka = _decay(va, f, now.prior) if newer else va
+        kb = np.float32(np.float64(vb) * f) if newer else vb
+        fa[j] = va if skip else (ka if front else ka + add)
+        fb[j] = vb if skip else (kb + add if front else kb)
+        ft[j] = now.t if (newer and not skip) else tl
+        left += 1 if (far and not masked) else 0
+    return left
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _wta_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now, where: _Offsets) -> int:
+    """Winner-take-all: both layers decayed, then ``max`` with ``scale / s`` (float64
+    distance, as :func:`_cell`), in ``ev_no_response`` in front, ``ev_response`` on the
+    arc; the bins left."""
+    fa, fb, ft = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    ox, res, sx, dy = where
+    left = 0
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        va = fa[j]
+        vb = fb[j]
+        f, scale, newer, far = _factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi
+        skip = masked or far
+        front = c >= f_lo and c <= f_hi
+        dx = ox + (c + 0.5) * res - sx
+        ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
+        ka = _decay(va, f, now.prior) if newer else va
+        kb = np.float32(np.float64(vb) * f) if newer else vb
+        fa[j] = va if skip else (ka if front else (ev if ev > ka else ka))
+        fb[j] = vb if skip else ((ev if ev > kb else kb) if front else kb)
+        ft[j] = now.t if (newer and not skip) else tl
+        left += 1 if (far and not masked) else 0
+    return left
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _far_cells(
+    method: int, flat: _Flat, base: int, cells: Cells, now: _Now, where: _Offsets
 ) -> None:
-    # ``j``: the bin's index in ``a`` and in ``b``.
-    prior = decay.prior
-    a[j[0]] = np.float32(prior + (np.float64(a[j[0]]) - prior) * f)
-    if two:
-        b[j[1]] = np.float32(np.float64(b[j[1]]) * f)
+    """The bins of a fast row that its loop left (``far``), by :func:`_cell`."""
+    lo, hi, f_lo, f_hi, m_lo, m_hi, _ = cells
+    ox, res, sx, dy = where
+    for c in range(lo, hi + 1):
+        j = base + c
+        if (c >= m_lo and c <= m_hi) or not _factors(flat.t[j], now)[3]:
+            continue
+        dx = ox + (c + 0.5) * res - sx
+        jb = j if method != kernels.BAYES else 0
+        _cell(
+            method, flat, (j, jb), not (c >= f_lo and c <= f_hi), now, math.sqrt(dx * dx + dy * dy)
+        )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _cover_cells(bits: NDArray[np.uint8], cbase: np.uint64, bit: np.uint8, cells: Cells) -> None:
+    """``bits[cbase + c] |= bit`` on a fast row's cells but the unseen ones (a call of its
+    own, as in the plain kernels: inlined, the byte loop became one store per lane)."""
+    lo, hi, _, _, m_lo, m_hi, cols = cells
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        skip = (c >= m_lo and c <= m_hi) or c > hi
+        j = cbase + np.uint64(c)
+        v = bits[j]
+        bits[j] = v if skip else v | bit
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _count_cells(counts: NDArray[np.uint32], hbase: np.uint64, cells: Cells) -> None:
+    """``counts[hbase + c] += 1`` on a fast row's cells but the unseen ones."""
+    lo, hi, _, _, m_lo, m_hi, cols = cells
+    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+        skip = (c >= m_lo and c <= m_hi) or c > hi
+        counts[hbase + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
 
 
 # The compiled entries take plain tuples, which numba types in C when called from Python
@@ -232,7 +446,15 @@ def _plain(layers: Layers) -> _Layers4:
     return (layers.coverage, layers.hits, layers.use_coverage, layers.use_hits)
 
 
-@numba.njit(cache=True)
+class _Task(NamedTuple):
+    """What a worker's walk writes: the rule (its ``code``) and the layers' rows and columns."""
+
+    method: int
+    rows: int
+    cols: int
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _forget_rows(
     job: Job,
     method: int,
@@ -242,87 +464,121 @@ def _forget_rows(
     layers: Layers,
     decay: Decay,
 ) -> None:
-    worker, workers, stripe = job
+    # The flat views, made once, reach the walk as arguments of a call: made in the same
+    # function, they kept the compiler from vectorising the row loops (it could not tell
+    # the views apart; arguments it checks at run time).
     coverage, hits, use_coverage, use_hits = layers
     state_a, state_b, t_last = state
-    half_life = decay.half_life
+    flat = _Flat(
+        state_a.reshape(state_a.size), state_b.reshape(state_b.size), t_last.reshape(t_last.size)
+    )
+    flat_layers = Layers(
+        coverage.reshape(coverage.size), hits.reshape(hits.size), use_coverage, use_hits
+    )
+    task = _Task(method, state_a.shape[1], state_a.shape[2])
+    # This worker's own copy of the grid: a shared array costs atomic reference-count
+    # updates on a cache line both threads write (as in kernels._worker).
+    _walk(job, task, params, grid.copy(), flat, flat_layers, decay)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _walk(
+    job: Job,
+    task: _Task,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    flat: _Flat,
+    layers: Layers,
+    decay: Decay,
+) -> None:
+    """Worker ``job.worker``'s rows of every reading in ``params``, on the flat views."""
+    worker, workers, stripe = job
+    method, rows, cols = task
+    fcov, fhits, use_coverage, use_hits = layers
     two = method != kernels.BAYES
-    rows = state_a.shape[1]
-    cols = state_a.shape[2]
     ox, oy, res = grid[0], grid[1], grid[2]
-    # Flat views made once: a row view per row costs atomic reference-count updates on a
-    # cache line both threads write (as in kernels._worker).
-    fa = state_a.reshape(state_a.size)
-    fb = state_b.reshape(state_b.size)
-    ft = t_last.reshape(t_last.size)
-    fcov = coverage.reshape(coverage.size)
-    fhits = hits.reshape(hits.size)
     spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
     geom = np.empty(GEOM_SIZE, dtype=np.float64)
+    blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
     # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
     # rather than a division per row. Ownership only decides who computes a row, so the
     # result is the same for any stripe.
     shift = 0
     while (1 << shift) < stripe:
         shift += 1
+    step = 1 << shift
     for i in range(params.shape[0]):
         sx, sy = params[i, X], params[i, Y]
-        r_outer = params[i, R_OUTER]
         b = int(params[i, BIN])
-        d_front = params[i, D_FRONT]
-        d_arc = params[i, D_ARC]
-        t = params[i, T]
-        # The edges' cos and sin as the batch computed them (kernels.pack_reading).
-        edges = (params[i, COS_A], params[i, SIN_A], params[i, COS_B], params[i, SIN_B])
-        ca, sa, cb, sb = edges
-        rmin, r_front, incl = params[i, RMIN], params[i, R_FRONT], params[i, FRONT_INCLUSIVE]
-        exact_geom(Cone(sx, sy, ca, sa, cb, sb, rmin, r_front, r_outer, incl), geom)
-        _, ymin, _, ymax = sector_bbox_edges(sx, sy, r_outer, edges)
-        r0, r1 = cone_row_range(sy, ymin, ymax, oy, res, rows)
+        now = _Now(params[i, T], decay.half_life, decay.prior, params[i, D_FRONT], params[i, D_ARC])
+        cone = Cone(
+            sx,
+            sy,
+            params[i, COS_A],
+            params[i, SIN_A],
+            params[i, COS_B],
+            params[i, SIN_B],
+            params[i, RMIN],
+            params[i, R_FRONT],
+            params[i, R_OUTER],
+            params[i, FRONT_INCLUSIVE],
+        )
+        r0, r1 = cone_setup(cone, grid, rows, geom)
+        byte = b >> 3
         bit = np.uint8(1 << (b & 7))
         s0 = r0 >> shift
         first = s0 + (worker - s0) % workers
         for st in range(first, (r1 >> shift) + 1, workers):
-            for row in range(max(r0, st << shift), min(r1, ((st + 1) << shift) - 1) + 1):
-                k = row_spans(row, geom, grid, cols, spans, 0)
-                dy = oy + (row + 0.5) * res - sy
-                base = (b * rows + row) * cols  # the row's column 0 in state_a and t_last
-                base_b = base if two else 0
-                for m in range(k):
-                    arc = spans[m, 3] == ARC
-                    for c in range(spans[m, 1], spans[m, 2] + 1):
-                        j = base + c
-                        tl = ft[j]
-                        scale = 1.0
-                        if t >= tl:
-                            if t > tl:
-                                f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
-                                _decay_cell(fa, fb, two, (j, base_b + c), decay, f)
-                                ft[j] = t
-                        else:
-                            # An older reading: its evidence, discounted to the bin's time.
-                            scale = 2.0 ** (-(tl - t) / half_life)
-                        if method == kernels.BAYES:
-                            fa[j] += np.float32(scale * (d_arc if arc else d_front))
-                        elif method == kernels.DEMPSTER_SHAFER:
-                            if arc:
-                                fa[j] += np.float32(scale * d_arc)
-                            else:
-                                fb[base_b + c] += np.float32(scale * d_front)
-                        else:
-                            dx = ox + (c + 0.5) * res - sx
-                            ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
-                            if arc:
-                                fa[j] = max(fa[j], ev)
-                            else:
-                                fb[base_b + c] = max(fb[base_b + c], ev)
+            ra = max(r0, st << shift)
+            rb = min(r1, (st << shift) + step - 1)
+            for q in range(ra, rb + 1, BLOCK_ROWS):
+                row_block(geom, grid, cols, q, blk)
+                for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                    status = blk[0, k]
+                    if status == ROW_EMPTY:
+                        continue
+                    row = q + k
+                    base = (b * rows + row) * cols  # the row's column 0 in a and t_last
+                    where = _Offsets(ox, res, sx, oy + (row + 0.5) * res - sy)
+                    if status == ROW_EXACT:
+                        n_spans = row_spans(row, geom, grid, cols, spans, 0)
+                        for m in range(n_spans):
+                            c0, c1 = spans[m, 1], spans[m, 2]
+                            arc = spans[m, 3] == ARC
+                            for c in range(c0, c1 + 1):
+                                dx = ox + (c + 0.5) * res - sx
+                                s = math.sqrt(dx * dx + where.dy * where.dy)
+                                _cell(method, flat, (base + c, base + c if two else 0), arc, now, s)
+                            if use_coverage:
+                                cbase = (byte * rows + row) * cols
+                                for c in range(c0, c1 + 1):
+                                    fcov[cbase + c] |= bit
+                            if use_hits:
+                                for c in range(c0, c1 + 1):
+                                    fhits[row * cols + c] += np.uint32(1)
+                        continue
+                    cells = Cells(
+                        int(blk[1, k]),
+                        int(blk[2, k]),
+                        int(blk[3, k]),
+                        int(blk[4, k]),
+                        int(blk[5, k]),
+                        int(blk[6, k]),
+                        cols,
+                    )
+                    ubase = np.uint64(base)
+                    if method == kernels.BAYES:
+                        left = _bayes_row(flat, ubase, cells, now)
+                    elif method == kernels.DEMPSTER_SHAFER:
+                        left = _ds_row(flat, ubase, cells, now)
+                    else:
+                        left = _wta_row(flat, ubase, cells, now, where)
+                    if left:
+                        _far_cells(method, flat, base, cells, now, where)
                     if use_coverage:
-                        cbase = ((b >> 3) * rows + row) * cols
-                        for c in range(spans[m, 1], spans[m, 2] + 1):
-                            fcov[cbase + c] |= bit
+                        _cover_cells(fcov, np.uint64((byte * rows + row) * cols), bit, cells)
                     if use_hits:
-                        for c in range(spans[m, 1], spans[m, 2] + 1):
-                            fhits[row * cols + c] += np.uint32(1)
+                        _count_cells(fhits, np.uint64(row * cols), cells)
 
 
 def decayed(

@@ -55,11 +55,11 @@ from respgrid.store.persistence import (
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
 _PARALLEL_MIN_READINGS = 256
-_STRIPE_ROWS = 4
-# Update kernel stripes: a cone spans ~25-125 rows of 4 cm; 16-row stripes walk fewer
-# stripe loops than 4 and still split a robot's clustered readings evenly (benchmarks/run.py:
-# W2 and W1 both faster than with 4; 64 starves one thread on W1). One stripe is one block
-# of cone.row_block, so a worker computes no rows it does not own.
+# Update kernel stripes, forgetting's too (it walks the same row blocks): a cone spans
+# ~25-125 rows of 4 cm; 16-row stripes walk fewer stripe loops than 4 and still split a
+# robot's clustered readings evenly (benchmarks/run.py: W2 and W1 both faster than with 4;
+# 64 starves one thread on W1). One stripe is one block of cone.row_block, so a worker
+# computes no rows it does not own.
 _UPDATE_STRIPE_ROWS = BLOCK_ROWS
 _MAX_DIRECTIONS = 1024
 
@@ -564,9 +564,9 @@ class ResponseGrid:
         if (
             workers > 1
             and params.shape[0] >= _PARALLEL_MIN_READINGS
-            and self._spec.rows > _STRIPE_ROWS
+            and self._spec.rows > _UPDATE_STRIPE_ROWS
         ):
-            threads = kernels.Threads(workers, _STRIPE_ROWS)
+            threads = kernels.Threads(workers, _UPDATE_STRIPE_ROWS)
             forgetting.apply_forgetting_parallel(
                 self._rule.code, params, self._grid_params, state, layers, decay, threads
             )
