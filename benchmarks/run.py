@@ -509,6 +509,25 @@ def main() -> None:
     def ceiling(parallel: bool) -> Callable[[Any], None]:
         return lambda _: baselines.adds_only(ivals, params, ceiling_state, parallel)
 
+    # Forgetting (issue 17): W2 at 100 readings/s (1,000 s of log) with a 30 s half-life, so
+    # every touched bin decays; each method against its own plain row above.
+    w2_t = np.arange(len(w2[0])) * 0.01
+
+    def forgetful_of(method: str) -> Callable[[], ResponseGrid]:
+        def setup() -> ResponseGrid:
+            grid = prefault(ResponseGrid(small, SONAR, method, 8, coverage=False, half_life=30.0))
+            raw = grid._t_last.reshape(-1).view(np.uint8)
+            raw[::4096] = raw[::4096].copy()
+            return grid
+
+        return setup
+
+    def build_forgetting(grid: ResponseGrid) -> None:
+        grid.update_many(*w2, t=w2_t)
+
+    for method in METHODS:  # compile outside the timing
+        build_forgetting(forgetful_of(method)())
+
     duel = interleaved(
         {
             "bayes": (grid_of(small, "bayes"), build),
@@ -520,6 +539,7 @@ def main() -> None:
             "bayes, 100 x 100 m, first touch": (grid_of(big, "bayes", warm=False), build),
             "adds only, one thread": (lambda: None, ceiling(False)),
             f"adds only, {info['numba_threads']} threads": (lambda: None, ceiling(True)),
+            **{f"forgetting, {m}": (forgetful_of(m), build_forgetting) for m in METHODS},
         },
         # A round takes about a second. With 7 rounds, the ratio of two contenders' medians
         # moved by +-3 % between runs here; a median's spread shrinks with more rounds.
@@ -532,6 +552,11 @@ def main() -> None:
     print("\nW2, n = 8, taking turns (the targets' ratios):")
     for name, seconds in duel.items():
         gcells = cells["W2"] / seconds / 1e9
+        if name.startswith("forgetting, "):  # time per reading against the method's plain kernel
+            plain = name.removeprefix("forgetting, ")
+            ratio = seconds / duel[plain]
+            print(f"  {name:28} {gcells:7.3f} Gcells/s  {ratio:5.2f}x the time of {plain}")
+            continue
         print(f"  {name:28} {gcells:7.3f} Gcells/s  x{t_b8 / seconds:5.2f} bayes")
     one = ResponseGrid(small, SONAR, "bayes", 8, coverage=True, hits=True)
     one_thread(one)
@@ -625,6 +650,14 @@ def main() -> None:
         ("W2 100 x 100 m within 1.3x of 10 x 10 m (1.3 / ratio)", 1.3 / (t_big / t_b8), 1.0),
         ("W1 end to end warm < 2 s (2 s / time)", 2.0 / e2e["warm"], 1.0),
         ("fusion state 4(n+1) / 4(2n+1) B per cell (measured / formula)", state_ratio(), 1.0),
+        *(
+            (
+                f"forgetting <= 2x plain, {m} (2 / time ratio)",
+                2.0 / (duel[f"forgetting, {m}"] / duel[m]),
+                1.0,
+            )
+            for m in METHODS
+        ),
     ]
     print("\ntargets (pass when value >= goal):")
     for label, value, goal in targets:
