@@ -37,6 +37,7 @@ among threads as the update kernels do, with the same result.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numba
@@ -157,14 +158,15 @@ def _factors(tl: float, now: _Now) -> tuple[float, float, bool, bool]:
     time. ``far``: the exponent lies below :data:`EXP2_MIN`, where :func:`exp2` does not
     hold (ages over 928 half-lives); :func:`_cell` handles those bins.
     """
-    t = now.t
-    newer = t > tl
-    x = -(t - tl if newer else tl - t) / now.half_life
+    # t - tl is exact in sign and tl - t is its negation bit for bit (round to nearest is
+    # symmetric), so |t - tl| is the age either way.
+    d = now.t - tl
+    x = -abs(d) / now.half_life
     e = exp2(x)
-    never = tl == -math.inf
+    never = d == math.inf
     f = 0.0 if never else e
-    scale = e if t < tl else 1.0
-    return f, scale, newer, (x < EXP2_MIN) and not never
+    scale = e if d < 0.0 else 1.0
+    return f, scale, d > 0.0, (x < EXP2_MIN) and not never
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -446,14 +448,6 @@ def _plain(layers: Layers) -> _Layers4:
     return (layers.coverage, layers.hits, layers.use_coverage, layers.use_hits)
 
 
-class _Task(NamedTuple):
-    """What a worker's walk writes: the rule (its ``code``) and the layers' rows and columns."""
-
-    method: int
-    rows: int
-    cols: int
-
-
 @numba.njit(cache=True, error_model="numpy")
 def _forget_rows(
     job: Job,
@@ -475,110 +469,142 @@ def _forget_rows(
     flat_layers = Layers(
         coverage.reshape(coverage.size), hits.reshape(hits.size), use_coverage, use_hits
     )
-    task = _Task(method, state_a.shape[1], state_a.shape[2])
+    task = (state_a.shape[1], state_a.shape[2])
     # This worker's own copy of the grid: a shared array costs atomic reference-count
     # updates on a cache line both threads write (as in kernels._worker).
-    _walk(job, task, params, grid.copy(), flat, flat_layers, decay)
+    mine = grid.copy()
+    if method == kernels.BAYES:
+        _WALK_BAYES(job, task, params, mine, flat, flat_layers, decay)
+    elif method == kernels.DEMPSTER_SHAFER:
+        _WALK_DEMPSTER_SHAFER(job, task, params, mine, flat, flat_layers, decay)
+    else:
+        _WALK_WINNER_TAKE_ALL(job, task, params, mine, flat, flat_layers, decay)
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _walk(
-    job: Job,
-    task: _Task,
-    params: NDArray[np.float64],
-    grid: NDArray[np.float64],
-    flat: _Flat,
-    layers: Layers,
-    decay: Decay,
-) -> None:
-    """Worker ``job.worker``'s rows of every reading in ``params``, on the flat views."""
-    worker, workers, stripe = job
-    method, rows, cols = task
-    fcov, fhits, use_coverage, use_hits = layers
-    two = method != kernels.BAYES
-    ox, oy, res = grid[0], grid[1], grid[2]
-    spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
-    geom = np.empty(GEOM_SIZE, dtype=np.float64)
-    blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
-    # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
-    # rather than a division per row. Ownership only decides who computes a row, so the
-    # result is the same for any stripe.
-    shift = 0
-    while (1 << shift) < stripe:
-        shift += 1
-    step = 1 << shift
-    for i in range(params.shape[0]):
-        sx, sy = params[i, X], params[i, Y]
-        b = int(params[i, BIN])
-        now = _Now(params[i, T], decay.half_life, decay.prior, params[i, D_FRONT], params[i, D_ARC])
-        cone = Cone(
-            sx,
-            sy,
-            params[i, COS_A],
-            params[i, SIN_A],
-            params[i, COS_B],
-            params[i, SIN_B],
-            params[i, RMIN],
-            params[i, R_FRONT],
-            params[i, R_OUTER],
-            params[i, FRONT_INCLUSIVE],
-        )
-        r0, r1 = cone_setup(cone, grid, rows, geom)
-        byte = b >> 3
-        bit = np.uint8(1 << (b & 7))
-        s0 = r0 >> shift
-        first = s0 + (worker - s0) % workers
-        for st in range(first, (r1 >> shift) + 1, workers):
-            ra = max(r0, st << shift)
-            rb = min(r1, (st << shift) + step - 1)
-            for q in range(ra, rb + 1, BLOCK_ROWS):
-                row_block(geom, grid, cols, q, blk)
-                for k in range(min(BLOCK_ROWS, rb - q + 1)):
-                    status = blk[0, k]
-                    if status == ROW_EMPTY:
-                        continue
-                    row = q + k
-                    base = (b * rows + row) * cols  # the row's column 0 in a and t_last
-                    where = _Offsets(ox, res, sx, oy + (row + 0.5) * res - sy)
-                    if status == ROW_EXACT:
-                        n_spans = row_spans(row, geom, grid, cols, spans, 0)
-                        for m in range(n_spans):
-                            c0, c1 = spans[m, 1], spans[m, 2]
-                            arc = spans[m, 3] == ARC
-                            for c in range(c0, c1 + 1):
-                                dx = ox + (c + 0.5) * res - sx
-                                s = math.sqrt(dx * dx + where.dy * where.dy)
-                                _cell(method, flat, (base + c, base + c if two else 0), arc, now, s)
-                            if use_coverage:
-                                cbase = (byte * rows + row) * cols
+def _walker(method: int) -> Callable[..., None]:
+    """The walk of one rule, compiled with ``method`` a constant (a closure variable, which
+    numba freezes; its cache keys each walk by it). With the three rules' row loops in one
+    machine code the walk ran about 2.5 times slower (W2, Bayes, one thread): the loops'
+    bookkeeping no longer fit in registers, as in the plain kernels (``kernels._entry``)."""
+
+    @numba.njit(cache=True, error_model="numpy")
+    def walk(
+        job: Job,
+        task: tuple[int, int],
+        params: NDArray[np.float64],
+        grid: NDArray[np.float64],
+        flat: _Flat,
+        layers: Layers,
+        decay: Decay,
+    ) -> None:
+        """Worker ``job.worker``'s rows of every reading in ``params``, on the flat views;
+        ``task``: the layers' rows and columns."""
+        worker, workers, stripe = job
+        rows, cols = task
+        fcov, fhits, use_coverage, use_hits = layers
+        two = method != kernels.BAYES
+        ox, oy, res = grid[0], grid[1], grid[2]
+        spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
+        geom = np.empty(GEOM_SIZE, dtype=np.float64)
+        blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+        # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
+        # rather than a division per row. Ownership only decides who computes a row, so the
+        # result is the same for any stripe.
+        shift = 0
+        while (1 << shift) < stripe:
+            shift += 1
+        step = 1 << shift
+        for i in range(params.shape[0]):
+            sx, sy = params[i, X], params[i, Y]
+            b = int(params[i, BIN])
+            now = _Now(
+                params[i, T], decay.half_life, decay.prior, params[i, D_FRONT], params[i, D_ARC]
+            )
+            cone = Cone(
+                sx,
+                sy,
+                params[i, COS_A],
+                params[i, SIN_A],
+                params[i, COS_B],
+                params[i, SIN_B],
+                params[i, RMIN],
+                params[i, R_FRONT],
+                params[i, R_OUTER],
+                params[i, FRONT_INCLUSIVE],
+            )
+            r0, r1 = cone_setup(cone, grid, rows, geom)
+            byte = b >> 3
+            bit = np.uint8(1 << (b & 7))
+            s0 = r0 >> shift
+            first = s0 + (worker - s0) % workers
+            for st in range(first, (r1 >> shift) + 1, workers):
+                ra = max(r0, st << shift)
+                rb = min(r1, (st << shift) + step - 1)
+                for q in range(ra, rb + 1, BLOCK_ROWS):
+                    row_block(geom, grid, cols, q, blk)
+                    for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                        status = blk[0, k]
+                        if status == ROW_EMPTY:
+                            continue
+                        row = q + k
+                        base = (b * rows + row) * cols  # the row's column 0 in a and t_last
+                        where = _Offsets(ox, res, sx, oy + (row + 0.5) * res - sy)
+                        if status == ROW_EXACT:
+                            n_spans = row_spans(row, geom, grid, cols, spans, 0)
+                            for m in range(n_spans):
+                                c0, c1 = spans[m, 1], spans[m, 2]
+                                arc = spans[m, 3] == ARC
                                 for c in range(c0, c1 + 1):
-                                    fcov[cbase + c] |= bit
-                            if use_hits:
-                                for c in range(c0, c1 + 1):
-                                    fhits[row * cols + c] += np.uint32(1)
-                        continue
-                    cells = Cells(
-                        int(blk[1, k]),
-                        int(blk[2, k]),
-                        int(blk[3, k]),
-                        int(blk[4, k]),
-                        int(blk[5, k]),
-                        int(blk[6, k]),
-                        cols,
-                    )
-                    ubase = np.uint64(base)
-                    if method == kernels.BAYES:
-                        left = _bayes_row(flat, ubase, cells, now)
-                    elif method == kernels.DEMPSTER_SHAFER:
-                        left = _ds_row(flat, ubase, cells, now)
-                    else:
-                        left = _wta_row(flat, ubase, cells, now, where)
-                    if left:
-                        _far_cells(method, flat, base, cells, now, where)
-                    if use_coverage:
-                        _cover_cells(fcov, np.uint64((byte * rows + row) * cols), bit, cells)
-                    if use_hits:
-                        _count_cells(fhits, np.uint64(row * cols), cells)
+                                    dx = ox + (c + 0.5) * res - sx
+                                    s = math.sqrt(dx * dx + where.dy * where.dy)
+                                    _cell(
+                                        method,
+                                        flat,
+                                        (base + c, base + c if two else 0),
+                                        arc,
+                                        now,
+                                        s,
+                                    )
+                                if use_coverage:
+                                    cbase = (byte * rows + row) * cols
+                                    for c in range(c0, c1 + 1):
+                                        fcov[cbase + c] |= bit
+                                if use_hits:
+                                    for c in range(c0, c1 + 1):
+                                        fhits[row * cols + c] += np.uint32(1)
+                            continue
+                        cells = Cells(
+                            int(blk[1, k]),
+                            int(blk[2, k]),
+                            int(blk[3, k]),
+                            int(blk[4, k]),
+                            int(blk[5, k]),
+                            int(blk[6, k]),
+                            cols,
+                        )
+                        ubase = np.uint64(base)
+                        if method == kernels.BAYES:
+                            left = _bayes_row(flat, ubase, cells, now)
+                        elif method == kernels.DEMPSTER_SHAFER:
+                            left = _ds_row(flat, ubase, cells, now)
+                        else:
+                            left = _wta_row(flat, ubase, cells, now, where)
+                        if left:
+                            _far_cells(method, flat, base, cells, now, where)
+                        if use_coverage:
+                            _cover_cells(fcov, np.uint64((byte * rows + row) * cols), bit, cells)
+                        if use_hits:
+                            _count_cells(fhits, np.uint64(row * cols), cells)
+
+    return walk
+
+
+_WALKS = (
+    _walker(kernels.BAYES),
+    _walker(kernels.DEMPSTER_SHAFER),
+    _walker(kernels.WINNER_TAKE_ALL),
+)
+_WALK_BAYES, _WALK_DEMPSTER_SHAFER, _WALK_WINNER_TAKE_ALL = _WALKS
 
 
 def decayed(
