@@ -58,7 +58,7 @@ def exp2_table() -> tuple[NDArray[np.float64], NDArray[np.uint64]]:
     Examples
     --------
     >>> tail, top = exp2_table()
-    >>> float(tail[0]), int(top[0]) == np.float64(1.0).view(np.uint64)
+    >>> float(tail[0]), int(top[0]) == int(np.float64(1.0).view(np.uint64))
     (0.0, True)
     """
     tail = np.empty(_N, dtype=np.float64)
