@@ -102,6 +102,7 @@ class DempsterShaferRule(FusionRule):
     summary_threshold: ClassVar[float] = 0.3
     no_evidence: ClassVar[float] = 0.0
     has_conflict: ClassVar[bool] = True
+    measured_from_values: ClassVar[bool] = True
 
     def front_delta(self, sonar: SonarModel) -> float:
         """Eq. 20 as a weight of evidence against a response: ``-ln(1 - m_front)``."""
@@ -110,6 +111,16 @@ class DempsterShaferRule(FusionRule):
     def arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
         """Eq. 20 as a weight of evidence for a response: ``-ln(1 - min(alpha / r, cap))``."""
         return weight(p_echo)
+
+    def measured(self, layers: Layers) -> NDArray[np.bool_]:
+        """A bin holds weight once a reading updated it: the weights start at 0 and every
+        update adds a positive one (while :meth:`marks` holds), front to ``w_no_response``,
+        arc to ``w_response``."""
+        return np.asarray((layers["w_response"] > 0) | (layers["w_no_response"] > 0))
+
+    def marks(self, front: float, arc: float) -> bool:
+        """Both weights positive once rounded to float32, as the kernels add them."""
+        return bool(np.float32(front) > 0 and np.float32(arc) > 0)
 
     def occupancy(self, layers: Layers) -> NDArray[np.float64]:
         """Eq. 13, see :func:`occupancy`."""

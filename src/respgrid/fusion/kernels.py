@@ -24,12 +24,15 @@ Groups of arrays and values cross into the kernels as named tuples (:class:`Stat
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
 from numba.misc.special import literally
 from numpy.typing import NDArray
 
@@ -102,6 +105,7 @@ __all__ = [
     "apply_parallel",
     "apply_serial",
     "bayes_row",
+    "compiling_rows",
     "edge_directions",
     "fill_params",
     "fill_params_parallel",
@@ -526,6 +530,38 @@ def _worker(
                         _hits_row(fhits, np.uint64(row * cols), cells)
 
 
+@contextlib.contextmanager
+def compiling_rows() -> Iterator[None]:
+    """Compile the row loops in here: LLVM's vectoriser without interleaving.
+
+    A cone's rows are short (about 18 cells on W2), and LLVM's cost model interleaves the
+    vector loop four times, so most rows never reach the vector body and run in the narrow
+    remainder loop. With one vector body (``-force-vector-interleave=1``) every row's cells
+    go through it (W2, Bayes n = 8, one thread: +17 % on the adds, docs/performance.md).
+    The option is global to LLVM, so it is set only while one of these kernels compiles,
+    holding numba's compiler lock (no other thread compiles meanwhile), and put back to
+    LLVM's default (0: the cost model decides) afterwards: code compiled later is not
+    affected. The machine code does the same adds in the same order: the values are the
+    same bit for bit.
+    """
+    with global_compiler_lock:
+        llvm.set_option("respgrid", "-force-vector-interleave=1")
+        try:
+            yield
+        finally:
+            llvm.set_option("respgrid", "-force-vector-interleave=0")
+
+
+def _run(entry: Callable[..., None], *args: object) -> None:
+    # An entry is compiled (or loaded from numba's cache) for its arguments' types before
+    # its first call, under compiling_rows().
+    if not entry.signatures:  # type: ignore[attr-defined]
+        with compiling_rows():
+            types = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
+            entry.compile(types)  # type: ignore[attr-defined]
+    entry(*args)
+
+
 # One compiled worker per (method, layers), made on first use and shared by the serial and
 # the parallel entry: the other rules' code and the flag tests cost registers in the row
 # loop (bookkeeping spilled to the stack), not just branches (docs/performance.md, "One
@@ -608,7 +644,8 @@ def apply_serial(
     # One worker owning every stripe, with the job's numbers as arguments (not constants),
     # so the machine code is the parallel workers'.
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
-    entry((0, 1, BLOCK_ROWS), params, grid, (state.a, state.b), (layers.coverage, layers.hits))
+    job = (0, 1, BLOCK_ROWS)
+    _run(entry, job, params, grid, (state.a, state.b), (layers.coverage, layers.hits))
 
 
 def apply_parallel(
@@ -622,7 +659,8 @@ def apply_parallel(
     """:func:`apply_serial` on ``threads.workers`` threads, each owning interleaved row
     stripes of ``threads.stripe`` rows (rounded up to a power of two)."""
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), True)
-    entry(
+    _run(
+        entry,
         params,
         grid,
         (state.a, state.b),

@@ -69,6 +69,10 @@ class FusionRule(abc.ABC):
         The occupancy of a cell with no evidence of a response.
     has_conflict : bool
         Whether the rule's masses have a conflict (eq. 19), see :meth:`conflict`.
+    measured_from_values : bool
+        Whether :meth:`measured` tells from the values which bins were measured, so that a
+        grid need not keep coverage bits while it updates (Bayes: no, log-odds can sum back
+        to the prior).
     """
 
     __slots__ = ()
@@ -83,6 +87,7 @@ class FusionRule(abc.ABC):
     summary_threshold: ClassVar[float]
     no_evidence: ClassVar[float]
     has_conflict: ClassVar[bool] = False
+    measured_from_values: ClassVar[bool] = False
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(method={self.method.value!r}, code={self.code})"
@@ -112,6 +117,19 @@ class FusionRule(abc.ABC):
     @abc.abstractmethod
     def arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
         """What a reading adds to a bin on its arc, from ``min(alpha / r, cap)``."""
+
+    # -- which bins were measured --------------------------------------------------------
+
+    def measured(self, layers: Layers) -> NDArray[np.bool_]:
+        """Which bins some reading has updated, read from the stored values alone,
+        ``(directions, rows, cols)``, for a rule with :attr:`measured_from_values`. Holds
+        while every update has left a mark (:meth:`marks`), without forgetting."""
+        raise NotImplementedError(f"{self.method.value}: the values do not tell what was measured")
+
+    def marks(self, front: float, arc: float) -> bool:
+        """Whether updates whose smallest front delta is ``front`` and smallest arc delta
+        (echo readings) ``arc`` all leave a value :meth:`measured` reads as measured."""
+        return False
 
     # -- what the state means ------------------------------------------------------------
 

@@ -77,6 +77,7 @@ class WinnerTakeAllRule(FusionRule):
     free_threshold: ClassVar[float] = 0.05
     summary_threshold: ClassVar[float] = 0.0
     no_evidence: ClassVar[float] = 0.0
+    measured_from_values: ClassVar[bool] = True
 
     def front_delta(self, sonar: SonarModel) -> float:
         """0: the kernels compute the evidence against a response (eq. 25) per cell."""
@@ -85,6 +86,15 @@ class WinnerTakeAllRule(FusionRule):
     def arc_delta(self, p_echo: NDArray[np.float64]) -> NDArray[np.float64]:
         """0: the kernels compute the evidence for a response (eq. 24) per cell."""
         return np.zeros_like(p_echo)
+
+    def measured(self, layers: Layers) -> NDArray[np.bool_]:
+        """A bin holds evidence once a reading updated it: the evidence starts at 0 and an
+        update keeps the larger of it and ``1 / s > 0`` (eq. 24-25, 31)."""
+        return np.asarray((layers["ev_response"] > 0) | (layers["ev_no_response"] > 0))
+
+    def marks(self, front: float, arc: float) -> bool:
+        """Always: the kernels' evidence ``1 / s`` is positive whatever the deltas."""
+        return True
 
     def occupancy(self, layers: Layers) -> NDArray[np.float64]:
         """Eq. 21, see :func:`occupancy`."""

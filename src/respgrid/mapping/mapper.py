@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from respgrid.core.arrays import reading_array
 from respgrid.core.cone import BLOCK_ROWS
 from respgrid.core.grid import GridSpec, direction_bin
-from respgrid.core.params import FORGETTING_COLUMNS
+from respgrid.core.params import D_ARC, D_FRONT, FORGETTING_COLUMNS, FRONT_INCLUSIVE
 from respgrid.core.sonar import SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import (
@@ -175,10 +175,20 @@ class ResponseGrid:
         )
         self._occupancy = np.empty((rows, cols), dtype=np.float32)
         self._dirty = True
-        self._coverage = np.zeros(
-            ((self._n + 7) // 8, rows, cols) if coverage else (1, 1, 1), np.uint8
-        )
         self._has_coverage = bool(coverage)
+        # Dempster-Shafer and winner-take-all tell the measured bins from their values
+        # (FusionRule.measured): the kernels then write no coverage bits, which would cost
+        # them a quarter of their speed, and the bits are made when read. Bayes, forgetting
+        # and a batch whose update would leave no mark keep the bits (_keep_bits).
+        self._bits_from_values = (
+            self._has_coverage and half_life is None and self._rule.measured_from_values
+        )
+        self._coverage = np.zeros(
+            ((self._n + 7) // 8, rows, cols)
+            if coverage and not self._bits_from_values
+            else (1, 1, 1),
+            np.uint8,
+        )
         self._hits = np.zeros((rows, cols) if hits else (1, 1), dtype=np.uint32)
         self._has_hits = bool(hits)
         self._half_life = None if half_life is None else float(half_life)
@@ -261,7 +271,7 @@ class ResponseGrid:
     def extra_bytes_per_cell(self) -> int:
         """Bytes per cell of the optional layers (coverage bits, hit counts, forgetting times)."""
         return (
-            (((self._n + 7) // 8) if self._has_coverage else 0)
+            (self._coverage.nbytes // self._spec.size if self._has_coverage else 0)
             + (4 if self._has_hits else 0)
             + (8 * self._n if self._half_life is not None else 0)
         )
@@ -288,7 +298,7 @@ class ResponseGrid:
         if len(self._rule.stored) == 2:
             layers[self._rule.stored[1]] = self._b
         if self._has_coverage:
-            layers["coverage_bits"] = self._coverage
+            layers["coverage_bits"] = self._packed_coverage()
         if self._has_hits:
             layers["hits"] = self._hits
         if self._half_life is not None:
@@ -332,7 +342,11 @@ class ResponseGrid:
         if len(grid._rule.stored) == 2:
             grid._b[...] = parts.layers[grid._rule.stored[1]]
         if grid._has_coverage:
-            grid._coverage[...] = parts.layers["coverage_bits"]
+            bits = parts.layers["coverage_bits"]
+            if not grid._bits_from_values:
+                grid._coverage[...] = bits
+            elif not np.array_equal(bits, grid._packed_coverage()):
+                grid._keep_bits(np.array(bits, dtype=np.uint8))
         if grid._has_hits:
             grid._hits[...] = parts.layers["hits"]
         if grid._half_life is not None:
@@ -472,6 +486,7 @@ class ResponseGrid:
         if self._half_life is not None:
             self._forget(self._one)
         else:
+            self._check_marks(self._one)
             kernels.apply_serial(
                 self._rule.code, self._one, self._grid_params, *self._kernel_layers()
             )
@@ -550,10 +565,41 @@ class ResponseGrid:
 
     def _kernel_layers(self) -> tuple[kernels.State, kernels.Layers]:
         """The fusion layers and the optional ones, as the kernels take them."""
+        write_bits = self._has_coverage and not self._bits_from_values
         return (
             kernels.State(self._a, self._b),
-            kernels.Layers(self._coverage, self._hits, self._has_coverage, self._has_hits),
+            kernels.Layers(self._coverage, self._hits, write_bits, self._has_hits),
         )
+
+    def _raw_layers(self) -> Layers:
+        """The stored layers by name, as the kernels left them."""
+        return dict(
+            zip(self._rule.stored, (self._a, self._b)[: len(self._rule.stored)], strict=True)
+        )
+
+    def _packed_coverage(self) -> NDArray[np.uint8]:
+        """The coverage bits, uint8 ``(ceil(n / 8), rows, cols)``, bin ``b`` in bit
+        ``b % 8`` of byte ``b // 8`` (a new array when made from the values)."""
+        if not self._bits_from_values:
+            return self._coverage
+        measured = self._rule.measured(self._raw_layers())
+        return np.packbits(measured, axis=0, bitorder="little")
+
+    def _keep_bits(self, bits: NDArray[np.uint8] | None = None) -> None:
+        """From now on keep the coverage bits in the kernels (``bits``, or those the values
+        tell so far)."""
+        self._coverage = self._packed_coverage() if bits is None else bits
+        self._bits_from_values = False
+
+    def _check_marks(self, params: NDArray[np.float64]) -> None:
+        """Keep the coverage bits before applying ``params`` if one of its updates would
+        leave no mark the values show (a Dempster-Shafer weight that rounds to 0)."""
+        if not self._bits_from_values or self._rule.marks(0.0, 0.0):  # any delta marks
+            return
+        echo = params[:, FRONT_INCLUSIVE] < 0.5  # no-echo readings have no arc
+        arc = float(params[echo, D_ARC].min()) if echo.any() else math.inf
+        if not self._rule.marks(float(params[:, D_FRONT].min()), arc):
+            self._keep_bits()
 
     def _forget(self, params: NDArray[np.float64]) -> None:
         assert self._half_life is not None
@@ -618,6 +664,7 @@ class ResponseGrid:
             self._dirty = True
             self._decayed = None
             return
+        self._check_marks(params)
         workers = numba.get_num_threads()
         if (
             workers > 1
@@ -678,6 +725,9 @@ class ResponseGrid:
             raise ConfigError("this grid was built with coverage=False; coverage() needs the layer")
         if self._half_life is not None:
             return self._forgotten_coverage()
+        if self._bits_from_values:
+            count = self._rule.measured(self._raw_layers()).sum(axis=0, dtype=np.int64)
+            return np.asarray(count, dtype=np.float64) / self._n
         bits = np.unpackbits(self._coverage[..., None], axis=-1).sum(axis=(0, 3), dtype=np.int64)
         return np.asarray(bits, dtype=np.float64) / self._n
 
@@ -698,6 +748,8 @@ class ResponseGrid:
             raise ConfigError(
                 "this grid was built with coverage=False; coverage_bits() needs the layer"
             )
+        if self._bits_from_values:
+            return self._rule.measured(self._raw_layers())
         bins = np.arange(self._n)
         return np.asarray(
             (self._coverage[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1
