@@ -184,8 +184,7 @@ def _adds(
     rows = state.shape[1]
     cols = state.shape[2]
     flat = state.reshape(state.size)
-    no_bits = np.zeros(1, dtype=np.uint8)
-    cov = kernels.Cover(no_bits, np.uint64(0), np.uint8(0), np.float32(0.0))  # no coverage
+    cov = kernels.Cover(np.zeros(1, dtype=np.uint8), np.uint64(0), np.uint8(0))  # no coverage
     for j in range(begin, end):
         i, row = int(ivals[j, 0]), int(ivals[j, 1])
         b = int(params[i, BIN])

@@ -32,13 +32,6 @@ def _readings(count: int, seed: int) -> tuple[np.ndarray, ...]:
     )
 
 
-def _oracle_pairs(sonar: SonarModel, echo: SonarModel, r: float) -> np.ndarray:
-    grid = ResponseGrid(SPEC, sonar, "winner-take-all", 1)  # every bit from the values
-    grid.update(2.0, 2.0, 0.0, 1.5)
-    grid.update(2.0 + 3.0, 2.0, math.pi, r, sonar=echo)
-    return grid.coverage_bits()
-
-
 def _oracle(readings: tuple[np.ndarray, ...], n: int, sonar: SonarModel) -> ResponseGrid:
     grid = ResponseGrid(SPEC, sonar, "bayes", n)
     grid.update_many(*readings)
@@ -113,23 +106,11 @@ def test_bits_that_the_values_do_not_show_are_kept_on_load() -> None:
     assert np.array_equal(loaded.parts().layers["coverage_bits"], bits)
 
 
-def test_bayes_bits_only_where_the_log_odds_came_back_to_the_prior() -> None:
-    # A reading's front and arc deltas with opposite signs: a cell in front of one reading
-    # and on the arc of another can sum back to the prior exactly. alpha chosen so that
-    # logit(alpha / r) = -logit(p_front), in float32 as the kernels add them.
-    sonar = SonarModel(p_front=0.05)
-    r = 2.0
-    alpha = 0.95 * r  # p_echo = 0.95 = 1 - p_front: logit(p_echo) == -logit(p_front)
-    echo = SonarModel(p_front=0.05, alpha=alpha)
-    grid = ResponseGrid(SPEC, sonar, "bayes", 1)
-    grid.update(2.0, 2.0, 0.0, 1.5)  # front cells at 0.1 .. 1.5 m - tol
-    grid.update(2.0 + 3.0, 2.0, math.pi, r, sonar=echo)  # its arc back at about 3 m away
-    log_odds = grid.layers()["log_odds"]
-    back = log_odds[0] == np.float32(0.0)
-    want = _oracle_pairs(sonar, echo, r)
-    assert np.array_equal(grid.coverage_bits(), want)
-    assert (back & want[0]).any(), "the scene must bring some cell back to the prior"
-    assert not get_rule("bayes").measured_exactly
+def test_bayes_and_forgetting_keep_the_bits() -> None:
+    assert not get_rule("bayes").measured_from_values
+    with pytest.raises(NotImplementedError, match="do not tell what was measured"):
+        get_rule("bayes").measured({})
+    assert ResponseGrid(SPEC, SonarModel(), "bayes", 8).extra_bytes_per_cell == 1
     forgetting = ResponseGrid(SPEC, SonarModel(), "winner-take-all", 8, half_life=10.0)
     assert forgetting.extra_bytes_per_cell == 1 + 8 * 8
 

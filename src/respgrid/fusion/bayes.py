@@ -114,12 +114,6 @@ class BayesRule(FusionRule):
         """Eq. 27 in log-odds form: ``logit(min(alpha / r, cap))``."""
         return logit(p_echo)
 
-    def measured(self, layers: Layers) -> NDArray[np.bool_]:
-        """The bins whose log-odds left the eq. 9 prior; a bin whose updates summed back to
-        it exactly is in the kernels' coverage bits instead."""
-        log_odds = layers["log_odds"]
-        return np.asarray(log_odds != np.float32(prior_log_odds(log_odds.shape[0])))
-
     def occupancy(self, layers: Layers) -> NDArray[np.float64]:
         """Eq. 7, see :func:`occupancy`."""
         return occupancy(layers["log_odds"])

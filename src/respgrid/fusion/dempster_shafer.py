@@ -102,7 +102,7 @@ class DempsterShaferRule(FusionRule):
     summary_threshold: ClassVar[float] = 0.3
     no_evidence: ClassVar[float] = 0.0
     has_conflict: ClassVar[bool] = True
-    measured_exactly: ClassVar[bool] = True
+    measured_from_values: ClassVar[bool] = True
 
     def front_delta(self, sonar: SonarModel) -> float:
         """Eq. 20 as a weight of evidence against a response: ``-ln(1 - m_front)``."""

@@ -171,13 +171,11 @@ class Cells(NamedTuple):
 
 
 class Cover(NamedTuple):
-    """The coverage layer's row: ``bits[base + c] |= bit`` on a cell updated (Bayes: only on
-    a cell whose value the update leaves at ``start``, see :func:`bayes_row`)."""
+    """The coverage layer's row: ``bits[base + c] |= bit`` on every cell updated."""
 
     bits: NDArray[np.uint8]
     base: np.uint64
     bit: np.uint8
-    start: np.float32
 
 
 class Deltas(NamedTuple):
@@ -325,7 +323,7 @@ def _padded_end(first: int, last: int, cols: int) -> int:
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _mark(cov: Cover, c: int, skip: bool) -> None:
-    bits, cbase, bit, _ = cov
+    bits, cbase, bit = cov
     j = cbase + np.uint64(c)
     v = bits[j]
     bits[j] = v if skip else v | bit
@@ -340,37 +338,15 @@ def bayes_row(
     cov: Cover,
     use_cov: bool,
 ) -> None:
-    """Bayes: ``log_odds += delta`` of the cell's kind.
-
-    With ``use_cov``, a bin's coverage bit is set only where the update leaves the value at
-    ``cov.start`` (the prior every bin starts at): any other value tells by itself that the
-    bin was measured (``BayesRule.measured``), so the loop writes no bytes and only notes
-    whether such a cell occurred (:func:`_bayes_at_start`, rare: log-odds summing back to
-    the prior exactly).
-    """
+    """Bayes: ``log_odds += delta`` of the cell's kind."""
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
-    start = cov.start
-    back = False
     for c in range(lo, _padded_end(lo, hi, cols) + 1):
         d = f_front if (c >= f_lo and c <= f_hi) else f_arc
         skip = (c >= m_lo and c <= m_hi) or c > hi
-        j = base + np.uint64(c)
-        v = fa[j] + (_NEG_ZERO if skip else d)
-        fa[j] = v
+        fa[base + np.uint64(c)] += _NEG_ZERO if skip else d
         if use_cov:
-            back |= (not skip) and v == start
-    if use_cov and back:
-        _bayes_at_start(fa, base, cells, cov)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _bayes_at_start(fa: NDArray[np.float32], base: np.uint64, cells: Cells, cov: Cover) -> None:
-    """The coverage bits of a row's updated cells whose value is ``cov.start``."""
-    lo, hi, _, _, m_lo, m_hi, _ = cells
-    for c in range(lo, hi + 1):
-        if not (c >= m_lo and c <= m_hi) and fa[base + np.uint64(c)] == cov.start:
-            _mark(cov, c, False)
+            _mark(cov, c, skip)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -444,10 +420,10 @@ def _worker(
     params: NDArray[np.float64],
     grid: NDArray[np.float64],
     state: State,
-    layers: tuple[NDArray[np.uint8], NDArray[np.uint32], float],
+    layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
 ) -> None:
     """Worker ``job.worker``'s rows of every reading in ``params``; ``layers`` the coverage
-    bits, the hit counts and the value every bin starts at (see :func:`apply_serial`).
+    bits and the hit counts.
 
     ``variant`` (:func:`_variant`) names the method and the optional layers written. It is
     compiled as a constant, one machine code per value: the compiler keeps one rule's row
@@ -459,8 +435,7 @@ def _worker(
     use_hits = (variant & 1) != 0
     worker, workers, stripe = job
     state_a, state_b = state
-    coverage, hits, start = layers
-    start32 = np.float32(start)
+    coverage, hits = layers
     rows = state_a.shape[1]
     cols = state_a.shape[2]
     # Arrays handed to calls are this worker's own: passing a shared array costs an atomic
@@ -540,7 +515,7 @@ def _worker(
                     m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
                     base = np.uint64((b * rows + row) * cols)
                     cells = Cells(lo, hi, f_lo, f_hi, m_lo, m_hi, cols)
-                    cov = Cover(fcov, np.uint64((byte * rows + row) * cols), bit, start32)
+                    cov = Cover(fcov, np.uint64((byte * rows + row) * cols), bit)
                     if method == BAYES and use_coverage:
                         _bayes_cov_row(fa, base, cells, deltas, cov)
                     elif method == BAYES:
@@ -617,7 +592,7 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
             params: NDArray[np.float64],
             grid: NDArray[np.float64],
             state: tuple[NDArray[np.float32], NDArray[np.float32]],
-            layers: tuple[NDArray[np.uint8], NDArray[np.uint32], float],
+            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
             threads: tuple[int, int],
         ) -> None:
             workers, stripe = threads
@@ -634,7 +609,7 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
             params: NDArray[np.float64],
             grid: NDArray[np.float64],
             state: tuple[NDArray[np.float32], NDArray[np.float32]],
-            layers: tuple[NDArray[np.uint8], NDArray[np.uint32], float],
+            layers: tuple[NDArray[np.uint8], NDArray[np.uint32]],
         ) -> None:
             one = Job(job[0], job[1], job[2])
             _worker(variant, one, params, grid, State(state[0], state[1]), layers)
@@ -650,7 +625,6 @@ def apply_serial(
     grid: NDArray[np.float64],
     state: State,
     layers: Layers,
-    start: float = 0.0,
 ) -> None:
     """Apply all readings in ``params`` on the calling thread.
 
@@ -665,17 +639,13 @@ def apply_serial(
     state : State
         The fusion layers.
     layers : Layers
-        The optional layers and whether to write them. Bayes writes a coverage bit only
-        where an update leaves a bin at ``start``: a bin was measured when its bit is set or
-        its value is not ``start`` (``BayesRule.measured``). The other rules write every bit.
-    start : float
-        The value every Bayes bin starts at (the eq. 9 prior's log-odds, float32).
+        The optional layers and whether to write them.
     """
     # One worker owning every stripe, with the job's numbers as arguments (not constants),
     # so the machine code is the parallel workers'.
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
     job = (0, 1, BLOCK_ROWS)
-    _run(entry, job, params, grid, (state.a, state.b), (layers.coverage, layers.hits, float(start)))
+    _run(entry, job, params, grid, (state.a, state.b), (layers.coverage, layers.hits))
 
 
 def apply_parallel(
@@ -685,7 +655,6 @@ def apply_parallel(
     state: State,
     layers: Layers,
     threads: Threads,
-    start: float = 0.0,
 ) -> None:
     """:func:`apply_serial` on ``threads.workers`` threads, each owning interleaved row
     stripes of ``threads.stripe`` rows (rounded up to a power of two)."""
@@ -695,7 +664,7 @@ def apply_parallel(
         params,
         grid,
         (state.a, state.b),
-        (layers.coverage, layers.hits, float(start)),
+        (layers.coverage, layers.hits),
         (threads.workers, threads.stripe),
     )
 

@@ -69,11 +69,10 @@ class FusionRule(abc.ABC):
         The occupancy of a cell with no evidence of a response.
     has_conflict : bool
         Whether the rule's masses have a conflict (eq. 19), see :meth:`conflict`.
-    measured_exactly : bool
-        Whether :meth:`measured` finds every measured bin from the values, so that a grid
-        need not keep coverage bits while it updates (Dempster-Shafer, winner-take-all); if
-        not (Bayes: log-odds can sum back to the prior), the kernels keep bits for the bins
-        the values do not show.
+    measured_from_values : bool
+        Whether :meth:`measured` tells from the values which bins were measured, so that a
+        grid need not keep coverage bits while it updates (Bayes: no, log-odds can sum back
+        to the prior).
     """
 
     __slots__ = ()
@@ -88,7 +87,7 @@ class FusionRule(abc.ABC):
     summary_threshold: ClassVar[float]
     no_evidence: ClassVar[float]
     has_conflict: ClassVar[bool] = False
-    measured_exactly: ClassVar[bool] = False
+    measured_from_values: ClassVar[bool] = False
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(method={self.method.value!r}, code={self.code})"
@@ -121,11 +120,11 @@ class FusionRule(abc.ABC):
 
     # -- which bins were measured --------------------------------------------------------
 
-    @abc.abstractmethod
     def measured(self, layers: Layers) -> NDArray[np.bool_]:
-        """The bins whose values show that a reading updated them, ``(directions, rows,
-        cols)``: all measured bins with :attr:`measured_exactly` (while :meth:`marks` holds,
-        without forgetting), else those whose value is no longer the initial one."""
+        """Which bins some reading has updated, read from the stored values alone,
+        ``(directions, rows, cols)``, for a rule with :attr:`measured_from_values`. Holds
+        while every update has left a mark (:meth:`marks`), without forgetting."""
+        raise NotImplementedError(f"{self.method.value}: the values do not tell what was measured")
 
     def marks(self, front: float, arc: float) -> bool:
         """Whether updates whose smallest front delta is ``front`` and smallest arc delta

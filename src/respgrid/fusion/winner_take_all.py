@@ -77,7 +77,7 @@ class WinnerTakeAllRule(FusionRule):
     free_threshold: ClassVar[float] = 0.05
     summary_threshold: ClassVar[float] = 0.0
     no_evidence: ClassVar[float] = 0.0
-    measured_exactly: ClassVar[bool] = True
+    measured_from_values: ClassVar[bool] = True
 
     def front_delta(self, sonar: SonarModel) -> float:
         """0: the kernels compute the evidence against a response (eq. 25) per cell."""

@@ -167,8 +167,7 @@ class ResponseGrid:
                 f"n = {self._n} needs {needed / 1e9:.2f} GB, more than the "
                 f"{available / 1e9:.2f} GB of memory available; use coarser cells or smaller bounds"
             )
-        self._start = self._prior32()  # every bin's value before any reading
-        self._a = np.full((self._n, rows, cols), self._start, dtype=np.float32)
+        self._a = np.full((self._n, rows, cols), self._prior32(), dtype=np.float32)
         self._b = (
             np.zeros((self._n, rows, cols), dtype=np.float32)
             if len(self._rule.stored) == 2
@@ -177,13 +176,12 @@ class ResponseGrid:
         self._occupancy = np.empty((rows, cols), dtype=np.float32)
         self._dirty = True
         self._has_coverage = bool(coverage)
-        # Which bins were measured is read from the values (FusionRule.measured) and the
-        # coverage bits together. Dempster-Shafer and winner-take-all values tell it all:
-        # their kernels write no bits (which cost them a quarter of their speed), unless a
-        # batch would leave no mark (_check_marks). Bayes keeps bits only for bins whose
-        # log-odds summed back to the prior. Forgetting keeps every bit (values decay).
+        # Dempster-Shafer and winner-take-all tell the measured bins from their values
+        # (FusionRule.measured): the kernels then write no coverage bits, which would cost
+        # them a quarter of their speed, and the bits are made when read. Bayes, forgetting
+        # and a batch whose update would leave no mark keep the bits (_keep_bits).
         self._bits_from_values = (
-            self._has_coverage and half_life is None and self._rule.measured_exactly
+            self._has_coverage and half_life is None and self._rule.measured_from_values
         )
         self._coverage = np.zeros(
             ((self._n + 7) // 8, rows, cols)
@@ -345,11 +343,10 @@ class ResponseGrid:
             grid._b[...] = parts.layers[grid._rule.stored[1]]
         if grid._has_coverage:
             bits = parts.layers["coverage_bits"]
-            if grid._bits_from_values and not np.array_equal(bits, grid._packed_coverage()):
-                grid._bits_from_values = False  # bits the values do not show: keep them
-                grid._coverage = np.zeros(bits.shape, np.uint8)
             if not grid._bits_from_values:
                 grid._coverage[...] = bits
+            elif not np.array_equal(bits, grid._packed_coverage()):
+                grid._keep_bits(np.array(bits, dtype=np.uint8))
         if grid._has_hits:
             grid._hits[...] = parts.layers["hits"]
         if grid._half_life is not None:
@@ -491,11 +488,7 @@ class ResponseGrid:
         else:
             self._check_marks(self._one)
             kernels.apply_serial(
-                self._rule.code,
-                self._one,
-                self._grid_params,
-                *self._kernel_layers(),
-                self._start,
+                self._rule.code, self._one, self._grid_params, *self._kernel_layers()
             )
         self._dirty = True
         self._decayed = None
@@ -586,16 +579,16 @@ class ResponseGrid:
 
     def _packed_coverage(self) -> NDArray[np.uint8]:
         """The coverage bits, uint8 ``(ceil(n / 8), rows, cols)``, bin ``b`` in bit
-        ``b % 8`` of byte ``b // 8``: the kept bits and those the values show (a new array
-        unless the grid forgets, whose bits are all kept)."""
-        if self._half_life is not None:
+        ``b % 8`` of byte ``b // 8`` (a new array when made from the values)."""
+        if not self._bits_from_values:
             return self._coverage
-        shown = np.packbits(self._rule.measured(self._raw_layers()), axis=0, bitorder="little")
-        return shown if self._bits_from_values else shown | self._coverage
+        measured = self._rule.measured(self._raw_layers())
+        return np.packbits(measured, axis=0, bitorder="little")
 
-    def _keep_bits(self) -> None:
-        """From now on, the kernels keep every coverage bit (from those measured so far)."""
-        self._coverage = self._packed_coverage()
+    def _keep_bits(self, bits: NDArray[np.uint8] | None = None) -> None:
+        """From now on keep the coverage bits in the kernels (``bits``, or those the values
+        tell so far)."""
+        self._coverage = self._packed_coverage() if bits is None else bits
         self._bits_from_values = False
 
     def _check_marks(self, params: NDArray[np.float64]) -> None:
@@ -680,21 +673,10 @@ class ResponseGrid:
         ):
             threads = kernels.Threads(workers, _UPDATE_STRIPE_ROWS)
             kernels.apply_parallel(
-                self._rule.code,
-                params,
-                self._grid_params,
-                *self._kernel_layers(),
-                threads,
-                self._start,
+                self._rule.code, params, self._grid_params, *self._kernel_layers(), threads
             )
         else:
-            kernels.apply_serial(
-                self._rule.code,
-                params,
-                self._grid_params,
-                *self._kernel_layers(),
-                self._start,
-            )
+            kernels.apply_serial(self._rule.code, params, self._grid_params, *self._kernel_layers())
         self._dirty = True
 
     # -- results -------------------------------------------------------------------------
@@ -743,8 +725,10 @@ class ResponseGrid:
             raise ConfigError("this grid was built with coverage=False; coverage() needs the layer")
         if self._half_life is not None:
             return self._forgotten_coverage()
-        bits = np.unpackbits(self._packed_coverage()[..., None], axis=-1)
-        bits = bits.sum(axis=(0, 3), dtype=np.int64)
+        if self._bits_from_values:
+            count = self._rule.measured(self._raw_layers()).sum(axis=0, dtype=np.int64)
+            return np.asarray(count, dtype=np.float64) / self._n
+        bits = np.unpackbits(self._coverage[..., None], axis=-1).sum(axis=(0, 3), dtype=np.int64)
         return np.asarray(bits, dtype=np.float64) / self._n
 
     def _forgotten_coverage(self) -> NDArray[np.float64]:
@@ -767,9 +751,8 @@ class ResponseGrid:
         if self._bits_from_values:
             return self._rule.measured(self._raw_layers())
         bins = np.arange(self._n)
-        packed = self._packed_coverage()
         return np.asarray(
-            (packed[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1
+            (self._coverage[bins >> 3] >> (bins & 7)[:, None, None].astype(np.uint8)) & 1
         ).astype(bool)
 
     def hits(self) -> NDArray[np.uint32]:
