@@ -354,10 +354,12 @@ def _ds_row(flat: State, base: np.uint64, cells: Cells, deltas: Deltas) -> None:
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
-    for c in range(lo, min(hi, f_lo - 1) + 1):
-        fa[base + np.uint64(c)] += f_arc
-    for c in range(max(lo, f_hi + 1), hi + 1):
-        fa[base + np.uint64(c)] += f_arc
+    left = min(hi, f_lo - 1)
+    for c in range(lo, _padded_end(lo, left, cols) + 1):
+        fa[base + np.uint64(c)] += _NEG_ZERO if c > left else f_arc
+    right = max(lo, f_hi + 1)
+    for c in range(right, _padded_end(right, hi, cols) + 1):
+        fa[base + np.uint64(c)] += _NEG_ZERO if c > hi else f_arc
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
         masked = (c >= m_lo and c <= m_hi) or c > f_hi
         fb[base + np.uint64(c)] += _NEG_ZERO if masked else f_front
@@ -370,16 +372,18 @@ def _wta_row(
     """``ev_col`` and ``dyc2``: see :func:`_evidence`."""
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    for c in range(lo, min(hi, f_lo - 1) + 1):
+    left = min(hi, f_lo - 1)
+    for c in range(lo, _padded_end(lo, left, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if e > v else v
-    for c in range(max(lo, f_hi + 1), hi + 1):
+        fa[j] = e if (c <= left and e > v) else v
+    right = max(lo, f_hi + 1)
+    for c in range(right, _padded_end(right, hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if e > v else v
+        fa[j] = e if (c <= hi and e > v) else v
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
