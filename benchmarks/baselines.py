@@ -249,6 +249,17 @@ def adds_only(
     intervals: Intervals, params: NDArray[np.float64], state: NDArray[np.float32], parallel: bool
 ) -> None:
     """The Bayes adds alone over precomputed intervals (the practical ceiling)."""
+    fn = _adds_parallel if parallel else _adds_serial
+    if not fn.signatures:  # compiled as the kernels' row loops are (kernels.compiling_rows)
+        with kernels.compiling_rows():
+            _run_adds(intervals, params, state, parallel)
+        return
+    _run_adds(intervals, params, state, parallel)
+
+
+def _run_adds(
+    intervals: Intervals, params: NDArray[np.float64], state: NDArray[np.float32], parallel: bool
+) -> None:
     if parallel:
         _adds_parallel(intervals.by_worker, intervals.offsets, params, state)
     else:
@@ -319,7 +330,8 @@ def _multiarch() -> str:
 
 @dataclass(frozen=True, slots=True)
 class MrptResult:
-    seconds: list[float]
+    seconds: list[float]  # wall clock
+    cpu_seconds: list[float]  # processor time of MRPT's one thread
     probability: NDArray[np.float32]  # (rows, cols), row 0 = lowest y
     origin: tuple[float, float]
 
@@ -349,9 +361,11 @@ def mrpt_run(
             text=True,
             check=True,
         )
-        seconds = [float(line.split()[1]) for line in done.stdout.splitlines()]
+        lines = [line.split() for line in done.stdout.splitlines()]
+        seconds = [float(words[1]) for words in lines]
+        cpu_seconds = [float(words[2]) for words in lines]
         raw = dst.read_bytes()
         size_x, size_y = np.frombuffer(raw[:8], dtype=np.int32)
         x0, y0 = np.frombuffer(raw[8:24], dtype=np.float64)
         prob = np.frombuffer(raw[24:], dtype=np.float32).reshape(size_y, size_x)
-    return MrptResult(seconds, prob.copy(), (float(x0), float(y0)))
+    return MrptResult(seconds, cpu_seconds, prob.copy(), (float(x0), float(y0)))

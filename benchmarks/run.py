@@ -42,7 +42,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import baselines
-from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, TiledGrid
 from respgrid.fusion import get_rule
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.io.readings import Readings, write_readings_csv
@@ -331,6 +331,84 @@ def mrpt_compare(readings: Arrays, repeats: int, tmp: Path) -> dict[str, Any]:
     }
 
 
+def per_core(
+    small: GridSpec,
+    readings: Arrays,
+    ceiling: Callable[[], None],
+    rounds: int,
+    mrpt_binary: Path | None,
+) -> dict[str, float]:
+    """Processor seconds of each contender on one thread, taking turns (W2, n = 8).
+
+    What one core does, as a user running one map per core meets it: processor time of the
+    calling thread (``time.thread_time``; MRPT's driver reports its own), so a busy host's
+    waiting is not charged, though its caches still are. Defaults first: the grid a user gets
+    (coverage on), the unbounded tiled grid ``respgrid build`` uses without ``--bounds``, then
+    each method without coverage, the adds-only ceiling, and MRPT on a grid holding every
+    cone, beside respgrid on that same grid.
+    """
+    x, y, _th, r = readings
+    reach = float(np.max(r)) + RES
+    bounds = (
+        float(x.min() - reach),
+        float(y.min() - reach),
+        float(x.max() + reach),
+        float(y.max() + reach),
+    )
+    whole = GridSpec.from_bounds(*bounds, resolution=RES)
+
+    def fixed(spec: GridSpec, method: str, coverage: bool) -> Callable[[], Any]:
+        return lambda: prefault(ResponseGrid(spec, SONAR, method, 8, coverage=coverage))
+
+    def tiled() -> Any:
+        return TiledGrid(RES, SONAR, "bayes", 8)
+
+    contenders: dict[str, Callable[[], Any]] = {}
+    for method in METHODS:
+        contenders[f"{method}, coverage (default)"] = fixed(small, method, True)
+        contenders[method] = fixed(small, method, False)
+    contenders["bayes, unbounded tiled (default)"] = tiled
+    contenders["bayes, MRPT's grid"] = fixed(whole, "bayes", False)
+    times: dict[str, list[float]] = {name: [] for name in contenders}
+    times["adds only"] = []
+    times["MRPT"] = []
+    names = list(contenders)
+    order = np.random.default_rng(1)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        for _ in range(rounds):
+            for k in order.permutation(len(names) + 2):
+                if k == len(names):
+                    start = time.thread_time()
+                    ceiling()
+                    times["adds only"].append(time.thread_time() - start)
+                    continue
+                if k == len(names) + 1:
+                    if mrpt_binary is not None:
+                        result = baselines.mrpt_run(
+                            mrpt_binary,
+                            np.column_stack(readings),
+                            bounds,
+                            RES,
+                            SONAR.beam_width,
+                            SONAR.max_range,
+                            1,
+                        )
+                        times["MRPT"] += result.cpu_seconds
+                    continue
+                grid = contenders[names[k]]()
+                start = time.thread_time()
+                grid.update_many(*readings)
+                times[names[k]].append(time.thread_time() - start)
+                del grid
+    finally:
+        numba.set_num_threads(before)
+    out = {name: statistics.median(v) for name, v in times.items() if v}
+    out["cells_whole"] = float(cells_touched(whole, readings))
+    return out
+
+
 # -- the run ----------------------------------------------------------------------------------
 
 
@@ -515,6 +593,9 @@ def main() -> None:
             "dempster-shafer": (grid_of(small, "dempster-shafer"), build),
             "winner-take-all": (grid_of(small, "winner-take-all"), build),
             "bayes, coverage layer": (grid_of(small, "bayes", True), build),
+            "dempster-shafer, coverage layer": (grid_of(small, "dempster-shafer", True), build),
+            "winner-take-all, coverage layer": (grid_of(small, "winner-take-all", True), build),
+            "bayes, unbounded tiled": (lambda: TiledGrid(RES, SONAR, "bayes", 8), build),
             "bayes, one thread": (grid_of(small, "bayes"), one_thread),
             "bayes, 100 x 100 m grid": (grid_of(big, "bayes"), build),
             "bayes, 100 x 100 m, first touch": (grid_of(big, "bayes", warm=False), build),
@@ -551,6 +632,29 @@ def main() -> None:
     results["interleaved_s"] = duel
     results["threads"] = {"identical": same}
     results["scaling"] = {"transient_bytes": transient, "grid_bytes": held}
+
+    # One core: processor time, one thread, taking turns (issue 17's per-core targets).
+    with tempfile.TemporaryDirectory(prefix="respgrid-bench-") as tmp:
+        binary, why = (None, "--no-mrpt") if args.no_mrpt else baselines.mrpt_build(Path(tmp))
+        core = per_core(
+            small,
+            w2,
+            lambda: baselines.adds_only(ivals, params, ceiling_state, False),
+            max(3 * reps, 15),
+            binary,
+        )
+    c_b8 = core["bayes"]
+    print("\nW2, n = 8, one thread, processor time, taking turns (per core):")
+    for name, seconds in core.items():
+        if name == "cells_whole":
+            continue
+        count = core["cells_whole"] if name in ("MRPT", "bayes, MRPT's grid") else cells["W2"]
+        ratio = (c_b8 / seconds) if name not in ("MRPT", "bayes, MRPT's grid") else None
+        tail = f"  x{ratio:5.2f} bayes" if ratio is not None else ""
+        print(f"  {name:36} {count / seconds / 1e9:7.3f} Gcells/s{tail}")
+    if "MRPT" not in core:
+        print(f"  MRPT: skipped: {why}")
+    results["per_core_s"] = core
 
     # Baselines, measured now, on W2's readings.
     print("\nbaselines on W2 (same readings; ratios are respgrid / baseline):")
@@ -613,12 +717,36 @@ def main() -> None:
     )
     ref8 = base["bayes"]["reference_readings_per_s"] * cells["W2"] / 1e5
     num8 = base["bayes"]["numpy_readings_per_s"] * cells["W2"] / 1e5
+    mrpt_core = core["MRPT"] / core["bayes, MRPT's grid"] if "MRPT" in core else None
     targets = [
+        ("one thread: bayes n=8 >= MRPT (processor time)", mrpt_core, 1.0),
+        ("one thread: bayes n=8 >= 0.9 of adds-only ceiling", core["adds only"] / c_b8, 0.9),
+    ]
+    for method in METHODS:
+        plain, default = core[method], core[f"{method}, coverage (default)"]
+        targets.append((f"one thread: {method} coverage >= 0.9x without", plain / default, 0.9))
+    targets.append(
+        (
+            "one thread: unbounded tiled >= 0.9x fixed",
+            c_b8 / core["bayes, unbounded tiled (default)"],
+            0.9,
+        )
+    )
+    targets.append(
+        ("one thread: winner-take-all >= 0.9x bayes", c_b8 / core["winner-take-all"], 0.9)
+    )
+    targets.append(
+        ("one thread: dempster-shafer >= 0.95x bayes", c_b8 / core["dempster-shafer"], 0.95)
+    )
+    for method in METHODS:
+        plain, default = duel[method], duel[f"{method}, coverage layer"]
+        targets.append((f"{method} coverage >= 0.9x without", plain / default, 0.9))
+    targets += [
         ("bayes n=8 W2 >= 1.0 Gcells/s", b8 / 1e9, 1.0),
         ("bayes n=8 W2 >= MRPT (ratio)", mrpt_ratio, 1.0),
         ("bayes n=8 W2 >= 70% of adds-only ceiling", b8 / ceil2, 0.70),
         ("winner-take-all n=8 >= 0.9x bayes", t_b8 / duel["winner-take-all"], 0.9),
-        ("dempster-shafer n=8 >= 0.4x bayes", t_b8 / duel["dempster-shafer"], 0.4),
+        ("dempster-shafer n=8 >= 0.95x bayes", t_b8 / duel["dempster-shafer"], 0.95),
         ("bayes n=8 >= 500x reference", b8 / ref8, 500.0),
         ("bayes n=8 >= 30x numpy", b8 / num8, 30.0),
         ("streaming p99 at r = 5 m < 30 us (30 us / p99)", 30e-6 / p99_8, 1.0),

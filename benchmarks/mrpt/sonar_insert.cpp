@@ -5,7 +5,8 @@
 //   then count x float64 (x, y, theta, r) in the map frame (metres, radians).
 // Inserts them in order as CObservationRange measurements (one observation per batch of
 // readings, each with its own sensor pose, robot pose = identity), repeats the whole run
-// `repeats` times on fresh maps, and prints one line per repeat: "seconds <s>".
+// `repeats` times on fresh maps, and prints one line per repeat: "seconds <wall> <cpu>"
+// (wall-clock and processor seconds of the insertion).
 // MRPT spans its cone from yaw - aperture to yaw, so the yaw given is theta + beam / 2.
 // With a third argument, writes the final map there for the cone-agreement check: int32
 // size_x, size_y, float64 x_min, y_min, then the cell probabilities (float32, row-major,
@@ -20,6 +21,7 @@
 #include <mrpt/poses/CPose3D.h>
 
 #include <chrono>
+#include <ctime>
 #include <cstdint>
 #include <cstdio>
 #include <fstream>
@@ -71,9 +73,11 @@ int main(int argc, char** argv)
 		mrpt::maps::COccupancyGridMap2D grid(xmin, xmax, ymin, ymax, res);
 		grid.insertionOptions.maxDistanceInsertion = static_cast<float>(max_range);
 		const auto start = std::chrono::steady_clock::now();
+		const std::clock_t cpu_start = std::clock();
 		for (const auto& o : obs) grid.insertObservation(o, identity);
 		const std::chrono::duration<double> took = std::chrono::steady_clock::now() - start;
-		std::printf("seconds %.9f\n", took.count());
+		const double cpu = static_cast<double>(std::clock() - cpu_start) / CLOCKS_PER_SEC;
+		std::printf("seconds %.9f %.9f\n", took.count(), cpu);
 		if (rep == repeats - 1 && argc > 3)
 		{
 			std::ofstream out(argv[3], std::ios::binary);
