@@ -368,6 +368,7 @@ def per_core(
         contenders[f"{method}, coverage (default)"] = fixed(small, method, True)
         contenders[method] = fixed(small, method, False)
     contenders["bayes, unbounded tiled (default)"] = tiled
+    contenders["bayes, coverage, every cone"] = fixed(whole, "bayes", True)
     contenders["bayes, MRPT's grid"] = fixed(whole, "bayes", False)
     times: dict[str, list[float]] = {name: [] for name in contenders}
     times["adds only"] = []
@@ -648,8 +649,10 @@ def main() -> None:
     for name, seconds in core.items():
         if name == "cells_whole":
             continue
-        count = core["cells_whole"] if name in ("MRPT", "bayes, MRPT's grid") else cells["W2"]
-        ratio = (c_b8 / seconds) if name not in ("MRPT", "bayes, MRPT's grid") else None
+        whole = name in ("MRPT", "bayes, MRPT's grid", "bayes, coverage, every cone")
+        whole = whole or name.startswith("bayes, unbounded")  # no cone is clipped
+        count = core["cells_whole"] if whole else cells["W2"]
+        ratio = None if whole else c_b8 / seconds
         tail = f"  x{ratio:5.2f} bayes" if ratio is not None else ""
         print(f"  {name:36} {count / seconds / 1e9:7.3f} Gcells/s{tail}")
     if "MRPT" not in core:
@@ -727,8 +730,8 @@ def main() -> None:
         targets.append((f"one thread: {method} coverage >= 0.9x without", plain / default, 0.9))
     targets.append(
         (
-            "one thread: unbounded tiled >= 0.9x fixed",
-            c_b8 / core["bayes, unbounded tiled (default)"],
+            "one thread: unbounded tiled >= 0.9x fixed (every cone, coverage)",
+            core["bayes, coverage, every cone"] / core["bayes, unbounded tiled (default)"],
             0.9,
         )
     )

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from respgrid import GridSpec, ResponseGrid, SonarModel
+from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel
 from respgrid.fusion import get_rule
+from respgrid.mapping import batching
 
 SPEC = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.04)
 
@@ -122,3 +123,18 @@ def test_the_oracle_is_method_independent() -> None:
         grid = ResponseGrid(SPEC, SonarModel(), method, 8, half_life=1e9)  # every bit kept
         grid.update_many(*readings, t=np.zeros(200))
         assert np.array_equal(grid.coverage_bits(), bayes.coverage_bits())
+
+
+def test_apply_rows_equals_update_many() -> None:
+    readings = _readings(300, 11)
+    want = ResponseGrid(SPEC, SonarModel(), "dempster-shafer", 8)
+    want.update_many(*readings)
+    grid = ResponseGrid(SPEC, SonarModel(), "dempster-shafer", 8)
+    params, _ = batching.pack_batch(grid.packing, batching.BatchReadings(*readings, None))
+    grid.apply_rows(params)
+    assert grid.used == want.used
+    for name, layer in want.layers().items():
+        assert np.array_equal(grid.layers()[name], layer)
+    forgetting = ResponseGrid(SPEC, SonarModel(), "bayes", 8, half_life=5.0)
+    with pytest.raises(ConfigError, match="needs update_many"):
+        forgetting.apply_rows(params)

@@ -563,6 +563,22 @@ class ResponseGrid:
         self.clipped += summary.clipped
         return summary
 
+    @property
+    def packing(self) -> Packing:
+        """How this grid packs readings into parameter rows (:mod:`respgrid.mapping.batching`)."""
+        return self._packing
+
+    def apply_rows(self, params: NDArray[np.float64]) -> None:
+        """Apply parameter rows packed by :func:`respgrid.mapping.batching.pack_batch` with a
+        packing of the same rule, directions and sensor models (another grid's, as a tiled
+        grid's tiles share one), in order, counting them as used. Not for grids that forget
+        (their readings' times set the clock)."""
+        if self._half_life is not None:
+            raise ConfigError("apply_rows: a grid with forgetting needs update_many (times)")
+        if params.shape[0]:
+            self._apply(np.ascontiguousarray(params))
+        self.used += int(params.shape[0])
+
     def _kernel_layers(self) -> tuple[kernels.State, kernels.Layers]:
         """The fusion layers and the optional ones, as the kernels take them."""
         write_bits = self._has_coverage and not self._bits_from_values

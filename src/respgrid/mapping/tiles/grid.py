@@ -18,6 +18,8 @@ from respgrid.core.memory import require_memory
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import FusionRule, Method
+from respgrid.mapping import batching
+from respgrid.mapping.batching import BatchReadings
 from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory
 from respgrid.store.persistence import invalid_metadata
 from respgrid.store.tiled import (
@@ -31,6 +33,7 @@ from respgrid.store.tiled import (
 __all__ = ["TileKey", "TiledGrid", "cone_cell_bounds"]
 
 _MAX_TILE_CELLS = 4096
+_DISPATCH_READINGS = 65536  # readings packed and sorted into tiles at a time
 # Widen each cone's bounding box by this many cells: more than the float64 rounding of the
 # box (1e-12 cells for maps within 1e5 m), so no cell of the cone is ever left out; a tile
 # included by the widening only receives the kernel's (empty) clip of the cone.
@@ -328,8 +331,12 @@ class TiledGrid:
         models, codes = self._model_codes(sonar, count)
         keep, half, radius = self._cones(xs, ys, ths, rs, (models, codes))
         idx = np.flatnonzero(keep)
-        if idx.size:
-            self._dispatch(idx, (xs, ys, ths, rs), ts, (half[idx], radius[idx]), (models, codes))
+        # In pieces, in order (each tile sees its readings in order): the packed rows of a
+        # piece stay a few MB however long the log.
+        for begin in range(0, idx.size, _DISPATCH_READINGS):
+            part = idx[begin : begin + _DISPATCH_READINGS]
+            cones = (half[part], radius[part])
+            self._dispatch(part, (xs, ys, ths, rs), ts, cones, (models, codes))
         if ts is not None:
             finite_t = ts[np.isfinite(ts)]
             if finite_t.size:
@@ -431,6 +438,10 @@ class TiledGrid:
             (int(a), int(b)) not in self._tiles for a, b in zip(ti[starts], tj[starts], strict=True)
         )
         self._check_memory(fresh, 0)
+        if self._template.half_life is None and self._apply_packed(
+            (idx, which, starts, ends), (ti, tj), readings, models
+        ):
+            return
         for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
             sel = idx[which[begin:end]]
             sel_codes = codes[sel]
@@ -443,6 +454,37 @@ class TiledGrid:
             tile.update_many(
                 xs[sel], ys[sel], ths[sel], rs[sel], t=None if ts is None else ts[sel], sonar=sonar
             )
+
+    def _apply_packed(
+        self,
+        groups: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
+        keys: tuple[NDArray[np.int64], NDArray[np.int64]],
+        readings: tuple[NDArray[np.float64], ...],
+        models: tuple[list[SonarModel], NDArray[np.intp]],
+    ) -> bool:
+        """Pack the readings once and hand each tile its rows; False (nothing applied) if
+        packing kept other readings than ``_cones`` did.
+
+        A reading's parameter row does not depend on the grid it is applied to (positions
+        stay in the map frame; the kernels take each tile's origin), so the rows a tile's own
+        ``update_many`` would pack are these: the same state, bit for bit, without packing
+        each reading once per tile it touches.
+        """
+        idx, which, starts, ends = groups
+        xs, ys, ths, rs = readings
+        model_list, codes = models
+        sonar: SonarModel | list[SonarModel] = (
+            model_list[0] if len(model_list) == 1 else [model_list[c] for c in codes[idx]]
+        )
+        packed = BatchReadings(xs[idx], ys[idx], ths[idx], rs[idx], None)
+        params, _ = batching.pack_batch(self._template.packing, packed, sonar)
+        if params.shape[0] != idx.size:
+            return False
+        ti, tj = keys
+        for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
+            tile = self._tile((int(ti[begin]), int(tj[begin])))
+            tile.apply_rows(params[which[begin:end]])
+        return True
 
     def _check_memory(self, new_tiles: int, pairs: int) -> None:
         """Refuse, before allocating, a batch whose new tiles (or tile lists) would not fit."""
