@@ -24,12 +24,15 @@ Groups of arrays and values cross into the kernels as named tuples (:class:`Stat
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
 from numba.misc.special import literally
 from numpy.typing import NDArray
 
@@ -102,6 +105,7 @@ __all__ = [
     "apply_parallel",
     "apply_serial",
     "bayes_row",
+    "compiling_rows",
     "edge_directions",
     "fill_params",
     "fill_params_parallel",
@@ -350,10 +354,12 @@ def _ds_row(flat: State, base: np.uint64, cells: Cells, deltas: Deltas) -> None:
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     f_front, f_arc = deltas
-    for c in range(lo, min(hi, f_lo - 1) + 1):
-        fa[base + np.uint64(c)] += f_arc
-    for c in range(max(lo, f_hi + 1), hi + 1):
-        fa[base + np.uint64(c)] += f_arc
+    left = min(hi, f_lo - 1)
+    for c in range(lo, _padded_end(lo, left, cols) + 1):
+        fa[base + np.uint64(c)] += _NEG_ZERO if c > left else f_arc
+    right = max(lo, f_hi + 1)
+    for c in range(right, _padded_end(right, hi, cols) + 1):
+        fa[base + np.uint64(c)] += _NEG_ZERO if c > hi else f_arc
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
         masked = (c >= m_lo and c <= m_hi) or c > f_hi
         fb[base + np.uint64(c)] += _NEG_ZERO if masked else f_front
@@ -366,16 +372,18 @@ def _wta_row(
     """``ev_col`` and ``dyc2``: see :func:`_evidence`."""
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    for c in range(lo, min(hi, f_lo - 1) + 1):
+    left = min(hi, f_lo - 1)
+    for c in range(lo, _padded_end(lo, left, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if e > v else v
-    for c in range(max(lo, f_hi + 1), hi + 1):
+        fa[j] = e if (c <= left and e > v) else v
+    right = max(lo, f_hi + 1)
+    for c in range(right, _padded_end(right, hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if e > v else v
+        fa[j] = e if (c <= hi and e > v) else v
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
@@ -526,6 +534,38 @@ def _worker(
                         _hits_row(fhits, np.uint64(row * cols), cells)
 
 
+@contextlib.contextmanager
+def compiling_rows() -> Iterator[None]:
+    """Compile the row loops in here: LLVM's vectoriser without interleaving.
+
+    A cone's rows are short (about 18 cells on W2), and LLVM's cost model interleaves the
+    vector loop four times, so most rows never reach the vector body and run in the narrow
+    remainder loop. With one vector body (``-force-vector-interleave=1``) every row's cells
+    go through it (W2, Bayes n = 8, one thread: +17 % on the adds, docs/performance.md).
+    The option is global to LLVM, so it is set only while one of these kernels compiles,
+    holding numba's compiler lock (no other thread compiles meanwhile), and put back to
+    LLVM's default (0: the cost model decides) afterwards: code compiled later is not
+    affected. The machine code does the same adds in the same order: the values are the
+    same bit for bit.
+    """
+    with global_compiler_lock:
+        llvm.set_option("respgrid", "-force-vector-interleave=1")
+        try:
+            yield
+        finally:
+            llvm.set_option("respgrid", "-force-vector-interleave=0")
+
+
+def _run(entry: Callable[..., None], *args: object) -> None:
+    # An entry is compiled (or loaded from numba's cache) for its arguments' types before
+    # its first call, under compiling_rows().
+    if not entry.signatures:  # type: ignore[attr-defined]
+        with compiling_rows():
+            types = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
+            entry.compile(types)  # type: ignore[attr-defined]
+    entry(*args)
+
+
 # One compiled worker per (method, layers), made on first use and shared by the serial and
 # the parallel entry: the other rules' code and the flag tests cost registers in the row
 # loop (bookkeeping spilled to the stack), not just branches (docs/performance.md, "One
@@ -608,7 +648,8 @@ def apply_serial(
     # One worker owning every stripe, with the job's numbers as arguments (not constants),
     # so the machine code is the parallel workers'.
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
-    entry((0, 1, BLOCK_ROWS), params, grid, (state.a, state.b), (layers.coverage, layers.hits))
+    job = (0, 1, BLOCK_ROWS)
+    _run(entry, job, params, grid, (state.a, state.b), (layers.coverage, layers.hits))
 
 
 def apply_parallel(
@@ -622,7 +663,8 @@ def apply_parallel(
     """:func:`apply_serial` on ``threads.workers`` threads, each owning interleaved row
     stripes of ``threads.stripe`` rows (rounded up to a power of two)."""
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), True)
-    entry(
+    _run(
+        entry,
         params,
         grid,
         (state.a, state.b),
