@@ -132,7 +132,7 @@ def test_apply_rows_equals_update_many() -> None:
     grid = ResponseGrid(SPEC, SonarModel(), "dempster-shafer", 8)
     params, _ = batching.pack_batch(grid.packing, batching.BatchReadings(*readings, None))
     grid.apply_rows(params)
-    assert grid.used == want.used
+    assert (grid.used, grid.clipped) == (want.used, want.clipped)
     for name, layer in want.layers().items():
         assert np.array_equal(grid.layers()[name], layer)
     forgetting = ResponseGrid(SPEC, SonarModel(), "bayes", 8, half_life=5.0)

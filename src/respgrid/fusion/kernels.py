@@ -106,6 +106,7 @@ __all__ = [
     "apply_serial",
     "bayes_row",
     "compiling_rows",
+    "count_beyond",
     "edge_directions",
     "fill_params",
     "fill_params_parallel",
@@ -736,6 +737,21 @@ def pack_reading(
     xmin, ymin, xmax, ymax = sector_bbox_edges(x, y, out[k, R_OUTER], edges)
     clipped = xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]
     return KEPT, clipped
+
+
+@numba.njit(cache=True, error_model="numpy")
+def count_beyond(params: NDArray[np.float64], bounds: NDArray[np.float64]) -> int:
+    """How many of the packed readings' cones reach beyond ``xmin, ymin, xmax, ymax``: the
+    count :func:`pack_reading` makes, from the rows it wrote (for rows packed for another
+    grid)."""
+    count = 0
+    for k in range(params.shape[0]):
+        edges = (params[k, COS_A], params[k, SIN_A], params[k, COS_B], params[k, SIN_B])
+        box = sector_bbox_edges(params[k, X], params[k, Y], params[k, R_OUTER], edges)
+        xmin, ymin, xmax, ymax = box
+        if xmin < bounds[0] or ymin < bounds[1] or xmax > bounds[2] or ymax > bounds[3]:
+            count += 1
+    return count
 
 
 @numba.njit(cache=True, error_model="numpy")

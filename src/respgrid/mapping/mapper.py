@@ -568,16 +568,25 @@ class ResponseGrid:
         """How this grid packs readings into parameter rows (:mod:`respgrid.mapping.batching`)."""
         return self._packing
 
-    def apply_rows(self, params: NDArray[np.float64]) -> None:
+    def apply_rows(
+        self, params: NDArray[np.float64], times: NDArray[np.float64] | None = None
+    ) -> None:
         """Apply parameter rows packed by :func:`respgrid.mapping.batching.pack_batch` with a
         packing of the same rule, directions and sensor models (another grid's, as a tiled
-        grid's tiles share one), in order, counting them as used. Not for grids that forget
-        (their readings' times set the clock)."""
+        grid's tiles share one), in order: the state and counts :meth:`update_many` of those
+        readings would give, ``times`` their times (or None). Not for grids that forget."""
         if self._half_life is not None:
             raise ConfigError("apply_rows: a grid with forgetting needs update_many (times)")
-        if params.shape[0]:
-            self._apply(np.ascontiguousarray(params))
-        self.used += int(params.shape[0])
+        rows = np.ascontiguousarray(params)
+        if rows.shape[0]:
+            self._apply(rows)
+            self.clipped += int(kernels.count_beyond(rows, self._packing.bounds))
+        if times is not None:
+            finite = times[np.isfinite(times)]
+            if finite.size:
+                latest = float(finite.max())
+                self.time = latest if self.time is None else max(self.time, latest)
+        self.used += int(rows.shape[0])
 
     def _kernel_layers(self) -> tuple[kernels.State, kernels.Layers]:
         """The fusion layers and the optional ones, as the kernels take them."""

@@ -439,7 +439,7 @@ class TiledGrid:
         )
         self._check_memory(fresh, 0)
         if self._template.half_life is None and self._apply_packed(
-            (idx, which, starts, ends), (ti, tj), readings, models
+            (idx, which, starts, ends), (ti, tj), (readings, ts), models
         ):
             return
         for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
@@ -459,7 +459,7 @@ class TiledGrid:
         self,
         groups: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
         keys: tuple[NDArray[np.int64], NDArray[np.int64]],
-        readings: tuple[NDArray[np.float64], ...],
+        readings: tuple[tuple[NDArray[np.float64], ...], NDArray[np.float64] | None],
         models: tuple[list[SonarModel], NDArray[np.intp]],
     ) -> bool:
         """Pack the readings once and hand each tile its rows; False (nothing applied) if
@@ -471,7 +471,7 @@ class TiledGrid:
         each reading once per tile it touches.
         """
         idx, which, starts, ends = groups
-        xs, ys, ths, rs = readings
+        (xs, ys, ths, rs), ts = readings
         model_list, codes = models
         sonar: SonarModel | list[SonarModel] = (
             model_list[0] if len(model_list) == 1 else [model_list[c] for c in codes[idx]]
@@ -483,7 +483,8 @@ class TiledGrid:
         ti, tj = keys
         for begin, end in zip(starts.tolist(), ends.tolist(), strict=True):
             tile = self._tile((int(ti[begin]), int(tj[begin])))
-            tile.apply_rows(params[which[begin:end]])
+            rows = which[begin:end]
+            tile.apply_rows(params[rows], None if ts is None else ts[idx[rows]])
         return True
 
     def _check_memory(self, new_tiles: int, pairs: int) -> None:
