@@ -42,6 +42,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import baselines
+import coldstart
 from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, TiledGrid
 from respgrid.fusion import get_rule
 from respgrid.fusion.reference import ReferenceGrid
@@ -265,21 +266,22 @@ def streaming(spec: GridSpec, method: str, n: int, count: int) -> tuple[float, f
     return float(np.median(lat)) * 1e-9, float(np.percentile(lat, 99)) * 1e-9
 
 
-def end_to_end(readings: Arrays, tmp: Path) -> dict[str, float]:
-    """``respgrid build`` on W1's CSV in fresh processes: cold numba cache, then warm."""
+def end_to_end(readings: Arrays, tmp: Path) -> dict[str, Any]:
+    """``respgrid build`` on W1's CSV in fresh processes: cold numba cache, then warm; the
+    cold run's compiles by entry (``benchmarks/coldstart.py``)."""
     csv = tmp / "w1.csv"
     x, y, th, r = readings
     write_readings_csv(csv, Readings(x=x, y=y, theta=th, r=r, t=np.arange(len(x)) * 0.05))
     cache = tmp / "numba-cache"
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
-    out: dict[str, float] = {}
+    out: dict[str, Any] = {}
     for label in ("cold", "warm", "warm2"):
-        prefix = tmp / f"w1-{label}"
-        cmd = [sys.executable, "-m", "respgrid.cli", "build", str(csv), "--out", str(prefix)]
-        start = time.perf_counter()
-        subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
-        out[label] = time.perf_counter() - start
+        run = coldstart.run_command(["build", str(csv), "--out", str(tmp / f"w1-{label}")], cache)
+        out[label] = run["wall"]
+        if label == "cold":
+            out["compile"], out["compile_cpu"] = run["compile_wall"], run["compile_cpu"]
+            out["compiled"] = coldstart.compiled_units(run)
     start = time.perf_counter()
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     subprocess.run([sys.executable, "-c", "import respgrid.cli"], env=env, check=True)
     out["import"] = time.perf_counter() - start
     return out
@@ -727,8 +729,8 @@ def main() -> None:
     print(
         f"\nW1 end to end (respgrid build: read CSV, build, write PNG and state), new processes: "
         f"cold cache {e2e['cold']:.2f} s, warm {e2e['warm']:.2f} s / {e2e['warm2']:.2f} s "
-        f"(compile ~{e2e['cold'] - e2e['warm']:.1f} s; `import respgrid.cli` alone "
-        f"{e2e['import']:.2f} s)"
+        f"(cold compile {e2e['compile']:.1f} s, cpu {e2e['compile_cpu']:.1f} s: "
+        f"{e2e['compiled']}; `import respgrid.cli` alone {e2e['import']:.2f} s)"
     )
     if w1_sim is not None:
         print(f"simulator: paper-lab's {len(w1[0]):,} readings in {w1_sim:.3f} s", end="")
@@ -780,6 +782,7 @@ def main() -> None:
         ("streaming p99 at r = 5 m < 30 us (30 us / p99)", 30e-6 / p99_8, 1.0),
         ("W2 100 x 100 m within 1.3x of 10 x 10 m (1.3 / ratio)", 1.3 / (t_big / t_b8), 1.0),
         ("W1 end to end warm < 2 s (2 s / time)", 2.0 / e2e["warm"], 1.0),
+        ("W1 end to end cold <= 6 s, issue 17 (6 s / time)", 6.0 / e2e["cold"], 1.0),
         ("fusion state 4(n+1) / 4(2n+1) B per cell (measured / formula)", state_ratio(), 1.0),
         *(
             (

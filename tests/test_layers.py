@@ -124,7 +124,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "freespace": set(),
         "merge": {"mapper"},
         "diagnostics": {"freespace", "mapper"},
-        "tiles": {"mapper"},
+        "tiles": {"batching", "mapper"},
     },
     "respgrid.mapping.tiles": {
         "persistence": set(),

@@ -423,7 +423,9 @@ def _first(
     sx, sy, blank, rmax = reading.sx, reading.sy, reading.blank, reading.rmax
     ev, ev_int = cand.ev, cand.ev_int
     while True:
-        best = -1
+        # Not the literal -1: numba would compile _path_clear once for Literal[int](-1) and
+        # again for int64 (about 1 s of a cold start).
+        best = int(np.int64(-1))
         best_r = math.inf
         for q in range(n_ev):
             r = ev[q, EV_RANGE]
