@@ -37,8 +37,8 @@ from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
 
-# The response grid the EM starts from (issue 14: "started from the response grid's map").
-_START_DIRECTIONS = 8
+# The EM starts from a response grid's map (issue 14: "started from the response grid's
+# map"; ForwardOptions.start and start_directions say which), clipped to this margin.
 _START_CLIP = 0.02
 # A normal bin stands out when its posterior is this many times the mean of the bins.
 _PEAKED = 4.0
@@ -170,7 +170,7 @@ def _posterior(
         acc.passes.sum(axis=0),
         gains,
         (log_prior, math.log1p(-options.prior)),
-        answer.gamma_bins,
+        answer.window,
         (p, orient),
     )
     return p, orient
@@ -243,7 +243,7 @@ def forward_map(
             raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
         per_reading = models
         default = models[0] if models else SonarModel()
-    start = ResponseGrid(spec, default, "bayes", _START_DIRECTIONS, coverage=False)
+    start = ResponseGrid(spec, default, options.start, options.start_directions, coverage=False)
     start.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
     params, skipped = _reading_rows((xs, ys, ths, rs), models)
     k = options.orientations
@@ -254,22 +254,24 @@ def forward_map(
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
     acc = kernels.Accumulators(
-        causes=np.zeros((chunks, k, *spec.shape)),
-        passes=np.zeros((chunks, k, *spec.shape)),
+        causes=np.zeros((chunks, k + 1, *spec.shape)),
+        passes=np.zeros((chunks, k + 1, *spec.shape)),
         stats=np.zeros((chunks, 2, k // 2 + 2)),
         seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
         loglik=np.zeros(chunks),
     )
     table = np.zeros((k, *spec.shape))
+    face = np.zeros((k, *spec.shape))
     history: list[float] = []
     iterations = 0
     converged = False
     for iterations in range(1, options.max_iterations + 1):
         kernels.answer_table(p, orient, answer, table)
+        if answer.facing_bins > 0:
+            kernels.face_table(p, orient, answer.facing_bins, face)
         kmap = _likely_orientation(orient)
-        kernels.e_step(
-            params, kernels.CellState(p=p, table=table, kmap=kmap), grid, (answer, physics), acc
-        )
+        state = kernels.CellState(p=p, table=table, face=face, kmap=kmap)
+        kernels.e_step(params, state, grid, (answer, physics), acc)
         history.append(float(acc.loglik.sum()))
         p_new, orient_new = _posterior(acc, answer, options, (p, orient))
         observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0

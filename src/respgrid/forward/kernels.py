@@ -45,15 +45,23 @@ from respgrid.forward.model import (
     incidence_bins,
 )
 
-__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step"]
+__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step", "face_table"]
 
 CHUNKS = 2
 # A cell that less than this share of a reading's sound reaches (one confident surface in
 # front, with tau = 0.95, lets 5 % through) is hidden from it: no evidence, no coverage.
 _HIDDEN = 0.1
 # The slots of a listed cone cell (pass 1 lists them, passes 2 and 3 read them).
-CELL_SLOTS = ("cell", "slot", "bearing", "direction", "outer")
-S_CELL, S_SLOT, S_BEARING, S_DIRECTION, S_OUTER = range(len(CELL_SLOTS))
+CELL_SLOTS = ("cell", "slot", "bearing", "direction", "outer", "off")
+S_CELL, S_SLOT, S_BEARING, S_DIRECTION, S_OUTER, S_OFF = range(len(CELL_SLOTS))
+# Angular width of an occlusion sector; a cone has at least SECTORS of them, and at most
+# MAX_SECTORS (a cone widened to the visibility angle is cut as finely as the beam's).
+SECTOR_WIDTH = math.radians(1.25)
+MAX_SECTORS = 160
+# The visibility model walks the cone this far beyond the fitted visibility angle, so that
+# the answer model's M-step sees the exposures on both sides of its step.
+_FIT_MARGIN = math.radians(10.0)
+_MAX_WALK = 0.45 * math.pi
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
@@ -82,6 +90,7 @@ class CellState(NamedTuple):
 
     p: NDArray[np.float64]  # (rows, cols) p(occupied)
     table: NDArray[np.float64]  # (K, rows, cols) expected answer per bearing bin over [0, pi)
+    face: NDArray[np.float64]  # (K, rows, cols) p(occupied, a normal facing the bearing bin)
     kmap: NDArray[np.int64]  # (rows, cols) most likely orientation bin, K for omni
 
 
@@ -179,10 +188,11 @@ def _cone_cells(
     state: CellState,
     grid: NDArray[np.float64],
     cells: NDArray[np.int64],
+    sectors: int,
 ) -> int:
     """List the cells of the widened cone (half-angle, reach: ``cone``) into ``cells``
-    (``CELL_SLOTS`` per cell, ``S_OUTER`` 1 beyond the beam's own half-angle); return their
-    number."""
+    (``CELL_SLOTS`` per cell, ``S_OUTER`` 1 beyond the beam's own half-angle, ``S_OFF`` the
+    off-axis angle in orientation bins); return their number."""
     k = state.table.shape[0]
     rows, cols = state.p.shape
     ox, oy, res = grid[0], grid[1], grid[2]
@@ -201,15 +211,37 @@ def _cone_cells(
             if s < rmin or s > reach or s <= 0.0 or along < s * cos_h:
                 continue
             off = math.atan2(dx * sin_t - dy * cos_t, along)
-            sec = min(max(int((off + half) / (2.0 * half) * SECTORS), 0), SECTORS - 1)
+            sec = min(max(int((off + half) / (2.0 * half) * sectors), 0), sectors - 1)
             beta = math.atan2(dy, dx)
             cells[n, S_CELL] = r * cols + c
-            cells[n, S_SLOT] = int(s / res) * SECTORS + sec
+            cells[n, S_SLOT] = int(s / res) * sectors + sec
             cells[n, S_BEARING] = _bearing_bin(beta, k)
             cells[n, S_DIRECTION] = int((beta % _TWO_PI) * (COVERAGE_BINS / _TWO_PI)) % 8
             cells[n, S_OUTER] = 1 if abs(off) > beam else 0
+            cells[n, S_OFF] = int(abs(off) * (k / _PI))
             n += 1
     return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _answer(
+    cell: NDArray[np.int64],
+    flat_table: NDArray[np.float64],
+    flat_face: NDArray[np.float64],
+    answer: AnswerModel,
+    phys: Physics,
+    lift: float,
+) -> float:
+    """The expected answer of a listed cone cell if the sound reaches it (see _reading)."""
+    i, m = cell[S_CELL], cell[S_BEARING]
+    if answer.facing_bins > 0:
+        within = cell[S_OFF] < answer.gamma_bins
+        if cell[S_OUTER]:
+            return flat_face[m, i] * (answer.rho_hi if within else answer.rho_lo)
+        a = flat_table[m, i]
+        return a if within else a - lift * flat_face[m, i]
+    a = flat_table[m, i]
+    return a * phys.side_answer if cell[S_OUTER] else a
 
 
 @numba.njit(cache=True, nogil=True)
@@ -221,19 +253,37 @@ def _reading(
     scratch: tuple,  # type: ignore[type-arg]
     out: tuple,  # type: ignore[type-arg]
 ) -> float:
-    """One reading's E-step; returns its log-likelihood."""
-    phys = model[1]
+    """One reading's E-step; returns its log-likelihood.
+
+    With ``answer.facing_bins > 0`` (the visibility model), a specular cell answers when its
+    normal faces the sensor (within ``facing_bins``) and it lies within the visibility angle
+    ``gamma`` of the beam axis, inside the beam's own cone or not (``rho_hi``; beyond ``gamma``
+    ``rho_lo``): the echo of a smooth wall comes from the foot of the normal, which a strong
+    beam finds through its side lobes. Omni and turned-away cells answer inside the beam's own
+    cone only. Without it (the narrow-cone model), every answer comes from the beam's cone and
+    the critical angle is one of incidence there.
+    """
+    answer, phys = model
     causes, passes, stats, seen = out
     bins_f, cells = scratch
     k = state.table.shape[0]
     rows, cols = state.p.shape
     res = grid[2]
-    z, rmax = row[C_R], row[C_RMAX]
+    z, rmax, beam = row[C_R], row[C_RMAX], row[C_HALF]
     no_echo = row[C_NO_ECHO] > 0.5
     sigma = _sigma(0.0 if no_echo else z, res, phys)
     reach = rmax if no_echo else min(rmax, z + 3.0 * sigma)
     nb = int(reach / res) + 1
-    blk = bins_f[0]  # (bins * SECTORS) occlusion log-sums, then transmissions
+    wide = answer.facing_bins > 0
+    gamma = answer.gamma_bins
+    lift = answer.rho_hi - answer.rho_lo
+    if wide:
+        half = max(phys.side * beam, min(gamma * (_PI / k) + _FIT_MARGIN, _MAX_WALK))
+    else:
+        half = phys.side * beam
+    half = min(half, _MAX_WALK)
+    nsec = min(max(SECTORS, int(math.ceil(2.0 * half / SECTOR_WIDTH))), MAX_SECTORS)
+    blk = bins_f[0]  # (bins * sectors) occlusion log-sums, then transmissions
     lsum = bins_f[1]  # (bins) log no-answer per bin
     tb = bins_f[2]  # (bins + 1) nothing answered before bin b
     gb = bins_f[3]  # (bins + 1) the reading's likelihood given nothing answered before b
@@ -244,36 +294,34 @@ def _reading(
         lsum[b] = 0.0
         wall_p[b] = 0.0
         wall_i[b] = -1.0
-        for s in range(SECTORS):
-            blk[b * SECTORS + s] = 0.0
-    cone = (min(phys.side * row[C_HALF], 0.45 * _PI), reach)
-    n = _cone_cells(row, cone, state, grid, cells)
+        for s in range(nsec):
+            blk[b * nsec + s] = 0.0
+    n = _cone_cells(row, (half, reach), state, grid, cells, nsec)
     flat_p = state.p.ravel()
     flat_table = state.table.reshape(k, rows * cols)
+    flat_face = state.face.reshape(k, rows * cols)
     seen_flat = seen.ravel()
-    # Pass 1: occlusion per bin and sector; the first surfaces.
+    # Pass 1: occlusion per bin and sector; the first surfaces (of the beam's own cone).
     for j in range(n):
         i, slot = cells[j, S_CELL], cells[j, S_SLOT]
-        b = slot // SECTORS
+        b = slot // nsec
         pc = flat_p[i]
         blk[slot] += _blocking(pc, phys.tau)
-        if pc > wall_p[b]:
+        if pc > wall_p[b] and not cells[j, S_OUTER]:
             wall_p[b] = pc
             wall_i[b] = i
     # Exclusive prefix over bins: the transmission into bin b of each sector.
-    for s in range(SECTORS):
+    for s in range(nsec):
         acc = 0.0
         for b in range(nb):
-            here = blk[b * SECTORS + s]
-            blk[b * SECTORS + s] = math.exp(acc)
+            here = blk[b * nsec + s]
+            blk[b * nsec + s] = math.exp(acc)
             acc += here
-    # Pass 2: expected answers per bin.
+    # Pass 2: expected answers per bin (each cell's answer if reached: _answer).
     for j in range(n):
         i, slot = cells[j, S_CELL], cells[j, S_SLOT]
-        a = blk[slot] * flat_table[cells[j, S_BEARING], i]
-        if cells[j, S_OUTER]:
-            a *= phys.side_answer
-        lsum[slot // SECTORS] += math.log1p(-min(a, 0.999999))
+        a = blk[slot] * _answer(cells[j], flat_table, flat_face, answer, phys, lift)
+        lsum[slot // nsec] += math.log1p(-min(a, 0.999999))
     # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
     u_spur = 1.0 / rmax
     h0 = 1.0 / (sigma * _SQRT_2PI)
@@ -290,9 +338,9 @@ def _reading(
             if (b + 1) * res > z - 2.0 * sigma:
                 break
             blocked = 0.0
-            for s in range(SECTORS):
-                blocked += 1.0 - blk[(b + 1) * SECTORS + s]
-            if blocked > 0.5 * SECTORS and wall_i[b] >= 0.0:
+            for s in range(nsec):
+                blocked += 1.0 - blk[(b + 1) * nsec + s]
+            if blocked > 0.5 * nsec and wall_i[b] >= 0.0:
                 wi = int(wall_i[b])
                 kw = state.kmap[wi // cols, wi % cols]
                 if 0 <= kw < k:
@@ -307,18 +355,22 @@ def _reading(
         like = gb[0]
     # Pass 3: each reached cell's expected causes and passes (EM's E-step).
     stat_omni = stats.shape[1] - 1
+    window = answer.facing_bins if wide else gamma
     for j in range(n):
         i, slot, m = cells[j, S_CELL], cells[j, S_SLOT], cells[j, S_BEARING]
+        outer = cells[j, S_OUTER] == 1
+        off = cells[j, S_OFF]
+        # Where the evidence says something of the surface hypotheses: inside the beam's cone,
+        # and (visibility model) within gamma of the axis, where a facing surface answers.
+        evidence = (not outer) or (wide and off < gamma) or (not wide)
         trans = blk[slot]
         if trans < _HIDDEN:
             continue  # hidden behind surfaces: this reading does not observe the cell
-        seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
-        b = slot // SECTORS
-        alpha = flat_table[m, i]  # the cell's answer, if reached
-        weight = 1.0
-        if cells[j, S_OUTER]:
-            alpha *= phys.side_answer
-            weight = phys.side_answer  # a side-lobe pass says that much less
+        if evidence:
+            seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
+        b = slot // nsec
+        alpha = _answer(cells[j], flat_table, flat_face, answer, phys, lift)
+        weight = phys.side_answer if (outer and not wide) else 1.0
         a = trans * alpha
         u_b = math.exp(lsum[b])
         u_rest = min(u_b / max(1.0 - min(a, 0.999999), 1e-12), 1.0)  # the bin without it
@@ -334,13 +386,28 @@ def _reading(
             passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - hb[b] / h0)
             passed /= like
         r, c = i // cols, i % cols
-        causes[m, r, c] += cause
-        passes[m, r, c] += weight * passed
-        # Answer statistics of the cells that are most likely occupied (the M-step).
+        if evidence:
+            causes[m, r, c] += cause
+            passes[m, r, c] += weight * passed
+            if not (wide and outer):
+                # What omni and turned-away surfaces answer to: the beam's own cone.
+                causes[k, r, c] += cause
+                passes[k, r, c] += weight * passed
+        # Answer statistics of the cells that are most likely occupied (the M-step): by
+        # incidence (narrow-cone model) or, for facing surfaces, by off-axis angle.
         pc = flat_p[i]
         kc = state.kmap[r, c]
         if pc > 0.8 and kc >= 0:
-            col = stat_omni if kc >= k else incidence_bins(m, kc, k)
+            if kc >= k:
+                if outer:
+                    continue
+                col = stat_omni
+            elif wide:
+                if incidence_bins(m, kc, k) >= window:
+                    continue
+                col = min(off, stat_omni - 1)
+            else:
+                col = incidence_bins(m, kc, k)
             stats[0, col] += cause
             stats[1, col] += cause + passed
     return math.log(max(like, 1e-300))
@@ -379,7 +446,7 @@ def e_step(
 
     def run(q: int) -> None:
         scratch = (
-            np.zeros((7, bins * SECTORS + 1)),
+            np.zeros((7, bins * MAX_SECTORS + 1)),
             np.zeros((size, len(CELL_SLOTS)), dtype=np.int64),
         )
         out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
@@ -430,11 +497,30 @@ def answer_table(
             for kk in range(k):
                 q[kk] = orient[kk, r, c]
                 total += q[kk]
-            _window_sums(q, answer.gamma_bins, w)
+            _window_sums(q, answer.facing_bins if answer.facing_bins > 0 else answer.gamma_bins, w)
             base = orient[k, r, c] * answer.rho_omni
             for m in range(k):
                 rate = answer.rho_hi * w[m] + answer.rho_lo * (total - w[m])
                 out[m, r, c] = p[r, c] * (base + rate)
+
+
+@numba.njit(cache=True, nogil=True)
+def face_table(
+    p: NDArray[np.float64], orient: NDArray[np.float64], window: int, out: NDArray[np.float64]
+) -> None:
+    """``out[m, r, c]``: p(occupied, a specular surface whose normal faces bearing bin ``m``
+    within ``window`` bins), ``p * sum_k q_k`` over those normal bins."""
+    k = out.shape[0]
+    rows, cols = p.shape
+    q = np.empty(k)
+    w = np.empty(k)
+    for r in range(rows):
+        for c in range(cols):
+            for kk in range(k):
+                q[kk] = orient[kk, r, c]
+            _window_sums(q, window, w)
+            for m in range(k):
+                out[m, r, c] = p[r, c] * w[m]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -448,14 +534,16 @@ def posterior(
 ) -> None:
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
-    ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
+    ``causes``, ``passes``: ``(K + 1, rows, cols)``, per bearing bin, then the evidence of the
+    beam's own cone (what omni surfaces answer to). ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
     ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: the log prior of
     each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p
     ``(rows, cols)`` and the orientation posterior ``(K + 1, rows, cols)``.
     """
     p_out, orient_out = out
     occupied_prior, free_prior = priors
-    k, rows, cols = causes.shape
+    k = causes.shape[0] - 1
+    rows, cols = causes.shape[1], causes.shape[2]
     x = np.empty(k)
     w = np.empty(k)
     lj = np.empty(k + 1)
@@ -474,7 +562,8 @@ def posterior(
             for kk in range(k):
                 lj[kk] = occupied_prior[kk, r, c] + lo + w[kk]
                 top = max(top, float(lj[kk]))
-            lj[k] = occupied_prior[k, r, c] + c_all * gains[2, 0] + p_all * gains[2, 1]
+            c_omni, p_omni = causes[k, r, c], passes[k, r, c]
+            lj[k] = occupied_prior[k, r, c] + c_omni * gains[2, 0] + p_omni * gains[2, 1]
             top = max(top, float(lj[k]))
             occupied = 0.0
             for kk in range(k + 1):

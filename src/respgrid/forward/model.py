@@ -53,6 +53,8 @@ C_X, C_Y, C_THETA, C_R, C_HALF, C_RMIN, C_RMAX, C_NO_ECHO = range(len(READING_CO
 # Angular sectors of a cone for occlusion: 16 over a 20 degree beam is 1.25 degrees, about
 # 1.5 cells at 3 m, narrow enough that a wall covering part of the cone blocks only its part.
 SECTORS = 16
+# The response grids the EM may start from (ForwardOptions.start).
+_START_METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 # Direction bins (over 2 pi) of the coverage bits, as a response grid with n = 8 has.
 COVERAGE_BINS = 8
 
@@ -68,6 +70,13 @@ class AnswerModel(NamedTuple):
     rho_hi: float
     rho_lo: float
     rho_omni: float
+    facing_bins: int = 0
+
+    @property
+    def window(self) -> int:
+        """Half-width (in bins, a box of ``2 window - 1``) of the normals that answer a ray:
+        ``facing_bins`` in the visibility model, ``gamma_bins`` in the narrow-cone model."""
+        return self.facing_bins if self.facing_bins > 0 else self.gamma_bins
 
 
 class Physics(NamedTuple):
@@ -118,8 +127,25 @@ class ForwardOptions:
         The fixed constants of the model (:class:`Physics`; ``eps_cause``: the "answer" of a
         free cell, the floor of the M-step's ratio).
     side, side_answer : float
-        Side lobes: the cone is widened to ``side`` times its half-angle, where cells answer
-        ``side_answer`` times as often. Default 1.0 (off; docs/forward-map.md, 5).
+        Side lobes of the narrow-cone model: the cone is widened to ``side`` times its
+        half-angle, where cells answer ``side_answer`` times as often. Default 1.0 (off;
+        docs/forward-map.md, 5).
+    visibility : bool
+        The visibility model (default True): a smooth surface answers a reading when its
+        normal faces the sensor (within ``facing``) and it lies within the visibility angle
+        ``gamma`` of the beam axis, inside the beam's nominal cone or not (the echo of a
+        wall comes from the foot of its normal); ``gamma`` is fitted from the log. False:
+        the narrow-cone model, where every answer comes from the nominal cone and ``gamma``
+        is a critical angle of incidence there.
+    facing : float
+        Radians; how far a surface's normal may be from the ray and still answer in the
+        visibility model, rounded to orientation bins (at least one). Default 15 degrees
+        (three bins of 5 degrees either side of the normal's own).
+    start, start_directions : str, int
+        The response grid the EM starts from: its fusion rule (``"bayes"``,
+        ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
+        Dempster-Shafer with n = 16 (on seeds >= 1000 it started the EM better than Bayes
+        n = 8 at every margin: docs/forward-map.md, 5).
     """
 
     orientations: int = 36
@@ -140,6 +166,10 @@ class ForwardOptions:
     sigma_rel: float = 0.01
     side: float = 1.0
     side_answer: float = 0.3
+    visibility: bool = True
+    facing: float = math.radians(15.0)
+    start: str = "dempster-shafer"
+    start_directions: int = 16
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -176,6 +206,18 @@ class ForwardOptions:
             raise ConfigError(f"side must be in [1, 4] (got {self.side!r})")
         if not 0.0 < self.side_answer <= 1.0:
             raise ConfigError(f"side_answer must be in (0, 1] (got {self.side_answer!r})")
+        if self.start not in _START_METHODS:
+            raise ConfigError(
+                f"start must be one of {', '.join(_START_METHODS)} (got {self.start!r})"
+            )
+        if isinstance(self.start_directions, bool) or self.start_directions not in (1, 8, 16):
+            raise ConfigError(
+                f"start_directions must be 1, 8 or 16 (got {self.start_directions!r})"
+            )
+        if not isinstance(self.visibility, bool):
+            raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
+        if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
+            raise ConfigError(f"facing must be in (0, pi/4) rad (got {self.facing!r})")
         for name in ("sigma0", "sigma_rel"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -202,7 +244,12 @@ class ForwardOptions:
             rho_hi=0.8,
             rho_lo=0.05,
             rho_omni=0.3,
+            facing_bins=self.facing_bins() if self.visibility else 0,
         )
+
+    def facing_bins(self) -> int:
+        """``facing`` in orientation bins (at least 1: the normal's own bin)."""
+        return max(1, round(self.facing / (math.pi / int(self.orientations))))
 
 
 @numba.njit(cache=True, nogil=True)
