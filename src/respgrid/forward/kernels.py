@@ -237,10 +237,10 @@ def _answer(
     if answer.facing_bins > 0:
         within = cell[S_OFF] < answer.gamma_bins
         if cell[S_OUTER]:
-            return flat_face[m, i] * (answer.rho_hi if within else answer.rho_lo)
-        a = flat_table[m, i]
-        return a if within else a - lift * flat_face[m, i]
-    a = flat_table[m, i]
+            return float(flat_face[m, i] * (answer.rho_hi if within else answer.rho_lo))
+        a = float(flat_table[m, i])
+        return a if within else a - lift * float(flat_face[m, i])
+    a = float(flat_table[m, i])
     return a * phys.side_answer if cell[S_OUTER] else a
 
 
@@ -282,7 +282,7 @@ def _reading(
     else:
         half = phys.side * beam
     half = min(half, _MAX_WALK)
-    nsec = min(max(SECTORS, int(math.ceil(2.0 * half / SECTOR_WIDTH))), MAX_SECTORS)
+    nsec = min(max(SECTORS, math.ceil(2.0 * half / SECTOR_WIDTH)), MAX_SECTORS)
     blk = bins_f[0]  # (bins * sectors) occlusion log-sums, then transmissions
     lsum = bins_f[1]  # (bins) log no-answer per bin
     tb = bins_f[2]  # (bins + 1) nothing answered before bin b
@@ -535,10 +535,11 @@ def posterior(
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
     ``causes``, ``passes``: ``(K + 1, rows, cols)``, per bearing bin, then the evidence of the
-    beam's own cone (what omni surfaces answer to). ``gains``: ``(3, 2)``, for ``rho_hi``, ``rho_lo``, ``rho_omni`` the log gain of one cause
-    ``log(rho / eps_cause)`` and of one pass ``log(1 - rho)``; ``priors``: the log prior of
-    each occupied state ``(K + 1, rows, cols)`` (normal bins, omni) and of free. ``out``: p
-    ``(rows, cols)`` and the orientation posterior ``(K + 1, rows, cols)``.
+    beam's own cone (what omni surfaces answer to). ``gains``: ``(3, 2)``, for ``rho_hi``,
+    ``rho_lo``, ``rho_omni`` the log gain of one cause ``log(rho / eps_cause)`` and of one
+    pass ``log(1 - rho)``; ``priors``: the log prior of each occupied state ``(K + 1, rows,
+    cols)`` (normal bins, omni) and of free. ``out``: p ``(rows, cols)`` and the orientation
+    posterior ``(K + 1, rows, cols)``.
     """
     p_out, orient_out = out
     occupied_prior, free_prior = priors
