@@ -20,7 +20,7 @@ from respgrid import (
     forward_map,
 )
 from respgrid.evaluate import evaluate_map, no_evidence_value
-from respgrid.forward.kernels import _window_sums, answer_table
+from respgrid.forward.kernels import _window_sums, answer_table, face_table
 from respgrid.forward.model import AnswerModel, fit_answer_model
 from respgrid.forward.store import write_forward
 from respgrid.mapping.freespace import FreeSpaceThresholds
@@ -187,6 +187,10 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"damping": 0.0}, r"damping must be in \(0, 1\]"),
         ({"initial_critical_angle": 2.0}, r"initial_critical_angle must be in \(0, pi/2\)"),
         ({"sigma0": -1.0}, "sigma0 must be a finite value >= 0"),
+        ({"start": "classic"}, "start must be one of bayes, dempster-shafer, winner-take-all"),
+        ({"start_directions": 4}, "start_directions must be 1, 8 or 16"),
+        ({"visibility": 1}, "visibility must be True or False"),
+        ({"facing": 1.0}, r"facing must be in \(0, pi/4\) rad"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -215,6 +219,22 @@ def test_answer_table_by_hand() -> None:
     assert out[0, 0, 0] == pytest.approx(0.5 * (0.8 * 0.9 + 0.2 * 0.3))
     assert out[1, 0, 0] == pytest.approx(0.5 * (0.8 * 0.9 + 0.2 * 0.3))
     assert out[4, 0, 0] == pytest.approx(0.5 * (0.8 * 0.05 + 0.2 * 0.3))
+
+
+def test_face_table_by_hand() -> None:
+    # One cell, p = 0.5, specular mass 0.3 on normal bin 0 and 0.5 on bin 3 of 8 (omni 0.2):
+    # with a window of 2 bins (bins within one of the bearing's), a ray of bearing bin 1
+    # faces bin 0 only, bin 2 faces bin 3 only, bin 5 neither.
+    orient = np.zeros((9, 1, 1))
+    orient[0], orient[3], orient[8] = 0.3, 0.5, 0.2
+    out = np.zeros((8, 1, 1))
+    face_table(np.full((1, 1), 0.5), orient, 2, out)
+    assert out[1, 0, 0] == pytest.approx(0.5 * 0.3)
+    assert out[2, 0, 0] == pytest.approx(0.5 * 0.5)
+    assert out[5, 0, 0] == 0.0
+    # The answer model's window: facing_bins in the visibility model, else gamma_bins.
+    assert AnswerModel(3, 0.8, 0.05, 0.3, facing_bins=2).window == 2
+    assert AnswerModel(3, 0.8, 0.05, 0.3).window == 3
 
 
 def test_fit_answer_model_finds_the_critical_angle() -> None:

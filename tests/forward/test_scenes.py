@@ -86,3 +86,28 @@ def test_a_no_echo_reading_through_an_open_door_clears_it() -> None:
         fmap.occupancy()[wall_rows, wall_cols], fmap.occupancy()[wall_rows - 1, wall_cols]
     )
     assert np.all(near > 0.5)
+
+
+def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
+    # A smooth wall along y = 2.5, 2 m from the sensor, the beam axis 30 degrees off its
+    # normal: the echo comes from the foot of the normal, outside the 10 degree half-beam, so
+    # the arc of the range inside the nominal cone lies 3 to 9 cells in front of the wall.
+    x = list(np.arange(0.3, 3.51, 0.05))
+    y = [0.5] * len(x)
+    th = [math.radians(60.0)] * len(x)
+    r = [1.995] * len(x)
+    rows, cols = _cells(np.arange(0.5, 3.51, 0.05), np.full(61, 2.475))
+    front_rows, front_cols = _cells(np.arange(1.5, 4.01, 0.05), np.full(51, 2.225))
+    options = ForwardOptions(initial_critical_angle=math.radians(35.0), fit_answer=False)
+    fmap = forward_map(SPEC, SONAR, x, y, th, r, options=options)
+    near = np.maximum.reduce([fmap.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
+    # The visibility model (a facing surface within the visibility angle answers, inside the
+    # beam's nominal cone or not) puts the wall where it is ...
+    assert np.mean(near > 0.5) > 0.8
+    assert np.mean(fmap.occupancy()[front_rows, front_cols] > 0.5) < 0.2
+    # ... the narrow-cone model, where the answer must come from the nominal cone, misses it.
+    narrow = forward_map(
+        SPEC, SONAR, x, y, th, r, options=ForwardOptions(visibility=False, fit_answer=False)
+    )
+    near = np.maximum.reduce([narrow.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
+    assert np.mean(near > 0.5) < 0.2

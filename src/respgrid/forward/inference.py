@@ -243,11 +243,17 @@ def forward_map(
             raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
         per_reading = models
         default = models[0] if models else SonarModel()
-    start = ResponseGrid(spec, default, options.start, options.start_directions, coverage=False)
+    start = ResponseGrid(
+        spec, default, options.start, options.start_directions, coverage=False, hits=True
+    )
     start.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
     params, skipped = _reading_rows((xs, ys, ths, rs), models)
     k = options.orientations
-    p = np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP)
+    # Cells no cone of the start touched (beyond every arc, or outside every nominal cone but
+    # within the visibility angle) start at the prior, not at the start's "no evidence".
+    p = np.where(
+        start.hits() > 0, np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP), options.prior
+    )
     orient = _initial_orientation(start.responses(), options)
     answer = options.initial_answer()
     physics = options.physics()
