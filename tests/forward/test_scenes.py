@@ -103,11 +103,11 @@ def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
     near = np.maximum.reduce([fmap.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
     # The visibility model (a facing surface within the visibility angle answers, inside the
     # beam's nominal cone or not) puts the wall where it is ...
-    assert np.mean(near > 0.5) > 0.8
+    assert np.mean(near > 0.6) > 0.8
     assert np.mean(fmap.occupancy()[front_rows, front_cols] > 0.5) < 0.2
     # ... the narrow-cone model, where the answer must come from the nominal cone, misses it.
     narrow = forward_map(
         SPEC, SONAR, x, y, th, r, options=ForwardOptions(visibility=False, fit_answer=False)
     )
     near = np.maximum.reduce([narrow.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
-    assert np.mean(near > 0.5) < 0.2
+    assert np.mean(near > 0.6) < 0.2

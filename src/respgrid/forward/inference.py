@@ -9,7 +9,8 @@ M-step sets each cell's posterior over its hypotheses from that evidence and its
 reflectivities) from the expected answers (:func:`respgrid.forward.model.fit_answer_model`).
 
 Stopping rule: stop after the first iteration in which no observed cell's p(occupied) moved by
-more than ``tolerance``, or after ``max_iterations``. Everything is deterministic: the
+more than ``tolerance``, or in which the log-likelihood gained by the previous update was at
+most ``gain_tolerance`` nats per reading, or after ``max_iterations``. Everything is deterministic: the
 readings are processed in fixed chunks summed in order, whatever the number of threads.
 """
 
@@ -44,6 +45,8 @@ _START_CLIP = 0.02
 _PEAKED = 4.0
 # p(R) above which a direction bin of the starting response grid counts as answered.
 _RESPONSE_SEEN = 0.6
+# E-steps before the log-likelihood gain may stop the EM (ForwardOptions.gain_tolerance).
+_GAIN_AFTER = 3
 # Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
 _MIN_EXPOSURE = 50.0
 
@@ -295,7 +298,18 @@ def forward_map(
             answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
         if progress is not None:
             progress(iterations, options.max_iterations)
-        if eta * step <= options.tolerance:
+        # The E-step's log-likelihood is that of the map before this iteration's update: the
+        # gain of the previous update is the difference of the last two.
+        # The rule holds from the fourth E-step on: the first updates move the start's cells by
+        # halves, whatever the gain.
+        gained = (
+            (history[-1] - history[-2]) / max(params.shape[0], 1)
+            if iterations > _GAIN_AFTER
+            else None
+        )
+        if eta * step <= options.tolerance or (
+            gained is not None and options.gain_tolerance > 0 and gained <= options.gain_tolerance
+        ):
             converged = True
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)

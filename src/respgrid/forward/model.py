@@ -107,12 +107,18 @@ class ForwardOptions:
     tolerance : float
         Stopping rule: stop when no observed cell's p(occupied) moved by more than this in one
         iteration, in (0, 1). Default 0.02.
+    gain_tolerance : float
+        Stopping rule: stop when the log's log-likelihood gained by the last iteration is at
+        most this many nats per reading, >= 0 (0: off). Default 0.2: on seeds >= 1000 the
+        maps stop improving (and the walls start to thin) after the iteration at which the
+        gain falls below it (docs/forward-map.md, 2 and 5).
     damping : float
         Share of the new posterior taken each iteration, in (0, 1]. Default 0.5.
     prior : float
-        A priori p(occupied) of a cell that readings reached, in (0, 1). Default 0.45: just
-        below 0.5, so a reached cell with no net evidence is not occupied (0.6 scored higher
-        on seeds >= 1000 but keeps every unexplained cell occupied: docs/forward-map.md, 5).
+        A priori p(occupied) of a cell that readings reached, in (0, 1). Default 0.5: a
+        reached cell with no net evidence is left at "unknown", not occupied (0.6 scored
+        higher in the narrow-cone model but keeps every unexplained cell occupied; 0.45 scored
+        lower with the visibility model: docs/forward-map.md, 5).
     omni_prior : float
         A priori share of occupied cells that are omni (corners, edges), in (0, 1). Default 0.1.
     smoothness : float
@@ -151,8 +157,9 @@ class ForwardOptions:
     orientations: int = 36
     max_iterations: int = 20
     tolerance: float = 0.02
+    gain_tolerance: float = 0.2
     damping: float = 0.5
-    prior: float = 0.45
+    prior: float = 0.5
     omni_prior: float = 0.1
     smoothness: float = 0.0
     initial_critical_angle: float = math.radians(15.0)
@@ -193,6 +200,8 @@ class ForwardOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
                 raise ConfigError(f"{name} must be in (0, 1) (got {value!r})")
+        if not (isinstance(self.gain_tolerance, int | float) and 0.0 <= self.gain_tolerance):
+            raise ConfigError(f"gain_tolerance must be >= 0 (got {self.gain_tolerance!r})")
         if not (isinstance(self.smoothness, int | float) and 0.0 <= self.smoothness < 1.0):
             raise ConfigError(f"smoothness must be in [0, 1) (got {self.smoothness!r})")
         if not (isinstance(self.damping, int | float) and 0.0 < self.damping <= 1.0):
