@@ -10,8 +10,9 @@ reflectivities) from the expected answers (:func:`respgrid.forward.model.fit_ans
 
 Stopping rule: stop after the first iteration in which no observed cell's p(occupied) moved by
 more than ``tolerance``, or in which the log-likelihood gained by the previous update was at
-most ``gain_tolerance`` nats per reading, or after ``max_iterations``. Everything is deterministic: the
-readings are processed in fixed chunks summed in order, whatever the number of threads.
+most ``gain_tolerance`` nats per reading, or after ``max_iterations``. Everything is
+deterministic: the readings are processed in fixed chunks summed in order, whatever the
+number of threads.
 """
 
 from __future__ import annotations

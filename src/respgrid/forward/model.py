@@ -200,7 +200,7 @@ class ForwardOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
                 raise ConfigError(f"{name} must be in (0, 1) (got {value!r})")
-        if not (isinstance(self.gain_tolerance, int | float) and 0.0 <= self.gain_tolerance):
+        if not (isinstance(self.gain_tolerance, int | float) and self.gain_tolerance >= 0.0):
             raise ConfigError(f"gain_tolerance must be >= 0 (got {self.gain_tolerance!r})")
         if not (isinstance(self.smoothness, int | float) and 0.0 <= self.smoothness < 1.0):
             raise ConfigError(f"smoothness must be in [0, 1) (got {self.smoothness!r})")
