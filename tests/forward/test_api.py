@@ -21,7 +21,7 @@ from respgrid import (
 )
 from respgrid.evaluate import evaluate_map, no_evidence_value
 from respgrid.forward.kernels import _window_sums, answer_table, face_table
-from respgrid.forward.model import AnswerModel, fit_answer_model
+from respgrid.forward.model import AnswerModel, fit_answer_model, sweep_visibility
 from respgrid.forward.store import write_forward
 from respgrid.mapping.freespace import FreeSpaceThresholds
 
@@ -190,6 +190,8 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"start": "classic"}, "start must be one of bayes, dempster-shafer, winner-take-all"),
         ({"start_directions": 4}, "start_directions must be 1, 8 or 16"),
         ({"visibility": 1}, "visibility must be True or False"),
+        ({"sweeps": 1}, "sweeps must be True or False"),
+        ({"gain_tolerance": -1.0}, "gain_tolerance must be >= 0"),
         ({"facing": 1.0}, r"facing must be in \(0, pi/4\) rad"),
     ],
 )
@@ -249,3 +251,36 @@ def test_fit_answer_model_finds_the_critical_angle() -> None:
     # Rates are kept within [0.01, 0.8]; with no exposure the defaults stand.
     assert fit_answer_model(np.full(7, 100.0), exposed, (0.0, 0.0), 12).rho_hi == 0.8
     assert fit_answer_model(np.zeros(7), exposed, (0.0, 0.0), 12).rho_omni == 0.3
+
+
+def test_sweep_visibility_reads_regions_of_constant_range() -> None:
+    # 40 sweeps of 7.5 degree steps: a wall answers at 2.0 m over four bearings (22.5 degrees
+    # from the first to the last), then other ranges.
+    th = np.tile(np.radians([0.0, 7.5, 15.0, 22.5, 90.0, 180.0]), 40)
+    r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
+    xy = np.zeros(th.size)
+    assert sweep_visibility(xy, xy, th, r, 10.0) == pytest.approx(math.radians(22.5))
+    # Echoes at the range limit, moves between readings, or too few regions: no estimate.
+    assert sweep_visibility(xy, xy, th, np.full(th.size, 10.0), 10.0) is None
+    assert sweep_visibility(np.arange(th.size) * 0.1, xy, th, r, 10.0) is None
+    assert sweep_visibility(xy[:30], xy[:30], th[:30], r[:30], 10.0) is None
+    assert sweep_visibility(xy[:1], xy[:1], th[:1], r[:1], 10.0) is None
+
+
+def test_a_swept_log_takes_its_visibility_angle_from_its_sweeps() -> None:
+    # A rotating sonar at the centre of a square room of 4 m, 48 readings a sweep: each wall
+    # answers while its normal is within 20 degrees of the axis, at its distance: bearings 0,
+    # +-7.5 and +-15 degrees about each normal, a region of constant range 30 degrees wide.
+    spec = GridSpec.from_bounds(-2.5, -2.5, 2.5, 2.5, resolution=0.1)
+    th = np.tile(np.arange(48) * (2.0 * math.pi / 48), 10)
+    off = np.abs((th + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+    r = np.where(off <= math.radians(20.0), 2.0, math.inf)
+    xy = np.zeros(th.size)
+    fmap = forward_map(spec, SonarModel(max_range=6.0), xy, xy, th, r)
+    assert fmap.report.critical_angle_from == "sweeps"
+    assert math.degrees(fmap.report.critical_angle) == pytest.approx(30.0, abs=2.5)
+    assert "constant-range sweeps" in fmap.report.lines()[1]
+    fixed = forward_map(
+        spec, SonarModel(max_range=6.0), xy, xy, th, r, options=ForwardOptions(sweeps=False)
+    )
+    assert fixed.report.critical_angle_from == "em"

@@ -29,11 +29,17 @@ from respgrid.errors import ConfigError
 from respgrid.forward import kernels
 from respgrid.forward.map import FitReport, ForwardMap
 from respgrid.forward.model import (
+    C_NO_ECHO,
+    C_R,
+    C_THETA,
+    C_X,
+    C_Y,
     COVERAGE_BINS,
     READING_COLUMNS,
     AnswerModel,
     ForwardOptions,
     fit_answer_model,
+    sweep_visibility,
 )
 from respgrid.mapping.mapper import ResponseGrid
 
@@ -260,6 +266,14 @@ def forward_map(
     )
     orient = _initial_orientation(start.responses(), options)
     answer = options.initial_answer()
+    swept = None
+    if options.sweeps and options.visibility and params.shape[0]:
+        echo_r = np.where(params[:, C_NO_ECHO] > 0.5, math.inf, params[:, C_R])
+        swept = sweep_visibility(
+            params[:, C_X], params[:, C_Y], params[:, C_THETA], echo_r, math.inf
+        )
+    if swept is not None:
+        answer = answer._replace(gamma_bins=max(1, round(swept / (math.pi / k))))
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
@@ -296,7 +310,8 @@ def forward_map(
             )
             # The critical angle and the reflectivity come from the log; the rates of turned-away
             # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
-            answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
+            gamma_bins = answer.gamma_bins if swept is not None else fitted.gamma_bins
+            answer = answer._replace(gamma_bins=gamma_bins, rho_hi=fitted.rho_hi)
         if progress is not None:
             progress(iterations, options.max_iterations)
         # The E-step's log-likelihood is that of the map before this iteration's update: the
@@ -322,6 +337,7 @@ def forward_map(
         rho_hi=answer.rho_hi,
         rho_lo=answer.rho_lo,
         rho_omni=answer.rho_omni,
+        critical_angle_from="em" if swept is None else "sweeps",
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(

@@ -44,6 +44,7 @@ __all__ = [
     "FitReport",
     "ForwardOptions",
     "fit_answer_model",
+    "sweep_visibility",
 ]
 
 # One row per reading, read by name in the kernels (forward/kernels.py).
@@ -147,6 +148,11 @@ class ForwardOptions:
         Radians; how far a surface's normal may be from the ray and still answer in the
         visibility model, rounded to orientation bins (at least one). Default 15 degrees
         (three bins of 5 degrees either side of the normal's own).
+    sweeps : bool
+        Estimate the visibility angle ``gamma`` from the log's regions of constant range
+        (:func:`sweep_visibility`) where it has enough of them (a rotating sonar's sweeps),
+        and keep it; the EM then fits the reflectivity only. Default True. Without such
+        sweeps (or False) ``gamma`` starts at ``initial_critical_angle`` and the EM fits it.
     start, start_directions : str, int
         The response grid the EM starts from: its fusion rule (``"bayes"``,
         ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
@@ -175,6 +181,7 @@ class ForwardOptions:
     side_answer: float = 0.3
     visibility: bool = True
     facing: float = math.radians(15.0)
+    sweeps: bool = True
     start: str = "dempster-shafer"
     start_directions: int = 16
 
@@ -223,6 +230,8 @@ class ForwardOptions:
             raise ConfigError(
                 f"start_directions must be 1, 8 or 16 (got {self.start_directions!r})"
             )
+        if not isinstance(self.sweeps, bool):
+            raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
         if not isinstance(self.visibility, bool):
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
@@ -259,6 +268,76 @@ class ForwardOptions:
     def facing_bins(self) -> int:
         """``facing`` in orientation bins (at least 1: the normal's own bin)."""
         return max(1, round(self.facing / (math.pi / int(self.orientations))))
+
+
+# Regions of constant range (sweep_visibility): consecutive readings whose ranges differ by
+# less than this (m), from sensor positions less than _RCD_MOVE apart (m), bearings less than
+# _RCD_TURN apart (rad); at least _RCD_MIN regions or no estimate; the estimate is the
+# _RCD_QUANTILE of their angular widths, times _RCD_SCALE (fitted on seeds >= 1000 of
+# paper-lab and mirror-hallway at 31, 44, 55 dB: docs/forward-map.md, 3).
+_RCD_RANGE = 0.02
+_RCD_MOVE = 0.05
+_RCD_TURN = 0.3
+_RCD_MIN = 30
+_RCD_QUANTILE = 95.0
+_RCD_SCALE = 1.0
+
+
+def sweep_visibility(
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    theta: NDArray[np.float64],
+    r: NDArray[np.float64],
+    max_range: float,
+) -> float | None:
+    """The visibility angle of smooth surfaces, from the log's regions of constant range.
+
+    A rotating sonar sweeping past a smooth wall measures the same range (the wall's
+    perpendicular distance, the echo of the foot of its normal) for as long as the normal
+    is within the visibility angle of the beam axis (Leonard and Durrant-Whyte's regions of
+    constant depth): such a region is ``2 gamma`` wide. A region here is a run of at least
+    two consecutive readings (in log order) with echoes below ``max_range``, ranges within
+    2 cm of the previous one, from positions within 5 cm, bearings within 0.3 rad; the
+    estimate is the 95th percentile of the regions' angular widths (the sensor moves and the
+    range is noisy, so most regions are cut short of ``2 gamma``), clipped to 5..60 degrees.
+
+    Returns None with fewer than 30 regions (a log of fixed sonars has none: consecutive
+    readings come from different sensors).
+
+    Examples
+    --------
+    >>> th = np.tile(np.radians([0.0, 7.5, 15.0, 22.5, 90.0, 180.0]), 40)
+    >>> r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
+    >>> xy = np.zeros(th.size)
+    >>> round(math.degrees(sweep_visibility(xy, xy, th, r, 10.0)), 1)
+    22.5
+    """
+    if r.size < 2:
+        return None
+    with np.errstate(invalid="ignore"):
+        echo = np.isfinite(r) & (r < max_range)
+        turn = np.abs((np.diff(theta) + math.pi) % (2.0 * math.pi) - math.pi)
+        same = (
+            echo[1:]
+            & echo[:-1]
+            & (np.abs(np.diff(r)) < _RCD_RANGE)
+            & (np.hypot(np.diff(x), np.diff(y)) < _RCD_MOVE)
+            & (turn < _RCD_TURN)
+        )
+    widths: list[float] = []
+    run = 0.0
+    for step, joined in zip(turn, same, strict=True):
+        if joined:
+            run += float(step)
+        elif run > 0.0:
+            widths.append(run)
+            run = 0.0
+    if run > 0.0:
+        widths.append(run)
+    if len(widths) < _RCD_MIN:
+        return None
+    angle = _RCD_SCALE * float(np.percentile(widths, _RCD_QUANTILE))
+    return min(max(angle, math.radians(5.0)), math.radians(60.0))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -353,12 +432,17 @@ class FitReport:
     rho_hi: float
     rho_lo: float
     rho_omni: float
+    critical_angle_from: str = "em"
 
     def lines(self) -> list[str]:
         """A short human summary."""
         state = "converged" if self.converged else "stopped at the cap"
+        source = {"em": "EM", "sweeps": "constant-range sweeps"}.get(
+            self.critical_angle_from, self.critical_angle_from
+        )
         return [
             f"iterations {self.iterations} ({state})",
-            f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg, answer "
-            f"rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, {self.rho_omni:.2f} omni",
+            f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg ({source}), "
+            f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
+            f"{self.rho_omni:.2f} omni",
         ]
