@@ -146,8 +146,9 @@ class ForwardOptions:
         is a critical angle of incidence there.
     facing : float
         Radians; how far a surface's normal may be from the ray and still answer in the
-        visibility model, rounded to orientation bins (at least one). Default 15 degrees
-        (three bins of 5 degrees either side of the normal's own).
+        visibility model, in orientation bins ``f = round(facing / (pi / K))`` (at least
+        one): the normal bins within ``f - 1`` of the ray's bearing bin. Default 15 degrees
+        (f = 3: the ray's bin and two either side, 5 bins of 5 degrees).
     sweeps : bool
         Estimate the visibility angle ``gamma`` from the log's regions of constant range
         (:func:`sweep_visibility`) where it has enough of them (a rotating sonar's sweeps),
