@@ -73,6 +73,7 @@ def _speed_row(label: str, spec: GridSpec, sonar: object, arrays: tuple[np.ndarr
         f"{1e9 * seconds / it / max(cone_cells, 1):.0f} ns per cone cell  "
         f"peak {peak / 1e6:.1f} MB ({peak / spec.size:.0f} B/cell)"
     )
+    print(f"{'':<12} {fmap.report.lines()[1].strip()}")
 
 
 def _udacity(folder: Path) -> None:
