@@ -263,6 +263,7 @@ def test_sweep_visibility_reads_regions_of_constant_range() -> None:
     # Echoes at the range limit, moves between readings, or too few regions: no estimate.
     assert sweep_visibility(xy, xy, th, np.full(th.size, 10.0), 10.0) is None
     assert sweep_visibility(np.arange(th.size) * 0.1, xy, th, r, 10.0) is None
+    assert sweep_visibility(xy, xy, np.zeros(th.size), r, 10.0) is None  # no sweep
     assert sweep_visibility(xy[:30], xy[:30], th[:30], r[:30], 10.0) is None
     assert sweep_visibility(xy[:1], xy[:1], th[:1], r[:1], 10.0) is None
 

@@ -273,12 +273,14 @@ class ForwardOptions:
 
 # Regions of constant range (sweep_visibility): consecutive readings whose ranges differ by
 # less than this (m), from sensor positions less than _RCD_MOVE apart (m), bearings less than
-# _RCD_TURN apart (rad); at least _RCD_MIN regions or no estimate; the estimate is the
-# _RCD_QUANTILE of their angular widths, times _RCD_SCALE (fitted on seeds >= 1000 of
-# paper-lab and mirror-hallway at 31, 44, 55 dB: docs/forward-map.md, 3).
+# _RCD_TURN and more than _RCD_SWEEP apart (rad: the sensor sweeps); at least _RCD_MIN
+# regions or no estimate; the estimate is the _RCD_QUANTILE of their angular widths, times
+# _RCD_SCALE (chosen on seeds >= 1000 of paper-lab and mirror-hallway at 31, 44, 55 dB:
+# docs/forward-map.md, 3).
 _RCD_RANGE = 0.02
 _RCD_MOVE = 0.05
 _RCD_TURN = 0.3
+_RCD_SWEEP = math.radians(1.0)
 _RCD_MIN = 30
 _RCD_QUANTILE = 95.0
 _RCD_SCALE = 1.0
@@ -298,7 +300,8 @@ def sweep_visibility(
     is within the visibility angle of the beam axis (Leonard and Durrant-Whyte's regions of
     constant depth): such a region is ``2 gamma`` wide. A region here is a run of at least
     two consecutive readings (in log order) with echoes below ``max_range``, ranges within
-    2 cm of the previous one, from positions within 5 cm, bearings within 0.3 rad; the
+    2 cm of the previous one, from positions within 5 cm, bearings 1 degree to 0.3 rad
+    apart (a sweep: a fixed sonar on a driving robot makes no regions); the
     estimate is the 95th percentile of the regions' angular widths (the sensor moves and the
     range is noisy, so most regions are cut short of ``2 gamma``), clipped to 5..60 degrees.
 
@@ -324,6 +327,7 @@ def sweep_visibility(
             & (np.abs(np.diff(r)) < _RCD_RANGE)
             & (np.hypot(np.diff(x), np.diff(y)) < _RCD_MOVE)
             & (turn < _RCD_TURN)
+            & (turn > _RCD_SWEEP)
         )
     widths: list[float] = []
     run = 0.0
