@@ -95,12 +95,13 @@ def _udacity(folder: Path) -> None:
     _speed_row("udacity", spec, list(models), (rd.x, rd.y, rd.theta, rd.r))
 
 
-def _forward_f1(run: Run, options: ForwardOptions) -> float:
+def _forward_f1(run: Run, options: ForwardOptions) -> tuple[float, int]:
     sonar, _, _ = _sonar_for(Variant(method="bayes", directions=8), run)
     rd = run.sim.readings
     fmap = forward_map(run.truth.spec, sonar, rd.x, rd.y, rd.theta, rd.r, options=options)
     truth = run.truth
-    return evaluate_map(fmap.occupancy(), "forward", occupied=truth.occupied, seen=truth.seen).f1
+    metrics = evaluate_map(fmap.occupancy(), "forward", occupied=truth.occupied, seen=truth.seen)
+    return metrics.f1, fmap.iterations
 
 
 def _quality(seeds: list[int]) -> None:
@@ -108,10 +109,15 @@ def _quality(seeds: list[int]) -> None:
     for world in ("paper-lab", "mirror-hallway"):
         for margin in MARGINS_DB:
             fwd: list[float] = []
+            iterations: list[int] = []
+            ceilings: list[float] = []
             paper: dict[str, list[float]] = {}
             for seed in seeds:
                 run = make_run(world, seed, margin_db=margin)
-                fwd.append(_forward_f1(run, options))
+                f1, its = _forward_f1(run, options)
+                fwd.append(f1)
+                iterations.append(its)
+                ceilings.append(run.ceiling)
                 for method, n in PAPER_CONFIGS:
                     result = score_variant(
                         Variant(method=method, directions=n), run, keep_maps=False
@@ -120,11 +126,13 @@ def _quality(seeds: list[int]) -> None:
             best = max(paper, key=lambda k: statistics.fmean(paper[k]))
             wins = sum(f > b for f, b in zip(fwd, paper[best], strict=True))
             angle = run.critical_angle_deg
+            best_f1, ceiling = statistics.fmean(paper[best]), statistics.fmean(ceilings)
+            target = best_f1 + max(0.03, (ceiling - best_f1) / 3.0)
             print(
                 f"{world:<15} {angle:4.0f} deg  forward {statistics.fmean(fwd):.3f}  best "
-                f"{best} {statistics.fmean(paper[best]):.3f}  "
-                f"diff {statistics.fmean(fwd) - statistics.fmean(paper[best]):+.3f}  "
-                f"wins {wins}/{len(seeds)}"
+                f"{best} {best_f1:.3f}  diff {statistics.fmean(fwd) - best_f1:+.3f}  "
+                f"target {target:.3f}  ceiling {ceiling:.3f}  wins {wins}/{len(seeds)}  "
+                f"iterations {statistics.fmean(iterations):.1f}"
             )
 
 
