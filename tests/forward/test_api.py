@@ -140,6 +140,27 @@ def test_load_refuses_inconsistent_files(fmap: ForwardMap, tmp_path: Path) -> No
     assert json.dumps(meta_ok)
 
 
+def test_a_first_version_file_loads_with_its_options(fmap: ForwardMap, tmp_path: Path) -> None:
+    # A file written before the visibility model lacks its options: they read as the first
+    # version's (the narrow-cone model from a Bayes n = 8 start, no sweeps, no gain rule).
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    for key in ("visibility", "facing", "start", "start_directions", "sweeps", "gain_tolerance"):
+        meta["options"].pop(key)
+    write_forward(tmp_path / "old.npz", meta, arrays)
+    old = ForwardMap.load(tmp_path / "old.npz")
+    assert not old.options.visibility
+    assert not old.options.sweeps
+    assert (old.options.start, old.options.start_directions) == ("bayes", 8)
+    assert old.options.gain_tolerance == 0.0
+    assert ForwardMap.load(tmp_path / "new.npz").options == fmap.options
+    # responses() reads the facing window of the model the map was built with.
+    assert old.responses().shape == fmap.responses().shape == (8, *SPEC.shape)
+
+
 def test_forward_is_not_a_response_grid_method() -> None:
     with pytest.raises(ConfigError, match=r"not a fusion method.*respgrid\.forward_map"):
         ResponseGrid(SPEC, method="forward")

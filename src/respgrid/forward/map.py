@@ -28,6 +28,14 @@ __all__ = ["FitReport", "ForwardMap"]
 
 # A never-observed cell's p(occupied) (the contract of ForwardMap.occupancy).
 UNOBSERVED = 0.5
+# The options a file of the first version was built with, where its metadata lacks them.
+_FIRST_VERSION = {
+    "visibility": False,
+    "start": "bayes",
+    "start_directions": 8,
+    "sweeps": False,
+    "gain_tolerance": 0.0,
+}
 
 
 class ForwardMap:
@@ -112,9 +120,14 @@ class ForwardMap:
     def responses(self) -> NDArray[np.float64]:
         """p(a ray arriving from direction bin ``b`` is answered), ``(8, rows, cols)``: the
         response grid's per-direction value, from p(occupied), the orientation posterior and
-        the fitted answer model (within the critical angle ``rho_hi``, beyond ``rho_lo``)."""
+        the fitted answer model (a ray the surface faces ``rho_hi``, else ``rho_lo``: facing
+        within ``facing`` in the visibility model, within the critical angle in the
+        narrow-cone model)."""
         k = self._orientation.shape[0] - 1
-        gamma = max(1, round(self.report.critical_angle / (math.pi / k)))
+        if self.options.visibility:
+            gamma = self.options.facing_bins()
+        else:
+            gamma = max(1, round(self.report.critical_angle / (math.pi / k)))
         out = np.zeros((COVERAGE_BINS, *self._spec.shape))
         for b, angle in enumerate(bin_centres(COVERAGE_BINS)):
             m = min(int((angle % math.pi) / (math.pi / k)), k - 1)
@@ -154,7 +167,7 @@ class ForwardMap:
         try:
             spec = GridSpec.from_dict(meta["grid"])
             sonar = SonarModel.from_dict(meta["sonar"])
-            options = ForwardOptions(**meta["options"])
+            options = ForwardOptions(**{**_FIRST_VERSION, **meta["options"]})
             report = FitReport(
                 **{**meta["report"], "log_likelihood": tuple(meta["report"]["log_likelihood"])}
             )
