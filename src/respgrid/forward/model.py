@@ -9,9 +9,13 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
 - **cone and occlusion**: the cone is cut into range bins of one cell and :data:`SECTORS`
   angular sectors; sound reaches a cell only through the occupied cells before it in its own
   sector (transmission ``prod (1 - tau p)``), whatever their orientation;
-- **specular physics**: a reached occupied cell answers with probability ``rho_hi`` when the
-  ray meets its surface within the critical angle ``gamma`` of normal incidence, ``rho_lo``
-  otherwise (a surface turned away), ``rho_omni`` when it is omni;
+- **specular physics** (the visibility model): a reached occupied cell whose normal faces the
+  sensor answers with probability ``rho_hi`` when it lies within the visibility angle
+  ``gamma`` of the beam axis, inside the beam's nominal cone or not (the echo of a smooth wall
+  comes from the foot of its normal), ``rho_lo`` beyond it; a surface turned away answers
+  ``rho_lo`` and an omni one ``rho_omni``, inside the nominal cone only. (The narrow-cone
+  model, ``visibility=False``: ``rho_hi`` when the ray meets the surface within ``gamma`` of
+  normal incidence inside the nominal cone, else ``rho_lo``);
 - **first echo**: the reading's range is the distance of the first range bin in which some
   cell answered, with Gaussian range noise ``sigma(r)``;
 - **multipath**: when nothing answered before the range, an echo still comes back with
@@ -21,8 +25,9 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
 - **spurious readings**: a share ``eps`` of echoes is uniform noise, a share ``eps_drop`` of
   the answers is lost (a no-echo reading in spite of a surface).
 
-``gamma``, ``rho_hi``, ``rho_lo`` and ``rho_omni`` are estimated from the log by EM
-(:func:`fit_answer_model`); the others are fixed, one set for every room.
+``gamma`` is estimated from the log's regions of constant range (:func:`sweep_visibility`)
+or, without them, by EM (:func:`fit_answer_model`), ``rho_hi`` by EM; the others are fixed,
+one set for every room.
 """
 
 from __future__ import annotations
