@@ -280,7 +280,8 @@ def test_sweep_visibility_reads_regions_of_constant_range() -> None:
     th = np.tile(np.radians([0.0, 7.5, 15.0, 22.5, 90.0, 180.0]), 40)
     r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
     xy = np.zeros(th.size)
-    assert sweep_visibility(xy, xy, th, r, 10.0) == pytest.approx(math.radians(22.5))
+    # The estimate: 0.8 times the 95th percentile of the regions' widths.
+    assert sweep_visibility(xy, xy, th, r, 10.0) == pytest.approx(math.radians(0.8 * 22.5))
     # Echoes at the range limit, moves between readings, or too few regions: no estimate.
     assert sweep_visibility(xy, xy, th, np.full(th.size, 10.0), 10.0) is None
     assert sweep_visibility(np.arange(th.size) * 0.1, xy, th, r, 10.0) is None
@@ -300,7 +301,7 @@ def test_a_swept_log_takes_its_visibility_angle_from_its_sweeps() -> None:
     xy = np.zeros(th.size)
     fmap = forward_map(spec, SonarModel(max_range=6.0), xy, xy, th, r)
     assert fmap.report.critical_angle_from == "sweeps"
-    assert math.degrees(fmap.report.critical_angle) == pytest.approx(30.0, abs=2.5)
+    assert math.degrees(fmap.report.critical_angle) == pytest.approx(0.8 * 30.0, abs=2.5)
     assert "constant-range sweeps" in fmap.report.lines()[1]
     fixed = forward_map(
         spec, SonarModel(max_range=6.0), xy, xy, th, r, options=ForwardOptions(sweeps=False)

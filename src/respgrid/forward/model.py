@@ -288,7 +288,7 @@ _RCD_TURN = 0.3
 _RCD_SWEEP = math.radians(1.0)
 _RCD_MIN = 30
 _RCD_QUANTILE = 95.0
-_RCD_SCALE = 1.0
+_RCD_SCALE = 0.8
 
 
 def sweep_visibility(
@@ -307,11 +307,11 @@ def sweep_visibility(
     two consecutive readings (in log order) with echoes below ``max_range``, ranges within
     2 cm of the previous one, from positions within 5 cm, bearings 1 degree to 0.3 rad
     apart (a sweep: a fixed sonar on a driving robot makes no regions); the
-    estimate is the 95th percentile of the regions' angular widths (the sensor moves and the
-    range is noisy, so most regions are cut short of ``2 gamma``), clipped to 5..60 degrees.
+    estimate is 0.8 times the 95th percentile of the regions' angular widths (the sensor
+    moves and the range is noisy, so most regions are cut short of ``2 gamma``; the factor
+    0.8 mapped best on the training seeds), clipped to 5..60 degrees.
 
-    Returns None with fewer than 30 regions (a log of fixed sonars has none: consecutive
-    readings come from different sensors).
+    Returns None with fewer than 30 regions (a log without sweeps).
 
     Examples
     --------
@@ -319,7 +319,7 @@ def sweep_visibility(
     >>> r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
     >>> xy = np.zeros(th.size)
     >>> round(math.degrees(sweep_visibility(xy, xy, th, r, 10.0)), 1)
-    22.5
+    18.0
     """
     if r.size < 2:
         return None
