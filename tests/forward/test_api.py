@@ -20,8 +20,8 @@ from respgrid import (
     forward_map,
 )
 from respgrid.evaluate import evaluate_map, no_evidence_value
-from respgrid.forward.kernels import _window_sums, answer_table
-from respgrid.forward.model import AnswerModel, fit_answer_model
+from respgrid.forward.kernels import _window_sums, answer_table, face_table
+from respgrid.forward.model import AnswerModel, fit_answer_model, sweep_visibility
 from respgrid.forward.store import write_forward
 from respgrid.mapping.freespace import FreeSpaceThresholds
 
@@ -140,6 +140,27 @@ def test_load_refuses_inconsistent_files(fmap: ForwardMap, tmp_path: Path) -> No
     assert json.dumps(meta_ok)
 
 
+def test_a_first_version_file_loads_with_its_options(fmap: ForwardMap, tmp_path: Path) -> None:
+    # A file written before the visibility model lacks its options: they read as the first
+    # version's (the narrow-cone model from a Bayes n = 8 start, no sweeps, no gain rule).
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    for key in ("visibility", "facing", "start", "start_directions", "sweeps", "gain_tolerance"):
+        meta["options"].pop(key)
+    write_forward(tmp_path / "old.npz", meta, arrays)
+    old = ForwardMap.load(tmp_path / "old.npz")
+    assert not old.options.visibility
+    assert not old.options.sweeps
+    assert (old.options.start, old.options.start_directions) == ("bayes", 8)
+    assert old.options.gain_tolerance == 0.0
+    assert ForwardMap.load(tmp_path / "new.npz").options == fmap.options
+    # responses() reads the facing window of the model the map was built with.
+    assert old.responses().shape == fmap.responses().shape == (8, *SPEC.shape)
+
+
 def test_forward_is_not_a_response_grid_method() -> None:
     with pytest.raises(ConfigError, match=r"not a fusion method.*respgrid\.forward_map"):
         ResponseGrid(SPEC, method="forward")
@@ -187,6 +208,12 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"damping": 0.0}, r"damping must be in \(0, 1\]"),
         ({"initial_critical_angle": 2.0}, r"initial_critical_angle must be in \(0, pi/2\)"),
         ({"sigma0": -1.0}, "sigma0 must be a finite value >= 0"),
+        ({"start": "classic"}, "start must be one of bayes, dempster-shafer, winner-take-all"),
+        ({"start_directions": 4}, "start_directions must be 1, 8 or 16"),
+        ({"visibility": 1}, "visibility must be True or False"),
+        ({"sweeps": 1}, "sweeps must be True or False"),
+        ({"gain_tolerance": -1.0}, "gain_tolerance must be >= 0"),
+        ({"facing": 1.0}, r"facing must be in \(0, pi/4\) rad"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -217,6 +244,22 @@ def test_answer_table_by_hand() -> None:
     assert out[4, 0, 0] == pytest.approx(0.5 * (0.8 * 0.05 + 0.2 * 0.3))
 
 
+def test_face_table_by_hand() -> None:
+    # One cell, p = 0.5, specular mass 0.3 on normal bin 0 and 0.5 on bin 3 of 8 (omni 0.2):
+    # with a window of 2 bins (bins within one of the bearing's), a ray of bearing bin 1
+    # faces bin 0 only, bin 2 faces bin 3 only, bin 5 neither.
+    orient = np.zeros((9, 1, 1))
+    orient[0], orient[3], orient[8] = 0.3, 0.5, 0.2
+    out = np.zeros((8, 1, 1))
+    face_table(np.full((1, 1), 0.5), orient, 2, out)
+    assert out[1, 0, 0] == pytest.approx(0.5 * 0.3)
+    assert out[2, 0, 0] == pytest.approx(0.5 * 0.5)
+    assert out[5, 0, 0] == 0.0
+    # The answer model's window: facing_bins in the visibility model, else gamma_bins.
+    assert AnswerModel(3, 0.8, 0.05, 0.3, facing_bins=2).window == 2
+    assert AnswerModel(3, 0.8, 0.05, 0.3).window == 3
+
+
 def test_fit_answer_model_finds_the_critical_angle() -> None:
     # 12 bins over pi (15 degrees): answers 70 % within 3 bins (45 degrees), 10 % beyond.
     exposed = np.full(7, 100.0)
@@ -229,3 +272,38 @@ def test_fit_answer_model_finds_the_critical_angle() -> None:
     # Rates are kept within [0.01, 0.8]; with no exposure the defaults stand.
     assert fit_answer_model(np.full(7, 100.0), exposed, (0.0, 0.0), 12).rho_hi == 0.8
     assert fit_answer_model(np.zeros(7), exposed, (0.0, 0.0), 12).rho_omni == 0.3
+
+
+def test_sweep_visibility_reads_regions_of_constant_range() -> None:
+    # 40 sweeps of 7.5 degree steps: a wall answers at 2.0 m over four bearings (22.5 degrees
+    # from the first to the last), then other ranges.
+    th = np.tile(np.radians([0.0, 7.5, 15.0, 22.5, 90.0, 180.0]), 40)
+    r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
+    xy = np.zeros(th.size)
+    # The estimate: 0.8 times the 95th percentile of the regions' widths.
+    assert sweep_visibility(xy, xy, th, r, 10.0) == pytest.approx(math.radians(0.8 * 22.5))
+    # Echoes at the range limit, moves between readings, or too few regions: no estimate.
+    assert sweep_visibility(xy, xy, th, np.full(th.size, 10.0), 10.0) is None
+    assert sweep_visibility(np.arange(th.size) * 0.1, xy, th, r, 10.0) is None
+    assert sweep_visibility(xy, xy, np.zeros(th.size), r, 10.0) is None  # no sweep
+    assert sweep_visibility(xy[:30], xy[:30], th[:30], r[:30], 10.0) is None
+    assert sweep_visibility(xy[:1], xy[:1], th[:1], r[:1], 10.0) is None
+
+
+def test_a_swept_log_takes_its_visibility_angle_from_its_sweeps() -> None:
+    # A rotating sonar at the centre of a square room of 4 m, 48 readings a sweep: each wall
+    # answers while its normal is within 20 degrees of the axis, at its distance: bearings 0,
+    # +-7.5 and +-15 degrees about each normal, a region of constant range 30 degrees wide.
+    spec = GridSpec.from_bounds(-2.5, -2.5, 2.5, 2.5, resolution=0.1)
+    th = np.tile(np.arange(48) * (2.0 * math.pi / 48), 10)
+    off = np.abs((th + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+    r = np.where(off <= math.radians(20.0), 2.0, math.inf)
+    xy = np.zeros(th.size)
+    fmap = forward_map(spec, SonarModel(max_range=6.0), xy, xy, th, r)
+    assert fmap.report.critical_angle_from == "sweeps"
+    assert math.degrees(fmap.report.critical_angle) == pytest.approx(0.8 * 30.0, abs=2.5)
+    assert "constant-range sweeps" in fmap.report.lines()[1]
+    fixed = forward_map(
+        spec, SonarModel(max_range=6.0), xy, xy, th, r, options=ForwardOptions(sweeps=False)
+    )
+    assert fixed.report.critical_angle_from == "em"

@@ -9,8 +9,10 @@ M-step sets each cell's posterior over its hypotheses from that evidence and its
 reflectivities) from the expected answers (:func:`respgrid.forward.model.fit_answer_model`).
 
 Stopping rule: stop after the first iteration in which no observed cell's p(occupied) moved by
-more than ``tolerance``, or after ``max_iterations``. Everything is deterministic: the
-readings are processed in fixed chunks summed in order, whatever the number of threads.
+more than ``tolerance``, or in which the log-likelihood gained by the previous update was at
+most ``gain_tolerance`` nats per reading, or after ``max_iterations``. Everything is
+deterministic: the readings are processed in fixed chunks summed in order, whatever the
+number of threads.
 """
 
 from __future__ import annotations
@@ -27,23 +29,31 @@ from respgrid.errors import ConfigError
 from respgrid.forward import kernels
 from respgrid.forward.map import FitReport, ForwardMap
 from respgrid.forward.model import (
+    C_NO_ECHO,
+    C_R,
+    C_THETA,
+    C_X,
+    C_Y,
     COVERAGE_BINS,
     READING_COLUMNS,
     AnswerModel,
     ForwardOptions,
     fit_answer_model,
+    sweep_visibility,
 )
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
 
-# The response grid the EM starts from (issue 14: "started from the response grid's map").
-_START_DIRECTIONS = 8
+# The EM starts from a response grid's map (issue 14: "started from the response grid's
+# map"; ForwardOptions.start and start_directions say which), clipped to this margin.
 _START_CLIP = 0.02
 # A normal bin stands out when its posterior is this many times the mean of the bins.
 _PEAKED = 4.0
 # p(R) above which a direction bin of the starting response grid counts as answered.
 _RESPONSE_SEEN = 0.6
+# E-steps before the log-likelihood gain may stop the EM (ForwardOptions.gain_tolerance).
+_GAIN_AFTER = 3
 # Expected exposures below which the answer model is not re-estimated (too few surfaces yet).
 _MIN_EXPOSURE = 50.0
 
@@ -170,7 +180,7 @@ def _posterior(
         acc.passes.sum(axis=0),
         gains,
         (log_prior, math.log1p(-options.prior)),
-        answer.gamma_bins,
+        answer.window,
         (p, orient),
     )
     return p, orient
@@ -243,33 +253,49 @@ def forward_map(
             raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
         per_reading = models
         default = models[0] if models else SonarModel()
-    start = ResponseGrid(spec, default, "bayes", _START_DIRECTIONS, coverage=False)
+    start = ResponseGrid(
+        spec, default, options.start, options.start_directions, coverage=False, hits=True
+    )
     start.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
     params, skipped = _reading_rows((xs, ys, ths, rs), models)
     k = options.orientations
-    p = np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP)
+    # Cells no cone of the start touched (beyond every arc, or outside every nominal cone but
+    # within the visibility angle) start at the prior, not at the start's "no evidence".
+    p = np.where(
+        start.hits() > 0, np.clip(start.occupancy(), _START_CLIP, 1.0 - _START_CLIP), options.prior
+    )
     orient = _initial_orientation(start.responses(), options)
     answer = options.initial_answer()
+    swept = None
+    if options.sweeps and options.visibility and params.shape[0]:
+        echo_r = np.where(params[:, C_NO_ECHO] > 0.5, math.inf, params[:, C_R])
+        swept = sweep_visibility(
+            params[:, C_X], params[:, C_Y], params[:, C_THETA], echo_r, math.inf
+        )
+    if swept is not None:
+        answer = answer._replace(gamma_bins=max(1, round(swept / (math.pi / k))))
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
     chunks = kernels.CHUNKS
     acc = kernels.Accumulators(
-        causes=np.zeros((chunks, k, *spec.shape)),
-        passes=np.zeros((chunks, k, *spec.shape)),
+        causes=np.zeros((chunks, k + 1, *spec.shape)),
+        passes=np.zeros((chunks, k + 1, *spec.shape)),
         stats=np.zeros((chunks, 2, k // 2 + 2)),
         seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
         loglik=np.zeros(chunks),
     )
     table = np.zeros((k, *spec.shape))
+    face = np.zeros((k, *spec.shape))
     history: list[float] = []
     iterations = 0
     converged = False
     for iterations in range(1, options.max_iterations + 1):
         kernels.answer_table(p, orient, answer, table)
+        if answer.facing_bins > 0:
+            kernels.face_table(p, orient, answer.facing_bins, face)
         kmap = _likely_orientation(orient)
-        kernels.e_step(
-            params, kernels.CellState(p=p, table=table, kmap=kmap), grid, (answer, physics), acc
-        )
+        state = kernels.CellState(p=p, table=table, face=face, kmap=kmap)
+        kernels.e_step(params, state, grid, (answer, physics), acc)
         history.append(float(acc.loglik.sum()))
         p_new, orient_new = _posterior(acc, answer, options, (p, orient))
         observed = np.bitwise_or.reduce(acc.seen, axis=0) > 0
@@ -284,10 +310,22 @@ def forward_map(
             )
             # The critical angle and the reflectivity come from the log; the rates of turned-away
             # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
-            answer = answer._replace(gamma_bins=fitted.gamma_bins, rho_hi=fitted.rho_hi)
+            gamma_bins = answer.gamma_bins if swept is not None else fitted.gamma_bins
+            answer = answer._replace(gamma_bins=gamma_bins, rho_hi=fitted.rho_hi)
         if progress is not None:
             progress(iterations, options.max_iterations)
-        if eta * step <= options.tolerance:
+        # The E-step's log-likelihood is that of the map before this iteration's update: the
+        # gain of the previous update is the difference of the last two.
+        # The rule holds from the fourth E-step on: the first updates move the start's cells by
+        # halves, whatever the gain.
+        gained = (
+            (history[-1] - history[-2]) / max(params.shape[0], 1)
+            if iterations > _GAIN_AFTER
+            else None
+        )
+        if eta * step <= options.tolerance or (
+            gained is not None and options.gain_tolerance > 0 and gained <= options.gain_tolerance
+        ):
             converged = True
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
@@ -299,6 +337,7 @@ def forward_map(
         rho_hi=answer.rho_hi,
         rho_lo=answer.rho_lo,
         rho_omni=answer.rho_omni,
+        critical_angle_from="em" if swept is None else "sweeps",
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(

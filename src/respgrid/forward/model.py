@@ -9,9 +9,13 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
 - **cone and occlusion**: the cone is cut into range bins of one cell and :data:`SECTORS`
   angular sectors; sound reaches a cell only through the occupied cells before it in its own
   sector (transmission ``prod (1 - tau p)``), whatever their orientation;
-- **specular physics**: a reached occupied cell answers with probability ``rho_hi`` when the
-  ray meets its surface within the critical angle ``gamma`` of normal incidence, ``rho_lo``
-  otherwise (a surface turned away), ``rho_omni`` when it is omni;
+- **specular physics** (the visibility model): a reached occupied cell whose normal faces the
+  sensor answers with probability ``rho_hi`` when it lies within the visibility angle
+  ``gamma`` of the beam axis, inside the beam's nominal cone or not (the echo of a smooth wall
+  comes from the foot of its normal), ``rho_lo`` beyond it; a surface turned away answers
+  ``rho_lo`` and an omni one ``rho_omni``, inside the nominal cone only. (The narrow-cone
+  model, ``visibility=False``: ``rho_hi`` when the ray meets the surface within ``gamma`` of
+  normal incidence inside the nominal cone, else ``rho_lo``);
 - **first echo**: the reading's range is the distance of the first range bin in which some
   cell answered, with Gaussian range noise ``sigma(r)``;
 - **multipath**: when nothing answered before the range, an echo still comes back with
@@ -21,8 +25,9 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
 - **spurious readings**: a share ``eps`` of echoes is uniform noise, a share ``eps_drop`` of
   the answers is lost (a no-echo reading in spite of a surface).
 
-``gamma``, ``rho_hi``, ``rho_lo`` and ``rho_omni`` are estimated from the log by EM
-(:func:`fit_answer_model`); the others are fixed, one set for every room.
+``gamma`` is estimated from the log's regions of constant range (:func:`sweep_visibility`)
+or, without them, by EM (:func:`fit_answer_model`), ``rho_hi`` by EM; the others are fixed,
+one set for every room.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ __all__ = [
     "FitReport",
     "ForwardOptions",
     "fit_answer_model",
+    "sweep_visibility",
 ]
 
 # One row per reading, read by name in the kernels (forward/kernels.py).
@@ -53,6 +59,8 @@ C_X, C_Y, C_THETA, C_R, C_HALF, C_RMIN, C_RMAX, C_NO_ECHO = range(len(READING_CO
 # Angular sectors of a cone for occlusion: 16 over a 20 degree beam is 1.25 degrees, about
 # 1.5 cells at 3 m, narrow enough that a wall covering part of the cone blocks only its part.
 SECTORS = 16
+# The response grids the EM may start from (ForwardOptions.start).
+_START_METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 # Direction bins (over 2 pi) of the coverage bits, as a response grid with n = 8 has.
 COVERAGE_BINS = 8
 
@@ -68,6 +76,13 @@ class AnswerModel(NamedTuple):
     rho_hi: float
     rho_lo: float
     rho_omni: float
+    facing_bins: int = 0
+
+    @property
+    def window(self) -> int:
+        """Half-width (in bins, a box of ``2 window - 1``) of the normals that answer a ray:
+        ``facing_bins`` in the visibility model, ``gamma_bins`` in the narrow-cone model."""
+        return self.facing_bins if self.facing_bins > 0 else self.gamma_bins
 
 
 class Physics(NamedTuple):
@@ -98,12 +113,18 @@ class ForwardOptions:
     tolerance : float
         Stopping rule: stop when no observed cell's p(occupied) moved by more than this in one
         iteration, in (0, 1). Default 0.02.
+    gain_tolerance : float
+        Stopping rule: stop when the log's log-likelihood gained by the last iteration is at
+        most this many nats per reading, >= 0 (0: off). Default 0.2: on seeds >= 1000 the
+        maps stop improving (and the walls start to thin) after the iteration at which the
+        gain falls below it (docs/forward-map.md, 2 and 5).
     damping : float
         Share of the new posterior taken each iteration, in (0, 1]. Default 0.5.
     prior : float
-        A priori p(occupied) of a cell that readings reached, in (0, 1). Default 0.45: just
-        below 0.5, so a reached cell with no net evidence is not occupied (0.6 scored higher
-        on seeds >= 1000 but keeps every unexplained cell occupied: docs/forward-map.md, 5).
+        A priori p(occupied) of a cell that readings reached, in (0, 1). Default 0.5: a
+        reached cell with no net evidence is left at "unknown", not occupied (0.6 scored
+        higher in the narrow-cone model but keeps every unexplained cell occupied; 0.45 scored
+        lower with the visibility model: docs/forward-map.md, 5).
     omni_prior : float
         A priori share of occupied cells that are omni (corners, edges), in (0, 1). Default 0.1.
     smoothness : float
@@ -118,15 +139,39 @@ class ForwardOptions:
         The fixed constants of the model (:class:`Physics`; ``eps_cause``: the "answer" of a
         free cell, the floor of the M-step's ratio).
     side, side_answer : float
-        Side lobes: the cone is widened to ``side`` times its half-angle, where cells answer
-        ``side_answer`` times as often. Default 1.0 (off; docs/forward-map.md, 5).
+        Side lobes of the narrow-cone model: the cone is widened to ``side`` times its
+        half-angle, where cells answer ``side_answer`` times as often. Default 1.0 (off;
+        docs/forward-map.md, 5).
+    visibility : bool
+        The visibility model (default True): a smooth surface answers a reading when its
+        normal faces the sensor (within ``facing``) and it lies within the visibility angle
+        ``gamma`` of the beam axis, inside the beam's nominal cone or not (the echo of a
+        wall comes from the foot of its normal); ``gamma`` is fitted from the log. False:
+        the narrow-cone model, where every answer comes from the nominal cone and ``gamma``
+        is a critical angle of incidence there.
+    facing : float
+        Radians; how far a surface's normal may be from the ray and still answer in the
+        visibility model, in orientation bins ``f = round(facing / (pi / K))`` (at least
+        one): the normal bins within ``f - 1`` of the ray's bearing bin. Default 15 degrees
+        (f = 3: the ray's bin and two either side, 5 bins of 5 degrees).
+    sweeps : bool
+        Estimate the visibility angle ``gamma`` from the log's regions of constant range
+        (:func:`sweep_visibility`) where it has enough of them (a rotating sonar's sweeps),
+        and keep it; the EM then fits the reflectivity only. Default True. Without such
+        sweeps (or False) ``gamma`` starts at ``initial_critical_angle`` and the EM fits it.
+    start, start_directions : str, int
+        The response grid the EM starts from: its fusion rule (``"bayes"``,
+        ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
+        Dempster-Shafer with n = 16 (on seeds >= 1000 it started the EM better than Bayes
+        n = 8 at every margin: docs/forward-map.md, 5).
     """
 
     orientations: int = 36
     max_iterations: int = 20
     tolerance: float = 0.02
+    gain_tolerance: float = 0.2
     damping: float = 0.5
-    prior: float = 0.45
+    prior: float = 0.5
     omni_prior: float = 0.1
     smoothness: float = 0.0
     initial_critical_angle: float = math.radians(15.0)
@@ -140,6 +185,11 @@ class ForwardOptions:
     sigma_rel: float = 0.01
     side: float = 1.0
     side_answer: float = 0.3
+    visibility: bool = True
+    facing: float = math.radians(15.0)
+    sweeps: bool = True
+    start: str = "dempster-shafer"
+    start_directions: int = 16
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -163,6 +213,8 @@ class ForwardOptions:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0.0 < value < 1.0):
                 raise ConfigError(f"{name} must be in (0, 1) (got {value!r})")
+        if not (isinstance(self.gain_tolerance, int | float) and self.gain_tolerance >= 0.0):
+            raise ConfigError(f"gain_tolerance must be >= 0 (got {self.gain_tolerance!r})")
         if not (isinstance(self.smoothness, int | float) and 0.0 <= self.smoothness < 1.0):
             raise ConfigError(f"smoothness must be in [0, 1) (got {self.smoothness!r})")
         if not (isinstance(self.damping, int | float) and 0.0 < self.damping <= 1.0):
@@ -176,6 +228,20 @@ class ForwardOptions:
             raise ConfigError(f"side must be in [1, 4] (got {self.side!r})")
         if not 0.0 < self.side_answer <= 1.0:
             raise ConfigError(f"side_answer must be in (0, 1] (got {self.side_answer!r})")
+        if self.start not in _START_METHODS:
+            raise ConfigError(
+                f"start must be one of {', '.join(_START_METHODS)} (got {self.start!r})"
+            )
+        if isinstance(self.start_directions, bool) or self.start_directions not in (1, 8, 16):
+            raise ConfigError(
+                f"start_directions must be 1, 8 or 16 (got {self.start_directions!r})"
+            )
+        if not isinstance(self.sweeps, bool):
+            raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
+        if not isinstance(self.visibility, bool):
+            raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
+        if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
+            raise ConfigError(f"facing must be in (0, pi/4) rad (got {self.facing!r})")
         for name in ("sigma0", "sigma_rel"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -202,7 +268,86 @@ class ForwardOptions:
             rho_hi=0.8,
             rho_lo=0.05,
             rho_omni=0.3,
+            facing_bins=self.facing_bins() if self.visibility else 0,
         )
+
+    def facing_bins(self) -> int:
+        """``facing`` in orientation bins (at least 1: the normal's own bin)."""
+        return max(1, round(self.facing / (math.pi / int(self.orientations))))
+
+
+# Regions of constant range (sweep_visibility): consecutive readings whose ranges differ by
+# less than this (m), from sensor positions less than _RCD_MOVE apart (m), bearings less than
+# _RCD_TURN and more than _RCD_SWEEP apart (rad: the sensor sweeps); at least _RCD_MIN
+# regions or no estimate; the estimate is the _RCD_QUANTILE of their angular widths, times
+# _RCD_SCALE (chosen on seeds >= 1000 of paper-lab and mirror-hallway at 31, 44, 55 dB:
+# docs/forward-map.md, 3).
+_RCD_RANGE = 0.02
+_RCD_MOVE = 0.05
+_RCD_TURN = 0.3
+_RCD_SWEEP = math.radians(1.0)
+_RCD_MIN = 30
+_RCD_QUANTILE = 95.0
+_RCD_SCALE = 0.8
+
+
+def sweep_visibility(
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    theta: NDArray[np.float64],
+    r: NDArray[np.float64],
+    max_range: float,
+) -> float | None:
+    """The visibility angle of smooth surfaces, from the log's regions of constant range.
+
+    A rotating sonar sweeping past a smooth wall measures the same range (the wall's
+    perpendicular distance, the echo of the foot of its normal) for as long as the normal
+    is within the visibility angle of the beam axis (Leonard and Durrant-Whyte's regions of
+    constant depth): such a region is ``2 gamma`` wide. A region here is a run of at least
+    two consecutive readings (in log order) with echoes below ``max_range``, ranges within
+    2 cm of the previous one, from positions within 5 cm, bearings 1 degree to 0.3 rad
+    apart (a sweep: a fixed sonar on a driving robot makes no regions); the
+    estimate is 0.8 times the 95th percentile of the regions' angular widths (the sensor
+    moves and the range is noisy, so most regions are cut short of ``2 gamma``; the factor
+    0.8 mapped best on the training seeds), clipped to 5..60 degrees.
+
+    Returns None with fewer than 30 regions (a log without sweeps).
+
+    Examples
+    --------
+    >>> th = np.tile(np.radians([0.0, 7.5, 15.0, 22.5, 90.0, 180.0]), 40)
+    >>> r = np.tile([2.0, 2.0, 2.0, 2.005, 3.0, 4.0], 40)
+    >>> xy = np.zeros(th.size)
+    >>> round(math.degrees(sweep_visibility(xy, xy, th, r, 10.0)), 1)
+    18.0
+    """
+    if r.size < 2:
+        return None
+    with np.errstate(invalid="ignore"):
+        echo = np.isfinite(r) & (r < max_range)
+        turn = np.abs((np.diff(theta) + math.pi) % (2.0 * math.pi) - math.pi)
+        same = (
+            echo[1:]
+            & echo[:-1]
+            & (np.abs(np.diff(r)) < _RCD_RANGE)
+            & (np.hypot(np.diff(x), np.diff(y)) < _RCD_MOVE)
+            & (turn < _RCD_TURN)
+            & (turn > _RCD_SWEEP)
+        )
+    widths: list[float] = []
+    run = 0.0
+    for step, joined in zip(turn, same, strict=True):
+        if joined:
+            run += float(step)
+        elif run > 0.0:
+            widths.append(run)
+            run = 0.0
+    if run > 0.0:
+        widths.append(run)
+    if len(widths) < _RCD_MIN:
+        return None
+    angle = _RCD_SCALE * float(np.percentile(widths, _RCD_QUANTILE))
+    return min(max(angle, math.radians(5.0)), math.radians(60.0))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -297,12 +442,17 @@ class FitReport:
     rho_hi: float
     rho_lo: float
     rho_omni: float
+    critical_angle_from: str = "em"
 
     def lines(self) -> list[str]:
         """A short human summary."""
         state = "converged" if self.converged else "stopped at the cap"
+        source = {"em": "EM", "sweeps": "constant-range sweeps"}.get(
+            self.critical_angle_from, self.critical_angle_from
+        )
         return [
             f"iterations {self.iterations} ({state})",
-            f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg, answer "
-            f"rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, {self.rho_omni:.2f} omni",
+            f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg ({source}), "
+            f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
+            f"{self.rho_omni:.2f} omni",
         ]
