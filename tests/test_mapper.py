@@ -202,7 +202,7 @@ def test_coverage_tracks_bins_beyond_eight() -> None:
 def test_parallel_kernel_equals_serial_bit_for_bit(method: str) -> None:
     x, y, theta, r = _random_readings(3000, seed=5)
     grid = ResponseGrid(SPEC, None, method, 8, hits=True)
-    grid.update_many(x, y, theta, r)  # parallel path (>= 256 readings) where threads > 1
+    grid.update_many(x, y, theta, r)  # parallel path (>= 2048 readings) where threads > 1
     serial = ResponseGrid(SPEC, None, method, 8, hits=True)
     for start in range(0, 3000, 200):  # batches below the parallel threshold: serial
         serial.update_many(

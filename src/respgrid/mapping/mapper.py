@@ -54,7 +54,11 @@ from respgrid.store.persistence import (
 
 __all__ = ["ResponseGrid", "UpdateSummary", "readings_bounds"]
 
-_PARALLEL_MIN_READINGS = 256
+# Smaller batches run on the calling thread: two threads would save them under a millisecond,
+# and the parallel entry of a variant costs about 1.1 s to compile on first use, which the
+# paper's run (1,440 readings) and the demo's builds then never pay (docs/performance.md,
+# "Cold start").
+_PARALLEL_MIN_READINGS = 2048
 # Update kernel stripes, forgetting's too (it walks the same row blocks): a cone spans
 # ~25-125 rows of 4 cm; 16-row stripes walk fewer stripe loops than 4 and still split a
 # robot's clustered readings evenly (benchmarks/run.py: W2 and W1 both faster than with 4;
