@@ -76,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
         "input",
         nargs="+",
         help="readings CSV (t,x,y,theta,range[,sensor]), log spec (.toml), ROS bag "
-        "(.bag, ROS 2 bag folder, .db3, .mcap) or column log (with --rig); several are "
+        "(.bag, ROS 2 bag folder, .db3, .mcap), column log (with --rig) or a folder of "
+        "such inputs (a folder holding metadata.yaml is one ROS 2 bag); several are "
         "mapped together, in order",
     )
     build.add_argument(
