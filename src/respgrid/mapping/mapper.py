@@ -533,10 +533,7 @@ class ResponseGrid:
             ts = reading_array(t, "t", xs.shape[0])
             if ts.shape != (count,):
                 raise ConfigError(f"update_many: t has shape {ts.shape}, x has ({count},)")
-            finite_t = ts[np.isfinite(ts)]
-            if finite_t.size:
-                latest = float(finite_t.max())
-                self.time = latest if self.time is None else max(self.time, latest)
+            self.time = latest_time(self.time, ts)
         elif self._half_life is not None:
             raise ConfigError("update_many: a grid with forgetting (half_life) needs times t")
         if sonar is not None and not isinstance(sonar, SonarModel):
@@ -586,10 +583,7 @@ class ResponseGrid:
             self._apply(rows)
             self.clipped += int(kernels.count_beyond(rows, self._packing.bounds))
         if times is not None:
-            finite = times[np.isfinite(times)]
-            if finite.size:
-                latest = float(finite.max())
-                self.time = latest if self.time is None else max(self.time, latest)
+            self.time = latest_time(self.time, times)
         self.used += int(rows.shape[0])
 
     def _kernel_layers(self) -> tuple[kernels.State, kernels.Layers]:
@@ -789,6 +783,19 @@ class ResponseGrid:
         if not self._has_hits:
             raise ConfigError("this grid was built with hits=False; hits() needs the layer")
         return self._hits.copy()
+
+
+def latest_time(clock: float | None, times: NDArray[np.float64]) -> float | None:
+    """A grid's clock after readings at ``times``: the latest finite one, if later.
+
+    >>> latest_time(None, np.array([1.0, np.nan, 3.0])), latest_time(5.0, np.array([3.0]))
+    (3.0, 5.0)
+    """
+    finite = times[np.isfinite(times)]
+    if not finite.size:
+        return clock
+    latest = float(finite.max())
+    return latest if clock is None else max(clock, latest)
 
 
 def readings_bounds(

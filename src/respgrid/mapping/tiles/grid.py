@@ -20,7 +20,7 @@ from respgrid.errors import ConfigError, ReadingError
 from respgrid.fusion import FusionRule, Method
 from respgrid.mapping import batching
 from respgrid.mapping.batching import BatchReadings
-from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory
+from respgrid.mapping.mapper import ResponseGrid, UpdateSummary, _available_memory, latest_time
 from respgrid.store.persistence import invalid_metadata
 from respgrid.store.tiled import (
     TiledParts,
@@ -338,10 +338,7 @@ class TiledGrid:
             cones = (half[part], radius[part])
             self._dispatch(part, (xs, ys, ths, rs), ts, cones, (models, codes))
         if ts is not None:
-            finite_t = ts[np.isfinite(ts)]
-            if finite_t.size:
-                latest = float(finite_t.max())
-                self.time = latest if self.time is None else max(self.time, latest)
+            self.time = latest_time(self.time, ts)
         used = int(idx.size)
         self.used += used
         self.skipped += count - used
