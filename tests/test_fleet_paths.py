@@ -374,6 +374,22 @@ def test_workers_reading_a_folder_equal_the_sequential_build(
     np.testing.assert_array_equal(drawn.x, seq.inputs.readings.x)
 
 
+def test_the_build_api_with_fleet_options_lets_the_workers_read(inputs: Path, client: Any) -> None:
+    """``build()`` itself hands a fleet build to the workers: no readings are shipped."""
+    fleet = FleetOptions(scheduler=client.scheduler.address, shards=16)
+    said: list[str] = []
+    remote = build(_config(inputs, "bayes", fleet), say=said.append)
+    seq = build(_config(inputs, "bayes"))
+    assert isinstance(remote.grid, ResponseGrid)
+    assert isinstance(seq.grid, ResponseGrid)
+    _layers_equal(remote.grid, seq.grid, exact=False)
+    report = remote.fleet
+    assert report is not None
+    assert report.sent_bytes is not None
+    assert report.sent_bytes / report.inputs < 4096
+    assert any("kB to the workers: paths and ranges of 11 inputs" in line for line in said)
+
+
 def test_cli_builds_a_folder_on_a_scheduler(
     inputs: Path, client: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

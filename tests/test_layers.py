@@ -141,9 +141,10 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid.pipeline": {
         "checkpoint": set(),
         "fleet": {"checkpoint"},
-        "build": {"checkpoint", "fleet"},
-        "sources": {"build", "checkpoint", "fleet"},
-        "remote": {"build", "checkpoint", "fleet", "sources"},
+        "config": {"checkpoint", "fleet"},
+        "sources": {"checkpoint", "config", "fleet"},
+        "remote": {"checkpoint", "config", "fleet", "sources"},
+        "build": {"checkpoint", "config", "fleet", "remote"},
     },
     "respgrid.io": {
         "readings": set(),

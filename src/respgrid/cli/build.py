@@ -31,7 +31,6 @@ from respgrid.pipeline.build import (
     with_suffix,
     write_outputs,
 )
-from respgrid.pipeline.remote import build_from_paths
 from respgrid.pipeline.sources import list_inputs
 from respgrid.viz import pyplot
 
@@ -134,10 +133,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         print(text, file=sys.stderr)
 
     try:
-        if config.fleet is not None:  # the workers read the inputs where they lie
-            result = build_from_paths(config, say=say)
-        else:
-            result = build(config, progress=progress, say=say)
+        result = build(config, progress=progress, say=say)  # a fleet's workers read the inputs
         if bar is not None:
             bar.close()
         write_outputs(result, args.out, overwrite=args.overwrite)

@@ -3,11 +3,13 @@
 What ``respgrid build`` does, as a library: :func:`read_inputs` reads every input (readings
 CSVs, log specs, column logs, ROS bags) into one batch of map-frame readings;
 :func:`build` makes the configured grid (:func:`make_grid`) and applies the readings with
-the method's grid step (:func:`grid_step`: in chunks with checkpoints, or sharded on a Dask
-fleet); :func:`write_outputs` writes the state file, the picture and, for robot logs, the
-map_server pair, as one output set (:mod:`respgrid.core.outputs`). The CLI parses
-arguments into a :class:`BuildConfig` and prints; a live node makes its grid with
-:func:`make_grid` and feeds it itself.
+the method's grid step (:func:`grid_step`: in chunks with checkpoints), or hands the build to
+a Dask fleet whose workers read the inputs themselves (:mod:`respgrid.pipeline.remote`).
+:func:`write_outputs` writes the state file, the picture and, for robot logs, the
+map_server pair, as one output set (:mod:`respgrid.core.outputs`). The CLI parses arguments
+into a :class:`BuildConfig` and prints; a live node makes its grid with :func:`make_grid`
+and feeds it itself. The configuration and result types live in
+:mod:`respgrid.pipeline.config` and are importable from here.
 
 Examples
 --------
@@ -24,10 +26,9 @@ Examples
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,22 +41,32 @@ from respgrid.core.text import printable
 from respgrid.errors import ConfigError
 from respgrid.forward import ForwardMap, ForwardOptions, forward_map
 from respgrid.io.export import ExportOptions, export_grid
-from respgrid.io.logs import LogOptions, log_kind, read_log, sonar_models
+from respgrid.io.logs import read_log, sonar_models
 from respgrid.io.readings import Readings, read_readings_csv
 from respgrid.io.robotlog import RobotLog
 from respgrid.io.sanity import check_readings, duplicate_inputs, plan_for
 from respgrid.mapping.mapper import ResponseGrid, readings_bounds
 from respgrid.mapping.tiles import GridRecipe, TiledGrid
 from respgrid.pipeline.checkpoint import (
-    DEFAULT_CHUNK,
     BuildPlan,
-    CheckpointPolicy,
     ReadingBatch,
     build_in_chunks,
     input_fingerprint,
     load_checkpoint,
 )
-from respgrid.pipeline.fleet import FleetOptions, FleetReport, build_fleet
+from respgrid.pipeline.config import (
+    FORWARD,
+    BuildConfig,
+    BuildResult,
+    Checkpoints,
+    Inputs,
+    ProgressFn,
+    Say,
+    as_fixed,
+    is_log,
+    with_suffix,
+)
+from respgrid.pipeline.remote import build_from_paths
 
 __all__ = [
     "FORWARD",
@@ -74,162 +85,6 @@ __all__ = [
 ]
 
 AnyGrid = ResponseGrid | TiledGrid
-#: The method name of the forward-model map (respgrid.forward, docs/forward-map.md): a batch
-#: method, built by its own step (:func:`grid_step`), not a fusion method of a grid.
-FORWARD = "forward"
-#: ``say(text)``: a line for the user (stderr in the CLI).
-Say = Callable[[str], None]
-#: ``progress(done, total)``: readings applied so far, of ``total``.
-ProgressFn = Callable[[int, int], None]
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Checkpoints:
-    """Checkpoints of a one-process build (see :mod:`respgrid.pipeline.checkpoint`).
-
-    Parameters
-    ----------
-    path : Path
-        The checkpoint file.
-    every_readings, every_seconds : int, float or None
-        How often to write it; neither: never (only ``resume`` reads it).
-    resume : bool
-        Continue from ``path`` when it exists.
-    """
-
-    path: Path
-    every_readings: int | None = None
-    every_seconds: float | None = None
-    resume: bool = False
-
-    @property
-    def policy(self) -> CheckpointPolicy | None:
-        """When to write checkpoints, or None."""
-        if self.every_readings is None and self.every_seconds is None:
-            return None
-        return CheckpointPolicy(
-            path=self.path, every_readings=self.every_readings, every_seconds=self.every_seconds
-        )
-
-    @property
-    def active(self) -> bool:
-        """Whether the build writes or reads a checkpoint at all."""
-        return self.resume or self.policy is not None
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class BuildConfig:
-    """Everything a build needs: its inputs, how to read them, the grid and how to build it.
-
-    Parameters
-    ----------
-    inputs : tuple of Path
-        Readings CSVs, log specs (``.toml``), ROS bags or column logs; mapped as one log, in
-        this order. Empty for a grid fed by other means (a live node: :func:`make_grid`).
-    grid : GridRecipe
-        The grid: fixed over ``grid.bounds``, else tiled and grown to every cone.
-    log : LogOptions
-        How robot logs and bags are read (a rig or poses make every input a robot log).
-    margin : float
-        Unbounded maps: border in metres kept around the explored extent, >= 0.
-    checkpoints : Checkpoints or None
-        One-process builds: write and resume checkpoints.
-    fleet : FleetOptions or None
-        Build on a Dask cluster instead of this process (no checkpoints then).
-    chunk : int
-        Readings per ``update_many`` call of a one-process build.
-    method : str or None
-        A batch method that is no fusion method (``"forward"``: the forward-model map of the
-        whole input over ``grid``'s bounds or the readings' extent, at ``grid``'s resolution,
-        with ``grid``'s sonar); None: ``grid.method``.
-    """
-
-    inputs: tuple[Path, ...]
-    grid: GridRecipe
-    log: LogOptions = field(default_factory=LogOptions)
-    margin: float = 0.5
-    checkpoints: Checkpoints | None = None
-    fleet: FleetOptions | None = None
-    chunk: int = DEFAULT_CHUNK
-    method: str | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "inputs", tuple(Path(p) for p in self.inputs))
-        if not (math.isfinite(self.margin) and self.margin >= 0.0):
-            raise ConfigError(f"--margin must be a finite length >= 0 m (got {self.margin:g})")
-        if self.method is not None and self.method != FORWARD:
-            raise ConfigError(
-                f"a build's batch method must be {FORWARD!r} or None (got {self.method!r}); "
-                "fusion methods are the grid recipe's"
-            )
-        if self.method == FORWARD:
-            self._check_forward()
-        if self.fleet is not None and self.checkpoints is not None and self.checkpoints.active:
-            raise ConfigError(
-                "--checkpoint-every/--checkpoint-seconds/--resume apply to one-process builds; "
-                "a fleet build (--workers/--scheduler) recomputes lost shards itself"
-            )
-
-    def _check_forward(self) -> None:
-        """Refuse what a forward map cannot do: it is a batch map of one whole log."""
-        why = None
-        if self.grid.half_life is not None:
-            why = "--half-life: a forward map is a batch map of a whole log; it does not forget"
-        elif self.fleet is not None:
-            why = (
-                "--workers/--scheduler: a forward map is built on one process (every reading "
-                "explains every other: it cannot be split into shards)"
-            )
-        elif self.checkpoints is not None and self.checkpoints.active:
-            why = "--checkpoint-every/--checkpoint-seconds/--resume: it has no partial state"
-        if why is not None:
-            raise ConfigError(f"{why} (does not apply to --method forward)")
-
-    @property
-    def name(self) -> str:
-        """The build's method: the batch method, else the grid's fusion method."""
-        return self.method if self.method is not None else self.grid.method
-
-    @property
-    def has_log(self) -> bool:
-        """Whether some input is a robot log (then the outputs include map_server files)."""
-        return any(is_log(path, self.log) for path in self.inputs)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class Inputs:
-    """The readings of every input, in order, with their sensor models and the logs read."""
-
-    readings: Readings
-    models: Sequence[SonarModel] | None
-    logs: tuple[RobotLog, ...]
-
-    def batch(self) -> ReadingBatch:
-        """The readings as the grid steps take them."""
-        rd = self.readings
-        return ReadingBatch(x=rd.x, y=rd.y, theta=rd.theta, r=rd.r, t=rd.t, models=self.models)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
-class BuildResult:
-    """A finished build: the fixed grid, the inputs and what the build did."""
-
-    config: BuildConfig
-    grid: ResponseGrid | ForwardMap
-    inputs: Inputs
-    seconds: float
-    fleet: FleetReport | None = None
-
-
-def with_suffix(prefix: str | Path, suffix: str) -> Path:
-    """``prefix`` with ``suffix`` appended to its name (``maps/lab`` -> ``maps/lab.npz``)."""
-    path = Path(prefix)
-    return path.with_name(path.name + suffix)
-
-
-def is_log(path: Path, log: LogOptions) -> bool:
-    """Whether ``path`` is read as a robot log (a spec, a bag, or columns with a rig/poses)."""
-    return log_kind(path) != "columns" or log.rig is not None or log.poses is not None
 
 
 def read_inputs(config: BuildConfig, *, say: Say | None = None) -> Inputs:
@@ -320,22 +175,14 @@ class _Reporters:
     progress: ProgressFn | None
 
 
-#: A grid step: the readings, the build's settings and its reporters -> the grid built
-#: (fixed or tiled) and the fleet's report (None when built on this process).
-GridStep = Callable[
-    [ReadingBatch, BuildConfig, _Reporters], tuple[AnyGrid | ForwardMap, FleetReport | None]
-]
+#: A grid step of a one-process build: the readings, the build's settings and its
+#: reporters -> the grid built (fixed or tiled).
+GridStep = Callable[[ReadingBatch, BuildConfig, _Reporters], AnyGrid | ForwardMap]
 
 
-def fuse(
-    batch: ReadingBatch, config: BuildConfig, report: _Reporters
-) -> tuple[AnyGrid, FleetReport | None]:
+def fuse(batch: ReadingBatch, config: BuildConfig, report: _Reporters) -> AnyGrid:
     """The fusion methods' step: the readings one after the other into :func:`make_grid`'s
-    grid, in chunks with checkpoints (resuming one when asked), or sharded on a fleet."""
-    if config.fleet is not None:
-        merged, fleet = build_fleet(batch, config.grid, config.fleet)
-        report.say(fleet.text())
-        return merged, fleet
+    grid, in chunks with checkpoints (resuming one when asked)."""
     plan = BuildPlan(chunk=config.chunk)
     grid: AnyGrid | None = None
     cp = config.checkpoints
@@ -365,7 +212,7 @@ def fuse(
             progress(done, total)
 
     build_in_chunks(grid, batch, plan, progress=advance)
-    return grid, None
+    return grid
 
 
 def _forward_spec(batch: ReadingBatch, config: BuildConfig) -> GridSpec:
@@ -381,14 +228,12 @@ def _forward_spec(batch: ReadingBatch, config: BuildConfig) -> GridSpec:
     return GridSpec.from_bounds(*bounds, resolution=recipe.resolution)
 
 
-def forward(
-    batch: ReadingBatch, config: BuildConfig, report: _Reporters
-) -> tuple[ForwardMap, None]:
+def forward(batch: ReadingBatch, config: BuildConfig, report: _Reporters) -> ForwardMap:
     """The forward map's step: every reading at once (EM, respgrid.forward); ``progress``
     counts EM iterations."""
     models = list(batch.models) if batch.models is not None else None
     sonar = models if models is not None else config.grid.sonar
-    fmap = forward_map(
+    return forward_map(
         _forward_spec(batch, config),
         sonar,
         batch.x,
@@ -399,7 +244,6 @@ def forward(
         options=ForwardOptions(),
         progress=report.progress,
     )
-    return fmap, None
 
 
 def grid_step(method: str) -> GridStep:
@@ -415,17 +259,15 @@ def grid_step(method: str) -> GridStep:
     return fuse
 
 
-def _as_fixed(grid: AnyGrid | ForwardMap, margin: float) -> ResponseGrid | ForwardMap:
-    """A tiled grid as a fixed one over its explored extent plus ``margin`` metres of border."""
-    if isinstance(grid, (ResponseGrid, ForwardMap)):
-        return grid
-    return grid.to_grid(grid.padded_extent(margin))
-
-
 def build(
     config: BuildConfig, *, progress: ProgressFn | None = None, say: Say | None = None
 ) -> BuildResult:
     """Read the inputs and build the map (see the module); nothing is written but checkpoints.
+
+    A build with fleet options (``config.fleet``) runs on its workers, each reading its own
+    share of the inputs where they lie (:func:`respgrid.pipeline.remote.build_from_paths`):
+    the readings never pass through this process, ``progress`` is not called and the
+    result's ``inputs.readings`` holds only the points its picture draws.
 
     Parameters
     ----------
@@ -441,17 +283,17 @@ def build(
     RespgridError
         Unreadable inputs, invalid settings, a checkpoint of another build, ...
     """
+    if config.fleet is not None:
+        return build_from_paths(config, say=say)
     reporters = _Reporters(say=say or (lambda text: None), progress=progress)
     inputs = read_inputs(config, say=reporters.say)
     start = time.perf_counter()
-    grid, fleet = grid_step(config.name)(inputs.batch(), config, reporters)
-    fixed = _as_fixed(grid, config.margin)
+    grid = grid_step(config.name)(inputs.batch(), config, reporters)
     return BuildResult(
         config=config,
-        grid=fixed,
+        grid=as_fixed(grid, config.margin),
         inputs=inputs,
         seconds=time.perf_counter() - start,
-        fleet=fleet,
     )
 
 

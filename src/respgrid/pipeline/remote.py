@@ -36,8 +36,8 @@ from respgrid.io.logs import LogOptions
 from respgrid.io.readings import Readings
 from respgrid.io.robotlog import LogSummary, RobotLog
 from respgrid.mapping.tiles import GridRecipe
-from respgrid.pipeline.build import BuildConfig, BuildResult, Inputs, _as_fixed, is_log
 from respgrid.pipeline.checkpoint import ReadingBatch, grid_from_state
+from respgrid.pipeline.config import BuildConfig, BuildResult, Inputs, as_fixed, is_log
 from respgrid.pipeline.fleet import (
     FleetReport,
     PartialState,
@@ -255,7 +255,7 @@ def build_from_paths(
     for text in dict.fromkeys(w for d in reports for w in d.warnings):
         tell(f"warning: {printable(text)}")
     grid = grid_from_state(meta, arrays, "fleet result")
-    fixed = _as_fixed(grid, config.margin)
+    fixed = as_fixed(grid, config.margin)
     logs = tuple(log for i in range(len(inputs)) if (log := _merged_log(by_input[i])) is not None)
     xy = [d.points for d in reports if d.points is not None]
     drawn = np.concatenate(xy) if xy else np.zeros((0, 2))

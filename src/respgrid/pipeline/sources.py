@@ -43,8 +43,8 @@ from respgrid.io.rigs import Rig
 from respgrid.io.robotlog import LogSummary
 from respgrid.io.sanity import check_readings, plan_for
 from respgrid.mapping.tiles import GridRecipe
-from respgrid.pipeline.build import is_log
 from respgrid.pipeline.checkpoint import ReadingBatch
+from respgrid.pipeline.config import is_log
 from respgrid.pipeline.fleet import shard_ranges
 
 __all__ = [
