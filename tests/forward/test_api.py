@@ -21,7 +21,12 @@ from respgrid import (
 )
 from respgrid.evaluate import evaluate_map, no_evidence_value
 from respgrid.forward.kernels import _window_sums, answer_table, face_table
-from respgrid.forward.model import AnswerModel, fit_answer_model, sweep_visibility
+from respgrid.forward.model import (
+    AnswerModel,
+    continuity_log_prior,
+    fit_answer_model,
+    sweep_visibility,
+)
 from respgrid.forward.store import write_forward
 from respgrid.mapping.freespace import FreeSpaceThresholds
 
@@ -214,6 +219,8 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"sweeps": 1}, "sweeps must be True or False"),
         ({"gain_tolerance": -1.0}, "gain_tolerance must be >= 0"),
         ({"facing": 1.0}, r"facing must be in \(0, pi/4\) rad"),
+        ({"continuity": -0.5}, "continuity must be a finite value >= 0"),
+        ({"continuity": math.inf}, "continuity must be a finite value >= 0"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -307,3 +314,56 @@ def test_a_swept_log_takes_its_visibility_angle_from_its_sweeps() -> None:
         spec, SonarModel(max_range=6.0), xy, xy, th, r, options=ForwardOptions(sweeps=False)
     )
     assert fixed.report.critical_angle_from == "em"
+
+
+def test_continuity_prior_by_hand() -> None:
+    # A wall along x through row 3 (p = 1), free cells (p = 0) elsewhere, K = 4 normal bins
+    # of 45 degrees: bins 1 and 2 (67.5 and 112.5 degrees) have their tangents nearest the
+    # x axis, bins 0 and 3 (22.5 and 157.5 degrees) nearest the y axis.
+    p = np.zeros((7, 6))
+    p[3, :] = 1.0
+    bonus = continuity_log_prior(p, 4, 0.5)
+    assert bonus.shape == (4, 7, 6)
+    # On the wall, a normal across it: both tangent neighbours occupied, both normal ones
+    # free: beta (1 + 1 - 0 - 0).
+    assert bonus[1, 3, 2] == pytest.approx(1.0)
+    assert bonus[2, 3, 2] == pytest.approx(1.0)
+    # On the wall, a normal along it: the wall is across the surface: beta (0 + 0 - 1 - 1).
+    assert bonus[0, 3, 2] == pytest.approx(-1.0)
+    assert bonus[3, 3, 2] == pytest.approx(-1.0)
+    # Beside the wall, a surface parallel to it would make the wall two cells thick.
+    assert bonus[1, 2, 2] == pytest.approx(-0.5)
+    assert bonus[1, 4, 2] == pytest.approx(-0.5)
+    # At the wall's end (column 0) the missing neighbour is unknown: beta (1/2 + 1).
+    assert bonus[1, 3, 0] == pytest.approx(0.75)
+    # Free all around: nothing either way; at the grid's edge the row beyond is unknown.
+    assert bonus[1, 1, 2] == pytest.approx(0.0)
+    assert bonus[1, 0, 2] == pytest.approx(-0.25)
+    # Linear in beta; beta = 0 is no prior.
+    assert np.allclose(continuity_log_prior(p, 4, 1.0), 2.0 * bonus)
+    assert not continuity_log_prior(p, 4, 0.0).any()
+    # A map of unknowns gives no factor.
+    assert not continuity_log_prior(np.full((4, 4), 0.5), 36, 0.5).any()
+
+
+def test_continuity_prior_extends_a_wall_but_not_over_its_evidence() -> None:
+    # A wall along y = 2, seen at normal incidence from y = 1, with a 20 cm gap in the middle
+    # where the readings came back with no echo (a doorway).
+    x = np.arange(0.5, 4.51, 0.05)
+    r = np.where(np.abs(x - 2.5) < 0.11, math.inf, 0.995)
+    spec = GridSpec.from_bounds(0.0, 0.0, 5.0, 4.0, resolution=0.05)
+    sonar = SonarModel(beam_width=math.radians(20.0), max_range=6.0, min_range=0.1)
+    y, th = np.full(x.size, 1.0), np.full(x.size, math.pi / 2)
+    plain = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(continuity=0.0))
+    fmap = forward_map(spec, sonar, x, y, th, r)
+    rows, cols = spec.to_cell(np.array([2.35, 2.5, 2.65]), np.full(3, 1.99))
+    edges, centre = (rows[[0, 2]], cols[[0, 2]]), (rows[1], cols[1])
+    # The wall's ends at the gap are more likely occupied with the prior than without ...
+    assert np.all(fmap.occupancy()[edges] > plain.occupancy()[edges])
+    # ... but the no-echo readings keep the gap open, and the wall stays one cell thick.
+    assert fmap.occupancy()[centre] < 0.5
+    wall_rows, wall_cols = spec.to_cell(np.arange(0.8, 2.2, 0.05), np.full(28, 1.99))
+    on = fmap.occupancy()[wall_rows, wall_cols]
+    assert np.all(on > 0.9)
+    assert np.all(fmap.occupancy()[wall_rows - 1, wall_cols] < 0.5)  # in front: free
+    assert np.all(fmap.occupancy()[wall_rows + 1, wall_cols] < on - 0.4)  # behind: hidden

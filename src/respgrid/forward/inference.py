@@ -38,6 +38,7 @@ from respgrid.forward.model import (
     READING_COLUMNS,
     AnswerModel,
     ForwardOptions,
+    continuity_log_prior,
     fit_answer_model,
     sweep_visibility,
 )
@@ -158,7 +159,8 @@ def _posterior(
     surface of normal bin ``k`` against a free cell gains ``sum_m C_m log(rho_k(m) / eps_c)
     + P_m log(1 - rho_k(m))`` (the expected complete-data log-likelihood, Thrun 2003), with
     ``rho_k(m)`` = ``rho_hi`` within the critical angle, ``rho_lo`` beyond it; omni answers
-    with ``rho_omni`` from everywhere.
+    with ``rho_omni`` from everywhere. The prior of a surface of normal bin ``k`` carries the
+    surface-continuity factor of :func:`continuity_log_prior` (``options.continuity``).
     """
     k = options.orientations
     p_map, orient_map = current
@@ -169,9 +171,10 @@ def _posterior(
             for rate in (answer.rho_hi, answer.rho_lo, answer.rho_omni)
         ]
     )
-    log_prior = np.ascontiguousarray(
-        math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
-    )
+    log_prior = math.log(options.prior) + np.log(_orientation_prior(p_map, orient_map, options))
+    if options.continuity > 0.0:
+        log_prior[:k] += continuity_log_prior(p_map, k, options.continuity)
+    log_prior = np.ascontiguousarray(log_prior)
     shape = acc.causes.shape[2:]
     p = np.empty(shape)
     orient = np.empty((k + 1, *shape))

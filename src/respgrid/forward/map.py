@@ -28,13 +28,15 @@ __all__ = ["FitReport", "ForwardMap"]
 
 # A never-observed cell's p(occupied) (the contract of ForwardMap.occupancy).
 UNOBSERVED = 0.5
-# The options a file of the first version was built with, where its metadata lacks them.
+# The options a file of an earlier version was built with, where its metadata lacks them
+# (continuity: the first two versions).
 _FIRST_VERSION = {
     "visibility": False,
     "start": "bayes",
     "start_directions": 8,
     "sweeps": False,
     "gain_tolerance": 0.0,
+    "continuity": 0.0,
 }
 
 

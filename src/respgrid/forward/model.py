@@ -48,6 +48,7 @@ __all__ = [
     "AnswerModel",
     "FitReport",
     "ForwardOptions",
+    "continuity_log_prior",
     "fit_answer_model",
     "sweep_visibility",
 ]
@@ -130,6 +131,12 @@ class ForwardOptions:
     smoothness : float
         Share of a cell's orientation prior that follows its occupied neighbours (surfaces
         are continuous), in [0, 1). Default 0 (off: it did not help on seeds >= 1000).
+    continuity : float
+        Weight ``beta`` (nats) of the surface-continuity prior
+        (:func:`continuity_log_prior`): a surface of normal bin ``k`` is more likely where its
+        neighbours along the surface are occupied, and less where its neighbours along the
+        normal are (a wall is a thin line). >= 0; 0 is off. Default 0.5 (chosen on seeds
+        1000-1004 of paper-lab and mirror-hallway at 31, 44, 55 dB: docs/forward-map.md, 5).
     initial_critical_angle : float
         Radians; the EM's starting value of ``gamma``. Default 15 degrees.
     fit_answer : bool
@@ -174,6 +181,7 @@ class ForwardOptions:
     prior: float = 0.5
     omni_prior: float = 0.1
     smoothness: float = 0.0
+    continuity: float = 0.5
     initial_critical_angle: float = math.radians(15.0)
     fit_answer: bool = True
     eps: float = 0.05
@@ -217,6 +225,12 @@ class ForwardOptions:
             raise ConfigError(f"gain_tolerance must be >= 0 (got {self.gain_tolerance!r})")
         if not (isinstance(self.smoothness, int | float) and 0.0 <= self.smoothness < 1.0):
             raise ConfigError(f"smoothness must be in [0, 1) (got {self.smoothness!r})")
+        if not (
+            isinstance(self.continuity, int | float)
+            and math.isfinite(self.continuity)
+            and self.continuity >= 0.0
+        ):
+            raise ConfigError(f"continuity must be a finite value >= 0 (got {self.continuity!r})")
         if not (isinstance(self.damping, int | float) and 0.0 < self.damping <= 1.0):
             raise ConfigError(f"damping must be in (0, 1] (got {self.damping!r})")
         if not 0.0 < self.initial_critical_angle < math.pi / 2:
@@ -274,6 +288,63 @@ class ForwardOptions:
     def facing_bins(self) -> int:
         """``facing`` in orientation bins (at least 1: the normal's own bin)."""
         return max(1, round(self.facing / (math.pi / int(self.orientations))))
+
+
+def _neighbour(angle: float) -> tuple[int, int]:
+    """The 8-neighbour ``(d_row, d_col)`` nearest the direction ``angle`` (rad, map frame)."""
+    return round(math.sin(angle)), round(math.cos(angle))
+
+
+def continuity_log_prior(
+    p: NDArray[np.float64], orientations: int, weight: float
+) -> NDArray[np.float64]:
+    """The surface-continuity prior of a specular surface, per normal bin: log factors
+    ``(K, rows, cols)`` on its prior.
+
+    A smooth surface continues along its tangent and is one cell thick along its normal. With
+    ``nu_k = (k + 1/2) pi / K`` the normal of bin ``k``, ``t_1, t_2`` the two 8-neighbours
+    nearest the tangent directions ``nu_k +- pi/2`` and ``n_1, n_2`` those nearest ``nu_k`` and
+    ``nu_k + pi``, a cell's log prior of "surface of normal bin ``k``" gains
+
+        ``beta (p_t1 + p_t2 - p_n1 - p_n2)``;
+
+    cells beyond the grid count as unknown (``p = 1/2``). The EM takes ``p`` from the current
+    map (a mean-field step of a pairwise prior: each cell against its neighbours'
+    posteriors).
+
+    Parameters
+    ----------
+    p : array, shape (rows, cols)
+        The current p(occupied).
+    orientations : int
+        ``K``.
+    weight : float
+        ``beta`` (nats), >= 0.
+
+    Examples
+    --------
+    >>> p = np.zeros((5, 5)); p[2, :] = 1.0  # a wall along x through the middle row
+    >>> bonus = continuity_log_prior(p, 4, 0.5)
+    >>> float(bonus[1, 2, 2]), float(bonus[1, 1, 2])  # normal bin 1 (67.5 deg): on, beside it
+    (1.0, -0.5)
+    """
+    rows, cols = p.shape
+    w = np.pad(p - 0.5, 1)  # the 1/2s cancel inside the grid; beyond it, unknown
+    shifted: dict[tuple[int, int], NDArray[np.float64]] = {}
+
+    def at(offset: tuple[int, int]) -> NDArray[np.float64]:
+        if offset not in shifted:
+            dr, dc = offset
+            shifted[offset] = w[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+        return shifted[offset]
+
+    out = np.empty((orientations, rows, cols))
+    for k in range(orientations):
+        nu = (k + 0.5) * math.pi / orientations
+        along = at(_neighbour(nu + math.pi / 2)) + at(_neighbour(nu - math.pi / 2))
+        across = at(_neighbour(nu)) + at(_neighbour(nu + math.pi))
+        out[k] = weight * (along - across)
+    return out
 
 
 # Regions of constant range (sweep_visibility): consecutive readings whose ranges differ by
