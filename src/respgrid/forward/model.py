@@ -24,6 +24,8 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
   spread uniformly over the sensor's range;
 - **spurious readings**: a share ``eps`` of echoes is uniform noise, a share ``eps_drop`` of
   the answers is lost (a no-echo reading in spite of a surface).
+- **surface continuity** (the map's prior): a surface continues along its tangent and is one
+  cell thick along its normal (:func:`continuity_log_prior`).
 
 ``gamma`` is estimated from the log's regions of constant range (:func:`sweep_visibility`)
 or, without them, by EM (:func:`fit_answer_model`), ``rho_hi`` by EM; the others are fixed,
