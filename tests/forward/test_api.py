@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -164,6 +165,24 @@ def test_a_first_version_file_loads_with_its_options(fmap: ForwardMap, tmp_path:
     assert ForwardMap.load(tmp_path / "new.npz").options == fmap.options
     # responses() reads the facing window of the model the map was built with.
     assert old.responses().shape == fmap.responses().shape == (8, *SPEC.shape)
+
+
+def test_a_second_version_file_loads_without_the_continuity_prior(
+    fmap: ForwardMap, tmp_path: Path
+) -> None:
+    # A file written before the continuity prior lacks its option: it reads as 0 (off), and
+    # the file's other options stay as written.
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    meta["options"].pop("continuity")
+    write_forward(tmp_path / "second.npz", meta, arrays)
+    second = ForwardMap.load(tmp_path / "second.npz")
+    assert second.options.continuity == 0.0
+    assert fmap.options.continuity == 0.5
+    assert second.options == ForwardOptions(**{**asdict(fmap.options), "continuity": 0.0})
 
 
 def test_forward_is_not_a_response_grid_method() -> None:
