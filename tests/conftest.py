@@ -8,6 +8,11 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
+# The kernels under test are the compiled ones: no call goes to their numpy twin unless a
+# test asks (tests/fusion/test_numpy_path.py); subprocesses inherit it. Set the variable to
+# "always" to run the suite through the numpy twin instead.
+os.environ.setdefault("RESPGRID_NUMPY_KERNELS", "never")
+
 settings.register_profile(
     "ci", max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )

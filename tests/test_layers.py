@@ -111,6 +111,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "registry": {"bayes", "dempster_shafer", "winner_take_all", "rule"},
         "exp2": set(),  # glibc's exp2, written out so that forgetting's row loops vectorise
         "forgetting": {"exp2", "kernels"},
+        "numpy_path": {"kernels"},  # the kernels' numpy twin, for cold starts
+        "dispatch": {"kernels", "numpy_path"},  # compiled kernel or numpy twin, per call
         "reference": set(),
     },
     "respgrid.store": {

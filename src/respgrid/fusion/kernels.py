@@ -92,6 +92,7 @@ __all__ = [
     "MODEL_COLUMNS",
     "PARAM_COLUMNS",
     "WINNER_TAKE_ALL",
+    "Call",
     "Cells",
     "Cover",
     "Deltas",
@@ -112,6 +113,9 @@ __all__ = [
     "fill_params_parallel",
     "pack_one",
     "pack_reading",
+    "parallel_call",
+    "run",
+    "serial_call",
 ]
 
 _NEG_ZERO = np.float32(-0.0)
@@ -624,6 +628,54 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
     return compiled
 
 
+class Call(NamedTuple):
+    """A compiled entry and the arguments it is called with (:func:`run`)."""
+
+    entry: Callable[..., None]
+    args: tuple[object, ...]
+
+
+def run(call: Call) -> None:
+    """Call ``call.entry`` on ``call.args``, compiling it first (or loading it from numba's
+    cache) under :func:`compiling_rows` if this process has not yet."""
+    _run(call.entry, *call.args)
+
+
+def serial_call(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: State,
+    layers: Layers,
+) -> Call:
+    """The call :func:`apply_serial` makes (its entry, not yet compiled perhaps)."""
+    # One worker owning every stripe, with the job's numbers as arguments (not constants),
+    # so the machine code is the parallel workers'.
+    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
+    job = (0, 1, BLOCK_ROWS)
+    return Call(entry, (job, params, grid, (state.a, state.b), (layers.coverage, layers.hits)))
+
+
+def parallel_call(
+    method: int,
+    params: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    state: State,
+    layers: Layers,
+    threads: Threads,
+) -> Call:
+    """The call :func:`apply_parallel` makes."""
+    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), True)
+    args = (
+        params,
+        grid,
+        (state.a, state.b),
+        (layers.coverage, layers.hits),
+        (threads.workers, threads.stripe),
+    )
+    return Call(entry, args)
+
+
 def apply_serial(
     method: int,
     params: NDArray[np.float64],
@@ -646,11 +698,7 @@ def apply_serial(
     layers : Layers
         The optional layers and whether to write them.
     """
-    # One worker owning every stripe, with the job's numbers as arguments (not constants),
-    # so the machine code is the parallel workers'.
-    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
-    job = (0, 1, BLOCK_ROWS)
-    _run(entry, job, params, grid, (state.a, state.b), (layers.coverage, layers.hits))
+    run(serial_call(method, params, grid, state, layers))
 
 
 def apply_parallel(
@@ -663,15 +711,7 @@ def apply_parallel(
 ) -> None:
     """:func:`apply_serial` on ``threads.workers`` threads, each owning interleaved row
     stripes of ``threads.stripe`` rows (rounded up to a power of two)."""
-    entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), True)
-    _run(
-        entry,
-        params,
-        grid,
-        (state.a, state.b),
-        (layers.coverage, layers.hits),
-        (threads.workers, threads.stripe),
-    )
+    run(parallel_call(method, params, grid, state, layers, threads))
 
 
 @numba.njit(cache=True, inline="always")

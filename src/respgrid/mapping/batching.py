@@ -38,7 +38,7 @@ from respgrid.core.params import (
 )
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError
-from respgrid.fusion import FusionRule, kernels
+from respgrid.fusion import FusionRule, dispatch, kernels
 
 __all__ = [
     "BATCH_READINGS",
@@ -277,15 +277,11 @@ def pack_batch(
     else:
         params = np.empty((count, width), dtype=np.float64)
     times = ts if forget and ts is not None else np.empty(0, dtype=np.float64)
-    fill = (
-        kernels.fill_params_parallel
-        if count >= _PARALLEL_FILL_MIN_READINGS and numba.get_num_threads() > 1
-        else kernels.fill_params
-    )
-    kept, clipped = fill(
+    kept, clipped = dispatch.fill_params(
         kernels.ReadingArrays(xs, ys, ths, rs, times, arc),
         kernels.Models(models, model_of),
         kernels.PackGrid(packing.directions, packing.bounds),
         params,
+        parallel=count >= _PARALLEL_FILL_MIN_READINGS and numba.get_num_threads() > 1,
     )
     return params[:kept], clipped

@@ -38,6 +38,7 @@ from respgrid.fusion import (
     FusionRule,
     Layers,
     Method,
+    dispatch,
     forgetting,
     kernels,
     rule_for,
@@ -469,7 +470,7 @@ class ResponseGrid:
         d_arc = batching.arc_delta_one(self._packing, p, r)
         # Floats, so that one compiled signature serves every caller.
         reading = (float(x), float(y), float(theta), float(r), math.nan if t is None else float(t))
-        packed, clipped = kernels.pack_one(
+        packed, clipped = dispatch.pack_one(
             *reading, d_arc, p.model, self._n, self._packing.bounds, self._one
         )
         if packed == kernels.BAD_POSE:
@@ -491,7 +492,7 @@ class ResponseGrid:
             self._forget(self._one)
         else:
             self._check_marks(self._one)
-            kernels.apply_serial(
+            dispatch.apply_serial(
                 self._rule.code, self._one, self._grid_params, *self._kernel_layers()
             )
         self._dirty = True
@@ -581,7 +582,7 @@ class ResponseGrid:
         rows = np.ascontiguousarray(params)
         if rows.shape[0]:
             self._apply(rows)
-            self.clipped += int(kernels.count_beyond(rows, self._packing.bounds))
+            self.clipped += dispatch.count_beyond(rows, self._packing.bounds)
         if times is not None:
             self.time = latest_time(self.time, times)
         self.used += int(rows.shape[0])
@@ -695,11 +696,13 @@ class ResponseGrid:
             and self._spec.rows > _UPDATE_STRIPE_ROWS
         ):
             threads = kernels.Threads(workers, _UPDATE_STRIPE_ROWS)
-            kernels.apply_parallel(
+            dispatch.apply_parallel(
                 self._rule.code, params, self._grid_params, *self._kernel_layers(), threads
             )
         else:
-            kernels.apply_serial(self._rule.code, params, self._grid_params, *self._kernel_layers())
+            dispatch.apply_serial(
+                self._rule.code, params, self._grid_params, *self._kernel_layers()
+            )
         self._dirty = True
 
     # -- results -------------------------------------------------------------------------
