@@ -8,9 +8,16 @@ wall and CPU seconds. On a shared machine the wall time moves with the load; the
 a compile (one thread) is close to its wall time on an idle one, and the ratio cold / warm
 is what issue 17's demo target uses.
 
-Run: ``python benchmarks/coldstart.py [--repeats 3] [--demo]`` (``--demo`` adds
-``respgrid demo``, about a minute per cold run). ``benchmarks/run.py`` uses
-:func:`run_command` for its "W1 end to end" line.
+Each sequence of runs shares one fresh numba cache and sets ``RESPGRID_NUMPY_KERNELS`` per
+run (:data:`W1_STEPS`, :data:`DEMO_STEPS`): the default ``auto`` runs a cold start's small
+batches on the kernels' numpy twin instead of compiling (``respgrid.fusion.dispatch``),
+``never`` compiles as respgrid did before. CPU seconds are the process's (user + system),
+the steadier figure on a shared machine.
+
+Run: ``python benchmarks/coldstart.py [--repeats 3] [--demo] [--demo-never]`` (``--demo``
+adds ``respgrid demo`` cold and warm, about a minute per cold run; ``--demo-never`` the
+same with ``never``). ``benchmarks/run.py`` uses :func:`run_command` for its "W1 end to
+end" line.
 """
 
 from __future__ import annotations
@@ -96,29 +103,44 @@ def compiled_units(result: dict[str, Any], top: int = 4) -> str:
     return ", ".join(shown) + (f", {rest} more" if rest > 0 else "")
 
 
-def cold_and_warm(argv: Callable[[str], list[str]], repeats: int) -> dict[str, Any]:
-    """``repeats`` pairs of runs of ``respgrid argv(tag)``, each a cold one with a fresh cache
-    then a warm one (``tag`` names the run, for its output paths)."""
-    runs: list[tuple[dict[str, Any], dict[str, Any]]] = []
+# Runs of one command in a row, each with the setting of ``RESPGRID_NUMPY_KERNELS``, sharing
+# a numba cache made fresh for the first. W1: cold (the default: the numpy twin, nothing
+# compiled), again (nothing was cached, so the same), compiling (``never``: what a cold run
+# did before the numpy twin, and the cache filled) and warm (the compiled kernels loaded).
+W1_STEPS = (("cold", "auto"), ("again", "auto"), ("compiling", "never"), ("warm", "auto"))
+DEMO_STEPS = (("cold", "auto"), ("warm", "auto"))
+DEMO_NEVER_STEPS = (("cold never", "never"), ("warm never", "never"))
+
+
+def cold_and_warm(
+    argv: Callable[[str], list[str]], repeats: int, steps: tuple[tuple[str, str], ...]
+) -> dict[str, dict[str, Any]]:
+    """``repeats`` sequences of runs of ``respgrid argv(tag)``, one per step ``(label,
+    setting)``, each sequence with a fresh numba cache (``tag`` names the run, for its output
+    paths); by label, the medians of wall and CPU seconds and of the compiles', and the
+    compiled units of the middle sequence."""
+    runs: list[dict[str, dict[str, Any]]] = []
     for i in range(repeats):
         with tempfile.TemporaryDirectory(prefix="respgrid-numba-") as cache:
-            cold = run_command(argv(f"cold{i}"), Path(cache))
-            warm = run_command(argv(f"warm{i}"), Path(cache))
-        runs.append((cold, warm))
+            seq = {}
+            for label, mode in steps:
+                env = {**os.environ, "RESPGRID_NUMPY_KERNELS": mode}
+                tag = f"{label.replace(' ', '-')}{i}"
+                seq[label] = run_command(argv(tag), Path(cache), env)
+        runs.append(seq)
 
-    def median(which: int, key: str) -> float:
-        return float(statistics.median(r[which][key] for r in runs))
+    def median(label: str, key: str) -> float:
+        return float(statistics.median(r[label][key] for r in runs))
 
     return {
-        "cold": median(0, "wall"),
-        "cold_cpu": median(0, "cpu"),
-        "compile": median(0, "compile_wall"),
-        "compile_cpu": median(0, "compile_cpu"),
-        "warm": median(1, "wall"),
-        "warm_cpu": median(1, "cpu"),
-        "ratio": statistics.median(c["wall"] / w["wall"] for c, w in runs),
-        "units": compiled_units(runs[len(runs) // 2][0]),
-        "runs": runs,
+        label: {
+            "wall": median(label, "wall"),
+            "cpu": median(label, "cpu"),
+            "compile": median(label, "compile_wall"),
+            "compile_cpu": median(label, "compile_cpu"),
+            "units": compiled_units(runs[len(runs) // 2][label]),
+        }
+        for label, _ in steps
     }
 
 
@@ -144,26 +166,51 @@ def main() -> int:
     if len(sys.argv) > 2 and sys.argv[1] == "--trace":
         return _trace(Path(sys.argv[2]), sys.argv[4:])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=3, help="cold/warm pairs (default 3)")
+    parser.add_argument("--repeats", type=int, default=3, help="sequences of runs (default 3)")
     parser.add_argument("--demo", action="store_true", help="also time `respgrid demo`")
+    parser.add_argument(
+        "--demo-never", action="store_true", help="and the demo with RESPGRID_NUMPY_KERNELS=never"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="respgrid-coldstart-") as tmp:
         folder = Path(tmp)
         csv = _w1_csv(folder)
-        commands: dict[str, Callable[[str], list[str]]] = {
-            "build W1": lambda tag: ["build", str(csv), "--out", str(folder / f"w1-{tag}")]
-        }
-        if args.demo:
-            commands["demo"] = lambda tag: ["demo", "--out", str(folder / f"demo-{tag}")]
-        load = os.getloadavg()[0]
-        print(f"medians of {args.repeats} cold/warm pairs in new processes (load {load:.1f})")
-        for label, argv in commands.items():
-            m = cold_and_warm(argv, args.repeats)
-            print(
-                f"  {label:9} cold {m['cold']:6.2f} s (cpu {m['cold_cpu']:.2f} s; compile "
-                f"{m['compile']:.2f} s, cpu {m['compile_cpu']:.2f} s: {m['units']}), warm "
-                f"{m['warm']:.2f} s (cpu {m['warm_cpu']:.2f} s), cold / warm {m['ratio']:.2f}"
+        commands: dict[str, tuple[Callable[[str], list[str]], tuple[tuple[str, str], ...]]] = {
+            "build W1": (
+                lambda tag: ["build", str(csv), "--out", str(folder / f"w1-{tag}")],
+                W1_STEPS,
             )
+        }
+
+        def demo(tag: str) -> list[str]:
+            return ["demo", "--out", str(folder / f"demo-{tag}")]
+
+        if args.demo:
+            commands["demo"] = (demo, DEMO_STEPS)
+        if args.demo_never:
+            commands["demo (never)"] = (demo, DEMO_NEVER_STEPS)
+        load = os.getloadavg()
+        print(
+            f"medians of {args.repeats} sequences of runs in new processes, each sequence with "
+            f"a fresh numba cache (load {load[0]:.1f} {load[1]:.1f} {load[2]:.1f})"
+        )
+        for name, (argv, steps) in commands.items():
+            m = cold_and_warm(argv, args.repeats, steps)
+            print(f"  {name}")
+            for label, setting in steps:
+                f = m[label]
+                compiled = f", {f['units']}" if f["units"] else ""
+                print(
+                    f"    {label:11} ({setting:6}) {f['wall']:6.2f} s (cpu {f['cpu']:6.2f} s); "
+                    f"compiling {f['compile']:5.2f} s (cpu {f['compile_cpu']:5.2f} s){compiled}"
+                )
+            first, last = steps[0][0], steps[-1][0]
+            print(
+                f"    {first} / {last}: wall {m[first]['wall'] / m[last]['wall']:.2f}, "
+                f"cpu {m[first]['cpu'] / m[last]['cpu']:.2f}"
+            )
+        load = os.getloadavg()
+        print(f"load after: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
     return 0
 
 

@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baselines
 import coldstart
 from respgrid import ConfigError, GridSpec, ResponseGrid, SonarModel, TiledGrid
-from respgrid.fusion import get_rule
+from respgrid.fusion import dispatch, get_rule
 from respgrid.fusion.reference import ReferenceGrid
 from respgrid.io.readings import Readings, write_readings_csv
 from respgrid.mapping import batching
@@ -267,17 +267,27 @@ def streaming(spec: GridSpec, method: str, n: int, count: int) -> tuple[float, f
 
 
 def end_to_end(readings: Arrays, tmp: Path) -> dict[str, Any]:
-    """``respgrid build`` on W1's CSV in fresh processes: cold numba cache, then warm; the
-    cold run's compiles by entry (``benchmarks/coldstart.py``)."""
+    """``respgrid build`` on W1's CSV in fresh processes sharing one numba cache: cold (the
+    default setting: nothing compiles, the kernels' numpy twin runs), again (still nothing
+    in the cache), with ``RESPGRID_NUMPY_KERNELS=never`` (compiling, as respgrid did before;
+    its compiles by entry, ``benchmarks/coldstart.py``) and warm (loading that)."""
     csv = tmp / "w1.csv"
     x, y, th, r = readings
     write_readings_csv(csv, Readings(x=x, y=y, theta=th, r=r, t=np.arange(len(x)) * 0.05))
     cache = tmp / "numba-cache"
     out: dict[str, Any] = {}
-    for label in ("cold", "warm", "warm2"):
-        run = coldstart.run_command(["build", str(csv), "--out", str(tmp / f"w1-{label}")], cache)
-        out[label] = run["wall"]
-        if label == "cold":
+    for label, mode in (
+        ("cold", "auto"),
+        ("again", "auto"),
+        ("compiling", "never"),
+        ("warm", "auto"),
+    ):
+        env = {**os.environ, dispatch.ENV_VAR: mode}
+        argv = ["build", str(csv), "--out", str(tmp / f"w1-{label}")]
+        run = coldstart.run_command(argv, cache, env)
+        out[label], out[f"{label}_cpu"] = run["wall"], run["cpu"]
+        out[f"{label}_compile"] = run["compile_wall"]
+        if label == "compiling":
             out["compile"], out["compile_cpu"] = run["compile_wall"], run["compile_cpu"]
             out["compiled"] = coldstart.compiled_units(run)
     start = time.perf_counter()
@@ -462,6 +472,9 @@ def main() -> None:
     parser.add_argument("--json", default="respgrid-bench.json", help="where to write results")
     parser.add_argument("--no-mrpt", action="store_true", help="skip the MRPT baseline")
     args = parser.parse_args()
+    # The compiled kernels, as a warm process runs them: no figure is of the numpy twin
+    # (the W1 end-to-end line runs new processes at the default setting).
+    dispatch.set_numpy_kernels("never")
     reps = 3 if args.quick else args.repeats
     info = machine()
     results: dict[str, Any] = {"machine": info, "rows": [], "baselines": {}, "targets": []}
@@ -728,9 +741,12 @@ def main() -> None:
     results["end_to_end"] = e2e
     print(
         f"\nW1 end to end (respgrid build: read CSV, build, write PNG and state), new processes: "
-        f"cold cache {e2e['cold']:.2f} s, warm {e2e['warm']:.2f} s / {e2e['warm2']:.2f} s "
-        f"(cold compile {e2e['compile']:.1f} s, cpu {e2e['compile_cpu']:.1f} s: "
-        f"{e2e['compiled']}; `import respgrid.cli` alone {e2e['import']:.2f} s)"
+        f"cold cache {e2e['cold']:.2f} s (cpu {e2e['cold_cpu']:.2f} s, compile "
+        f"{e2e['cold_compile']:.1f} s), again {e2e['again']:.2f} s, compiling (never) "
+        f"{e2e['compiling']:.2f} s (compile {e2e['compile']:.1f} s, "
+        f"cpu {e2e['compile_cpu']:.1f} s: {e2e['compiled']}), "
+        f"warm {e2e['warm']:.2f} s (cpu {e2e['warm_cpu']:.2f} s); "
+        f"`import respgrid.cli` alone {e2e['import']:.2f} s"
     )
     if w1_sim is not None:
         print(f"simulator: paper-lab's {len(w1[0]):,} readings in {w1_sim:.3f} s", end="")
