@@ -380,3 +380,31 @@ def test_the_setting_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
         monkeypatch.undo()
         dispatch.reset()
     assert dispatch.numpy_kernels_mode() == os.environ.get(dispatch.ENV_VAR, "auto")
+
+
+def test_an_update_entry_whose_sibling_is_compiled_compiles_at_once(
+    auto: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    @numba.njit(cache=False)
+    def entry(a: np.ndarray) -> float:
+        return float(a.sum())
+
+    @numba.njit(cache=False)
+    def other(a: np.ndarray) -> float:
+        return float(a.sum())
+
+    other(np.ones(3))
+    monkeypatch.setattr(kernels, "sibling", lambda e: other if e is entry else None)
+    assert dispatch.compiled(entry, (np.ones(3),), 1, "update")
+
+
+def test_the_serial_and_parallel_entries_of_a_variant_are_siblings() -> None:
+    state = kernels.State(np.zeros((8, 4, 4), np.float32), np.zeros((1, 1, 1), np.float32))
+    layers = kernels.Layers(np.zeros((1, 4, 4), np.uint8), np.zeros((1, 1), np.uint32), True, False)
+    params, grid = np.zeros((0, 15)), np.array([0.0, 0.0, 0.1])
+    serial = kernels.serial_call(kernels.BAYES, params, grid, state, layers).entry
+    threads = kernels.Threads(2, 16)
+    parallel = kernels.parallel_call(kernels.BAYES, params, grid, state, layers, threads).entry
+    assert kernels.sibling(serial) is parallel
+    assert kernels.sibling(parallel) is serial
+    assert kernels.sibling(kernels.count_beyond) is None

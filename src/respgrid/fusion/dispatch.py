@@ -178,7 +178,9 @@ def _load_cached(entry: Callable[..., object], args: tuple[object, ...]) -> bool
 def compiled(entry: Callable[..., object], args: tuple[object, ...], count: int, kind: str) -> bool:
     """Whether a call of ``entry`` on ``args`` runs compiled; False counts ``count`` (its
     readings, or 1 for a call) against the entry's budget ``BUDGETS[kind]``: the numpy twin
-    runs."""
+    runs. An update entry whose sibling (the same variant on one thread or on two,
+    :func:`respgrid.fusion.kernels.sibling`) is compiled in this process compiles at once:
+    its worker is compiled already."""
     mode = _SETTING.mode or numpy_kernels_mode()
     if mode == "never":
         return True
@@ -190,7 +192,8 @@ def compiled(entry: Callable[..., object], args: tuple[object, ...], count: int,
             state = _ENTRIES.setdefault(id(entry), _Entry())
     if state.ready:
         return True
-    if entry.signatures:  # type: ignore[attr-defined]
+    other = kernels.sibling(entry) if kind == "update" else None
+    if entry.signatures or (other is not None and other.signatures):  # type: ignore[attr-defined]
         state.ready = True
         return True
     if not state.probed:

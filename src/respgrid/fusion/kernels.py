@@ -116,6 +116,7 @@ __all__ = [
     "parallel_call",
     "run",
     "serial_call",
+    "sibling",
 ]
 
 _NEG_ZERO = np.float32(-0.0)
@@ -674,6 +675,14 @@ def parallel_call(
         (threads.workers, threads.stripe),
     )
     return Call(entry, args)
+
+
+def sibling(entry: Callable[..., object]) -> Callable[..., None] | None:
+    """The same variant's other entry (parallel for a serial one and back), if made."""
+    for (variant, parallel), made in _ENTRIES.items():
+        if made is entry:
+            return _ENTRIES.get((variant, not parallel))
+    return None
 
 
 def apply_serial(
