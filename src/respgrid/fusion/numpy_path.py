@@ -5,21 +5,23 @@ one update variant), and a first ``respgrid build`` of a small log would spend m
 time there. These functions compute what the compiled kernels compute, bit for bit, with
 numpy and nothing to compile; :mod:`respgrid.fusion.dispatch` chooses them for the first
 readings a variant sees in a process when it is neither compiled nor in numba's cache.
-About 100 times slower than the compiled kernels (W1: 0.1 ms per reading for Bayes), so
-they serve small batches only.
+35-80 times slower than the compiled kernels (W1: 60-130 us per reading), so they serve
+small batches only.
 
 Why the bits agree (``tests/fusion/test_numpy_path.py`` checks it):
 
-- *The cells.* The kernels' cells are those whose centre passes the exact predicate of
-  :func:`respgrid.core.cone.row_spans` (its fast path, :func:`~respgrid.core.cone.row_block`,
-  trusts its rounding only away from that predicate's boundary). Here the same predicate is
-  evaluated over the cone's bounding box with the same float64 expressions in the same
-  order: ``dx = ox + (c + 0.5) * res - sx``, ``d2 = dx * dx + dy * dy`` against
-  ``r_outer * r_outer``, the wedge's two half-planes, the unseen and front discs.
+- *The cells.* The kernels' cells are those of :func:`respgrid.core.cone.row_spans` on the
+  rows :func:`~respgrid.core.cone.cone_setup` gives (the fast path,
+  :func:`~respgrid.core.cone.row_block`, equals it: ``tests/test_cone.py``). Here the same
+  steps run on every row of a chunk of cones at once, in the same float64 expressions:
+  ``_disc_cols``'s estimate and its four fix-up steps at each end, the wedge's bounds and
+  the loops that trim the ends, then the arc, front and unseen spans. Not the cell
+  predicate over a box: at a tie ``_disc_cols`` can leave out a cell the predicate holds
+  (docs/performance.md, "Cold start").
 - *The values.* Each cell of a cone takes one float32 operation per reading, in reading
-  order (readings are applied one after another), as in the kernels: the float32 delta
-  added, or the float32 evidence ``1 / s`` of :func:`respgrid.fusion.kernels._evidence`
-  (the same float32 steps) kept when larger.
+  order, as in the kernels: the float32 delta added (``np.add.at``, which applies repeated
+  indices one after another), or the float32 evidence ``1 / s`` of
+  :func:`respgrid.fusion.kernels._evidence` (the same float32 steps) kept when larger.
 - *The packing.* The parameter row of :func:`respgrid.fusion.kernels.pack_reading`: the same
   tests, and ``math.cos``/``math.sin`` of each reading's angle (the C library's, which the
   compiled kernels call too; numpy's vectorised ``cos`` may differ in the last bit) and its
