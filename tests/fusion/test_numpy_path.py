@@ -402,9 +402,9 @@ def test_the_serial_and_parallel_entries_of_a_variant_are_siblings() -> None:
     state = kernels.State(np.zeros((8, 4, 4), np.float32), np.zeros((1, 1, 1), np.float32))
     layers = kernels.Layers(np.zeros((1, 4, 4), np.uint8), np.zeros((1, 1), np.uint32), True, False)
     params, grid = np.zeros((0, 15)), np.array([0.0, 0.0, 0.1])
-    serial = kernels.serial_call(kernels.BAYES, params, grid, state, layers).entry
+    serial = kernels.serial_call(kernels.BAYES, params, grid, state, layers)[0]
     threads = kernels.Threads(2, 16)
-    parallel = kernels.parallel_call(kernels.BAYES, params, grid, state, layers, threads).entry
+    parallel = kernels.parallel_call(kernels.BAYES, params, grid, state, layers, threads)[0]
     assert kernels.sibling(serial) is parallel
     assert kernels.sibling(parallel) is serial
     assert kernels.sibling(kernels.count_beyond) is None

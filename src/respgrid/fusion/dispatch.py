@@ -75,13 +75,26 @@ BUDGETS = {
 class _Entry:
     """What this process knows of one compiled entry."""
 
-    ready: bool = False  # compiled or loaded: run it
+    ready: bool = False  # compiled or loaded: run it (and its id in _READY)
     probed: bool = False  # numba's cache was asked (once)
     served: int = 0  # readings the numpy twin served in its place
 
 
+_READY: set[int] = set()  # ids of the entries found compiled (or loaded)
+
+
 class _Setting:
+    """The setting and, for the callers' fast test, what it lets run compiled unasked:
+    ``every`` entry (``never``) or those in ``fast`` (``auto``: the ready ones)."""
+
     mode: str | None = None  # None: not read from the environment yet
+    every: bool = False
+    fast: set[int] | frozenset[int] = frozenset()
+
+    def set(self, mode: str | None) -> None:
+        self.mode = mode
+        self.every = mode == "never"
+        self.fast = _READY if mode == "auto" else frozenset()
 
 
 _SETTING = _Setting()
@@ -100,7 +113,7 @@ def numpy_kernels_mode() -> str:
     mode = _SETTING.mode
     if mode is None:
         mode = _checked(os.environ.get(ENV_VAR, "auto"), f"the environment variable {ENV_VAR}")
-        _SETTING.mode = mode
+        _SETTING.set(mode)
     return mode
 
 
@@ -127,7 +140,7 @@ def set_numpy_kernels(mode: str) -> None:
     'never'
     >>> set_numpy_kernels(previous)
     """
-    _SETTING.mode = _checked(mode, "the numpy kernels setting")
+    _SETTING.set(_checked(mode, "the numpy kernels setting"))
 
 
 @contextlib.contextmanager
@@ -138,7 +151,7 @@ def numpy_kernels(mode: str) -> Iterator[None]:
     try:
         yield
     finally:
-        _SETTING.mode = previous
+        _SETTING.set(previous)
 
 
 def reset() -> None:
@@ -147,7 +160,8 @@ def reset() -> None:
     numba has compiled meanwhile."""
     with _LOCK:
         _ENTRIES.clear()
-        _SETTING.mode = None
+        _READY.clear()
+        _SETTING.set(None)
 
 
 def _load_cached(entry: Callable[..., object], args: tuple[object, ...]) -> bool:
@@ -181,7 +195,9 @@ def compiled(entry: Callable[..., object], args: tuple[object, ...], count: int,
     runs. An update entry whose sibling (the same variant on one thread or on two,
     :func:`respgrid.fusion.kernels.sibling`) is compiled in this process compiles at once:
     its worker is compiled already."""
-    mode = _SETTING.mode or numpy_kernels_mode()
+    if _SETTING.every or id(entry) in _SETTING.fast:
+        return True  # the callers test this first themselves: every call once it is known
+    mode = numpy_kernels_mode()
     if mode == "never":
         return True
     if mode == "always":
@@ -194,17 +210,20 @@ def compiled(entry: Callable[..., object], args: tuple[object, ...], count: int,
         return True
     other = kernels.sibling(entry) if kind == "update" else None
     if entry.signatures or (other is not None and other.signatures):  # type: ignore[attr-defined]
-        state.ready = True
-        return True
+        return _ready(entry, state)
     if not state.probed:
         state.probed = True
         if _load_cached(entry, args):
-            state.ready = True
-            return True
+            return _ready(entry, state)
     if state.served + count <= BUDGETS[kind]:
         state.served += count
         return False
-    state.ready = True  # compiled by the call
+    return _ready(entry, state)  # compiled by the call
+
+
+def _ready(entry: Callable[..., object], state: _Entry) -> bool:
+    state.ready = True
+    _READY.add(id(entry))
     return True
 
 
@@ -217,7 +236,8 @@ def apply_serial(
 ) -> None:
     """:func:`respgrid.fusion.kernels.apply_serial`, or its numpy twin on a cold start."""
     call = kernels.serial_call(method, params, grid, state, layers)
-    if compiled(call.entry, call.args, params.shape[0], "update"):
+    fast = _SETTING.every or id(call[0]) in _SETTING.fast
+    if fast or compiled(call[0], call[1], params.shape[0], "update"):
         kernels.run(call)
     else:
         numpy_path.apply_rows(method, params, grid, state, layers)
@@ -234,7 +254,7 @@ def apply_parallel(
     """:func:`respgrid.fusion.kernels.apply_parallel`, or the numpy twin (one thread: the
     state does not depend on the threads) on a cold start."""
     call = kernels.parallel_call(method, params, grid, state, layers, threads)
-    if compiled(call.entry, call.args, params.shape[0], "update"):
+    if compiled(call[0], call[1], params.shape[0], "update"):
         kernels.run(call)
     else:
         numpy_path.apply_rows(method, params, grid, state, layers)
@@ -278,10 +298,11 @@ def pack_one(
 ) -> tuple[int, bool]:
     """:func:`respgrid.fusion.kernels.pack_one` (floats, as it takes them), or its numpy twin
     on a cold start."""
+    if _SETTING.every or id(kernels.pack_one) in _SETTING.fast:
+        return kernels.pack_one(x, y, theta, r, t, d_arc, models, directions, bounds, out)
     args = (x, y, theta, r, t, d_arc, models, directions, bounds, out)
     if compiled(kernels.pack_one, args, 1, "pack_one"):
-        packed, beyond = kernels.pack_one(*args)
-        return int(packed), bool(beyond)
+        return kernels.pack_one(*args)
     one = [np.array([v]) for v in (x, y, theta, r, t, d_arc)]
     batch = kernels.ReadingArrays(*one)
     model = kernels.Models(models[:1], np.empty(0, dtype=np.int64))

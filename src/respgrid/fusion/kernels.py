@@ -629,17 +629,15 @@ def _entry(variant: int, parallel: bool) -> Callable[..., None]:
     return compiled
 
 
-class Call(NamedTuple):
-    """A compiled entry and the arguments it is called with (:func:`run`)."""
-
-    entry: Callable[..., None]
-    args: tuple[object, ...]
+# A call of an entry: the compiled entry and its arguments, ``(entry, args)`` (a plain
+# tuple: a named one costs 0.5 us to make, a twentieth of a streaming update).
+Call = tuple[Callable[..., None], tuple[object, ...]]
 
 
 def run(call: Call) -> None:
-    """Call ``call.entry`` on ``call.args``, compiling it first (or loading it from numba's
-    cache) under :func:`compiling_rows` if this process has not yet."""
-    _run(call.entry, *call.args)
+    """Call ``entry`` on ``args`` (``call = (entry, args)``), compiling it first (or loading
+    it from numba's cache) under :func:`compiling_rows` if this process has not yet."""
+    _run(call[0], *call[1])
 
 
 def serial_call(
@@ -654,7 +652,7 @@ def serial_call(
     # so the machine code is the parallel workers'.
     entry = _entry(_variant(method, layers.use_coverage, layers.use_hits), False)
     job = (0, 1, BLOCK_ROWS)
-    return Call(entry, (job, params, grid, (state.a, state.b), (layers.coverage, layers.hits)))
+    return entry, (job, params, grid, (state.a, state.b), (layers.coverage, layers.hits))
 
 
 def parallel_call(
@@ -674,7 +672,7 @@ def parallel_call(
         (layers.coverage, layers.hits),
         (threads.workers, threads.stripe),
     )
-    return Call(entry, args)
+    return entry, args
 
 
 def sibling(entry: Callable[..., object]) -> Callable[..., None] | None:
