@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from respgrid.cli.build import recipe_from_args
@@ -88,7 +89,13 @@ def cmd_live(args: argparse.Namespace) -> int:
 
     Ctrl-C or ``rosnode kill`` stops it: it maps what is still waiting, writes --save
     PREFIX.npz if asked, and exits 0. Needs a ROS master (roscore) and rospy.
+
+    Unless ``RESPGRID_NUMPY_KERNELS`` says otherwise, the node runs the compiled kernels
+    from its first reading (``never``, :mod:`respgrid.fusion.dispatch`): on a fresh install
+    it compiles while the first messages wait, not minutes into a run when the numpy twin's
+    budget runs out, which would stall a map the robot is already using.
     """
+    from respgrid.fusion import dispatch
     from respgrid.io.rigs import load_rig
     from respgrid.live.feed import FeedOptions
     from respgrid.live.mapping import MapOptions
@@ -101,6 +108,8 @@ def cmd_live(args: argparse.Namespace) -> int:
             "afterwards with respgrid build"
         )
     recipe = recipe_from_args(args)
+    if dispatch.ENV_VAR not in os.environ:
+        dispatch.set_numpy_kernels("never")
     feed = FeedOptions(
         rig=None if args.rig is None else load_rig(args.rig),
         robot_frame=args.robot_frame,
