@@ -215,7 +215,8 @@ def test_state_round_trip_keeps_the_lazy_times(tmp_path: Path) -> None:
 def test_memory_cost_is_reported() -> None:
     plain = ResponseGrid(SPEC, SONAR, "bayes", 8)
     forgetful = ResponseGrid(SPEC, SONAR, "bayes", 8, half_life=10.0)
-    assert forgetful.extra_bytes_per_cell - plain.extra_bytes_per_cell == 64
+    # float64 t_last and time scale per bin
+    assert forgetful.extra_bytes_per_cell - plain.extra_bytes_per_cell == 128
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.inf, math.nan, "10"])
@@ -294,7 +295,7 @@ def test_parallel_kernel_equals_the_serial_one_bit_for_bit(method: str) -> None:
     twin = ResponseGrid(SPEC, SONAR, method, 8, half_life=4.0, hits=True)
     decay = forgetting.Decay(serial._prior32(), 4.0)
     for grid in (serial, twin):
-        state = forgetting.ForgettingState(grid._a, grid._b, grid._t_last)
+        state = forgetting.ForgettingState(grid._a, grid._b, grid._t_last, grid._t_scale)
         layers = kernels.Layers(grid._coverage, grid._hits, True, True)
         code, where = grid._rule.code, grid._grid_params
         if grid is serial:

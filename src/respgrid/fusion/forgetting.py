@@ -16,8 +16,8 @@ For winner-take-all, whose evidence combines by ``max`` (eq. 31), both ``Ev(R)``
 ``Ev(not R)`` decay toward 0, so the stored value is ``max_i Ev_i * 2 ** (-age_i / h)``: the best
 piece of evidence, discounted by its age.
 
-Lazy: the kernel decays a bin only when a reading touches it (one ``exp2`` per touched cell,
-vectorised: :mod:`respgrid.fusion.exp2`), so forgetting costs nothing where nothing is
+Lazy: the kernel decays a bin only when a reading touches it (a multiply by the bin's time
+scale, see :mod:`respgrid.fusion.decay_rows`), so forgetting costs nothing where nothing is
 updated; :func:`decayed` gives every bin's value at one time when results are read. A
 reading *older* than a bin's reference time (readings out of time order) adds its evidence
 discounted to that reference time instead, so the state is the same function of the
@@ -29,17 +29,20 @@ Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns o
 :data:`respgrid.core.params.T`), read by name.
 The kernel walks the cone as the update kernels do, sixteen rows at a time
 (:func:`respgrid.core.cone.row_block`), each fast row in one vectorised loop that decays, adds
-and moves ``t_last``, the others cell by cell on :func:`respgrid.core.cone.row_spans`'s spans,
-with the same operations, so both give the same bits; the parallel variant splits the rows
+and moves ``t_last`` and the time scale, the others cell by cell on
+:func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give the same
+bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
 among threads as the update kernels do, with the same result.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -75,7 +78,18 @@ from respgrid.core.params import (
     Y,
 )
 from respgrid.fusion import kernels
-from respgrid.fusion.exp2 import EXP2_MIN, exp2
+from respgrid.fusion.decay_rows import (
+    Flat,
+    Offsets,
+    bayes_row,
+    cell,
+    ds_row,
+    far_cells,
+    padded_end,
+    reading_now,
+    time_scales,
+    wta_row,
+)
 from respgrid.fusion.kernels import Cells, Job, Layers, Threads
 
 __all__ = [
@@ -86,16 +100,20 @@ __all__ = [
     "apply_forgetting_parallel",
     "decay_factor",
     "decayed",
+    "time_scales",
 ]
 
 
 class ForgettingState(NamedTuple):
-    """The float32 layers ``(n, rows, cols)`` (``b`` is ``(1, 1, 1)`` for Bayes) and the
-    float64 reference time of each bin, ``-inf`` for a bin never touched."""
+    """The float32 layers ``(n, rows, cols)`` (``b`` is ``(1, 1, 1)`` for Bayes), the
+    float64 reference time of each bin, ``-inf`` for a bin never touched, and each bin's time
+    scale, :func:`time_scales` of ``t_last`` (what the kernel keeps in step with it; see
+    :mod:`respgrid.fusion.decay_rows`)."""
 
     a: NDArray[np.float32]
     b: NDArray[np.float32]
     t_last: NDArray[np.float64]
+    scale: NDArray[np.float64]
 
 
 class Decay(NamedTuple):
@@ -118,214 +136,12 @@ def decay_factor(age: float | NDArray[np.float64], half_life: float) -> NDArray[
     return np.asarray(np.exp2(-np.asarray(age, dtype=np.float64) / half_life))
 
 
-# The kernel's groups of values: named tuples made inside the kernel, where they cost nothing.
-class _Flat(NamedTuple):
-    """The flat views of the layers ``a`` and ``b`` and of ``t_last``."""
-
-    a: NDArray[np.float32]
-    b: NDArray[np.float32]
-    t: NDArray[np.float64]
-
-
-class _Now(NamedTuple):
-    """One reading as the cell updates take it: its time, the half-life, the value ``a``
-    decays toward, and the reading's front and arc deltas (float64, as packed)."""
-
-    t: float
-    half_life: float
-    prior: float
-    d_front: float
-    d_arc: float
-
-
-class _Offsets(NamedTuple):
-    """Winner-take-all's distances on one row (metres): cell ``c`` is
-    ``dx = ox + (c + 0.5) res - sx`` and ``dy`` from the sensor."""
-
-    ox: float
-    res: float
-    sx: float
-    dy: float
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _factors(tl: float, now: _Now) -> tuple[float, float, bool, bool]:
-    """``(f, scale, newer, far)`` for a bin whose reference time is ``tl``.
-
-    ``newer``: the reading is later than ``tl``, and the bin decays by ``f`` to the
-    reading's time first (0 for a bin never touched). Otherwise the reading's evidence
-    counts with ``scale``: an older reading's, discounted to the bin's time, 1 at the same
-    time. ``far``: the exponent lies below :data:`EXP2_MIN`, where :func:`exp2` does not
-    hold (ages over 928 half-lives); :func:`_cell` handles those bins.
-    """
-    # t - tl is exact in sign and tl - t is its negation bit for bit (round to nearest is
-    # symmetric), so |t - tl| is the age either way.
-    d = now.t - tl
-    x = -abs(d) / now.half_life
-    e = exp2(x)
-    never = d == math.inf
-    f = 0.0 if never else e
-    scale = e if d < 0.0 else 1.0
-    return f, scale, d > 0.0, (x < EXP2_MIN) and not never
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _decay(v: np.float32, f: float, prior: float) -> np.float32:
-    """``prior + (v - prior) f`` in float64, stored as float32."""
-    return np.float32(prior + (np.float64(v) - prior) * f)
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _cell(method: int, flat: _Flat, j: tuple[int, int], arc: bool, now: _Now, s: float) -> None:
-    """One bin of one reading, one cell at a time: the exact rows' path, and the bins a fast
-    row leaves (``far``). ``j``: the bin's index in ``a`` and ``t_last``, and in ``b``;
-    ``s``: the cell's distance to the sensor (read by winner-take-all only)."""
-    fa, fb, ft = flat
-    ja, jb = j
-    tl = ft[ja]
-    t, half_life = now.t, now.half_life
-    scale = 1.0
-    if t >= tl:
-        if t > tl:
-            f = 0.0 if tl == -math.inf else 2.0 ** (-(t - tl) / half_life)
-            fa[ja] = _decay(fa[ja], f, now.prior)
-            if method != kernels.BAYES:
-                fb[jb] = np.float32(np.float64(fb[jb]) * f)
-            ft[ja] = t
-    else:
-        # An older reading: its evidence, discounted to the bin's time.
-        scale = 2.0 ** (-(tl - t) / half_life)
-    if method == kernels.BAYES:
-        fa[ja] += np.float32(scale * (now.d_arc if arc else now.d_front))
-    elif method == kernels.DEMPSTER_SHAFER:
-        if arc:
-            fa[ja] += np.float32(scale * now.d_arc)
-        else:
-            fb[jb] += np.float32(scale * now.d_front)
-    else:
-        ev = np.float32(scale / s)
-        if arc:
-            fa[ja] = max(fa[ja], ev)
-        else:
-            fb[jb] = max(fb[jb], ev)
-
-
-# The fast rows (kernels.Cells from row_block). As in the plain kernels' row loops
-# (fusion/kernels.py), each row is one loop of selects that the compiler vectorises,
-# :func:`exp2` included, run to a multiple of 8 cells where the row allows; the unseen
-# cells and those past the row's end keep their values (they belong to the same row, which
-# one worker owns). Each loop decays, adds and moves ``t_last`` in one pass, with the very
-# operations of :func:`_cell`, so either path gives the same bits. Bins whose factor is
-# ``far`` are left as they are and counted; :func:`_far_cells` then applies them.
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _padded_end(first: int, last: int, cols: int) -> int:
-    """The last column a loop over ``first..last`` runs to: a multiple of 8 cells in all."""
-    top = first + ((last - first) | 7)
-    return top if top < cols else last
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _bayes_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now) -> int:
-    """Bayes: every bin decayed, then ``log_odds += scale * delta``; the bins left."""
-    fa, _, ft = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    left = 0
-    for c in range(lo, _padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        v = fa[j]
-        f, scale, newer, far = _factors(tl, now)
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or far
-        d = now.d_front if (c >= f_lo and c <= f_hi) else now.d_arc
-        kept = _decay(v, f, now.prior) if newer else v
-        fa[j] = v if skip else kept + np.float32(scale * d)
-        ft[j] = now.t if (newer and not skip) else tl
-        left += 1 if (far and not masked) else 0
-    return left
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _ds_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now) -> int:
-    """Dempster-Shafer: both layers decayed, then the weight added to ``w_no_response`` in
-    front or ``w_response`` on the arc; the bins left."""
-    fa, fb, ft = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    left = 0
-    for c in range(lo, _padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        va = fa[j]
-        vb = fb[j]
-        f, scale, newer, far = _factors(tl, now)
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or far
-        front = c >= f_lo and c <= f_hi
-        add = np.float32(scale * (now.d_front if front else now.d_arc))
-        ka = _decay(va, f, now.prior) if newer else va
-        kb = np.float32(np.float64(vb) * f) if newer else vb
-        fa[j] = va if skip else (ka if front else ka + add)
-        fb[j] = vb if skip else (kb + add if front else kb)
-        ft[j] = now.t if (newer and not skip) else tl
-        left += 1 if (far and not masked) else 0
-    return left
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _wta_row(flat: _Flat, base: np.uint64, cells: Cells, now: _Now, where: _Offsets) -> int:
-    """Winner-take-all: both layers decayed, then ``max`` with ``scale / s`` (float64
-    distance, as :func:`_cell`), in ``ev_no_response`` in front, ``ev_response`` on the
-    arc; the bins left."""
-    fa, fb, ft = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    ox, res, sx, dy = where
-    left = 0
-    for c in range(lo, _padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        va = fa[j]
-        vb = fb[j]
-        f, scale, newer, far = _factors(tl, now)
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or far
-        front = c >= f_lo and c <= f_hi
-        dx = ox + (c + 0.5) * res - sx
-        ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
-        ka = _decay(va, f, now.prior) if newer else va
-        kb = np.float32(np.float64(vb) * f) if newer else vb
-        fa[j] = va if skip else (ka if front else (ev if ev > ka else ka))
-        fb[j] = vb if skip else ((ev if ev > kb else kb) if front else kb)
-        ft[j] = now.t if (newer and not skip) else tl
-        left += 1 if (far and not masked) else 0
-    return left
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _far_cells(
-    method: int, flat: _Flat, base: int, cells: Cells, now: _Now, where: _Offsets
-) -> None:
-    """The bins of a fast row that its loop left (``far``), by :func:`_cell`."""
-    lo, hi, f_lo, f_hi, m_lo, m_hi, _ = cells
-    ox, res, sx, dy = where
-    for c in range(lo, hi + 1):
-        j = base + c
-        if (c >= m_lo and c <= m_hi) or not _factors(flat.t[j], now)[3]:
-            continue
-        dx = ox + (c + 0.5) * res - sx
-        jb = j if method != kernels.BAYES else 0
-        _cell(
-            method, flat, (j, jb), not (c >= f_lo and c <= f_hi), now, math.sqrt(dx * dx + dy * dy)
-        )
-
-
 @numba.njit(cache=True, error_model="numpy")
 def _cover_cells(bits: NDArray[np.uint8], cbase: np.uint64, bit: np.uint8, cells: Cells) -> None:
     """``bits[cbase + c] |= bit`` on a fast row's cells but the unseen ones (a call of its
     own, as in the plain kernels: inlined, the byte loop became one store per lane)."""
     lo, hi, _, _, m_lo, m_hi, cols = cells
-    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+    for c in range(lo, padded_end(lo, hi, cols) + 1):
         skip = (c >= m_lo and c <= m_hi) or c > hi
         j = cbase + np.uint64(c)
         v = bits[j]
@@ -336,7 +152,7 @@ def _cover_cells(bits: NDArray[np.uint8], cbase: np.uint64, bit: np.uint8, cells
 def _count_cells(counts: NDArray[np.uint32], hbase: np.uint64, cells: Cells) -> None:
     """``counts[hbase + c] += 1`` on a fast row's cells but the unseen ones."""
     lo, hi, _, _, m_lo, m_hi, cols = cells
-    for c in range(lo, _padded_end(lo, hi, cols) + 1):
+    for c in range(lo, padded_end(lo, hi, cols) + 1):
         skip = (c >= m_lo and c <= m_hi) or c > hi
         counts[hbase + np.uint64(c)] += np.uint32(0) if skip else np.uint32(1)
 
@@ -344,7 +160,7 @@ def _count_cells(counts: NDArray[np.uint32], hbase: np.uint64, cells: Cells) -> 
 # The compiled entries take plain tuples, which numba types in C when called from Python
 # (a named tuple in Python, a cost on every streaming update: docs/performance.md); the
 # named groups are made inside.
-_Arrays3 = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64]]
+_Arrays4 = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float64], NDArray[np.float64]]
 _Layers4 = tuple[NDArray[np.uint8], NDArray[np.uint32], bool, bool]
 
 
@@ -353,7 +169,7 @@ def _serial(
     method: int,
     params: NDArray[np.float64],
     grid: NDArray[np.float64],
-    state: _Arrays3,
+    state: _Arrays4,
     layers: _Layers4,
     decay: tuple[float, float],
 ) -> None:
@@ -363,7 +179,7 @@ def _serial(
         method,
         params,
         grid,
-        ForgettingState(state[0], state[1], state[2]),
+        ForgettingState(state[0], state[1], state[2], state[3]),
         Layers(layers[0], layers[1], layers[2], layers[3]),
         Decay(decay[0], decay[1]),
     )
@@ -374,7 +190,7 @@ def _parallel(
     method: int,
     params: NDArray[np.float64],
     grid: NDArray[np.float64],
-    state: _Arrays3,
+    state: _Arrays4,
     layers: _Layers4,
     decay: tuple[float, float],
     threads: tuple[int, int],
@@ -386,7 +202,7 @@ def _parallel(
             method,
             params,
             grid,
-            ForgettingState(state[0], state[1], state[2]),
+            ForgettingState(state[0], state[1], state[2], state[3]),
             Layers(layers[0], layers[1], layers[2], layers[3]),
             Decay(decay[0], decay[1]),
         )
@@ -402,8 +218,8 @@ def apply_forgetting(
 ) -> None:
     """Apply the readings of ``params`` in order on the calling thread, decaying every
     touched bin first (parameters as for :func:`apply_forgetting_parallel`)."""
-    arrays = (state.a, state.b, state.t_last)
-    _serial(method, params, grid, arrays, _plain(layers), (decay.prior, decay.half_life))
+    arrays = (state.a, state.b, state.t_last, state.scale)
+    _run(_serial, method, params, grid, arrays, _plain(layers), (decay.prior, decay.half_life))
 
 
 def apply_forgetting_parallel(
@@ -438,10 +254,37 @@ def apply_forgetting_parallel(
     threads : kernels.Threads
         Threads, and rows per stripe.
     """
-    arrays = (state.a, state.b, state.t_last)
+    arrays = (state.a, state.b, state.t_last, state.scale)
     decay_values = (decay.prior, decay.half_life)
     workers = (threads.workers, threads.stripe)
-    _parallel(method, params, grid, arrays, _plain(layers), decay_values, workers)
+    _run(_parallel, method, params, grid, arrays, _plain(layers), decay_values, workers)
+
+
+@contextlib.contextmanager
+def _compiling() -> Iterator[None]:
+    """Compile the walks in here: :func:`respgrid.fusion.kernels.compiling_rows` (no
+    interleaving) and vector loops of 8 cells (``-force-vector-width=8``). LLVM's cost model
+    picks 4 for the row loops' float64 lanes (the decay, ``t_last`` and the scales), which
+    halved the plain kernels' 8 float32 lanes; with 8 the loop body holds one 8-cell step
+    (one AVX-512 register of float64 on the development host, two AVX2 ones elsewhere).
+    Set only while compiling, under numba's compiler lock, and put back to the default (0:
+    the cost model decides). The lanes are independent: the bits do not depend on it."""
+    with kernels.compiling_rows():
+        llvm.set_option("respgrid", "-force-vector-width=8")
+        try:
+            yield
+        finally:
+            llvm.set_option("respgrid", "-force-vector-width=0")
+
+
+def _run(entry: Callable[..., None], *args: object) -> None:
+    # An entry is compiled (or loaded from numba's cache) for its arguments' types before
+    # its first call, under _compiling().
+    if not entry.signatures:  # type: ignore[attr-defined]
+        with _compiling():
+            types = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
+            entry.compile(types)  # type: ignore[attr-defined]
+    entry(*args)
 
 
 def _plain(layers: Layers) -> _Layers4:
@@ -462,9 +305,12 @@ def _forget_rows(
     # function, they kept the compiler from vectorising the row loops (it could not tell
     # the views apart; arguments it checks at run time).
     coverage, hits, use_coverage, use_hits = layers
-    state_a, state_b, t_last = state
-    flat = _Flat(
-        state_a.reshape(state_a.size), state_b.reshape(state_b.size), t_last.reshape(t_last.size)
+    state_a, state_b, t_last, scale = state
+    flat = Flat(
+        state_a.reshape(state_a.size),
+        state_b.reshape(state_b.size),
+        t_last.reshape(t_last.size),
+        scale.reshape(scale.size),
     )
     flat_layers = Layers(
         coverage.reshape(coverage.size), hits.reshape(hits.size), use_coverage, use_hits
@@ -493,7 +339,7 @@ def _walker(method: int) -> Callable[..., None]:
         task: tuple[int, int],
         params: NDArray[np.float64],
         grid: NDArray[np.float64],
-        flat: _Flat,
+        flat: Flat,
         layers: Layers,
         decay: Decay,
     ) -> None:
@@ -517,8 +363,8 @@ def _walker(method: int) -> Callable[..., None]:
         for i in range(params.shape[0]):
             sx, sy = params[i, X], params[i, Y]
             b = int(params[i, BIN])
-            now = _Now(
-                params[i, T], decay.half_life, decay.prior, params[i, D_FRONT], params[i, D_ARC]
+            now = reading_now(
+                params[i, T], decay.half_life, decay.prior, (params[i, D_FRONT], params[i, D_ARC])
             )
             cone = Cone(
                 sx,
@@ -548,7 +394,7 @@ def _walker(method: int) -> Callable[..., None]:
                             continue
                         row = q + k
                         base = (b * rows + row) * cols  # the row's column 0 in a and t_last
-                        where = _Offsets(ox, res, sx, oy + (row + 0.5) * res - sy)
+                        where = Offsets(ox, res, sx, oy + (row + 0.5) * res - sy)
                         if status == ROW_EXACT:
                             n_spans = row_spans(row, geom, grid, cols, spans, 0)
                             for m in range(n_spans):
@@ -557,7 +403,7 @@ def _walker(method: int) -> Callable[..., None]:
                                 for c in range(c0, c1 + 1):
                                     dx = ox + (c + 0.5) * res - sx
                                     s = math.sqrt(dx * dx + where.dy * where.dy)
-                                    _cell(
+                                    cell(
                                         method,
                                         flat,
                                         (base + c, base + c if two else 0),
@@ -584,13 +430,13 @@ def _walker(method: int) -> Callable[..., None]:
                         )
                         ubase = np.uint64(base)
                         if method == kernels.BAYES:
-                            left = _bayes_row(flat, ubase, cells, now)
+                            left = bayes_row(flat, ubase, cells, now)
                         elif method == kernels.DEMPSTER_SHAFER:
-                            left = _ds_row(flat, ubase, cells, now)
+                            left = ds_row(flat, ubase, cells, now)
                         else:
-                            left = _wta_row(flat, ubase, cells, now, where)
+                            left = wta_row(flat, ubase, cells, now, where)
                         if left:
-                            _far_cells(method, flat, base, cells, now, where)
+                            far_cells(method, flat, base, cells, now, where)
                         if use_coverage:
                             _cover_cells(fcov, np.uint64((byte * rows + row) * cols), bit, cells)
                         if use_hits:

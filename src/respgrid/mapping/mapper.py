@@ -110,7 +110,8 @@ class ResponseGrid:
         Forgetting (``docs/beyond-the-paper.md``): each direction bin's evidence decays toward
         the prior with this half-life in seconds of log time, lazily
         (:mod:`respgrid.fusion.forgetting`); readings then need times. Keeps a float64
-        reference time per bin (``8 n`` bytes per cell). Default ``None``: no forgetting,
+        reference time per bin and its float64 time scale, computed from the time (``16 n``
+        bytes per cell). Default ``None``: no forgetting,
         the paper's maps.
 
     Examples
@@ -162,7 +163,7 @@ class ResponseGrid:
         self._n = int(directions)
         rows, cols = spec.shape
         needed = self._bytes_needed(spec, self._rule, self._n, coverage, hits)
-        needed += spec.size * 8 * self._n if half_life is not None else 0
+        needed += spec.size * 16 * self._n if half_life is not None else 0
         available = _available_memory()
         if available is not None and needed > available:
             raise ConfigError(
@@ -199,6 +200,9 @@ class ResponseGrid:
         self._t_last = np.full(
             (self._n, rows, cols) if half_life is not None else (1, 1, 1), -np.inf
         )
+        # Each bin's time scale (forgetting.time_scales of t_last; 0 where never touched),
+        # kept in step with t_last by the kernel and never saved.
+        self._t_scale = np.full(self._t_last.shape, 0.0)
         # With forgetting: the layers decayed to ``time``, computed when read, kept until the
         # next update or clock change.
         self._decayed: tuple[float, NDArray[np.float32], NDArray[np.float32]] | None = None
@@ -273,11 +277,12 @@ class ResponseGrid:
 
     @property
     def extra_bytes_per_cell(self) -> int:
-        """Bytes per cell of the optional layers (coverage bits, hit counts, forgetting times)."""
+        """Bytes per cell of the optional layers (coverage bits, hit counts, forgetting times
+        and their scales)."""
         return (
             (self._coverage.nbytes // self._spec.size if self._has_coverage else 0)
             + (4 if self._has_hits else 0)
-            + (8 * self._n if self._half_life is not None else 0)
+            + (16 * self._n if self._half_life is not None else 0)
         )
 
     def __repr__(self) -> str:
@@ -355,6 +360,7 @@ class ResponseGrid:
             grid._hits[...] = parts.layers["hits"]
         if grid._half_life is not None:
             grid._t_last[...] = parts.layers["t_last"]
+            grid._t_scale[...] = forgetting.time_scales(grid._t_last, grid._half_life)
         grid.used, grid.skipped, grid.clipped = parts.used, parts.skipped, parts.clipped
         grid.time = None if parts.time is None else float(parts.time)
         return grid
@@ -626,7 +632,7 @@ class ResponseGrid:
 
     def _forget(self, params: NDArray[np.float64]) -> None:
         assert self._half_life is not None
-        state = forgetting.ForgettingState(self._a, self._b, self._t_last)
+        state = forgetting.ForgettingState(self._a, self._b, self._t_last, self._t_scale)
         layers = self._kernel_layers()[1]
         decay = forgetting.Decay(self._prior32(), self._half_life)
         workers = numba.get_num_threads()
