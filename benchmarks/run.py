@@ -597,8 +597,9 @@ def main() -> None:
     def forgetful_of(method: str) -> Callable[[], ResponseGrid]:
         def setup() -> ResponseGrid:
             grid = prefault(ResponseGrid(small, SONAR, method, 8, coverage=False, half_life=30.0))
-            raw = grid._t_last.reshape(-1).view(np.uint8)
-            raw[::4096] = raw[::4096].copy()
+            for times in (grid._t_last, grid._t_scale):
+                raw = times.reshape(-1).view(np.uint8)
+                raw[::4096] = raw[::4096].copy()
             return grid
 
         return setup

@@ -113,7 +113,7 @@ def test_bayes_and_forgetting_keep_the_bits() -> None:
         get_rule("bayes").measured({})
     assert ResponseGrid(SPEC, SonarModel(), "bayes", 8).extra_bytes_per_cell == 1
     forgetting = ResponseGrid(SPEC, SonarModel(), "winner-take-all", 8, half_life=10.0)
-    assert forgetting.extra_bytes_per_cell == 1 + 8 * 8
+    assert forgetting.extra_bytes_per_cell == 1 + 16 * 8  # bits, t_last and time scales
 
 
 def test_the_oracle_is_method_independent() -> None:
