@@ -261,14 +261,16 @@ def apply_forgetting_parallel(
 
 
 @contextlib.contextmanager
-def _compiling() -> Iterator[None]:
-    """Compile the walks in here: :func:`respgrid.fusion.kernels.compiling_rows` (no
+def _eight_wide() -> Iterator[None]:
+    """Compile the row loops in here: :func:`respgrid.fusion.kernels.compiling_rows` (no
     interleaving) and vector loops of 8 cells (``-force-vector-width=8``). LLVM's cost model
-    picks 4 for the row loops' float64 lanes (the decay, ``t_last`` and the scales), which
-    halved the plain kernels' 8 float32 lanes; with 8 the loop body holds one 8-cell step
-    (one AVX-512 register of float64 on the development host, two AVX2 ones elsewhere).
-    Set only while compiling, under numba's compiler lock, and put back to the default (0:
-    the cost model decides). The lanes are independent: the bits do not depend on it."""
+    picks 4 for the row loops' float64 lanes (the decay, ``t_last`` and the scales), half the
+    plain kernels' 8 float32 lanes; with 8 the loop body is one 8-cell step (one AVX-512
+    register of float64 on the development host, two AVX2 ones elsewhere). Set only while
+    the row loops compile, under numba's compiler lock, and put back to the default (0: the
+    cost model decides). Forced, LLVM prints a remark for every loop it cannot vectorise, so
+    only the row loops compile under it (:func:`_run`). The lanes are independent: the bits
+    do not depend on the width."""
     with kernels.compiling_rows():
         llvm.set_option("respgrid", "-force-vector-width=8")
         try:
@@ -277,11 +279,27 @@ def _compiling() -> Iterator[None]:
             llvm.set_option("respgrid", "-force-vector-width=0")
 
 
+def _compile_rows() -> None:
+    """The row loops, compiled (or loaded from numba's cache) for the walk's argument types by
+    a call on an empty row: the walk's calls then find them compiled."""
+    one32, one64 = np.zeros(1, dtype=np.float32), np.zeros(1, dtype=np.float64)
+    flat = Flat(one32, one32.copy(), one64, one64.copy())
+    lo, hi = np.int32(0), np.int32(-1)  # the walk's cells are the row block's int32
+    cells = Cells(lo, hi, lo, hi, lo, hi, 1)  # type: ignore[arg-type]
+    now = reading_now(0.0, 1.0, 0.0, (0.0, 0.0))
+    base = np.uint64(0)
+    bayes_row(flat, base, cells, now)
+    ds_row(flat, base, cells, now)
+    wta_row(flat, base, cells, now, Offsets(0.0, 1.0, 0.0, 0.0))
+
+
 def _run(entry: Callable[..., None], *args: object) -> None:
     # An entry is compiled (or loaded from numba's cache) for its arguments' types before
-    # its first call, under _compiling().
+    # its first call: its row loops 8 wide first, then the rest without interleaving.
     if not entry.signatures:  # type: ignore[attr-defined]
-        with _compiling():
+        with _eight_wide():
+            _compile_rows()
+        with kernels.compiling_rows():
             types = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
             entry.compile(types)  # type: ignore[attr-defined]
     entry(*args)
