@@ -135,7 +135,13 @@ def time_scale(t: float, half_life: float) -> float:
 
 @numba.njit(cache=True, error_model="numpy")
 def time_scales(t_last: NDArray[np.float64], half_life: float) -> NDArray[np.float64]:
-    """The time scale of every bin of ``t_last`` (any shape): a new array."""
+    """The time scale of every bin of ``t_last`` (any shape): a new array.
+
+    Examples
+    --------
+    >>> time_scales(np.array([-np.inf, 0.0, 5.0, 320.0]), 10.0).tolist()
+    [0.0, 1.0, 1.4142135623730951, 1.0]
+    """
     flat = t_last.reshape(t_last.size)
     out = np.empty(flat.size, dtype=np.float64)
     for i in range(flat.size):
