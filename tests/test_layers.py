@@ -109,7 +109,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "dempster_shafer": {"kernels", "rule"},
         "winner_take_all": {"kernels", "rule"},
         "registry": {"bayes", "dempster_shafer", "winner_take_all", "rule"},
-        "decay_rows": {"kernels"},  # forgetting's cell updates, by time scales
+        "exp2": set(),  # glibc's exp2, written out so that forgetting's row loops vectorise
+        "decay_rows": {"exp2", "kernels"},  # forgetting's cell updates, by time scales
         "forgetting": {"decay_rows", "kernels"},
         "reference": set(),
     },

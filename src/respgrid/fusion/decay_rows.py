@@ -13,8 +13,9 @@ of 0, so both powers are normal float64 and the factor is within a few float64 u
 ``exp2(-(t - t_last) / h)`` (``tests/fusion/test_decay_rows.py`` measures it); the decayed
 float32 value within 1 float32 ulp of the reference kernel's (the same test).
 
-The bins the multiply does not serve keep the reference's exact factor, one C library ``2 **
-x`` each (:func:`cell`): a bin whose ``t_last`` lies before the epoch before the reading's (it
+The bins the multiply does not serve keep the reference's exact factor, ``2 ** x`` (on fast
+rows by a second loop with the vectorised :func:`respgrid.fusion.exp2.exp2`, the C library's
+value bit for bit on glibc; cell by cell in :func:`cell`): a bin whose ``t_last`` lies before the epoch before the reading's (it
 has not been updated for at least :data:`EPOCH_HALF_LIVES` half-lives, so its evidence is
 below ``2 ** -32`` of what it was), and a reading older than the bin (readings out of time
 order: its evidence is discounted to the bin's time). A bin never updated (``t_last =
@@ -23,8 +24,9 @@ order: its evidence is discounted to the bin's time). A bin never updated (``t_l
 The fast rows' loops (:func:`bayes_row`, :func:`ds_row`, :func:`wta_row`) are, as in the plain
 kernels (:mod:`respgrid.fusion.kernels`), one loop of selects that the compiler vectorises,
 run to a multiple of 8 cells where the row allows; the unseen cells, those past the row's end
-and the bins :func:`cell` serves keep their values, and :func:`far_cells` then applies the
-last with :func:`cell`. Each loop uses the very operations of :func:`cell`, so either path
+and the bins of the exact factor keep their values; a second loop (:func:`bayes_exact_row`,
+...) then applies those, and :func:`far_cells` with :func:`cell` the few beyond 928
+half-lives, where the vectorised exp2 does not hold. Each loop uses the very operations of :func:`cell`, so either path
 gives the same bits (``tests/fusion/test_decay_rows.py``).
 """
 
@@ -38,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.fusion import kernels
+from respgrid.fusion.exp2 import EXP2_MIN, exp2
 from respgrid.fusion.kernels import Cells
 
 __all__ = [
@@ -45,14 +48,17 @@ __all__ = [
     "Flat",
     "Now",
     "Offsets",
+    "bayes_exact_row",
     "bayes_row",
     "cell",
+    "ds_exact_row",
     "ds_row",
     "far_cells",
     "padded_end",
     "reading_now",
     "time_scale",
     "time_scales",
+    "wta_exact_row",
     "wta_row",
 ]
 
@@ -336,15 +342,122 @@ def wta_row(flat: Flat, base: np.uint64, cells: Cells, now: Now, where: Offsets)
 
 @numba.njit(cache=True, error_model="numpy")
 def far_cells(method: int, flat: Flat, base: int, cells: Cells, now: Now, where: Offsets) -> None:
-    """The bins of a fast row that its loop left, by :func:`cell`."""
+    """The bins of a fast row that both its loops left (ages beyond 928 half-lives), by
+    :func:`cell`."""
     lo, hi, f_lo, f_hi, m_lo, m_hi, _ = cells
     ox, res, sx, dy = where
     for c in range(lo, hi + 1):
         j = base + c
-        if (c >= m_lo and c <= m_hi) or not _exact(flat.t[j], now):
+        tl = flat.t[j]
+        if (c >= m_lo and c <= m_hi) or not (_exact(tl, now) and _exact_factors(tl, now)[3]):
             continue
         dx = ox + (c + 0.5) * res - sx
         jb = j if method != kernels.BAYES else 0
         cell(
             method, flat, (j, jb), not (c >= f_lo and c <= f_hi), now, math.sqrt(dx * dx + dy * dy)
         )
+
+
+# The second loop of a row whose first left bins (left > 0): those bins with the exact factor,
+# exp2(-|t - t_last| / h) by the vectorised exp2 (:mod:`respgrid.fusion.exp2`, the C
+# library's exp2 bit for bit on glibc, so the same bits as cell's ``2 ** x``); the other bins
+# keep what the first loop gave them. Ages beyond 928 half-lives, where that exp2 does not
+# hold, are left again, for far_cells. Out-of-order logs take this loop for most bins.
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _exact_factors(tl: float, now: Now) -> tuple[float, float, bool, bool]:
+    """``(f, scale, newer, far)`` by the exact factor: ``newer``, the reading is later than
+    ``tl`` and the bin decays by ``f``; else its evidence counts with ``scale`` (discounted to
+    the bin's time). ``far``: the exponent lies below :data:`EXP2_MIN` (not never)."""
+    # t - tl is exact in sign and tl - t is its negation bit for bit (round to nearest is
+    # symmetric), so |t - tl| is the age either way.
+    d = now.t - tl
+    x = -abs(d) / now.half_life
+    e = exp2(x)
+    never = d == math.inf
+    f = 0.0 if never else e
+    scale = e if d < 0.0 else 1.0
+    return f, scale, d > 0.0, (x < EXP2_MIN) and not never
+
+
+@numba.njit(cache=True, error_model="numpy")
+def bayes_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
+    """Bayes, the bins :func:`bayes_row` left; the bins left again."""
+    fa, _, ft, fg = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    left = 0
+    for c in range(lo, padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        g = fg[j]
+        v = fa[j]
+        f, scale, newer, far = _exact_factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi or not _exact(tl, now)
+        skip = masked or far
+        d = now.d_front if (c >= f_lo and c <= f_hi) else now.d_arc
+        kept = _decay(v, f, now.prior) if newer else v
+        moved = newer and not skip
+        fa[j] = v if skip else kept + np.float32(scale * d)
+        ft[j] = now.t if moved else tl
+        fg[j] = now.g if moved else g
+        left += 1 if (far and not masked) else 0
+    return left
+
+
+@numba.njit(cache=True, error_model="numpy")
+def ds_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
+    """Dempster-Shafer, the bins :func:`ds_row` left; the bins left again."""
+    fa, fb, ft, fg = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    left = 0
+    for c in range(lo, padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        g = fg[j]
+        va = fa[j]
+        vb = fb[j]
+        f, scale, newer, far = _exact_factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi or not _exact(tl, now)
+        skip = masked or far
+        front = c >= f_lo and c <= f_hi
+        add = np.float32(scale * (now.d_front if front else now.d_arc))
+        ka = _decay(va, f, now.prior) if newer else va
+        kb = np.float32(np.float64(vb) * f) if newer else vb
+        moved = newer and not skip
+        fa[j] = va if skip else (ka if front else ka + add)
+        fb[j] = vb if skip else (kb + add if front else kb)
+        ft[j] = now.t if moved else tl
+        fg[j] = now.g if moved else g
+        left += 1 if (far and not masked) else 0
+    return left
+
+
+@numba.njit(cache=True, error_model="numpy")
+def wta_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now, where: Offsets) -> int:
+    """Winner-take-all, the bins :func:`wta_row` left; the bins left again."""
+    fa, fb, ft, fg = flat
+    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
+    ox, res, sx, dy = where
+    left = 0
+    for c in range(lo, padded_end(lo, hi, cols) + 1):
+        j = base + np.uint64(c)
+        tl = ft[j]
+        g = fg[j]
+        va = fa[j]
+        vb = fb[j]
+        f, scale, newer, far = _exact_factors(tl, now)
+        masked = (c >= m_lo and c <= m_hi) or c > hi or not _exact(tl, now)
+        skip = masked or far
+        front = c >= f_lo and c <= f_hi
+        dx = ox + (c + 0.5) * res - sx
+        ev = np.float32(scale / math.sqrt(dx * dx + dy * dy))
+        ka = _decay(va, f, now.prior) if newer else va
+        kb = np.float32(np.float64(vb) * f) if newer else vb
+        moved = newer and not skip
+        fa[j] = va if skip else (ka if front else (ev if ev > ka else ka))
+        fb[j] = vb if skip else ((ev if ev > kb else kb) if front else kb)
+        ft[j] = now.t if moved else tl
+        fg[j] = now.g if moved else g
+        left += 1 if (far and not masked) else 0
+    return left

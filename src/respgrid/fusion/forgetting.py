@@ -81,13 +81,16 @@ from respgrid.fusion import kernels
 from respgrid.fusion.decay_rows import (
     Flat,
     Offsets,
+    bayes_exact_row,
     bayes_row,
     cell,
+    ds_exact_row,
     ds_row,
     far_cells,
     padded_end,
     reading_now,
     time_scales,
+    wta_exact_row,
     wta_row,
 )
 from respgrid.fusion.kernels import Cells, Job, Layers, Threads
@@ -288,9 +291,11 @@ def _compile_rows() -> None:
     cells = Cells(lo, hi, lo, hi, lo, hi, 1)  # type: ignore[arg-type]
     now = reading_now(0.0, 1.0, 0.0, (0.0, 0.0))
     base = np.uint64(0)
-    bayes_row(flat, base, cells, now)
-    ds_row(flat, base, cells, now)
-    wta_row(flat, base, cells, now, Offsets(0.0, 1.0, 0.0, 0.0))
+    where = Offsets(0.0, 1.0, 0.0, 0.0)
+    for row in (bayes_row, bayes_exact_row, ds_row, ds_exact_row):
+        row(flat, base, cells, now)
+    wta_row(flat, base, cells, now, where)
+    wta_exact_row(flat, base, cells, now, where)
 
 
 def _run(entry: Callable[..., None], *args: object) -> None:
@@ -453,6 +458,12 @@ def _walker(method: int) -> Callable[..., None]:
                             left = ds_row(flat, ubase, cells, now)
                         else:
                             left = wta_row(flat, ubase, cells, now, where)
+                        if left and method == kernels.BAYES:
+                            left = bayes_exact_row(flat, ubase, cells, now)
+                        elif left and method == kernels.DEMPSTER_SHAFER:
+                            left = ds_exact_row(flat, ubase, cells, now)
+                        elif left:
+                            left = wta_exact_row(flat, ubase, cells, now, where)
                         if left:
                             far_cells(method, flat, base, cells, now, where)
                         if use_coverage:
