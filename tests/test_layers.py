@@ -110,7 +110,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "winner_take_all": {"kernels", "rule"},
         "registry": {"bayes", "dempster_shafer", "winner_take_all", "rule"},
         "exp2": set(),  # glibc's exp2, written out so that forgetting's row loops vectorise
-        "forgetting": {"exp2", "kernels"},
+        "decay_rows": {"exp2", "kernels"},  # forgetting's cell updates, by time scales
+        "forgetting": {"decay_rows", "kernels"},
         "numpy_path": {"kernels"},  # the kernels' numpy twin, for cold starts
         "dispatch": {"kernels", "numpy_path"},  # compiled kernel or numpy twin, per call
         "reference": set(),
