@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from respgrid.cli import main
+from respgrid.errors import ConfigError
 from respgrid.io.readings import read_readings_csv
 
 
@@ -82,6 +83,21 @@ def test_simulate_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     with pytest.raises(SystemExit):
         main(["simulate", "paper-lab", "--path", "1,2,3", "--out", str(tmp_path / "y")])
     assert "expected waypoints 'X,Y X,Y ...'" in capsys.readouterr().err
+    for seed in ("-1", "1.5"):
+        with pytest.raises(SystemExit):
+            main(["simulate", "paper-lab", "--seed", seed, "--out", str(tmp_path / "z")])
+        assert "argument --seed: expected an integer >= 0" in capsys.readouterr().err
+        with pytest.raises(SystemExit):
+            main(["figures", "headline", "--seed", seed, "--out", str(tmp_path / "f")])
+        assert "argument --seed: expected an integer >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "z").exists()
+
+
+def test_simulate_refuses_a_negative_seed_by_name() -> None:
+    from respgrid.sim import load_world, simulate
+
+    with pytest.raises(ConfigError, match=r"the random seed must be an integer >= 0 \(got -3\)"):
+        simulate(load_world("paper-lab"), "rotating", rng=-3)
 
 
 def test_world_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

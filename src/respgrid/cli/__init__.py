@@ -31,6 +31,7 @@ from respgrid.cli.options import (
     _add_log_options,
     _add_map_options,
     _add_scale_options,
+    _seed,
     _transform,
     _waypoints,
     join_negative_values,
@@ -162,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument(
         "--log", default=None, help="corridor: the log to measure (a log spec, bag or column log)"
     )
-    figures.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    figures.add_argument("--seed", type=_seed, default=0, help="simulation seed (default 0)")
     figures.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     figures.set_defaults(func=cmd_figures)
 
@@ -202,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--rig", default=None, help="rig name or file (default: the world's, else rotating)"
     )
-    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     simulate.add_argument(
         "--sweeps", type=int, default=None, help="stops along the path (default: the world's)"
     )

@@ -162,6 +162,8 @@ def echo_paths(
 def _as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
+    if isinstance(rng, (int, np.integer)) and rng < 0:
+        raise ConfigError(f"the random seed must be an integer >= 0 (got {rng})")
     return np.random.default_rng(rng)
 
 
