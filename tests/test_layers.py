@@ -36,6 +36,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     "respgrid": {
         "_version": set(),
         "_moved": set(),
+        "_interrupt": set(),  # the command's Ctrl-C while it imports
         "errors": set(),
         "core": {"errors"},
         "fusion": {"core", "errors"},
@@ -75,6 +76,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         },
         "live": {"core", "errors", "io", "mapping", "pipeline"},
         "cli": {
+            "_interrupt",
             "_version",
             "core",
             "errors",

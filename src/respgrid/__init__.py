@@ -1,6 +1,8 @@
 """respgrid: response-grid sonar mapping for mobile robots in specular environments."""
 
-from respgrid import _moved  # installs the 0.1 module paths (see the end of this file)
+# First, _interrupt: Ctrl-C while the respgrid command imports exits quietly (status 130);
+# _moved installs the 0.1 module paths (see the end of this file).
+from respgrid import _interrupt, _moved  # noqa: F401
 from respgrid._version import __version__
 from respgrid.core.grid import GridSpec, bin_centres, direction_bin, wrap_angle
 from respgrid.core.sonar import SonarModel

@@ -15,6 +15,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from respgrid import _interrupt
 from respgrid._version import __version__
 from respgrid.cli.build import cmd_build, cmd_info
 from respgrid.cli.commands import (
@@ -273,3 +274,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(OSError):
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - let interpreter exit flush quietly
         return 0
+
+
+_interrupt.release()  # imported: from here on Ctrl-C is the command's KeyboardInterrupt
