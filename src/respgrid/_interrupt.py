@@ -9,13 +9,15 @@ that says ``interrupted`` and exits with status 130, as the command does (import
 module takes it: ``respgrid/__init__.py`` imports it first), and
 :mod:`respgrid.cli` gives Python's own handler back once it is imported (:func:`release`).
 Nothing is staged before then, so there is nothing to remove. A program that merely
-imports respgrid, a thread other than the main one, and a process started with SIGINT
-ignored keep their handler untouched.
+imports respgrid, a thread other than the main one, a process the command started (a
+fleet's local workers, which inherit its argv) and a process started with SIGINT ignored
+keep their handler untouched.
 """
 
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import os
 import signal
 import sys
@@ -59,6 +61,8 @@ def hold() -> None:
     """Exit quietly on Ctrl-C until :func:`release`, if this process is the command."""
     if _Held.active or threading.current_thread() is not threading.main_thread():
         return
+    if multiprocessing.parent_process() is not None:
+        return  # a worker the command started (its argv is the command's): not the command
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return  # ignored, or a handler of the program's own
     if is_command(sys.argv, getattr(sys, "orig_argv", [])):
