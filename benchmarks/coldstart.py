@@ -18,6 +18,12 @@ Run: ``python benchmarks/coldstart.py [--repeats 3] [--demo] [--demo-never]`` (`
 adds ``respgrid demo`` cold and warm, about a minute per cold run; ``--demo-never`` the
 same with ``never``). ``benchmarks/run.py`` uses :func:`run_command` for its "W1 end to
 end" line.
+
+``--install`` measures a fresh install instead, as a user makes one: a new venv, ``pip
+install`` of this checkout (its time: the wheel's build hook compiles the kernels, see
+``hatch_build.py``), then ``respgrid demo`` and the W1 build twice each in it, with numba's
+own cache (no ``NUMBA_CACHE_DIR``), listing what each run compiles. ``--install --no-aot``
+installs with ``RESPGRID_AOT=0`` (no compiled kernels in the wheel), for comparison.
 """
 
 from __future__ import annotations
@@ -162,6 +168,68 @@ def _w1_csv(folder: Path) -> Path:
     return csv
 
 
+def _installed(python: Path, argv: list[str]) -> dict[str, Any]:
+    """``respgrid argv`` with an installed package's ``python``, numba's own cache."""
+    with tempfile.TemporaryDirectory(prefix="respgrid-cold-") as tmp:
+        report = Path(tmp) / "compiles.json"
+        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
+        env.pop("PYTHONPATH", None)
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        cmd = [str(python), str(HERE), "--trace", str(report), "--", *argv]
+        subprocess.run(cmd, env=env, check=True, capture_output=True, text=True, cwd=tmp)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        result: dict[str, Any] = json.loads(report.read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    result.update(wall=wall, cpu=cpu)
+    return result
+
+
+def fresh_install(aot: bool) -> int:
+    """A new venv with this checkout installed; the first and second run of the demo and of
+    the W1 build in it (see the module)."""
+    repo = HERE.parents[1]
+    with tempfile.TemporaryDirectory(prefix="respgrid-install-") as tmp:
+        folder = Path(tmp)
+        venv = folder / "venv"
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        python = venv / "bin" / "python"
+        env = {**os.environ, "RESPGRID_AOT": "1" if aot else "0"}
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(
+            [str(python), "-m", "pip", "install", "-q", f"{repo}[viz]"],
+            env=env, check=True, capture_output=True, text=True,
+        )  # fmt: skip
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        load = os.getloadavg()
+        print(
+            f"pip install {'with' if aot else 'without (RESPGRID_AOT=0)'} the compiled kernels: "
+            f"{wall:.1f} s (cpu {cpu:.1f} s; load {load[0]:.1f})"
+        )
+        csv = _w1_csv(folder)
+        for name, argv in (
+            ("demo", lambda tag: ["demo", "--out", str(folder / f"demo-{tag}")]),
+            ("build W1", lambda tag: ["build", str(csv), "--out", str(folder / f"w1-{tag}")]),
+        ):
+            runs = [_installed(python, argv(tag)) for tag in ("first", "second")]
+            for tag, f in zip(("first", "second"), runs, strict=True):
+                units = compiled_units(f)
+                print(
+                    f"  {name:8} {tag:6} {f['wall']:6.2f} s (cpu {f['cpu']:6.2f} s); compiling "
+                    f"{f['compile_wall']:5.2f} s (cpu {f['compile_cpu']:5.2f} s)"
+                    + (f", {units}" if units else "")
+                )
+            print(
+                f"  {name:8} first / second: wall {runs[0]['wall'] / runs[1]['wall']:.2f}, "
+                f"cpu {runs[0]['cpu'] / runs[1]['cpu']:.2f}"
+            )
+    return 0
+
+
 def main() -> int:
     if len(sys.argv) > 2 and sys.argv[1] == "--trace":
         return _trace(Path(sys.argv[2]), sys.argv[4:])
@@ -171,7 +239,15 @@ def main() -> int:
     parser.add_argument(
         "--demo-never", action="store_true", help="and the demo with RESPGRID_NUMPY_KERNELS=never"
     )
+    parser.add_argument(
+        "--install", action="store_true", help="measure a fresh venv install instead"
+    )
+    parser.add_argument(
+        "--no-aot", action="store_true", help="--install with RESPGRID_AOT=0 (nothing compiled)"
+    )
     args = parser.parse_args()
+    if args.install:
+        return fresh_install(aot=not args.no_aot)
     with tempfile.TemporaryDirectory(prefix="respgrid-coldstart-") as tmp:
         folder = Path(tmp)
         csv = _w1_csv(folder)
