@@ -76,3 +76,28 @@ def test_the_command_gives_ctrl_c_back_once_imported() -> None:
         [sys.executable, "-c", code], env=_env(), capture_output=True, text=True, check=True
     )
     assert done.stdout.strip() == "True True"
+
+
+def test_a_caught_interrupt_from_code_run_as_a_string_is_marked_handled(tmp_path: Path) -> None:
+    # CPython 3.11 marks the interpreter when a KeyboardInterrupt leaves exec("...") (scipy
+    # imports numpy's submodules that way) and kills the process with SIGINT at exit if the
+    # mark is still set; the command's handler clears it (the build's Ctrl-C test exited -2).
+    (tmp_path / "stops.py").write_text("raise KeyboardInterrupt\n")
+    code = (
+        "import ctypes\n"
+        "from respgrid import _interrupt\n"
+        "flag = ctypes.c_int.in_dll(ctypes.pythonapi, '_Py_UnhandledKeyboardInterrupt')\n"
+        "try:\n"
+        "    exec('from stops import *', {})\n"
+        "except KeyboardInterrupt:\n"
+        "    before = flag.value\n"
+        "    _interrupt.handled()\n"
+        "print(before, flag.value)\n"
+    )
+    env = {**_env(), "PYTHONPATH": os.pathsep.join([str(tmp_path), _env()["PYTHONPATH"]])}
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    before, after = done.stdout.split()
+    assert after == "0"
+    assert before in {"0", "1"}  # 1 on CPython 3.11: what the handler clears

@@ -75,6 +75,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
             "viz",
         },
         "live": {"core", "errors", "io", "mapping", "pipeline"},
+        # compiles ahead of time what the commands use (the wheel's build hook runs it)
+        "_warmup": {"cli", "core", "experiments", "io", "mapping", "sim"},
         "cli": {
             "_interrupt",
             "_version",

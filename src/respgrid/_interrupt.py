@@ -16,6 +16,7 @@ keep their handler untouched.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import multiprocessing
 import os
@@ -75,6 +76,23 @@ def release() -> None:
     if _Held.active and threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.default_int_handler)
         _Held.active = False
+
+
+def handled() -> None:
+    """Tell the interpreter that the ``KeyboardInterrupt`` just caught was handled.
+
+    CPython 3.11 marks the interpreter when a ``KeyboardInterrupt`` leaves code run from a
+    string (``exec("...")``; scipy's ``array_api_compat`` imports numpy's submodules that
+    way) and, when the process ends, still kills itself with SIGINT if the mark is set, even
+    though the exception was caught further up: the command exited -2 instead of 130 about
+    one time in three when Ctrl-C came during such an import. The mark is the C global
+    ``_Py_UnhandledKeyboardInterrupt``; it is cleared here where the symbol exists (the
+    interpreter sets it again for an interrupt that really is unhandled).
+    """
+    import ctypes  # here: the package's first import stays light
+
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
 
 
 hold()

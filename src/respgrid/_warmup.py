@@ -79,7 +79,10 @@ def _grids() -> None:
     """``update_many`` (one thread and two) and ``update`` on fixed and tiled grids at the
     defaults (coverage on), as builds and live nodes call them. Forgetting, the hit layer and
     grids without coverage (options, not defaults) compile on first use."""
-    from respgrid import GridSpec, ResponseGrid, SonarModel, TiledGrid
+    from respgrid.core.grid import GridSpec
+    from respgrid.core.sonar import SonarModel
+    from respgrid.mapping.mapper import ResponseGrid
+    from respgrid.mapping.tiles import TiledGrid
 
     sonar = SonarModel()
     spec = GridSpec.from_bounds(-1.0, -1.0, 7.0, 5.0, resolution=0.04)

@@ -267,6 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         # The command's output set removed its staged files on the way out.
+        _interrupt.handled()
         print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
