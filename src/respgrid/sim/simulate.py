@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -272,7 +273,9 @@ def simulate(
             parts.setdefault(key, []).append(value)
         if progress is not None:
             progress(stop, n)
-    traced = {key: np.concatenate(value) for key, value in parts.items()}
+    # each key keeps its kernel's dtype (float64 ranges, int64 causes); numpy's stubs type
+    # a concatenation of a list as a generic array
+    traced: dict[str, NDArray[Any]] = {k: np.concatenate(v) for k, v in parts.items()}
     r, cause = _electronics(traced["range"], traced["cause"], limits, echo, noise_rng)
     names = np.array([s.name for s in rig_obj.sensors])[plan.sensor]
     cause_names = np.array(CAUSES)[cause]
