@@ -181,7 +181,7 @@ def test_a_second_version_file_loads_without_the_continuity_prior(
     write_forward(tmp_path / "second.npz", meta, arrays)
     second = ForwardMap.load(tmp_path / "second.npz")
     assert second.options.continuity == 0.0
-    assert fmap.options.continuity == 0.5
+    assert fmap.options.continuity == 1.0
     assert second.options == ForwardOptions(**{**asdict(fmap.options), "continuity": 0.0})
 
 
@@ -240,6 +240,9 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"facing": 1.0}, r"facing must be in \(0, pi/4\) rad"),
         ({"continuity": -0.5}, "continuity must be a finite value >= 0"),
         ({"continuity": math.inf}, "continuity must be a finite value >= 0"),
+        ({"range_per_cell": 1}, "range_per_cell must be True or False"),
+        ({"cell_noise": -0.1}, r"cell_noise must be in \[0, 2\]"),
+        ({"cell_noise": math.nan}, r"cell_noise must be in \[0, 2\]"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -386,3 +389,83 @@ def test_continuity_prior_extends_a_wall_but_not_over_its_evidence() -> None:
     assert np.all(on > 0.9)
     assert np.all(fmap.occupancy()[wall_rows - 1, wall_cols] < 0.5)  # in front: free
     assert np.all(fmap.occupancy()[wall_rows + 1, wall_cols] < on - 0.4)  # behind: hidden
+
+
+def _causes_of_two_cells(options: ForwardOptions) -> tuple[float, float, float]:
+    """One reading's E-step on a hand-made map: two omni cells (p = 0.9) in the same range
+    bin of the cone, the echo at the nearer one's distance. Returns both cells' expected
+    causes and the range noise sigma of the reading."""
+    from respgrid.forward import kernels
+    from respgrid.forward.model import READING_COLUMNS
+
+    spec = GridSpec(resolution=0.05, shape=(41, 41), origin=(0.0, 0.0))
+    res, k = spec.resolution, options.orientations
+    sx, sy = 0.025, 1.025  # the centre of cell (20, 0); the beam along +x
+    near, far = (20, 20), (23, 20)  # s = 1.0 on the axis; s = 1.0112, 8.5 degrees off it
+    s_near, s_far = (
+        math.hypot((c + 0.5) * res - sx, (r + 0.5) * res - sy) for r, c in (near, far)
+    )
+    assert int(s_near / res) == int(s_far / res)  # one range bin
+    p = np.full(spec.shape, 0.02)
+    orient = np.zeros((k + 1, *spec.shape))
+    orient[k] = 1.0  # omni: answers from every side, inside the nominal cone
+    for cell in (near, far):
+        p[cell] = 0.9
+    answer = AnswerModel(gamma_bins=3, rho_hi=0.8, rho_lo=0.05, rho_omni=0.3, facing_bins=3)
+    table = np.zeros((k, *spec.shape))
+    face = np.zeros((k, *spec.shape))
+    kernels.answer_table(p, orient, answer, table)
+    kernels.face_table(p, orient, answer.facing_bins, face)
+    state = kernels.CellState(p=p, table=table, face=face, kmap=np.full(spec.shape, -1))
+    row = dict(x=sx, y=sy, theta=0.0, r=s_near, half=math.radians(10.0), rmin=0.1, rmax=3.0)
+    params = np.array([[row.get(name, 0.0) for name in READING_COLUMNS]])
+    chunks = kernels.CHUNKS
+    acc = kernels.Accumulators(
+        causes=np.zeros((chunks, k + 1, *spec.shape)),
+        passes=np.zeros((chunks, k + 1, *spec.shape)),
+        stats=np.zeros((chunks, 2, k // 2 + 2)),
+        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
+        loglik=np.zeros(chunks),
+    )
+    grid = np.array([spec.origin[0], spec.origin[1], res])
+    kernels.e_step(params, state, grid, (answer, options.physics()), acc)
+    causes = acc.causes.sum(axis=0)[k]  # the beam's own cone: what omni cells answer to
+    noise = options.cell_noise * res
+    sigma = math.sqrt(noise**2 + (options.sigma0 + options.sigma_rel * s_near) ** 2)
+    return float(causes[near]), float(causes[far]), sigma
+
+
+def test_range_likelihood_is_each_cells_own() -> None:
+    # Two equally likely cells of one range bin, 1.0 and 1.0112 m from the sensor, the echo at
+    # 1.0 m. Each cell's expected causes carry the range likelihood of its own distance, so
+    # their ratio is exp((1.0112 - 1.0)^2 / (2 sigma^2)) (they are reached alike and answer
+    # alike); the bin-centre model of the first versions gives both the same.
+    options = ForwardOptions()
+    assert options.range_per_cell and options.cell_noise == 0.5
+    near, far, sigma = _causes_of_two_cells(options)
+    s_far = math.hypot(23.5 * 0.05 - 1.025, 20.5 * 0.05 - 0.025)
+    assert near / far == pytest.approx(math.exp(0.5 * ((s_far - 1.0) / sigma) ** 2), rel=1e-9)
+    assert near > far > 0.0
+    same, also, _ = _causes_of_two_cells(
+        ForwardOptions(range_per_cell=False, cell_noise=1.0)
+    )
+    assert same == pytest.approx(also, rel=1e-12)
+
+
+def test_a_third_version_file_loads_with_the_bin_centre_range_model(
+    fmap: ForwardMap, tmp_path: Path
+) -> None:
+    # A file written before the per-cell range likelihood lacks its options: it reads as the
+    # bin-centre model with a whole cell in the range noise, as it was built.
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    for key in ("range_per_cell", "cell_noise"):
+        meta["options"].pop(key)
+    write_forward(tmp_path / "third.npz", meta, arrays)
+    third = ForwardMap.load(tmp_path / "third.npz")
+    assert (third.options.range_per_cell, third.options.cell_noise) == (False, 1.0)
+    expected = {**asdict(fmap.options), "range_per_cell": False, "cell_noise": 1.0}
+    assert third.options == ForwardOptions(**expected)

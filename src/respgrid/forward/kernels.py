@@ -11,7 +11,9 @@ times; the cost is readings x cone cells, and nothing is stored in proportion to
    range bin as ``L_b = sum log(1 - a)``;
 3. evidence: with ``T_b`` (nothing answered before bin ``b``) and ``G_b`` (the reading's
    likelihood given nothing answered before ``b``; multipath and spurious echoes in its tail),
-   each reached cell gets its expected causes ``T_b a h_b / p(z)`` and its informative passes
+   each reached cell gets its expected causes ``T_b a h_i / p(z)`` (``h_i``: the range
+   likelihood at the cell's own distance; ``h_b``, of the bin, is the answer-weighted mean of
+   its cells') and its informative passes
    (``docs/forward-map.md``, section 2), per bearing bin of the ray; cells reached by less
    than ``_HIDDEN`` of the sound are hidden from the reading and get neither.
 
@@ -134,7 +136,17 @@ def _box(
 
 @numba.njit(cache=True, nogil=True)
 def _sigma(r: float, res: float, phys: Physics) -> float:
-    return math.sqrt(res * res + (phys.sigma0 + phys.sigma_rel * r) ** 2)
+    q = phys.cell_noise * res
+    return math.sqrt(q * q + (phys.sigma0 + phys.sigma_rel * r) ** 2)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cell_range(i: int, row: NDArray[np.float64], grid: NDArray[np.float64], cols: int) -> float:
+    """Distance (m) from the reading's sensor to the centre of flat cell ``i``."""
+    res = grid[2]
+    dx = grid[0] + (i % cols + 0.5) * res - row[C_X]
+    dy = grid[1] + (i // cols + 0.5) * res - row[C_Y]
+    return math.sqrt(dx * dx + dy * dy)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -290,8 +302,12 @@ def _reading(
     hb = bins_f[4]  # (bins) range likelihood of an answer from bin b
     wall_p = bins_f[5]  # (bins) the most likely occupied cell of each bin
     wall_i = bins_f[6]
+    # (bins) per-cell range model: the answer-weighted sum of the cells' range likelihoods
+    hsum = bins_f[7]
+    per_cell = phys.range_per_cell and not no_echo
     for b in range(nb):
         lsum[b] = 0.0
+        hsum[b] = 0.0
         wall_p[b] = 0.0
         wall_i[b] = -1.0
         for s in range(nsec):
@@ -318,16 +334,28 @@ def _reading(
             blk[b * nsec + s] = math.exp(acc)
             acc += here
     # Pass 2: expected answers per bin (each cell's answer if reached: _answer).
+    u_spur = 1.0 / rmax
+    h0 = 1.0 / (sigma * _SQRT_2PI)
     for j in range(n):
         i, slot = cells[j, S_CELL], cells[j, S_SLOT]
         a = blk[slot] * _answer(cells[j], flat_table, flat_face, answer, phys, lift)
-        lsum[slot // nsec] += math.log1p(-min(a, 0.999999))
+        la = math.log1p(-min(a, 0.999999))
+        lsum[slot // nsec] += la
+        if per_cell:
+            hc = h0 * math.exp(-0.5 * ((_cell_range(i, row, grid, cols) - z) / sigma) ** 2)
+            hsum[slot // nsec] -= la * hc
     # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
-    u_spur = 1.0 / rmax
-    h0 = 1.0 / (sigma * _SQRT_2PI)
+    # Per cell, the range likelihood of "an answer from bin b" is the mean of its cells' own,
+    # weighted by their share -log(1 - a) of the bin's answer (exact for one answering cell).
     tb[0] = 1.0
     for b in range(nb):
-        hb[b] = 0.0 if no_echo else h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
+        centre = h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
+        if no_echo:
+            hb[b] = 0.0
+        elif per_cell and lsum[b] < -1e-12:
+            hb[b] = hsum[b] / -lsum[b]
+        else:
+            hb[b] = centre
         tb[b + 1] = tb[b] * math.exp(lsum[b])
     if no_echo:
         like = tb[nb] + phys.eps_drop * (1.0 - tb[nb])
@@ -369,6 +397,9 @@ def _reading(
         if evidence:
             seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
         b = slot // nsec
+        h_own = hb[b]
+        if per_cell:
+            h_own = h0 * math.exp(-0.5 * ((_cell_range(i, row, grid, cols) - z) / sigma) ** 2)
         alpha = _answer(cells[j], flat_table, flat_face, answer, phys, lift)
         weight = phys.side_answer if (outer and not wide) else 1.0
         a = trans * alpha
@@ -380,10 +411,10 @@ def _reading(
             cause = 0.0
             passed = trans * tb[b] * (1.0 - alpha) * silent * (1.0 - phys.eps_drop) / like
         else:
-            cause = trans * tb[b] * alpha * hb[b] / like
+            cause = trans * tb[b] * alpha * h_own / like
             # A pass counts only where an answer would have changed the reading: not where
             # the bin's other cells answered, nor at the echo's own range.
-            passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - hb[b] / h0)
+            passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - h_own / h0)
             passed /= like
         r, c = i // cols, i % cols
         if evidence:
@@ -446,7 +477,7 @@ def e_step(
 
     def run(q: int) -> None:
         scratch = (
-            np.zeros((7, bins * MAX_SECTORS + 1)),
+            np.zeros((8, bins * MAX_SECTORS + 1)),
             np.zeros((size, len(CELL_SLOTS)), dtype=np.int64),
         )
         out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])

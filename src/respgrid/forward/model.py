@@ -16,8 +16,9 @@ half-angle ``half``) sees the map as follows (``docs/forward-map.md`` argues eac
   ``rho_lo`` and an omni one ``rho_omni``, inside the nominal cone only. (The narrow-cone
   model, ``visibility=False``: ``rho_hi`` when the ray meets the surface within ``gamma`` of
   normal incidence inside the nominal cone, else ``rho_lo``);
-- **first echo**: the reading's range is the distance of the first range bin in which some
-  cell answered, with Gaussian range noise ``sigma(r)``;
+- **first echo**: the reading's range is the distance of the answering cell of the first
+  range bin in which some cell answered, with Gaussian range noise ``sigma(r)`` (each cell
+  at its own distance; ``range_per_cell``);
 - **multipath**: when nothing answered before the range, an echo still comes back with
   probability ``w_mp``: from a reflection path when the first surface in the cone, mirrored,
   shows a surface at the measured range (the sensor's image in that wall looks at it), else
@@ -99,6 +100,8 @@ class Physics(NamedTuple):
     sigma_rel: float  # range noise growth, metres per metre
     side: float  # the cone is widened to this many times its half-angle (side lobes)
     side_answer: float  # answer of a cell beyond the beam's half-angle, relative to within
+    cell_noise: float  # the cell's share of the range noise, in cells (quantisation)
+    range_per_cell: bool  # range likelihood at each cell's own distance (else its bin's centre)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -137,8 +140,9 @@ class ForwardOptions:
         Weight ``beta`` (nats) of the surface-continuity prior
         (:func:`continuity_log_prior`): a surface of normal bin ``k`` is more likely where its
         neighbours along the surface are occupied, and less where its neighbours along the
-        normal are (a wall is a thin line). >= 0; 0 is off. Default 0.5 (chosen on seeds
-        1000-1004 of paper-lab and mirror-hallway at 31, 44, 55 dB: docs/forward-map.md, 5).
+        normal are (a wall is a thin line). >= 0; 0 is off. Default 1.0 (chosen with the
+        per-cell range likelihood on seeds 1000-1004 of paper-lab and mirror-hallway at 31,
+        44, 55 dB; 0.5 in the third version: docs/forward-map.md, 5).
     initial_critical_angle : float
         Radians; the EM's starting value of ``gamma``. Default 15 degrees.
     fit_answer : bool
@@ -168,6 +172,15 @@ class ForwardOptions:
         (:func:`sweep_visibility`) where it has enough of them (a rotating sonar's sweeps),
         and keep it; the EM then fits the reflectivity only. Default True. Without such
         sweeps (or False) ``gamma`` starts at ``initial_critical_angle`` and the EM fits it.
+    range_per_cell : bool
+        The range likelihood of an answer at each cell's own distance from the sensor (default
+        True); False: at the centre of its one-cell range bin, as the first three versions.
+        Occlusion and the order of the echoes stay by range bin.
+    cell_noise : float
+        The cell's share of the range noise ``sigma(r) = sqrt((cell_noise res)^2 + (sigma0 +
+        sigma_rel r)^2)``, in [0, 2]. Default 0.5 (the position of a surface inside its cell;
+        chosen on seeds 1000-1004 with 0.3, 0.7 and 1.0: docs/forward-map.md, 5); the first
+        three versions took a whole cell (1.0) to cover the bin-centre rounding.
     start, start_directions : str, int
         The response grid the EM starts from: its fusion rule (``"bayes"``,
         ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
@@ -183,7 +196,7 @@ class ForwardOptions:
     prior: float = 0.5
     omni_prior: float = 0.1
     smoothness: float = 0.0
-    continuity: float = 0.5
+    continuity: float = 1.0
     initial_critical_angle: float = math.radians(15.0)
     fit_answer: bool = True
     eps: float = 0.05
@@ -200,6 +213,8 @@ class ForwardOptions:
     sweeps: bool = True
     start: str = "dempster-shafer"
     start_directions: int = 16
+    range_per_cell: bool = True
+    cell_noise: float = 0.5
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -258,6 +273,14 @@ class ForwardOptions:
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
             raise ConfigError(f"facing must be in (0, pi/4) rad (got {self.facing!r})")
+        if not isinstance(self.range_per_cell, bool):
+            raise ConfigError(f"range_per_cell must be True or False (got {self.range_per_cell!r})")
+        if not (
+            isinstance(self.cell_noise, int | float)
+            and math.isfinite(self.cell_noise)
+            and 0.0 <= self.cell_noise <= 2.0
+        ):
+            raise ConfigError(f"cell_noise must be in [0, 2] (got {self.cell_noise!r})")
         for name in ("sigma0", "sigma_rel"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -274,6 +297,8 @@ class ForwardOptions:
             sigma_rel=self.sigma_rel,
             side=self.side,
             side_answer=self.side_answer,
+            cell_noise=self.cell_noise,
+            range_per_cell=self.range_per_cell,
         )
 
     def initial_answer(self) -> AnswerModel:
