@@ -277,7 +277,7 @@ def _reading(
     """
     answer, phys = model
     causes, passes, stats, seen = out
-    bins_f, cells = scratch
+    bins_f, cells, h_cell = scratch
     k = state.table.shape[0]
     rows, cols = state.p.shape
     res = grid[2]
@@ -343,6 +343,7 @@ def _reading(
         lsum[slot // nsec] += la
         if per_cell:
             hc = h0 * math.exp(-0.5 * ((_cell_range(i, row, grid, cols) - z) / sigma) ** 2)
+            h_cell[j] = hc  # pass 3 reads it
             hsum[slot // nsec] -= la * hc
     # The reading's likelihood: T forward; G backward (nothing before b, then this reading).
     # Per cell, the range likelihood of "an answer from bin b" is the mean of its cells' own,
@@ -397,9 +398,7 @@ def _reading(
         if evidence:
             seen_flat[i] |= np.uint8(1 << cells[j, S_DIRECTION])
         b = slot // nsec
-        h_own = hb[b]
-        if per_cell:
-            h_own = h0 * math.exp(-0.5 * ((_cell_range(i, row, grid, cols) - z) / sigma) ** 2)
+        h_own = h_cell[j] if per_cell else hb[b]
         alpha = _answer(cells[j], flat_table, flat_face, answer, phys, lift)
         weight = phys.side_answer if (outer and not wide) else 1.0
         a = trans * alpha
@@ -479,6 +478,7 @@ def e_step(
         scratch = (
             np.zeros((8, bins * MAX_SECTORS + 1)),
             np.zeros((size, len(CELL_SLOTS)), dtype=np.int64),
+            np.zeros(size),  # per listed cone cell: its range likelihood
         )
         out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
         part = params[bounds[q] : bounds[q + 1]]
