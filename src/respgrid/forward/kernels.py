@@ -350,13 +350,12 @@ def _reading(
     # weighted by their share -log(1 - a) of the bin's answer (exact for one answering cell).
     tb[0] = 1.0
     for b in range(nb):
-        centre = h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
         if no_echo:
             hb[b] = 0.0
         elif per_cell and lsum[b] < -1e-12:
             hb[b] = hsum[b] / -lsum[b]
-        else:
-            hb[b] = centre
+        else:  # the bin's centre distance (also where no cell of the bin can answer)
+            hb[b] = h0 * math.exp(-0.5 * (((b + 0.5) * res - z) / sigma) ** 2)
         tb[b + 1] = tb[b] * math.exp(lsum[b])
     if no_echo:
         like = tb[nb] + phys.eps_drop * (1.0 - tb[nb])
