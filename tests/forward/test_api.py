@@ -402,9 +402,7 @@ def _causes_of_two_cells(options: ForwardOptions) -> tuple[float, float, float]:
     res, k = spec.resolution, options.orientations
     sx, sy = 0.025, 1.025  # the centre of cell (20, 0); the beam along +x
     near, far = (20, 20), (23, 20)  # s = 1.0 on the axis; s = 1.0112, 8.5 degrees off it
-    s_near, s_far = (
-        math.hypot((c + 0.5) * res - sx, (r + 0.5) * res - sy) for r, c in (near, far)
-    )
+    s_near, s_far = (math.hypot((c + 0.5) * res - sx, (r + 0.5) * res - sy) for r, c in (near, far))
     assert int(s_near / res) == int(s_far / res)  # one range bin
     p = np.full(spec.shape, 0.02)
     orient = np.zeros((k + 1, *spec.shape))
@@ -441,14 +439,13 @@ def test_range_likelihood_is_each_cells_own() -> None:
     # their ratio is exp((1.0112 - 1.0)^2 / (2 sigma^2)) (they are reached alike and answer
     # alike); the bin-centre model of the first versions gives both the same.
     options = ForwardOptions()
-    assert options.range_per_cell and options.cell_noise == 0.5
+    assert options.range_per_cell
+    assert options.cell_noise == 0.5
     near, far, sigma = _causes_of_two_cells(options)
     s_far = math.hypot(23.5 * 0.05 - 1.025, 20.5 * 0.05 - 0.025)
     assert near / far == pytest.approx(math.exp(0.5 * ((s_far - 1.0) / sigma) ** 2), rel=1e-9)
     assert near > far > 0.0
-    same, also, _ = _causes_of_two_cells(
-        ForwardOptions(range_per_cell=False, cell_noise=1.0)
-    )
+    same, also, _ = _causes_of_two_cells(ForwardOptions(range_per_cell=False, cell_noise=1.0))
     assert same == pytest.approx(also, rel=1e-12)
 
 
