@@ -91,7 +91,7 @@ class FreeSpaceThresholds:
         """The default thresholds for a fusion method (its value), with any of them replaced.
 
         ``"forward"`` (the forward map, respgrid.forward) is taken too: its p(occupied) is a
-        posterior (prior 0.2, respgrid.forward.model): above 0.5 the map holds a surface more
+        posterior (prior 0.5, ``ForwardOptions.prior``): above 0.5 the map holds a surface more
         likely than not; below 0.1 the readings cleared it.
         """
         if method == _FORWARD:
