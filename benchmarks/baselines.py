@@ -250,8 +250,8 @@ def adds_only(
 ) -> None:
     """The Bayes adds alone over precomputed intervals (the practical ceiling)."""
     fn = _adds_parallel if parallel else _adds_serial
-    if not fn.signatures:  # compiled as the kernels' row loops are (kernels.compiling_rows)
-        with kernels.compiling_rows():
+    if not fn.signatures:  # compiled as the kernels' workers are (kernels.compiling_worker)
+        with kernels.compiling_worker():
             _run_adds(intervals, params, state, parallel)
         return
     _run_adds(intervals, params, state, parallel)

@@ -26,6 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from typing import NamedTuple
 
@@ -107,6 +110,7 @@ __all__ = [
     "apply_serial",
     "bayes_row",
     "compiling_rows",
+    "compiling_worker",
     "count_beyond",
     "edge_directions",
     "fill_params",
@@ -562,11 +566,70 @@ def compiling_rows() -> Iterator[None]:
             llvm.set_option("respgrid", "-force-vector-interleave=0")
 
 
+@contextlib.contextmanager
+def _without_vectoriser_remarks() -> Iterator[None]:
+    """Hold back LLVM's remarks on the loops it cannot vectorise at a forced width.
+
+    LLVM writes them to the process's standard error (file descriptor 2) for every such
+    loop of the linked module (about 30 lines for a first parallel entry). While the code
+    in here runs, descriptor 2 goes to a temporary file; afterwards everything else written
+    there is passed on to ``sys.stderr``. Where descriptor 2 cannot be duplicated (a
+    process without one), nothing is caught.
+    """
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    with tempfile.TemporaryFile() as caught:
+        os.dup2(caught.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            caught.seek(0)
+            text = caught.read().decode(errors="replace")
+            kept = [
+                line
+                for line in text.splitlines(keepends=True)
+                if not (line.startswith("remark: ") and "loop not vectorized" in line)
+            ]
+            if kept:
+                sys.stderr.write("".join(kept))
+                sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def compiling_worker() -> Iterator[None]:
+    """Compile an update entry in here: :func:`compiling_rows`, and vector loops of 8 lanes
+    (``-force-vector-width=8``).
+
+    LLVM's cost model makes the row loops 16 float32 lanes wide (with a 4-lane epilogue);
+    a row is about 18 cells on W2, padded to a multiple of 8. At 8 lanes, measured in one
+    process against the code before (W2, n = 8, one thread, pairs taking turns): Bayes
+    0.87-0.90 of the time, winner-take-all 0.88-0.90, Dempster-Shafer 0.84; an 8-lane
+    epilogue alone (``-epilogue-vectorization-force-VF=8``) gained nothing
+    (docs/performance.md, "Eight lanes"). Forced, LLVM prints a remark for every loop it
+    cannot vectorise, held back here (:func:`_without_vectoriser_remarks`). The option is
+    global to LLVM and set under numba's compiler lock, as in :func:`compiling_rows`; the
+    lanes are independent, so the values are the same bit for bit.
+    """
+    with compiling_rows(), _without_vectoriser_remarks():
+        llvm.set_option("respgrid", "-force-vector-width=8")
+        try:
+            yield
+        finally:
+            llvm.set_option("respgrid", "-force-vector-width=0")
+
+
 def _run(entry: Callable[..., None], *args: object) -> None:
     # An entry is compiled (or loaded from numba's cache) for its arguments' types before
-    # its first call, under compiling_rows().
+    # its first call, under compiling_worker().
     if not entry.signatures:  # type: ignore[attr-defined]
-        with compiling_rows():
+        with compiling_worker():
             types = tuple(numba.typeof(a) for a in args)  # type: ignore[no-untyped-call]
             entry.compile(types)  # type: ignore[attr-defined]
     entry(*args)
