@@ -308,7 +308,7 @@ def _evidence(c: int, ev_col: EvColumn, dyc2: np.float32) -> np.float32:
 # row's column 0 in them, ``cells`` the row's cells (Cells), ``cov`` the coverage layer's
 # row (Cover).
 #
-# The compiler vectorises each loop: a body of 32 cells, then 4 at a time, then one at a
+# The compiler vectorises each loop 8 cells at a time (compiling_worker), then one at a
 # time. A loop exit costs more than a few cells (it is mispredicted: rows differ in
 # length), so the main loops run to a multiple of 8 cells past their start, where the row
 # allows, and the cells past the end are masked: they get -0.0 added or keep their value
