@@ -16,7 +16,7 @@ from respgrid.fusion import kernels
 
 def test_remarks_are_held_back_and_the_rest_passed_on(capfd: pytest.CaptureFixture[str]) -> None:
     with kernels._without_vectoriser_remarks():
-        os.write(2, b"remark: <unknown>:0:0: loop not vectorized: Cannot vectorize early exit loop\n")
+        os.write(2, b"remark: <unknown>:0:0: loop not vectorized: Cannot vectorize early exit\n")
         os.write(2, b"warning: something else\n")
         os.write(2, b"remark: an optimisation remark of another kind\n")
     err = capfd.readouterr().err
@@ -32,10 +32,15 @@ def test_standard_error_is_back_afterwards(capfd: pytest.CaptureFixture[str]) ->
     assert capfd.readouterr().err == "after\n"
 
 
-def test_an_error_inside_still_restores_standard_error(capfd: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(RuntimeError, match="inside"), kernels.compiling_worker():
+def _fail_inside() -> None:
+    with kernels.compiling_worker():
         os.write(2, b"kept\n")
         raise RuntimeError("inside")
+
+
+def test_an_error_inside_still_restores_standard_error(capfd: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(RuntimeError, match="inside"):
+        _fail_inside()
     os.write(2, b"after\n")
     assert capfd.readouterr().err == "kept\nafter\n"
 
