@@ -42,6 +42,7 @@ from respgrid.forward.model import (
     fit_answer_model,
     sweep_visibility,
 )
+from respgrid.forward.poses import PoseCorrection, correct_sweep_poses
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
@@ -85,6 +86,27 @@ def _reading_rows(
     for j, column in enumerate(cols):
         rows[:, j] = column[valid]
     return rows, int((~valid).sum())
+
+
+def _corrected_poses(
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    r: NDArray[np.float64],
+    models: Sequence[SonarModel],
+) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], PoseCorrection]:
+    """The readings' sensor poses corrected by the sweep pose graph (readings with a pose
+    that is not finite are left out of it and kept as they are)."""
+    x, y, theta = poses
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(theta)
+    reach = np.array([m.max_range for m in models]) if models else np.zeros(0)
+    with np.errstate(invalid="ignore"):
+        echo = np.where(np.isfinite(r) & (r < reach), r, math.inf)
+    fix = correct_sweep_poses(x[finite], y[finite], theta[finite], echo[finite], math.inf)
+    out = []
+    for whole, part in zip(poses, (fix.x, fix.y, fix.theta), strict=True):
+        column = whole.copy()
+        column[finite] = part
+        out.append(column)
+    return (out[0], out[1], out[2]), fix
 
 
 def _initial_orientation(
@@ -256,6 +278,9 @@ def forward_map(
             raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
         per_reading = models
         default = models[0] if models else SonarModel()
+    fix = None
+    if options.poses and count:
+        (xs, ys, ths), fix = _corrected_poses((xs, ys, ths), rs, models)
     start = ResponseGrid(
         spec, default, options.start, options.start_directions, coverage=False, hits=True
     )
@@ -341,6 +366,13 @@ def forward_map(
         rho_lo=answer.rho_lo,
         rho_omni=answer.rho_omni,
         critical_angle_from="em" if swept is None else "sweeps",
+        pose_landmarks=0 if fix is None else fix.landmarks,
+        pose_shift=0.0
+        if fix is None or not fix.shift.size
+        else float(np.hypot(fix.shift[:, 0], fix.shift[:, 1]).max()),
+        pose_turn=0.0
+        if fix is None or not fix.shift.size
+        else float(np.abs(fix.shift[:, 2]).max()),
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(

@@ -29,7 +29,7 @@ __all__ = ["FitReport", "ForwardMap"]
 # A never-observed cell's p(occupied) (the contract of ForwardMap.occupancy).
 UNOBSERVED = 0.5
 # The options a file of an earlier version was built with, where its metadata lacks them
-# (continuity: the first two versions).
+# (continuity: the first two versions; poses: the first three).
 _FIRST_VERSION = {
     "visibility": False,
     "start": "bayes",
@@ -37,6 +37,7 @@ _FIRST_VERSION = {
     "sweeps": False,
     "gain_tolerance": 0.0,
     "continuity": 0.0,
+    "poses": False,
 }
 
 

@@ -200,6 +200,7 @@ class ForwardOptions:
     sweeps: bool = True
     start: str = "dempster-shafer"
     start_directions: int = 16
+    poses: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -254,6 +255,8 @@ class ForwardOptions:
             )
         if not isinstance(self.sweeps, bool):
             raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
+        if not isinstance(self.poses, bool):
+            raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if not isinstance(self.visibility, bool):
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
@@ -505,7 +508,9 @@ class FitReport:
     ``iterations``: EM iterations run; ``converged``: the stopping rule held (else the cap);
     ``log_likelihood``: the log's log-likelihood under the map of each iteration's E-step;
     ``critical_angle`` (rad) and the answer rates ``rho_hi`` (within it), ``rho_lo`` (beyond
-    it) and ``rho_omni``: the answer model fitted from the log.
+    it) and ``rho_omni``: the answer model fitted from the log; ``pose_landmarks``: the walls
+    and corners the sweep pose graph matched across sweeps (0: poses not corrected),
+    ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep.
     """
 
     iterations: int
@@ -516,6 +521,9 @@ class FitReport:
     rho_lo: float
     rho_omni: float
     critical_angle_from: str = "em"
+    pose_landmarks: int = 0
+    pose_shift: float = 0.0
+    pose_turn: float = 0.0
 
     def lines(self) -> list[str]:
         """A short human summary."""
@@ -523,9 +531,16 @@ class FitReport:
         source = {"em": "EM", "sweeps": "constant-range sweeps"}.get(
             self.critical_angle_from, self.critical_angle_from
         )
-        return [
+        out = [
             f"iterations {self.iterations} ({state})",
             f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg ({source}), "
             f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
             f"{self.rho_omni:.2f} omni",
         ]
+        if self.pose_landmarks:
+            out.append(
+                f"poses      corrected from {self.pose_landmarks} walls and corners seen from "
+                f"two sweeps or more (largest shift {100 * self.pose_shift:.1f} cm, "
+                f"{math.degrees(self.pose_turn):.2f} deg)"
+            )
+        return out

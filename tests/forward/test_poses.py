@@ -1,0 +1,181 @@
+"""The sweep pose graph (respgrid.forward.poses) on hand-made logs.
+
+The logs are rotating-head sweeps (48 steps of 7.5 degrees) in a square room of smooth walls,
+written with the physics of a region of constant range: a wall answers with its perpendicular
+distance while its normal is within 15 degrees of the beam axis, and nothing else answers.
+"""
+
+from __future__ import annotations
+
+import math
+from itertools import pairwise
+
+import numpy as np
+import pytest
+
+from respgrid import ForwardOptions, GridSpec, SonarModel, forward_map
+from respgrid.errors import ConfigError
+from respgrid.forward.poses import PoseGraphOptions, correct_sweep_poses, find_rcds, sweeps
+
+STEPS = 48
+VISIBLE = math.radians(15.0)
+# The room: walls x = 0, x = 4, y = 0, y = 3.5 (normal direction from inside, offset).
+WALLS = ((0.0, 4.0), (math.pi / 2, 3.5), (math.pi, 0.0), (-math.pi / 2, 0.0))
+
+
+def _sweep(px: float, py: float, heading: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bearings and ranges of one sweep from the true pose (px, py, heading)."""
+    bearing = heading + 2.0 * math.pi * np.arange(STEPS) / STEPS
+    r = np.full(STEPS, math.inf)
+    for phi, c in WALLS:
+        distance = c - (px * math.cos(phi) + py * math.sin(phi))
+        off = np.abs((bearing - phi + math.pi) % (2.0 * math.pi) - math.pi)
+        r = np.where(off < VISIBLE, np.minimum(r, distance), r)
+    return bearing, r
+
+
+def _log(
+    true: list[tuple[float, float, float]], logged: list[tuple[float, float, float]]
+) -> tuple[np.ndarray, ...]:
+    """Readings taken at the true sweep poses, logged at the logged ones."""
+    x, y, th, r, tx, ty, tth = [], [], [], [], [], [], []
+    for (px, py, h), (lx, ly, lh) in zip(true, logged, strict=True):
+        bearing, ranges = _sweep(px, py, h)
+        x.append(np.full(STEPS, lx)), y.append(np.full(STEPS, ly))
+        th.append(bearing - h + lh), r.append(ranges)
+        tx.append(np.full(STEPS, px)), ty.append(np.full(STEPS, py)), tth.append(bearing)
+    return tuple(np.concatenate(a) for a in (x, y, th, r, tx, ty, tth))
+
+
+# Headings on the head's 7.5 degree grid: each wall's region is symmetric about its normal.
+PATH = [(0.8 + 0.4 * k, 1.2 + 0.1 * k, 0.0) for k in range(7)]
+# Odometry that tells nothing: the regions of constant range alone place the sweeps.
+LOOSE = PoseGraphOptions(along=(0.5, 0.0), across=(0.5, 0.0), heading=(0.5, 0.0))
+
+
+def _drifted(
+    path: list[tuple[float, float, float]], bias: float, scale: float
+) -> list[tuple[float, float, float]]:
+    """The path as an odometry with a heading bias (rad per metre) and a scale error would
+    log it, from the true first pose."""
+    out = [path[0]]
+    lx, ly, lh = path[0]
+    for (px, py, h), (qx, qy, qh) in pairwise(path):
+        d = math.hypot(qx - px, qy - py)
+        course = math.atan2(qy - py, qx - px) - h
+        lh_mid = lh + 0.5 * bias * d
+        lx += (1.0 + scale) * d * math.cos(lh_mid + course)
+        ly += (1.0 + scale) * d * math.sin(lh_mid + course)
+        lh += (qh - h) + bias * d
+        out.append((lx, ly, lh))
+    return out
+
+
+def _errors(fix_x, fix_y, fix_th, tx, ty, tth) -> tuple[float, float]:
+    position = float(np.hypot(fix_x - tx, fix_y - ty).max())
+    heading = float(np.abs((fix_th - tth + math.pi) % (2.0 * math.pi) - math.pi).max())
+    return position, heading
+
+
+def test_sweeps_and_their_regions_of_constant_range() -> None:
+    x, y, th, r, *_ = _log(PATH, PATH)
+    groups = sweeps(x, y, th)
+    assert [g[0] for g in groups] == [STEPS * k for k in range(len(PATH))]
+    # from (0.8, 1.2), heading 0: the wall x = 4 at 3.2 m, seen by the readings within
+    # 15 degrees of its normal (bearings 352.5, 0 and 7.5 degrees: one region across the wrap)
+    regions = find_rcds(th[:STEPS], r[:STEPS], 10.0)
+    facing = [(idx.tolist(), b, d) for idx, b, d in regions if abs(d - 3.2) < 1e-9]
+    assert len(facing) == 1
+    idx, bearing, _ = facing[0]
+    assert sorted(idx) == [0, 1, 47]
+    assert bearing == pytest.approx(0.0, abs=1e-9)
+    assert len(regions) == 4  # one per wall
+
+
+def test_a_known_pose_offset_is_brought_back() -> None:
+    # two sweeps; the second logged 3 cm, -2 cm and 1.5 degrees off its true pose
+    true = [PATH[0], PATH[3]]
+    px, py, h = PATH[3]
+    logged = [PATH[0], (px + 0.03, py - 0.02, h + math.radians(1.5))]
+    x, y, th, r, tx, ty, tth = _log(true, logged)
+    before = _errors(x, y, th, tx, ty, tth)
+    fix = correct_sweep_poses(x, y, th, r, 10.0, LOOSE)
+    after = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
+    assert before[0] > 0.035
+    assert before[1] > math.radians(1.4)
+    assert fix.landmarks == 4
+    assert fix.factors == 8
+    assert after[0] < 0.002
+    assert after[1] < math.radians(0.1)
+
+
+def test_a_drifting_odometry_is_corrected() -> None:
+    # seven sweeps logged by an odometry with a heading bias of 2 degrees per metre and a
+    # 2 % scale error: the default noise model, with the regions of constant range
+    logged = _drifted(PATH, math.radians(2.0), 0.02)
+    x, y, th, r, tx, ty, tth = _log(PATH, logged)
+    before = _errors(x, y, th, tx, ty, tth)
+    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    after = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
+    assert before[0] > 0.06
+    assert before[1] > math.radians(4.5)
+    assert after[0] < before[0] / 3
+    assert after[1] < before[1] / 3
+
+
+def test_a_perfect_log_is_left_alone() -> None:
+    x, y, th, r, tx, ty, tth = _log(PATH, PATH)
+    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    position, heading = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
+    assert position < 0.003
+    assert heading < math.radians(0.1)
+
+
+def test_a_log_without_sweeps_is_unchanged() -> None:
+    # a fixed sonar on a driving robot: no sweep, no correction, the map as without it
+    x = np.linspace(0.5, 3.5, 60)
+    y = np.full(60, 1.0)
+    th = np.full(60, math.pi / 2)
+    r = np.full(60, 2.5)
+    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    assert fix.landmarks == 0
+    assert fix.shift.size == 0
+    assert np.array_equal(fix.x, x)
+    assert np.array_equal(fix.theta, th)
+    spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.1)
+    on = forward_map(spec, SonarModel(), x, y, th, r)
+    off = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(poses=False))
+    assert np.array_equal(on.occupancy(), off.occupancy())
+    assert on.report.pose_landmarks == 0
+
+
+def test_forward_map_corrects_the_sweeps_and_reports_it() -> None:
+    logged = _drifted(PATH, math.radians(2.0), 0.02)
+    x, y, th, r, *_ = _log(PATH, logged)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 4.2, 3.7, resolution=0.05)
+    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r)
+    assert fmap.report.pose_landmarks == 4
+    assert fmap.report.pose_shift > 0.03
+    assert fmap.report.pose_turn > math.radians(2.0)
+    assert any(line.startswith("poses") for line in fmap.report.lines())
+    # a non-finite pose is kept out of the graph and passed through
+    x[5] = math.nan
+    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r)
+    assert fmap.skipped == 1
+
+
+def test_options_are_checked() -> None:
+    with pytest.raises(ConfigError, match="poses must be True or False"):
+        ForwardOptions(poses="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="along must be"):
+        PoseGraphOptions(along=(0.0, 0.01))
+    with pytest.raises(ConfigError, match="systematic must be"):
+        PoseGraphOptions(systematic=(0.01, 0.0))
+    with pytest.raises(ConfigError, match="huber must be > 0"):
+        PoseGraphOptions(huber=-1.0)
+    with pytest.raises(ConfigError, match="gate_drift must be >= 0"):
+        PoseGraphOptions(gate_drift=-0.1)
+    with pytest.raises(ConfigError, match="min_sweeps must be"):
+        PoseGraphOptions(min_sweeps=1)
+    with pytest.raises(ConfigError, match="rounds must be"):
+        PoseGraphOptions(rounds=0)
