@@ -23,11 +23,16 @@ VISIBLE = math.radians(15.0)
 WALLS = ((0.0, 4.0), (math.pi / 2, 3.5), (math.pi, 0.0), (-math.pi / 2, 0.0))
 
 
-def _sweep(px: float, py: float, heading: float) -> tuple[np.ndarray, np.ndarray]:
+HALLWAY = ((0.0, 8.0), (math.pi / 2, 2.0), (math.pi, 0.0), (-math.pi / 2, 0.0))
+
+
+def _sweep(
+    px: float, py: float, heading: float, walls: tuple[tuple[float, float], ...] = WALLS
+) -> tuple[np.ndarray, np.ndarray]:
     """Bearings and ranges of one sweep from the true pose (px, py, heading)."""
     bearing = heading + 2.0 * math.pi * np.arange(STEPS) / STEPS
     r = np.full(STEPS, math.inf)
-    for phi, c in WALLS:
+    for phi, c in walls:
         distance = c - (px * math.cos(phi) + py * math.sin(phi))
         off = np.abs((bearing - phi + math.pi) % (2.0 * math.pi) - math.pi)
         r = np.where(off < VISIBLE, np.minimum(r, distance), r)
@@ -35,12 +40,14 @@ def _sweep(px: float, py: float, heading: float) -> tuple[np.ndarray, np.ndarray
 
 
 def _log(
-    true: list[tuple[float, float, float]], logged: list[tuple[float, float, float]]
+    true: list[tuple[float, float, float]],
+    logged: list[tuple[float, float, float]],
+    walls: tuple[tuple[float, float], ...] = WALLS,
 ) -> tuple[np.ndarray, ...]:
     """Readings taken at the true sweep poses, logged at the logged ones."""
     x, y, th, r, tx, ty, tth = [], [], [], [], [], [], []
     for (px, py, h), (lx, ly, lh) in zip(true, logged, strict=True):
-        bearing, ranges = _sweep(px, py, h)
+        bearing, ranges = _sweep(px, py, h, walls)
         x.append(np.full(STEPS, lx)), y.append(np.full(STEPS, ly))
         th.append(bearing - h + lh), r.append(ranges)
         tx.append(np.full(STEPS, px)), ty.append(np.full(STEPS, py)), tth.append(bearing)
@@ -49,6 +56,8 @@ def _log(
 
 # Headings on the head's 7.5 degree grid: each wall's region is symmetric about its normal.
 PATH = [(0.8 + 0.4 * k, 1.2 + 0.1 * k, 0.0) for k in range(7)]
+# Down the hallway, on the head's grid.
+CORRIDOR = [(0.6 + 0.4 * k, 0.9, 0.0) for k in range(18)]
 # Odometry that tells nothing: the regions of constant range alone place the sweeps.
 LOOSE = PoseGraphOptions(along=(0.5, 0.0), across=(0.5, 0.0), heading=(0.5, 0.0))
 
@@ -110,17 +119,19 @@ def test_a_known_pose_offset_is_brought_back() -> None:
 
 
 def test_a_drifting_odometry_is_corrected() -> None:
-    # seven sweeps logged by an odometry with a heading bias of 2 degrees per metre and a
-    # 2 % scale error: the default noise model, with the regions of constant range
-    logged = _drifted(PATH, math.radians(2.0), 0.02)
-    x, y, th, r, tx, ty, tth = _log(PATH, logged)
+    # eighteen sweeps down a hallway, logged by an odometry with a heading bias of 0.3 degree
+    # per metre and a 0.5 % scale error: the default noise model, with the regions of
+    # constant range, brings the sweeps back to within a quarter of the drift
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    x, y, th, r, tx, ty, tth = _log(CORRIDOR, logged, HALLWAY)
     before = _errors(x, y, th, tx, ty, tth)
     fix = correct_sweep_poses(x, y, th, r, 10.0)
     after = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
-    assert before[0] > 0.06
-    assert before[1] > math.radians(4.5)
-    assert after[0] < before[0] / 3
-    assert after[1] < before[1] / 3
+    assert before[0] > 0.12
+    assert before[1] > math.radians(2.0)
+    assert fix.landmarks == 4
+    assert after[0] < before[0] / 4
+    assert after[1] < before[1] / 4
 
 
 def test_a_perfect_log_is_left_alone() -> None:
@@ -150,13 +161,13 @@ def test_a_log_without_sweeps_is_unchanged() -> None:
 
 
 def test_forward_map_corrects_the_sweeps_and_reports_it() -> None:
-    logged = _drifted(PATH, math.radians(2.0), 0.02)
-    x, y, th, r, *_ = _log(PATH, logged)
-    spec = GridSpec.from_bounds(-0.2, -0.2, 4.2, 3.7, resolution=0.05)
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
     fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r)
     assert fmap.report.pose_landmarks == 4
-    assert fmap.report.pose_shift > 0.03
-    assert fmap.report.pose_turn > math.radians(2.0)
+    assert fmap.report.pose_shift > 0.08
+    assert fmap.report.pose_turn > math.radians(1.5)
     assert any(line.startswith("poses") for line in fmap.report.lines())
     # a non-finite pose is kept out of the graph and passed through
     x[5] = math.nan
@@ -170,7 +181,7 @@ def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="along must be"):
         PoseGraphOptions(along=(0.0, 0.01))
     with pytest.raises(ConfigError, match="systematic must be"):
-        PoseGraphOptions(systematic=(0.01, 0.0))
+        PoseGraphOptions(systematic=(0.01, -1.0))
     with pytest.raises(ConfigError, match="huber must be > 0"):
         PoseGraphOptions(huber=-1.0)
     with pytest.raises(ConfigError, match="gate_drift must be >= 0"):

@@ -48,6 +48,8 @@ _SWEEP_TURN = math.pi
 _GN_ITERATIONS = 15
 _GN_STEP = 1e-5
 _GN_DAMPING = 1e-6
+# The weight of the prior row of a systematic error held at zero (PoseGraphOptions.systematic).
+_HELD = 1e9
 # Solves per round, each after dropping the landmarks the last one could not explain.
 _PRUNE_ROUNDS = 3
 
@@ -83,7 +85,9 @@ class PoseGraphOptions:
     systematic : (float, float)
         Prior standard deviations of the log's systematic odometry errors, solved for with
         the poses: a heading bias (rad per metre driven) and a scale error (a share of the
-        distance). Default (0.02, 0.05).
+        distance); 0 holds one at zero. Default (0.003, 0): a heading bias of about 0.17
+        degree per metre; the scale is held (freed, it let the positions along a hallway
+        wander, where no wall across it holds them: docs/forward-map.md, 5).
     min_sweeps : int
         A landmark enters the graph when this many sweeps saw it, >= 2. Default 2.
     prune : float
@@ -102,13 +106,13 @@ class PoseGraphOptions:
     gate_bearing: float = math.radians(10.0)
     rounds: int = 2
     min_sweeps: int = 2
-    systematic: tuple[float, float] = (0.02, 0.05)
+    systematic: tuple[float, float] = (0.003, 0.0)
     prune: float = 2.0
 
     def __post_init__(self) -> None:
         a, b = self.systematic
-        if not (math.isfinite(a) and math.isfinite(b) and a > 0.0 and b > 0.0):
-            raise ConfigError(f"systematic must be (a > 0, b > 0) (got {(a, b)!r})")
+        if not (math.isfinite(a) and math.isfinite(b) and a >= 0.0 and b >= 0.0):
+            raise ConfigError(f"systematic must be (a >= 0, b >= 0) (got {(a, b)!r})")
         for name in ("along", "across", "heading", "range_sigma"):
             a, b = getattr(self, name)
             if not (math.isfinite(a) and math.isfinite(b) and a > 0.0 and b >= 0.0):
@@ -399,8 +403,10 @@ def _odometry_rows(
         if i > 1:
             jac[row + 2, prev + 2] = -1.0 / s_head[i - 1]
     for k in range(2):
-        res[n + k] = drift[k] / opt.systematic[k]
-        jac[n + k, n + k] = 1.0 / opt.systematic[k]
+        sigma = opt.systematic[k]
+        weight = 1.0 / sigma if sigma > 0.0 else _HELD
+        res[n + k] = drift[k] * weight
+        jac[n + k, n + k] = weight
     return res, jac
 
 
