@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -465,11 +466,59 @@ def _huber_step(
     weight = np.ones(res.size)
     tail = np.abs(res[robust_from:])
     weight[robust_from:] = np.where(tail > k, k / np.maximum(tail, 1e-12), 1.0)
-    root = np.sqrt(weight)
-    jw, rw = jac * root[:, None], res * root
-    normal = jw.T @ jw
-    normal[np.diag_indices_from(normal)] += _GN_DAMPING + 1e-9 * np.diag(normal)
-    step = np.asarray(np.linalg.solve(normal, -(jw.T @ rw)), dtype=np.float64)
+    return _normal_step(jac, res, weight, _GN_DAMPING)
+
+
+@numba.njit(cache=True, nogil=True)
+def _normal_step(
+    jac: NDArray[np.float64], res: NDArray[np.float64], weight: NDArray[np.float64], damping: float
+) -> NDArray[np.float64]:  # pragma: no cover - compiled
+    """Solve ``(J' W J + damping) step = -J' W res`` by Cholesky, on one thread.
+
+    A row of ``J`` touches a handful of columns (a sweep or two, a landmark, the heading
+    bias), so the normal matrix is built from each row's nonzeros; BLAS would spread these
+    few milliseconds over threads that the EM's kernels and other processes want.
+    """
+    m, n = jac.shape
+    a = np.zeros((n, n))
+    g = np.zeros(n)
+    idx = np.empty(n, dtype=np.int64)
+    for i in range(m):
+        count = 0
+        for j in range(n):
+            if jac[i, j] != 0.0:
+                idx[count] = j
+                count += 1
+        for p in range(count):
+            jp = idx[p]
+            vp = jac[i, jp] * weight[i]
+            g[jp] -= vp * res[i]
+            for q in range(count):
+                a[jp, idx[q]] += vp * jac[i, idx[q]]
+    for j in range(n):
+        a[j, j] += damping + 1e-9 * a[j, j]
+    low = np.zeros((n, n))
+    for j in range(n):
+        total = a[j, j]
+        for q in range(j):
+            total -= low[j, q] * low[j, q]
+        low[j, j] = math.sqrt(max(total, 1e-300))
+        for i in range(j + 1, n):
+            total = a[i, j]
+            for q in range(j):
+                total -= low[i, q] * low[j, q]
+            low[i, j] = total / low[j, j]
+    step = np.zeros(n)
+    for i in range(n):
+        total = g[i]
+        for q in range(i):
+            total -= low[i, q] * step[q]
+        step[i] = total / low[i, i]
+    for i in range(n - 1, -1, -1):
+        total = step[i]
+        for q in range(i + 1, n):
+            total -= low[q, i] * step[q]
+        step[i] = total / low[i, i]
     return step
 
 
@@ -485,33 +534,35 @@ def _initial_marks(
     count = int(label.max()) + 1
     sx, sy = _apply(shift[rcd.sweep], centre[rcd.sweep], rcd.sx, rcd.sy)
     phi = rcd.bearing + shift[rcd.sweep, 2]
-    marks = np.zeros((count, 2))
-    point = np.zeros(count, dtype=bool)
-    for j in range(count):
-        m = label == j
-        sub = _Rcd(np.zeros(int(m.sum()), dtype=np.int64), sx[m], sy[m], phi[m], rcd.r[m])
-        lphi = math.atan2(float(np.sin(phi[m]).sum()), float(np.cos(phi[m]).sum()))
-        c = float((sx[m] * math.cos(lphi) + sy[m] * math.sin(lphi) + rcd.r[m]).mean())
-        ends = np.array(
-            [(sx[m] + rcd.r[m] * np.cos(phi[m])).mean(), (sy[m] + rcd.r[m] * np.sin(phi[m])).mean()]
-        )
-        fits = []
-        for is_point, start in ((False, np.array([lphi, c])), (True, ends)):
-            g = _Graph(
-                np.zeros((1, 2)),
-                sub,
-                np.zeros(sub.r.size, dtype=np.int64),
-                np.array([is_point]),
-                options,
-            )
-            mark = start[None, :].copy()
-            for _ in range(5):
-                res, _, j_mark = _landmark_rows(g, np.zeros((1, 3)), mark)
-                mark += _huber_step(res, j_mark, 0, options.huber).reshape(1, 2)
-            res, _, _ = _landmark_rows(g, np.zeros((1, 3)), mark)
-            fits.append((float(res @ res), mark[0]))
-        point[j] = fits[1][0] < fits[0][0]
-        marks[j] = fits[1][1] if point[j] else fits[0][1]
+    # the RCDs at the held poses, as seen from one sweep at the origin that does not move
+    held = _Rcd(np.zeros(rcd.r.size, dtype=np.int64), sx, sy, phi, rcd.r)
+    n = np.bincount(label, minlength=count).astype(np.float64)
+    lphi = np.arctan2(
+        np.bincount(label, np.sin(phi), minlength=count),
+        np.bincount(label, np.cos(phi), minlength=count),
+    )
+    c = np.bincount(
+        label, sx * np.cos(lphi[label]) + sy * np.sin(lphi[label]) + rcd.r, minlength=count
+    )
+    ends = np.column_stack(
+        [
+            np.bincount(label, sx + rcd.r * np.cos(phi), minlength=count),
+            np.bincount(label, sy + rcd.r * np.sin(phi), minlength=count),
+        ]
+    )
+    fits = []
+    for is_point, start in ((False, np.column_stack([lphi, c / n])), (True, ends / n[:, None])):
+        graph = _Graph(np.zeros((1, 2)), held, label, np.full(count, is_point), options)
+        mark = start.copy()
+        for _ in range(5):
+            res, _, j_mark = _landmark_rows(graph, np.zeros((1, 3)), mark)
+            mark += _huber_step(res, j_mark, 0, options.huber).reshape(-1, 2)
+        res, _, _ = _landmark_rows(graph, np.zeros((1, 3)), mark)
+        f_count = label.size
+        sse = np.bincount(label, res[:f_count] ** 2 + res[f_count:] ** 2, minlength=count)
+        fits.append((sse, mark))
+    point = fits[1][0] < fits[0][0]
+    marks = np.where(point[:, None], fits[1][1], fits[0][1])
     return marks, point
 
 
