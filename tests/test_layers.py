@@ -141,7 +141,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "store": {"model"},
         "map": {"model", "store"},
         "kernels": {"model"},
-        "inference": {"kernels", "map", "model"},
+        "poses": set(),
+        "inference": {"kernels", "map", "model", "poses"},
     },
     "respgrid.pipeline": {
         "checkpoint": set(),
