@@ -141,7 +141,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "store": {"model"},
         "map": {"model", "store"},
         "kernels": {"model"},
-        "poses": set(),
+        "rcd": set(),
+        "poses": {"rcd"},
         "inference": {"kernels", "map", "model", "poses"},
     },
     "respgrid.pipeline": {

@@ -15,7 +15,8 @@ import pytest
 
 from respgrid import ForwardOptions, GridSpec, SonarModel, forward_map
 from respgrid.errors import ConfigError
-from respgrid.forward.poses import PoseGraphOptions, correct_sweep_poses, find_rcds, sweeps
+from respgrid.forward.poses import PoseGraphOptions, correct_sweep_poses
+from respgrid.forward.rcd import find_rcds, sweeps
 
 STEPS = 48
 VISIBLE = math.radians(15.0)

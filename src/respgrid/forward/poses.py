@@ -37,14 +37,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from respgrid.errors import ConfigError
+from respgrid.forward.rcd import Rcd, collect, subset, sweeps, wrap
 
-__all__ = ["PoseCorrection", "PoseGraphOptions", "correct_sweep_poses", "find_rcds", "sweeps"]
+__all__ = ["PoseCorrection", "PoseGraphOptions", "correct_sweep_poses"]
 
-# A sweep: consecutive readings from positions within this distance (m) of its first one.
-_SWEEP_MOVE = 0.05
-# Fewest readings of a sweep, and how far (rad) its bearings must turn in all (a rotating head).
-_SWEEP_MIN = 8
-_SWEEP_TURN = math.pi
 # Gauss-Newton: iterations per solve, the step (m, rad) below which it stops, its damping.
 _GN_ITERATIONS = 15
 _GN_STEP = 1e-5
@@ -150,138 +146,6 @@ class PoseCorrection(NamedTuple):
     gain: float
 
 
-class _Rcd(NamedTuple):
-    """The RCDs of a log, one entry per region (arrays of equal length)."""
-
-    sweep: NDArray[np.int64]  # index of the sweep it belongs to
-    sx: NDArray[np.float64]  # mean sensor position of its readings (m, logged poses)
-    sy: NDArray[np.float64]
-    bearing: NDArray[np.float64]  # middle bearing (rad, logged poses)
-    r: NDArray[np.float64]  # range (m)
-
-
-def _subset(rcd: _Rcd, keep: NDArray[np.bool_]) -> _Rcd:
-    return _Rcd(rcd.sweep[keep], rcd.sx[keep], rcd.sy[keep], rcd.bearing[keep], rcd.r[keep])
-
-
-def _wrap(a: NDArray[np.float64] | float) -> NDArray[np.float64]:
-    return np.asarray((np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi)
-
-
-def sweeps(
-    x: NDArray[np.float64], y: NDArray[np.float64], theta: NDArray[np.float64]
-) -> list[NDArray[np.int64]]:
-    """The readings of each sweep, as index arrays in log order.
-
-    A sweep is a run of consecutive readings from sensor positions within 5 cm of its first
-    one, with at least 8 readings whose bearings turn by half a turn or more in all (a
-    rotating head, not a fixed sonar on a driving robot).
-
-    Examples
-    --------
-    >>> th = np.radians(np.arange(0.0, 360.0, 30.0))
-    >>> x = np.r_[np.zeros(12), np.ones(12)]
-    >>> [s.tolist()[:2] for s in sweeps(x, np.zeros(24), np.r_[th, th])]
-    [[0, 1], [12, 13]]
-    """
-    out: list[NDArray[np.int64]] = []
-    start = 0
-    n = x.size
-    for i in range(1, n + 1):
-        if i < n and math.hypot(x[i] - x[start], y[i] - y[start]) < _SWEEP_MOVE:
-            continue
-        if i - start >= _SWEEP_MIN:
-            turn = np.abs(_wrap(np.diff(theta[start:i]))).sum()
-            if turn >= _SWEEP_TURN:
-                out.append(np.arange(start, i, dtype=np.int64))
-        start = i
-    return out
-
-
-def find_rcds(
-    theta: NDArray[np.float64], r: NDArray[np.float64], max_range: float
-) -> list[tuple[NDArray[np.int64], float, float]]:
-    """The regions of constant range of one sweep: ``(readings, bearing, range)`` each.
-
-    A region is a run of at least two consecutive readings (in the sweep's order, wrapping
-    round a full turn) with echoes below ``max_range``, ranges within 2 cm of the previous one
-    and bearings 1 degree to 0.3 rad apart. Its bearing is the middle of its first and last
-    bearings, its range the mean of the ranges within 1.5 cm of its shortest (the echoes
-    beside the normal come back later and weaker).
-
-    Examples
-    --------
-    >>> th = np.radians(np.arange(0.0, 360.0, 7.5))
-    >>> r = np.full(48, np.inf)
-    >>> r[9:15] = [1.2, 0.915, 0.90, 0.90, 0.91, 1.0]
-    >>> [(s.tolist(), round(math.degrees(b), 2), round(d, 3)) for s, b, d in find_rcds(th, r, 5.0)]
-    [([10, 11, 12, 13], 86.25, 0.906)]
-    """
-    n = theta.size
-    if n < 2:
-        return []
-    with np.errstate(invalid="ignore"):
-        echo = np.isfinite(r) & (r < max_range)
-    nxt = np.roll(np.arange(n), -1)
-    turn = np.abs(_wrap(theta[nxt] - theta))
-    with np.errstate(invalid="ignore"):
-        joined = (
-            echo
-            & echo[nxt]
-            & (np.abs(r[nxt] - r) < 0.02)
-            & (turn < 0.3)
-            & (turn > math.radians(1.0))
-        )
-    # the link from the last reading back to the first only where the sweep is a full turn
-    if (
-        abs(_wrap(theta[0] - theta[-1])) > 0.3
-        or np.abs(_wrap(np.diff(theta))).sum() < 1.5 * math.pi
-    ):
-        joined[-1] = False
-    if joined.all():
-        return []
-    # start the walk just after a break, so that a region across the wrap stays whole
-    first = (int(np.flatnonzero(~joined)[0]) + 1) % n
-    order = np.roll(np.arange(n), -first)
-    out: list[tuple[NDArray[np.int64], float, float]] = []
-    run = [int(order[0])]
-    for i in [*order[1:].tolist(), None]:
-        prev = run[-1]
-        if i is not None and joined[prev]:
-            run.append(i)
-            continue
-        if len(run) >= 2:
-            idx = np.array(run, dtype=np.int64)
-            ranges = r[idx]
-            near = ranges <= ranges.min() + 0.015
-            rng = float(ranges[near].mean())
-            steps = _wrap(np.diff(theta[idx]))
-            middle = float(_wrap(theta[idx[0]] + 0.5 * steps.sum()))
-            out.append((idx, middle, rng))
-        if i is not None:
-            run = [i]
-    return out
-
-
-def _collect(
-    groups: list[NDArray[np.int64]],
-    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
-    r: NDArray[np.float64],
-    max_range: float,
-) -> _Rcd:
-    x, y, theta = poses
-    rows: list[tuple[int, float, float, float, float]] = []
-    for s, idx in enumerate(groups):
-        for sub, bearing, rng in find_rcds(theta[idx], r[idx], max_range):
-            members = idx[sub]
-            rows.append((s, float(x[members].mean()), float(y[members].mean()), bearing, rng))
-    if not rows:
-        empty = np.zeros(0)
-        return _Rcd(np.zeros(0, dtype=np.int64), empty, empty, empty, empty)
-    arr = np.array(rows)
-    return _Rcd(arr[:, 0].astype(np.int64), arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4])
-
-
 def _apply(
     shift: NDArray[np.float64],
     centre: NDArray[np.float64],
@@ -298,7 +162,7 @@ def _apply(
 
 
 def _match(
-    rcd: _Rcd,
+    rcd: Rcd,
     shift: NDArray[np.float64],
     centre: NDArray[np.float64],
     travelled: NDArray[np.float64],
@@ -318,7 +182,7 @@ def _match(
             if int(lsweep) == rcd.sweep[i]:
                 continue
             lphi = math.atan2(sn, cs)
-            dphi = abs(float(_wrap(phi[i] - lphi)))
+            dphi = abs(float(wrap(phi[i] - lphi)))
             if dphi > options.gate_bearing:
                 continue
             predicted = lr + (lx - sx[i]) * math.cos(lphi) + (ly - sy[i]) * math.sin(lphi)
@@ -357,7 +221,7 @@ class _Graph(NamedTuple):
     """The fixed parts of one pose-graph solve."""
 
     centre: NDArray[np.float64]  # (S, 2) logged sweep centres
-    rcd: _Rcd  # the matched RCDs only
+    rcd: Rcd  # the matched RCDs only
     label: NDArray[np.int64]  # their landmarks
     point: NDArray[np.bool_]  # per landmark: a point (corner, edge, pole), else a line
     options: PoseGraphOptions
@@ -444,7 +308,7 @@ def _landmark_rows(
         point, np.array([-vy, vx]) / rho**2, np.array([np.ones(f_count), np.zeros(f_count)])
     )
     e_r = (distance - rcd.r) / s_r
-    e_b = _wrap(rcd.bearing + al - normal) / s_b
+    e_b = wrap(rcd.bearing + al - normal) / s_b
     res = np.r_[e_r, e_b]
     rows = np.arange(f_count)
     j_pose = np.zeros((2 * f_count, 3 * shift.shape[0]))
@@ -523,7 +387,7 @@ def _normal_step(
 
 
 def _initial_marks(
-    rcd: _Rcd,
+    rcd: Rcd,
     label: NDArray[np.int64],
     shift: NDArray[np.float64],
     centre: NDArray[np.float64],
@@ -535,7 +399,7 @@ def _initial_marks(
     sx, sy = _apply(shift[rcd.sweep], centre[rcd.sweep], rcd.sx, rcd.sy)
     phi = rcd.bearing + shift[rcd.sweep, 2]
     # the RCDs at the held poses, as seen from one sweep at the origin that does not move
-    held = _Rcd(np.zeros(rcd.r.size, dtype=np.int64), sx, sy, phi, rcd.r)
+    held = Rcd(np.zeros(rcd.r.size, dtype=np.int64), sx, sy, phi, rcd.r)
     n = np.bincount(label, minlength=count).astype(np.float64)
     lphi = np.arctan2(
         np.bincount(label, np.sin(phi), minlength=count),
@@ -642,7 +506,7 @@ def correct_sweep_poses(
         return unchanged
     centre = np.array([[x[g].mean(), y[g].mean()] for g in groups])
     travelled = np.r_[0.0, np.cumsum(np.hypot(*np.diff(centre, axis=0).T))]
-    rcd = _collect(groups, (x, y, theta), r, max_range)
+    rcd = collect(groups, (x, y, theta), r, max_range)
     seen, factors = 0, 0
     graph, marks, drift = None, np.zeros((0, 2)), np.zeros(2)
     for _ in range(int(options.rounds)):
@@ -652,7 +516,7 @@ def correct_sweep_poses(
             break
         start = shift
         for _ in range(_PRUNE_ROUNDS):
-            kept = _subset(rcd, used)
+            kept = subset(rcd, used)
             marks, point = _initial_marks(kept, label[used], start, centre, options)
             graph = _Graph(centre=centre, rcd=kept, label=label[used], point=point, options=options)
             shift, marks, drift = _solve(graph, start, marks)
