@@ -14,10 +14,11 @@ x cone cells: the cost model; counted as the response grid's hits over the same 
 and the peak memory the build allocates (tracemalloc), against cells and readings. The
 response grid (Bayes, n = 8) over the same readings is the baseline of the same run.
 
-``--quality``: mean top-K F1 (the study's scoring) of the forward map and of the best of the
-nine paper configurations (three methods x n in {1, 8, 16}) on paper-lab and mirror-hallway
-at the study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees), on the given
-seeds. Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
+``--quality``: mean top-K F1 (the study's scoring) of the forward map (``--poses``: with
+the sweep pose graph, ``ForwardOptions(poses=True)``) and of the best of the nine paper
+configurations (three methods x n in {1, 8, 16}) on paper-lab and mirror-hallway at the
+study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees), on the given seeds.
+Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
 """
 
 from __future__ import annotations
@@ -104,8 +105,7 @@ def _forward_f1(run: Run, options: ForwardOptions) -> tuple[float, int]:
     return metrics.f1, fmap.iterations
 
 
-def _quality(seeds: list[int]) -> None:
-    options = ForwardOptions()
+def _quality(seeds: list[int], options: ForwardOptions) -> None:
     for world in ("paper-lab", "mirror-hallway"):
         for margin in MARGINS_DB:
             fwd: list[float] = []
@@ -141,6 +141,9 @@ def main() -> int:
     parser.add_argument("--quality", action="store_true")
     parser.add_argument("--seeds", default="1000,1001")
     parser.add_argument("--udacity", type=Path, default=None)
+    parser.add_argument(
+        "--poses", action="store_true", help="quality: the forward map with poses=True"
+    )
     args = parser.parse_args()
     print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
     run = make_run("paper-lab", 1000)
@@ -150,7 +153,7 @@ def main() -> int:
     if args.udacity is not None:
         _udacity(args.udacity)
     if args.quality:
-        _quality([int(s) for s in args.seeds.split(",")])
+        _quality([int(s) for s in args.seeds.split(",")], ForwardOptions(poses=args.poses))
     return 0
 
 

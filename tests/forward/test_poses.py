@@ -155,8 +155,8 @@ def test_a_log_without_sweeps_is_unchanged() -> None:
     assert np.array_equal(fix.x, x)
     assert np.array_equal(fix.theta, th)
     spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.1)
-    on = forward_map(spec, SonarModel(), x, y, th, r)
-    off = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(poses=False))
+    on = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(poses=True))
+    off = forward_map(spec, SonarModel(), x, y, th, r)
     assert np.array_equal(on.occupancy(), off.occupancy())
     assert on.report.pose_landmarks == 0
 
@@ -165,15 +165,18 @@ def test_forward_map_corrects_the_sweeps_and_reports_it() -> None:
     logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
     x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
     spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
-    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r)
+    options = ForwardOptions(poses=True)
+    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r, options=options)
     assert fmap.report.pose_landmarks == 4
     assert fmap.report.pose_shift > 0.08
     assert fmap.report.pose_turn > math.radians(1.5)
     assert any(line.startswith("poses") for line in fmap.report.lines())
     # a non-finite pose is kept out of the graph and passed through
     x[5] = math.nan
-    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r)
+    fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r, options=options)
     assert fmap.skipped == 1
+    # off by default
+    assert forward_map(spec, SonarModel(max_range=6.0), x, y, th, r).report.pose_landmarks == 0
 
 
 def test_options_are_checked() -> None:

@@ -173,6 +173,14 @@ class ForwardOptions:
         ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
         Dempster-Shafer with n = 16 (on seeds >= 1000 it started the EM better than Bayes
         n = 8 at every margin: docs/forward-map.md, 5).
+    poses : bool
+        Correct the sensor poses of each sweep (a rotating head's full turn from one place)
+        before mapping, by the sweep pose graph of :mod:`respgrid.forward.poses`: the walls'
+        regions of constant range matched across sweeps, odometry between them. A log
+        without such sweeps is mapped at its poses. Default False: on seeds >= 1000 it gains
+        0.003-0.12 top-K F1 in five of the six cells of paper-lab and mirror-hallway, but it
+        moved the sweeps of the office's perfect-odometry log by 54 cm on average
+        (docs/forward-map.md, 5).
     """
 
     orientations: int = 36
@@ -200,7 +208,7 @@ class ForwardOptions:
     sweeps: bool = True
     start: str = "dempster-shafer"
     start_directions: int = 16
-    poses: bool = True
+    poses: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:

@@ -134,7 +134,8 @@ class PoseCorrection(NamedTuple):
     sweep's centre, then translation); ``landmarks``: those seen from two sweeps or more
     in the last round (lines and points); ``factors``: the RCDs matched to them; ``gain``: how
     much the correction lowered the objective (half a chi-square: odometry and RCD factors)
-    against the logged poses.
+    against the logged poses; ``pruned``: the share of the last round's matched RCDs whose
+    landmarks were dropped as unexplained.
     """
 
     x: NDArray[np.float64]
@@ -144,6 +145,7 @@ class PoseCorrection(NamedTuple):
     landmarks: int
     factors: int
     gain: float
+    pruned: float
 
 
 def _apply(
@@ -501,13 +503,13 @@ def correct_sweep_poses(
     options = PoseGraphOptions() if options is None else options
     groups = sweeps(x, y, theta)
     shift = np.zeros((len(groups), 3))
-    unchanged = PoseCorrection(x.copy(), y.copy(), theta.copy(), shift, 0, 0, 0.0)
+    unchanged = PoseCorrection(x.copy(), y.copy(), theta.copy(), shift, 0, 0, 0.0, 0.0)
     if len(groups) < 2:
         return unchanged
     centre = np.array([[x[g].mean(), y[g].mean()] for g in groups])
     travelled = np.r_[0.0, np.cumsum(np.hypot(*np.diff(centre, axis=0).T))]
     rcd = collect(groups, (x, y, theta), r, max_range)
-    seen, factors = 0, 0
+    seen, factors, matched = 0, 0, 1
     graph, marks, drift = None, np.zeros((0, 2)), np.zeros(2)
     for _ in range(int(options.rounds)):
         label = _match(rcd, shift, centre, travelled, options)
@@ -515,6 +517,7 @@ def correct_sweep_poses(
         if not used.any():
             break
         start = shift
+        matched = int(used.sum())
         for _ in range(_PRUNE_ROUNDS):
             kept = subset(rcd, used)
             marks, point = _initial_marks(kept, label[used], start, centre, options)
@@ -540,6 +543,7 @@ def correct_sweep_poses(
             label[used] = np.unique(label[used], return_inverse=True)[1]
     if factors == 0 or graph is None:
         return unchanged
+    pruned = 1.0 - factors / matched
     # what the correction explains: the objective at the logged poses (landmarks fitted to
     # them) less the objective at the solution
     zero = np.zeros_like(shift)
@@ -550,4 +554,4 @@ def correct_sweep_poses(
     firsts = np.array([g[0] for g in groups])
     owner = np.clip(np.searchsorted(firsts, np.arange(x.size), side="right") - 1, 0, None)
     nx, ny = _apply(shift[owner], centre[owner], x, y)
-    return PoseCorrection(nx, ny, theta + shift[owner, 2], shift, seen, factors, gain)
+    return PoseCorrection(nx, ny, theta + shift[owner, 2], shift, seen, factors, gain, pruned)
