@@ -143,7 +143,9 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "store": {"model"},
         "map": {"model", "store"},
         "kernels": {"model"},
-        "inference": {"kernels", "map", "model"},
+        "rcd": set(),
+        "poses": {"rcd"},
+        "inference": {"kernels", "map", "model", "poses"},
     },
     "respgrid.pipeline": {
         "checkpoint": set(),

@@ -186,6 +186,14 @@ class ForwardOptions:
         ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
         Dempster-Shafer with n = 16 (on seeds >= 1000 it started the EM better than Bayes
         n = 8 at every margin: docs/forward-map.md, 5).
+    poses : bool
+        Correct the sensor poses of each sweep (a rotating head's full turn from one place)
+        before mapping, by the sweep pose graph of :mod:`respgrid.forward.poses`: the walls'
+        regions of constant range matched across sweeps, odometry between them. A log
+        without such sweeps is mapped at its poses. Default False: on seeds >= 1000 it gains
+        0.003-0.12 top-K F1 in five of the six cells of paper-lab and mirror-hallway, but it
+        moved the sweeps of the office's perfect-odometry log by 54 cm on average
+        (docs/forward-map.md, 5).
     """
 
     orientations: int = 36
@@ -215,6 +223,7 @@ class ForwardOptions:
     start_directions: int = 16
     range_per_cell: bool = True
     cell_noise: float = 0.5
+    poses: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -269,6 +278,8 @@ class ForwardOptions:
             )
         if not isinstance(self.sweeps, bool):
             raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
+        if not isinstance(self.poses, bool):
+            raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if not isinstance(self.visibility, bool):
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
@@ -530,7 +541,9 @@ class FitReport:
     ``iterations``: EM iterations run; ``converged``: the stopping rule held (else the cap);
     ``log_likelihood``: the log's log-likelihood under the map of each iteration's E-step;
     ``critical_angle`` (rad) and the answer rates ``rho_hi`` (within it), ``rho_lo`` (beyond
-    it) and ``rho_omni``: the answer model fitted from the log.
+    it) and ``rho_omni``: the answer model fitted from the log; ``pose_landmarks``: the walls
+    and corners the sweep pose graph matched across sweeps (0: poses not corrected),
+    ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep.
     """
 
     iterations: int
@@ -541,6 +554,9 @@ class FitReport:
     rho_lo: float
     rho_omni: float
     critical_angle_from: str = "em"
+    pose_landmarks: int = 0
+    pose_shift: float = 0.0
+    pose_turn: float = 0.0
 
     def lines(self) -> list[str]:
         """A short human summary."""
@@ -548,9 +564,16 @@ class FitReport:
         source = {"em": "EM", "sweeps": "constant-range sweeps"}.get(
             self.critical_angle_from, self.critical_angle_from
         )
-        return [
+        out = [
             f"iterations {self.iterations} ({state})",
             f"fitted     critical angle {math.degrees(self.critical_angle):.1f} deg ({source}), "
             f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
             f"{self.rho_omni:.2f} omni",
         ]
+        if self.pose_landmarks:
+            out.append(
+                f"poses      corrected from {self.pose_landmarks} walls and corners seen from "
+                f"two sweeps or more (largest shift {100 * self.pose_shift:.1f} cm, "
+                f"{math.degrees(self.pose_turn):.2f} deg)"
+            )
+        return out
