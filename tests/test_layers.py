@@ -111,8 +111,9 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "dempster_shafer": {"kernels", "rule"},
         "winner_take_all": {"kernels", "rule"},
         "registry": {"bayes", "dempster_shafer", "winner_take_all", "rule"},
+        "prefetch": set(),  # a software prefetch of a line, for forgetting's walk
         "exp2": set(),  # glibc's exp2, written out so that forgetting's row loops vectorise
-        "decay_rows": {"exp2", "kernels"},  # forgetting's cell updates, by time scales
+        "decay_rows": {"exp2", "kernels", "prefetch"},  # forgetting's cell updates, by time scales
         "forgetting": {"decay_rows", "kernels"},
         "numpy_path": {"kernels"},  # the kernels' numpy twin, for cold starts
         "dispatch": {"kernels", "numpy_path"},  # compiled kernel or numpy twin, per call

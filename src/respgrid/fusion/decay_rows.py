@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from respgrid.fusion import kernels
 from respgrid.fusion.exp2 import EXP2_MIN, exp2
 from respgrid.fusion.kernels import Cells
+from respgrid.fusion.prefetch import prefetch
 
 __all__ = [
     "EPOCH_HALF_LIVES",
@@ -235,6 +236,21 @@ def cell(method: int, flat: Flat, j: tuple[int, int], arc: bool, now: Now, s: fl
             fa[ja] = max(fa[ja], ev)
         else:
             fb[jb] = max(fb[jb], ev)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def prefetch_bins(flat: Flat, base: int, lo: int, hi: int, two: bool) -> None:
+    """Prefetch the lines of bins ``base + lo .. base + hi`` in every array of ``flat``
+    (``b`` when ``two``)."""
+    for c in range(lo, hi + 16, 16):
+        j = base + min(c, hi)
+        prefetch(flat.a, j)
+        if two:
+            prefetch(flat.b, j)
+    for c in range(lo, hi + 8, 8):
+        j = base + min(c, hi)
+        prefetch(flat.t, j)
+        prefetch(flat.g, j)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")

@@ -88,6 +88,7 @@ from respgrid.fusion.decay_rows import (
     ds_row,
     far_cells,
     padded_end,
+    prefetch_bins,
     reading_now,
     time_scales,
     wta_exact_row,
@@ -411,6 +412,10 @@ def _walker(method: int) -> Callable[..., None]:
                 rb = min(r1, (st << shift) + step - 1)
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
+                    for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                        if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
+                            pbase = (b * rows + q + k) * cols
+                            prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
                     for k in range(min(BLOCK_ROWS, rb - q + 1)):
                         status = blk[0, k]
                         if status == ROW_EMPTY:
