@@ -351,6 +351,14 @@ def _forget_rows(
         _WALK_WINNER_TAKE_ALL(job, task, params, mine, flat, flat_layers, decay)
 
 
+# Bytes per bin with forgetting (the float32 layers, the float64 t_last and time scale),
+# and the state size from which the walk prefetches a row block's bins: twice a core's L2
+# on the development host (1 MiB).
+BIN_BYTES = 4 + 8 + 8
+BIN_BYTES_TWO = 4 + 4 + 8 + 8
+PREFETCH_MIN_BYTES = 2 << 20
+
+
 def _walker(method: int) -> Callable[..., None]:
     """The walk of one rule, compiled with ``method`` a constant (a closure variable, which
     numba freezes; its cache keys each walk by it). With the three rules' row loops in one
@@ -384,6 +392,9 @@ def _walker(method: int) -> Callable[..., None]:
         while (1 << shift) < stripe:
             shift += 1
         step = 1 << shift
+        # A state about the size of a core's L2 or smaller stays in cache: prefetching its
+        # lines would only cost instructions (a quarter more time on a 3 x 3 m map).
+        far = flat.t.size * (BIN_BYTES_TWO if two else BIN_BYTES) > PREFETCH_MIN_BYTES
         for i in range(params.shape[0]):
             sx, sy = params[i, X], params[i, Y]
             b = int(params[i, BIN])
@@ -412,7 +423,9 @@ def _walker(method: int) -> Callable[..., None]:
                 rb = min(r1, (st << shift) + step - 1)
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
-                    for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                    # The block's bins prefetched before its rows' loops: in a large map
+                    # the rows miss L2 one after another otherwise (docs/performance.md).
+                    for k in range(min(BLOCK_ROWS, rb - q + 1) if far else 0):
                         if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
                             pbase = (b * rows + q + k) * cols
                             prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
