@@ -57,6 +57,7 @@ __all__ = [
     "ds_row",
     "far_cells",
     "padded_end",
+    "prefetch_bins",
     "reading_now",
     "time_scale",
     "time_scales",
@@ -241,7 +242,10 @@ def cell(method: int, flat: Flat, j: tuple[int, int], arc: bool, now: Now, s: fl
 @numba.njit(cache=True, error_model="numpy")
 def prefetch_bins(flat: Flat, base: int, lo: int, hi: int, two: bool) -> None:
     """Prefetch the lines of bins ``base + lo .. base + hi`` in every array of ``flat``
-    (``b`` when ``two``)."""
+    (``b`` when ``two``): one prefetch per 16 float32 or 8 float64 bins, and the last bin's.
+    Values do not change (:mod:`respgrid.fusion.prefetch`)."""
+    if hi < lo:
+        return
     for c in range(lo, hi + 16, 16):
         j = base + min(c, hi)
         prefetch(flat.a, j)

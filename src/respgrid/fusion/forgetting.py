@@ -32,7 +32,10 @@ The kernel walks the cone as the update kernels do, sixteen rows at a time
 and moves ``t_last`` and the time scale, the others cell by cell on
 :func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give the same
 bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
-among threads as the update kernels do, with the same result.
+among threads as the update kernels do, with the same result. On a state larger than
+:data:`PREFETCH_MIN_BYTES` the walk prefetches a row block's bins before its row loops
+(:func:`respgrid.fusion.decay_rows.prefetch_bins`), so that the cache misses of a cone's rows
+overlap.
 """
 
 from __future__ import annotations

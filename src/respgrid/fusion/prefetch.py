@@ -31,7 +31,7 @@ def _prefetch_typer(typingctx: Any, array: Any, index: Any) -> Any:
         pointer = builder.bitcast(builder.gep(data, [args[1]]), byte)
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [byte, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")  # type: ignore[no-untyped-call]
         # rw = 1 (for a write), locality = 3 (keep in all levels), cache = 1 (data)
         builder.call(fn, [pointer, i32(1), i32(3), i32(1)])
         return context.get_dummy_value()
