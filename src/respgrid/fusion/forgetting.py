@@ -32,7 +32,10 @@ The kernel walks the cone as the update kernels do, sixteen rows at a time
 and moves ``t_last`` and the time scale, the others cell by cell on
 :func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give the same
 bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
-among threads as the update kernels do, with the same result.
+among threads as the update kernels do, with the same result. On a state larger than
+:data:`PREFETCH_MIN_BYTES` the walk prefetches a row block's bins before its row loops
+(:func:`respgrid.fusion.decay_rows.prefetch_bins`), so that the cache misses of a cone's rows
+overlap.
 """
 
 from __future__ import annotations
@@ -88,6 +91,7 @@ from respgrid.fusion.decay_rows import (
     ds_row,
     far_cells,
     padded_end,
+    prefetch_bins,
     reading_now,
     time_scales,
     wta_exact_row,
@@ -350,6 +354,14 @@ def _forget_rows(
         _WALK_WINNER_TAKE_ALL(job, task, params, mine, flat, flat_layers, decay)
 
 
+# Bytes per bin with forgetting (the float32 layers, the float64 t_last and time scale),
+# and the state size from which the walk prefetches a row block's bins: twice a core's L2
+# on the development host (1 MiB).
+BIN_BYTES = 4 + 8 + 8
+BIN_BYTES_TWO = 4 + 4 + 8 + 8
+PREFETCH_MIN_BYTES = 2 << 20
+
+
 def _walker(method: int) -> Callable[..., None]:
     """The walk of one rule, compiled with ``method`` a constant (a closure variable, which
     numba freezes; its cache keys each walk by it). With the three rules' row loops in one
@@ -383,6 +395,9 @@ def _walker(method: int) -> Callable[..., None]:
         while (1 << shift) < stripe:
             shift += 1
         step = 1 << shift
+        # A state about the size of a core's L2 or smaller stays in cache: prefetching its
+        # lines would only cost instructions (a quarter more time on a 3 x 3 m map).
+        far = flat.t.size * (BIN_BYTES_TWO if two else BIN_BYTES) > PREFETCH_MIN_BYTES
         for i in range(params.shape[0]):
             sx, sy = params[i, X], params[i, Y]
             b = int(params[i, BIN])
@@ -411,6 +426,12 @@ def _walker(method: int) -> Callable[..., None]:
                 rb = min(r1, (st << shift) + step - 1)
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
+                    # The block's bins prefetched before its rows' loops: in a large map
+                    # the rows miss L2 one after another otherwise (docs/performance.md).
+                    for k in range(min(BLOCK_ROWS, rb - q + 1) if far else 0):
+                        if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
+                            pbase = (b * rows + q + k) * cols
+                            prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
                     for k in range(min(BLOCK_ROWS, rb - q + 1)):
                         status = blk[0, k]
                         if status == ROW_EMPTY:
