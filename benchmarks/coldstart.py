@@ -83,22 +83,33 @@ def _trace(out: Path, argv: list[str]) -> int:
         out.write_text(json.dumps(report))
 
 
-def run_command(argv: list[str], cache: Path, env: dict[str, str] | None = None) -> dict[str, Any]:
-    """``respgrid argv`` in a new process with numba's cache in ``cache``: its wall and CPU
-    seconds, and its compiles (``compile_wall``, ``compile_cpu``, ``units``)."""
+def _traced(
+    python: str, argv: list[str], env: dict[str, str], *, in_tmp: bool = False
+) -> dict[str, Any]:
+    """``respgrid argv`` run by ``python`` through this file's ``--trace`` mode in a new
+    process (started in a temporary folder if ``in_tmp``): its wall and CPU seconds, and its
+    compiles (``compile_wall``, ``compile_cpu``, ``units``)."""
     with tempfile.TemporaryDirectory(prefix="respgrid-cold-") as tmp:
         report = Path(tmp) / "compiles.json"
-        cmd = [sys.executable, str(HERE), "--trace", str(report), "--", *argv]
-        environ = {**(os.environ if env is None else env), "NUMBA_CACHE_DIR": str(cache)}
+        cmd = [python, str(HERE), "--trace", str(report), "--", *argv]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
-        subprocess.run(cmd, env=environ, check=True, capture_output=True, text=True)
+        subprocess.run(
+            cmd, env=env, check=True, capture_output=True, text=True, cwd=tmp if in_tmp else None
+        )
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         result: dict[str, Any] = json.loads(report.read_text())
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     result.update(wall=wall, cpu=cpu)
     return result
+
+
+def run_command(argv: list[str], cache: Path, env: dict[str, str] | None = None) -> dict[str, Any]:
+    """``respgrid argv`` in a new process with numba's cache in ``cache`` (see
+    :func:`_traced`)."""
+    environ = {**(os.environ if env is None else env), "NUMBA_CACHE_DIR": str(cache)}
+    return _traced(sys.executable, argv, environ)
 
 
 def compiled_units(result: dict[str, Any], top: int = 4) -> str:
@@ -170,20 +181,9 @@ def _w1_csv(folder: Path) -> Path:
 
 def _installed(python: Path, argv: list[str]) -> dict[str, Any]:
     """``respgrid argv`` with an installed package's ``python``, numba's own cache."""
-    with tempfile.TemporaryDirectory(prefix="respgrid-cold-") as tmp:
-        report = Path(tmp) / "compiles.json"
-        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
-        env.pop("PYTHONPATH", None)
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        cmd = [str(python), str(HERE), "--trace", str(report), "--", *argv]
-        subprocess.run(cmd, env=env, check=True, capture_output=True, text=True, cwd=tmp)
-        wall = time.perf_counter() - start
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        result: dict[str, Any] = json.loads(report.read_text())
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    result.update(wall=wall, cpu=cpu)
-    return result
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
+    env.pop("PYTHONPATH", None)
+    return _traced(str(python), argv, env, in_tmp=True)
 
 
 def fresh_install(aot: bool) -> int:
