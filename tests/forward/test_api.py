@@ -417,14 +417,7 @@ def _causes_of_two_cells(options: ForwardOptions) -> tuple[float, float, float]:
     state = kernels.CellState(p=p, table=table, face=face, kmap=np.full(spec.shape, -1))
     row = dict(x=sx, y=sy, theta=0.0, r=s_near, half=math.radians(10.0), rmin=0.1, rmax=3.0)
     params = np.array([[row.get(name, 0.0) for name in READING_COLUMNS]])
-    chunks = kernels.CHUNKS
-    acc = kernels.Accumulators(
-        causes=np.zeros((chunks, k + 1, *spec.shape)),
-        passes=np.zeros((chunks, k + 1, *spec.shape)),
-        stats=np.zeros((chunks, 2, k // 2 + 2)),
-        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
-        loglik=np.zeros(chunks),
-    )
+    acc = kernels.empty_accumulators(k, spec.shape)
     grid = np.array([spec.origin[0], spec.origin[1], res])
     kernels.e_step(params, state, grid, (answer, options.physics()), acc)
     causes = acc.causes.sum(axis=0)[k]  # the beam's own cone: what omni cells answer to

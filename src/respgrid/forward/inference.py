@@ -304,14 +304,7 @@ def forward_map(
         answer = answer._replace(gamma_bins=max(1, round(swept / (math.pi / k))))
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
-    chunks = kernels.CHUNKS
-    acc = kernels.Accumulators(
-        causes=np.zeros((chunks, k + 1, *spec.shape)),
-        passes=np.zeros((chunks, k + 1, *spec.shape)),
-        stats=np.zeros((chunks, 2, k // 2 + 2)),
-        seen=np.zeros((chunks, *spec.shape), dtype=np.uint8),
-        loglik=np.zeros(chunks),
-    )
+    acc = kernels.empty_accumulators(k, spec.shape)
     table = np.zeros((k, *spec.shape))
     face = np.zeros((k, *spec.shape))
     history: list[float] = []

@@ -47,7 +47,7 @@ from respgrid.forward.model import (
     incidence_bins,
 )
 
-__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step", "face_table"]
+__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step", "empty_accumulators", "face_table"]
 
 CHUNKS = 2
 # A cell that less than this share of a reading's sound reaches (one confident surface in
@@ -85,6 +85,18 @@ class Accumulators(NamedTuple):
     stats: NDArray[np.float64]
     seen: NDArray[np.uint8]
     loglik: NDArray[np.float64]
+
+
+def empty_accumulators(k: int, shape: tuple[int, int]) -> Accumulators:
+    """Zeroed :class:`Accumulators` for ``CHUNKS`` chunks, ``k`` bearing bins, a grid of
+    ``shape``."""
+    return Accumulators(
+        causes=np.zeros((CHUNKS, k + 1, *shape)),
+        passes=np.zeros((CHUNKS, k + 1, *shape)),
+        stats=np.zeros((CHUNKS, 2, k // 2 + 2)),
+        seen=np.zeros((CHUNKS, *shape), dtype=np.uint8),
+        loglik=np.zeros(CHUNKS),
+    )
 
 
 class CellState(NamedTuple):
