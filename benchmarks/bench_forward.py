@@ -28,6 +28,7 @@ import math
 import statistics
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -105,35 +106,68 @@ def _forward_f1(run: Run, options: ForwardOptions) -> tuple[float, int]:
     return metrics.f1, fmap.iterations
 
 
-def _quality(seeds: list[int], options: ForwardOptions) -> None:
-    for world in ("paper-lab", "mirror-hallway"):
-        for margin in MARGINS_DB:
-            fwd: list[float] = []
-            iterations: list[int] = []
+def _quality(
+    seeds: list[int],
+    options: ForwardOptions,
+    *,
+    worlds: tuple[str, ...] = ("paper-lab", "mirror-hallway"),
+    margins: tuple[float, ...] = MARGINS_DB,
+    perfect: bool = False,
+    compare_poses: bool = False,
+    paper_configs: bool = True,
+) -> None:
+    """One row per world and margin; ``compare_poses``: the forward map with ``poses=False``
+    and ``poses=True`` on each run, paired (``options`` otherwise)."""
+    contenders = (
+        {"no poses": replace(options, poses=False), "poses": replace(options, poses=True)}
+        if compare_poses
+        else {"forward": options}
+    )
+    for world in worlds:
+        for margin in margins:
+            fwd: dict[str, list[float]] = {name: [] for name in contenders}
+            iterations: dict[str, list[int]] = {name: [] for name in contenders}
             ceilings: list[float] = []
             paper: dict[str, list[float]] = {}
             for seed in seeds:
-                run = make_run(world, seed, margin_db=margin)
-                f1, its = _forward_f1(run, options)
-                fwd.append(f1)
-                iterations.append(its)
+                run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
+                for name, opts in contenders.items():
+                    f1, its = _forward_f1(run, opts)
+                    fwd[name].append(f1)
+                    iterations[name].append(its)
                 ceilings.append(run.ceiling)
-                for method, n in PAPER_CONFIGS:
-                    result = score_variant(
-                        Variant(method=method, directions=n), run, keep_maps=False
-                    )
-                    paper.setdefault(f"{method} n={n}", []).append(result.metrics.f1)
-            best = max(paper, key=lambda k: statistics.fmean(paper[k]))
-            wins = sum(f > b for f, b in zip(fwd, paper[best], strict=True))
+                if paper_configs:
+                    for method, n in PAPER_CONFIGS:
+                        result = score_variant(
+                            Variant(method=method, directions=n), run, keep_maps=False
+                        )
+                        paper.setdefault(f"{method} n={n}", []).append(result.metrics.f1)
             angle = run.critical_angle_deg
-            best_f1, ceiling = statistics.fmean(paper[best]), statistics.fmean(ceilings)
-            target = best_f1 + max(0.03, (ceiling - best_f1) / 3.0)
-            print(
-                f"{world:<15} {angle:4.0f} deg  forward {statistics.fmean(fwd):.3f}  best "
-                f"{best} {best_f1:.3f}  diff {statistics.fmean(fwd) - best_f1:+.3f}  "
-                f"target {target:.3f}  ceiling {ceiling:.3f}  wins {wins}/{len(seeds)}  "
-                f"iterations {statistics.fmean(iterations):.1f}"
-            )
+            ceiling = statistics.fmean(ceilings)
+            parts = [f"{world:<15} {angle:4.0f} deg"]
+            if perfect:
+                parts.append("perfect")
+            for name in contenders:
+                each = " ".join(f"{f:.3f}" for f in fwd[name])
+                parts.append(
+                    f"{name} {statistics.fmean(fwd[name]):.3f} ({each}; iterations "
+                    f"{statistics.fmean(iterations[name]):.1f})"
+                )
+            if compare_poses:
+                ups = sum(b > a for a, b in zip(*fwd.values(), strict=True))
+                parts.append(f"poses up {ups}/{len(seeds)}")
+            if paper:
+                best = max(paper, key=lambda k: statistics.fmean(paper[k]))
+                best_f1 = statistics.fmean(paper[best])
+                target = best_f1 + max(0.03, (ceiling - best_f1) / 3.0)
+                last = fwd[list(contenders)[-1]]
+                wins = sum(f > b for f, b in zip(last, paper[best], strict=True))
+                parts.append(
+                    f"best {best} {best_f1:.3f}  diff {statistics.fmean(last) - best_f1:+.3f}  "
+                    f"target {target:.3f}  wins {wins}/{len(seeds)}"
+                )
+            parts.append(f"ceiling {ceiling:.3f}")
+            print("  ".join(parts), flush=True)
 
 
 def main() -> int:
@@ -144,16 +178,47 @@ def main() -> int:
     parser.add_argument(
         "--poses", action="store_true", help="quality: the forward map with poses=True"
     )
+    parser.add_argument(
+        "--no-poses", action="store_true", help="quality: the forward map with poses=False"
+    )
+    parser.add_argument(
+        "--compare-poses",
+        action="store_true",
+        help="quality: poses=False and poses=True on each run, paired",
+    )
+    parser.add_argument("--perfect", action="store_true", help="quality: perfect odometry")
+    parser.add_argument("--worlds", default="paper-lab,mirror-hallway")
+    parser.add_argument("--margins", default=",".join(f"{m:g}" for m in MARGINS_DB))
+    parser.add_argument(
+        "--no-paper", action="store_true", help="quality: skip the nine paper configurations"
+    )
+    parser.add_argument(
+        "--no-speed", action="store_true", help="skip the speed rows (quality only)"
+    )
     args = parser.parse_args()
+    if args.poses and args.no_poses:
+        parser.error("--poses and --no-poses exclude each other")
     print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
-    run = make_run("paper-lab", 1000)
-    rd = run.sim.readings
-    sonar, _, _ = _sonar_for(Variant(method="bayes", directions=8), run)
-    _speed_row("paper-lab", run.truth.spec, sonar, (rd.x, rd.y, rd.theta, rd.r))
-    if args.udacity is not None:
-        _udacity(args.udacity)
+    if not args.no_speed:
+        run = make_run("paper-lab", 1000)
+        rd = run.sim.readings
+        sonar, _, _ = _sonar_for(Variant(method="bayes", directions=8), run)
+        _speed_row("paper-lab", run.truth.spec, sonar, (rd.x, rd.y, rd.theta, rd.r))
+        if args.udacity is not None:
+            _udacity(args.udacity)
     if args.quality:
-        _quality([int(s) for s in args.seeds.split(",")], ForwardOptions(poses=args.poses))
+        options = ForwardOptions()
+        if args.poses or args.no_poses:
+            options = replace(options, poses=args.poses)
+        _quality(
+            [int(s) for s in args.seeds.split(",")],
+            options,
+            worlds=tuple(args.worlds.split(",")),
+            margins=tuple(float(m) for m in args.margins.split(",")),
+            perfect=args.perfect,
+            compare_poses=args.compare_poses,
+            paper_configs=not args.no_paper,
+        )
     return 0
 
 

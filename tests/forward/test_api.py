@@ -243,6 +243,8 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"range_per_cell": 1}, "range_per_cell must be True or False"),
         ({"cell_noise": -0.1}, r"cell_noise must be in \[0, 2\]"),
         ({"cell_noise": math.nan}, r"cell_noise must be in \[0, 2\]"),
+        ({"pose_graph": 0}, "pose_graph must be 1 or 2"),
+        ({"pose_graph": True}, "pose_graph must be 1 or 2"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -459,3 +461,21 @@ def test_a_third_version_file_loads_with_the_bin_centre_range_model(
     assert (third.options.range_per_cell, third.options.cell_noise) == (False, 1.0)
     expected = {**asdict(fmap.options), "range_per_cell": False, "cell_noise": 1.0}
     assert third.options == ForwardOptions(**expected)
+
+
+@pytest.mark.parametrize("poses", [False, True])
+def test_a_fourth_version_file_loads_with_its_pose_graph(
+    fmap: ForwardMap, tmp_path: Path, poses: bool
+) -> None:
+    # A file of the fourth version stored whether its poses were corrected, not the pose
+    # graph's version: it reads as built, the poses as stored, by the graph of version 1.
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    meta["options"].pop("pose_graph")
+    meta["options"]["poses"] = poses
+    write_forward(tmp_path / "fourth.npz", meta, arrays)
+    fourth = ForwardMap.load(tmp_path / "fourth.npz")
+    assert (fourth.options.poses, fourth.options.pose_graph) == (poses, 1)

@@ -8,6 +8,7 @@ distance while its normal is within 15 degrees of the beam axis, and nothing els
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from itertools import pairwise
 
 import numpy as np
@@ -15,8 +16,15 @@ import pytest
 
 from respgrid import ForwardOptions, GridSpec, SonarModel, forward_map
 from respgrid.errors import ConfigError
-from respgrid.forward.poses import PoseGraphOptions, correct_sweep_poses
-from respgrid.forward.rcd import find_rcds, sweeps
+from respgrid.forward.poses import (
+    PoseGraphOptions,
+    _Graph,
+    _odometry_rows,
+    _turns,
+    correct_sweep_poses,
+    graph_options,
+)
+from respgrid.forward.rcd import Rcd, find_rcds, sweeps
 
 STEPS = 48
 VISIBLE = math.radians(15.0)
@@ -175,13 +183,27 @@ def test_forward_map_corrects_the_sweeps_and_reports_it() -> None:
     x[5] = math.nan
     fmap = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r, options=options)
     assert fmap.skipped == 1
-    # off by default
-    assert forward_map(spec, SonarModel(max_range=6.0), x, y, th, r).report.pose_landmarks == 0
+    # on by default; off, the log is mapped at its poses
+    assert forward_map(spec, SonarModel(max_range=6.0), x, y, th, r).report.pose_landmarks == 4
+    off = ForwardOptions(poses=False)
+    unfixed = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r, options=off)
+    assert unfixed.report.pose_landmarks == 0
+
+
+def test_the_fourth_versions_graph_is_kept_as_version_1() -> None:
+    assert graph_options(2) == PoseGraphOptions()
+    old = graph_options(1)
+    assert (old.gate_cap, old.heading_turn) == (math.inf, 0.0)
+    assert {k: v for k, v in asdict(old).items() if k not in ("gate_cap", "heading_turn")} == {
+        k: v for k, v in asdict(PoseGraphOptions()).items() if k not in ("gate_cap", "heading_turn")
+    }
 
 
 def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="poses must be True or False"):
         ForwardOptions(poses="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="pose_graph must be 1 or 2"):
+        ForwardOptions(pose_graph=3)
     with pytest.raises(ConfigError, match="along must be"):
         PoseGraphOptions(along=(0.0, 0.01))
     with pytest.raises(ConfigError, match="systematic must be"):
@@ -190,7 +212,81 @@ def test_options_are_checked() -> None:
         PoseGraphOptions(huber=-1.0)
     with pytest.raises(ConfigError, match="gate_drift must be >= 0"):
         PoseGraphOptions(gate_drift=-0.1)
+    with pytest.raises(ConfigError, match="gate_cap must be >= 0"):
+        PoseGraphOptions(gate_cap=-0.1)
+    with pytest.raises(ConfigError, match="heading_turn must be >= 0"):
+        PoseGraphOptions(heading_turn=math.nan)
     with pytest.raises(ConfigError, match="min_sweeps must be"):
         PoseGraphOptions(min_sweeps=1)
     with pytest.raises(ConfigError, match="rounds must be"):
         PoseGraphOptions(rounds=0)
+
+
+def test_the_turn_of_a_step_is_read_from_the_course() -> None:
+    # an L: two steps east, two steps north; the heading at the corner sweep is halfway
+    # (45 degrees), so each step beside the corner turns by 45 degrees, the others by none
+    centre = np.array([[0.0, 0.0], [0.4, 0.0], [0.8, 0.0], [0.8, 0.4], [0.8, 0.8]])
+    delta = np.diff(centre, axis=0)
+    turns = _turns(delta, np.hypot(delta[:, 0], delta[:, 1]))
+    assert turns == pytest.approx([0.0, math.pi / 4, math.pi / 4, 0.0])
+
+
+def test_a_step_with_a_turn_has_looser_heading_odometry() -> None:
+    # the heading factor's standard deviation: a + b d + heading_turn x turn
+    centre = np.array([[0.0, 0.0], [0.4, 0.0], [0.8, 0.0], [0.8, 0.4], [0.8, 0.8]])
+    empty = np.zeros(0)
+    rcd = Rcd(np.zeros(0, dtype=np.int64), empty, empty, empty, empty)
+    options = PoseGraphOptions()
+    graph = _Graph(centre, rcd, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), options)
+    shift = np.zeros((5, 3))
+    shift[2:, 2] = 0.01  # a heading correction of 0.01 rad from the corner on
+    res, _ = _odometry_rows(graph, shift, np.zeros(2))
+    # the step into the corner sweep (the second) turned by 45 degrees
+    sigma = 0.001 + 0.006 * 0.4 + 0.02 * math.pi / 4
+    assert res[3 * 1 + 2] == pytest.approx(0.01 / sigma)
+    assert res[3 * 2 + 2] == pytest.approx(0.0)
+
+
+def _segments(
+    parts: list[tuple[list[tuple[float, float, float]], tuple[tuple[float, float], ...]]],
+) -> tuple[np.ndarray, ...]:
+    """A perfect log whose consecutive stretches of sweeps see different walls."""
+    logs = [_log(path, path, walls) for path, walls in parts]
+    return tuple(np.concatenate(column) for column in zip(*logs, strict=True))
+
+
+def test_a_parallel_wall_seen_far_along_is_not_taken_for_the_first() -> None:
+    # down a hallway (its floor-side wall y = 0 and end walls seen throughout): a wall at
+    # y = 2.0 beside the first three sweeps and another at y = 2.15 beside the last three,
+    # 4.4 m further. A gate that grew with the whole distance (4 cm + 5 cm/m) would take the
+    # second for the first (15 cm < 26 cm) and tilt the path to fit one line through both;
+    # the capped gate (at most 4 + 10 cm) keeps them apart, and the perfect log stays put
+    path = [(0.6 + 0.4 * k, 0.9, 0.0) for k in range(15)]
+    ends = ((0.0, 8.0), (math.pi, 0.0), (-math.pi / 2, 0.0))
+    parts = [
+        (path[:3], ((math.pi / 2, 2.0), *ends)),
+        (path[3:12], ends),
+        (path[12:], ((math.pi / 2, 2.15), *ends)),
+    ]
+    x, y, th, r, tx, ty, tth = _segments(parts)
+    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    position, heading = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
+    assert fix.landmarks == 5  # y = 0, the two ends, and the two walls beside the hallway
+    assert position < 0.001
+    assert heading < math.radians(0.01)
+    uncapped = correct_sweep_poses(x, y, th, r, 10.0, PoseGraphOptions(gate_cap=math.inf))
+    position, heading = _errors(uncapped.x, uncapped.y, uncapped.theta, tx, ty, tth)
+    assert uncapped.landmarks == 4  # the two walls taken for one
+    assert position > 0.005  # the end walls hold the path; it still moves by 9 mm
+
+
+def test_a_ring_of_fixed_sonars_makes_no_sweep() -> None:
+    # eight fixed sonars fired in turn from a robot standing still (the Udacity rig's yaws):
+    # their bearings cover half a turn and step back at every cycle, and turn on by nothing
+    yaws = np.radians([-90.0, -37.5, -22.5, -7.5, 7.5, 22.5, 37.5, 90.0])
+    th = np.tile(yaws, 4)
+    x, y = np.zeros(th.size), np.zeros(th.size)
+    assert sweeps(x, y, th) == []
+    # a rotating head's half turn and more is a sweep, either way round
+    head = np.radians(np.arange(0.0, 200.0, 7.5))
+    assert [g.size for g in sweeps(np.zeros(head.size), np.zeros(head.size), -head)] == [27]

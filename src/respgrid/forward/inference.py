@@ -42,7 +42,7 @@ from respgrid.forward.model import (
     fit_answer_model,
     sweep_visibility,
 )
-from respgrid.forward.poses import PoseCorrection, correct_sweep_poses
+from respgrid.forward.poses import PoseCorrection, correct_sweep_poses, graph_options
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
@@ -92,6 +92,7 @@ def _corrected_poses(
     poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
     r: NDArray[np.float64],
     models: Sequence[SonarModel],
+    version: int,
 ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], PoseCorrection]:
     """The readings' sensor poses corrected by the sweep pose graph (readings with a pose
     that is not finite are left out of it and kept as they are)."""
@@ -100,7 +101,9 @@ def _corrected_poses(
     reach = np.array([m.max_range for m in models]) if models else np.zeros(0)
     with np.errstate(invalid="ignore"):
         echo = np.where(np.isfinite(r) & (r < reach), r, math.inf)
-    fix = correct_sweep_poses(x[finite], y[finite], theta[finite], echo[finite], math.inf)
+    fix = correct_sweep_poses(
+        x[finite], y[finite], theta[finite], echo[finite], math.inf, graph_options(version)
+    )
     out = []
     for whole, part in zip(poses, (fix.x, fix.y, fix.theta), strict=True):
         column = whole.copy()
@@ -280,7 +283,7 @@ def forward_map(
         default = models[0] if models else SonarModel()
     fix = None
     if options.poses and count:
-        (xs, ys, ths), fix = _corrected_poses((xs, ys, ths), rs, models)
+        (xs, ys, ths), fix = _corrected_poses((xs, ys, ths), rs, models, options.pose_graph)
     start = ResponseGrid(
         spec, default, options.start, options.start_directions, coverage=False, hits=True
     )

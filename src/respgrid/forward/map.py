@@ -30,7 +30,7 @@ __all__ = ["FitReport", "ForwardMap"]
 UNOBSERVED = 0.5
 # The options a file of an earlier version was built with, where its metadata lacks them
 # (continuity: the first two versions; range_per_cell, cell_noise and poses: the first
-# three).
+# three; pose_graph: the first four, whose graph, where poses were on, was version 1).
 _FIRST_VERSION = {
     "visibility": False,
     "start": "bayes",
@@ -41,6 +41,7 @@ _FIRST_VERSION = {
     "range_per_cell": False,
     "cell_noise": 1.0,
     "poses": False,
+    "pose_graph": 1,
 }
 
 

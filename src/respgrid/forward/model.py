@@ -190,10 +190,14 @@ class ForwardOptions:
         Correct the sensor poses of each sweep (a rotating head's full turn from one place)
         before mapping, by the sweep pose graph of :mod:`respgrid.forward.poses`: the walls'
         regions of constant range matched across sweeps, odometry between them. A log
-        without such sweeps is mapped at its poses. Default False: on seeds >= 1000 it gains
-        0.003-0.12 top-K F1 in five of the six cells of paper-lab and mirror-hallway, but it
-        moved the sweeps of the office's perfect-odometry log by 54 cm on average
-        (docs/forward-map.md, 5).
+        without such sweeps is mapped at its poses. Default True (fifth version; on seeds
+        >= 1000 it gains 0.04 top-K F1 on the mean of the six cells of paper-lab and
+        mirror-hallway: docs/forward-map.md, 5).
+    pose_graph : int
+        The pose graph's version: 2 (default) caps the matching gate's drift term and lets
+        the heading noise grow with the robot's turn; 1 is the fourth version's graph (it
+        moved the sweeps of the office's perfect-odometry log by 54 cm). Files written
+        before the option existed load with 1.
     """
 
     orientations: int = 36
@@ -223,7 +227,8 @@ class ForwardOptions:
     start_directions: int = 16
     range_per_cell: bool = True
     cell_noise: float = 0.5
-    poses: bool = False
+    poses: bool = True
+    pose_graph: int = 2
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -280,6 +285,8 @@ class ForwardOptions:
             raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
         if not isinstance(self.poses, bool):
             raise ConfigError(f"poses must be True or False (got {self.poses!r})")
+        if isinstance(self.pose_graph, bool) or self.pose_graph not in (1, 2):
+            raise ConfigError(f"pose_graph must be 1 or 2 (got {self.pose_graph!r})")
         if not isinstance(self.visibility, bool):
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):

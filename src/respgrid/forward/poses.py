@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from respgrid.errors import ConfigError
 from respgrid.forward.rcd import Rcd, collect, subset, sweeps, wrap
 
-__all__ = ["PoseCorrection", "PoseGraphOptions", "correct_sweep_poses"]
+__all__ = ["PoseCorrection", "PoseGraphOptions", "correct_sweep_poses", "graph_options"]
 
 # Gauss-Newton: iterations per solve, the step (m, rad) below which it stops, its damping.
 _GN_ITERATIONS = 15
@@ -71,10 +71,17 @@ class PoseGraphOptions:
         step of 7.5 degrees: the middle of the readings is within half a step of the normal).
     huber : float
         Line factors beyond this many standard deviations count linearly. Default 2.
-    gate_range, gate_drift : float
-        Matching: an RCD joins a line when its range is within ``gate_range + gate_drift d``
-        (m) of the line's distance, ``d`` the distance driven since the sweep that last saw the
-        line. Default 0.04 and 0.05.
+    heading_turn : float
+        Odometry: the change of heading's standard deviation grows by this (rad per rad) with
+        the robot's turn over the step, read from the logged path's course (a robot's
+        rotation error is proportional to its rotation). Default 0.02.
+    gate_range, gate_drift, gate_cap : float
+        Matching: an RCD joins a line when its range is within
+        ``gate_range + min(gate_drift d, gate_cap)`` (m) of the line's distance, ``d`` the
+        distance driven since the sweep that last saw the line. Default 0.04, 0.05 and 0.1:
+        a wall seen again after a long drive is matched only when within 14 cm of where it
+        was (without the cap, the gate of the office's log grew to a metre after 20 m, and
+        other walls of the same direction were taken for it: docs/forward-map.md, 2).
     gate_bearing : float
         Matching: and its bearing within this (rad) of the line's normal. Default 10 degrees.
     rounds : int
@@ -105,6 +112,8 @@ class PoseGraphOptions:
     min_sweeps: int = 2
     systematic: tuple[float, float] = (0.003, 0.0)
     prune: float = 2.0
+    gate_cap: float = 0.1
+    heading_turn: float = 0.02
 
     def __post_init__(self) -> None:
         a, b = self.systematic
@@ -120,10 +129,23 @@ class PoseGraphOptions:
                 raise ConfigError(f"{name} must be > 0 (got {value!r})")
         if not (math.isfinite(self.gate_drift) and self.gate_drift >= 0.0):
             raise ConfigError(f"gate_drift must be >= 0 (got {self.gate_drift!r})")
+        if not (self.gate_cap >= 0.0):  # inf allowed: the gate grows with the whole distance
+            raise ConfigError(f"gate_cap must be >= 0 (got {self.gate_cap!r})")
+        if not (math.isfinite(self.heading_turn) and self.heading_turn >= 0.0):
+            raise ConfigError(f"heading_turn must be >= 0 (got {self.heading_turn!r})")
         if isinstance(self.min_sweeps, bool) or int(self.min_sweeps) < 2:
             raise ConfigError(f"min_sweeps must be an integer >= 2 (got {self.min_sweeps!r})")
         if isinstance(self.rounds, bool) or int(self.rounds) < 1:
             raise ConfigError(f"rounds must be an integer >= 1 (got {self.rounds!r})")
+
+
+def graph_options(version: int) -> PoseGraphOptions:
+    """The pose graph of ``ForwardOptions.pose_graph``: 2 the default options, 1 the fourth
+    version's (a matching gate that grows with the whole distance driven, heading noise
+    that ignores the turn)."""
+    if version == 1:
+        return PoseGraphOptions(gate_cap=math.inf, heading_turn=0.0)
+    return PoseGraphOptions()
 
 
 class PoseCorrection(NamedTuple):
@@ -188,8 +210,9 @@ def _match(
             if dphi > options.gate_bearing:
                 continue
             predicted = lr + (lx - sx[i]) * math.cos(lphi) + (ly - sy[i]) * math.sin(lphi)
-            gate = options.gate_range + options.gate_drift * abs(
-                travelled[rcd.sweep[i]] - travelled[int(lsweep)]
+            gate = options.gate_range + min(
+                options.gate_drift * abs(travelled[rcd.sweep[i]] - travelled[int(lsweep)]),
+                options.gate_cap,
             )
             miss = abs(predicted - rcd.r[i])
             if miss > gate:
@@ -217,6 +240,23 @@ def _match(
 
 def _sigma(ab: tuple[float, float], d: NDArray[np.float64]) -> NDArray[np.float64]:
     return ab[0] + ab[1] * d
+
+
+def _turns(delta: NDArray[np.float64], dist: NDArray[np.float64]) -> NDArray[np.float64]:
+    """How far (rad) the robot turned over each step between consecutive sweeps, from the
+    course of the logged path: the heading at a sweep is taken halfway between the courses
+    in and out of it (a robot that drives forward faces its course), a step's turn is the
+    change of that heading; steps too short to have a course take the last one's."""
+    course = np.arctan2(delta[:, 1], delta[:, 0])
+    for i in range(course.size):
+        if dist[i] < 1e-3:
+            course[i] = course[i - 1] if i > 0 else 0.0
+    if course.size < 2:
+        return np.zeros(course.size)
+    change = wrap(np.diff(course))
+    # the heading at inner sweeps: the course in plus half the change; at the ends, the course
+    heading = np.r_[course[0], course[:-1] + 0.5 * change, course[-1]]
+    return np.abs(wrap(np.diff(heading)))
 
 
 class _Graph(NamedTuple):
@@ -247,6 +287,7 @@ def _odometry_rows(
     delta = np.diff(graph.centre, axis=0)
     dist = np.hypot(delta[:, 0], delta[:, 1])
     s_along, s_across, s_head = (_sigma(ab, dist) for ab in (opt.along, opt.across, opt.heading))
+    s_head = s_head + opt.heading_turn * _turns(delta, dist)
     for i in range(1, s_count):
         dx, dy = delta[i - 1]
         d = dist[i - 1]

@@ -18,9 +18,11 @@ __all__ = ["Rcd", "collect", "find_rcds", "subset", "sweeps", "wrap"]
 
 # A sweep: consecutive readings from positions within this distance (m) of its first one.
 _SWEEP_MOVE = 0.05
-# Fewest readings of a sweep, and how far (rad) its bearings must turn in all (a rotating head).
+# Fewest readings of a sweep, and how far (rad) its bearings must turn on, net (a rotating head).
 _SWEEP_MIN = 8
 _SWEEP_TURN = math.pi
+# The largest step (rad) between a sweep's consecutive bearings, either way.
+_SWEEP_STEP = 0.3
 
 
 class Rcd(NamedTuple):
@@ -49,15 +51,17 @@ def sweeps(
     """The readings of each sweep, as index arrays in log order.
 
     A sweep is a run of consecutive readings from sensor positions within 5 cm of its first
-    one, with at least 8 readings whose bearings turn by half a turn or more in all (a
-    rotating head, not a fixed sonar on a driving robot).
+    one, with at least 8 readings whose bearings turn on by half a turn or more in all, in
+    steps of at most 0.3 rad either way (a rotating head; not a fixed sonar on a driving
+    robot, nor a ring of fixed sonars fired in turn, whose bearings jump between sonars and
+    back at the end of each cycle).
 
     Examples
     --------
-    >>> th = np.radians(np.arange(0.0, 360.0, 30.0))
-    >>> x = np.r_[np.zeros(12), np.ones(12)]
-    >>> [s.tolist()[:2] for s in sweeps(x, np.zeros(24), np.r_[th, th])]
-    [[0, 1], [12, 13]]
+    >>> th = np.radians(np.arange(0.0, 360.0, 15.0))
+    >>> x = np.r_[np.zeros(24), np.ones(24)]
+    >>> [s.tolist()[:2] for s in sweeps(x, np.zeros(48), np.r_[th, th])]
+    [[0, 1], [24, 25]]
     """
     out: list[NDArray[np.int64]] = []
     start = 0
@@ -66,8 +70,10 @@ def sweeps(
         if i < n and math.hypot(x[i] - x[start], y[i] - y[start]) < _SWEEP_MOVE:
             continue
         if i - start >= _SWEEP_MIN:
-            turn = np.abs(wrap(np.diff(theta[start:i]))).sum()
-            if turn >= _SWEEP_TURN:
+            # a head's steps: small, and one way round (a ring of fixed sonars fired in turn,
+            # the Udacity log's eight, jumps by 52.5 degrees and steps back at each cycle)
+            steps = wrap(np.diff(theta[start:i]))
+            if abs(float(steps.sum())) >= _SWEEP_TURN and float(np.abs(steps).max()) <= _SWEEP_STEP:
                 out.append(np.arange(start, i, dtype=np.int64))
         start = i
     return out
