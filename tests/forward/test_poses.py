@@ -67,8 +67,9 @@ def _log(
 PATH = [(0.8 + 0.4 * k, 1.2 + 0.1 * k, 0.0) for k in range(7)]
 # Down the hallway, on the head's grid.
 CORRIDOR = [(0.6 + 0.4 * k, 0.9, 0.0) for k in range(18)]
-# Odometry that tells nothing: the regions of constant range alone place the sweeps.
-LOOSE = PoseGraphOptions(along=(0.5, 0.0), across=(0.5, 0.0), heading=(0.5, 0.0))
+# Odometry that tells nothing: the regions of constant range alone place the sweeps (and
+# every correction kept: two sweeps' regions explain too little to pass the test).
+LOOSE = PoseGraphOptions(along=(0.5, 0.0), across=(0.5, 0.0), heading=(0.5, 0.0), test_level=0.0)
 
 
 def _drifted(
@@ -193,9 +194,10 @@ def test_forward_map_corrects_the_sweeps_and_reports_it() -> None:
 def test_the_fourth_versions_graph_is_kept_as_version_1() -> None:
     assert graph_options(2) == PoseGraphOptions()
     old = graph_options(1)
-    assert (old.gate_cap, old.heading_turn) == (math.inf, 0.0)
-    assert {k: v for k, v in asdict(old).items() if k not in ("gate_cap", "heading_turn")} == {
-        k: v for k, v in asdict(PoseGraphOptions()).items() if k not in ("gate_cap", "heading_turn")
+    assert (old.gate_cap, old.heading_turn, old.test_level) == (math.inf, 0.0, 0.0)
+    new = ("gate_cap", "heading_turn", "test_level")
+    assert {k: v for k, v in asdict(old).items() if k not in new} == {
+        k: v for k, v in asdict(PoseGraphOptions()).items() if k not in new
     }
 
 
@@ -269,12 +271,15 @@ def test_a_parallel_wall_seen_far_along_is_not_taken_for_the_first() -> None:
         (path[12:], ((math.pi / 2, 2.15), *ends)),
     ]
     x, y, th, r, tx, ty, tth = _segments(parts)
-    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    # every correction kept (test_level 0), so that the matching alone is seen
+    fix = correct_sweep_poses(x, y, th, r, 10.0, PoseGraphOptions(test_level=0.0))
     position, heading = _errors(fix.x, fix.y, fix.theta, tx, ty, tth)
     assert fix.landmarks == 5  # y = 0, the two ends, and the two walls beside the hallway
     assert position < 0.001
     assert heading < math.radians(0.01)
-    uncapped = correct_sweep_poses(x, y, th, r, 10.0, PoseGraphOptions(gate_cap=math.inf))
+    uncapped = correct_sweep_poses(
+        x, y, th, r, 10.0, PoseGraphOptions(gate_cap=math.inf, test_level=0.0)
+    )
     position, heading = _errors(uncapped.x, uncapped.y, uncapped.theta, tx, ty, tth)
     assert uncapped.landmarks == 4  # the two walls taken for one
     assert position > 0.005  # the end walls hold the path; it still moves by 9 mm
@@ -290,3 +295,47 @@ def test_a_ring_of_fixed_sonars_makes_no_sweep() -> None:
     # a rotating head's half turn and more is a sweep, either way round
     head = np.radians(np.arange(0.0, 200.0, 7.5))
     assert [g.size for g in sweeps(np.zeros(head.size), np.zeros(head.size), -head)] == [27]
+
+
+def test_the_noise_gain_counts_the_pose_parameters_the_regions_fix() -> None:
+    # Two sweeps seeing four walls: the regions fix the second sweep's three parameters. With
+    # odometry that tells nothing, M = (P + D)^-1 D is the identity on them and 0 elsewhere,
+    # so a fit to noise gains half a chi-square of 3 degrees of freedom: 1.5 on average; with
+    # odometry far tighter than the regions (and no heading bias to solve for), M vanishes
+    # and so does the noise gain.
+    true = [PATH[0], PATH[3]]
+    x, y, th, r, *_ = _log(true, true)
+    loose = correct_sweep_poses(x, y, th, r, 10.0, LOOSE)
+    assert loose.landmarks == 4
+    assert loose.noise_gain == pytest.approx(1.5, abs=0.02)
+    tight = PoseGraphOptions(
+        along=(1e-7, 0.0), across=(1e-7, 0.0), heading=(1e-7, 0.0), systematic=(0.0, 0.0)
+    )
+    assert correct_sweep_poses(x, y, th, r, 10.0, tight).noise_gain < 1e-3
+
+
+def test_a_correction_no_better_than_noise_is_not_kept() -> None:
+    # a perfect log: what the graph finds is no more than a fit to noise, so the poses stay
+    # exactly as logged (with test_level 0 the small correction would be applied)
+    x, y, th, r, *_ = _log(PATH, PATH)
+    fix = correct_sweep_poses(x, y, th, r, 10.0)
+    assert not fix.kept
+    assert fix.landmarks == 4
+    assert 0.0 < fix.noise_gain <= 0.5 * (3 * (len(PATH) - 1) + 2)
+    assert np.array_equal(fix.x, x)
+    assert np.array_equal(fix.theta, th)
+    assert not fix.shift.any()
+    assert correct_sweep_poses(x, y, th, r, 10.0, PoseGraphOptions(test_level=0.0)).kept
+    # a drifting one explains far more than noise would
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
+    drifting = correct_sweep_poses(x, y, th, r, 10.0)
+    assert drifting.kept
+    assert drifting.gain > 2.0 * drifting.noise_gain
+    # and the map says which
+    spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 3.5, resolution=0.1)
+    x, y, th, r, *_ = _log(PATH, PATH)
+    report = forward_map(spec, SonarModel(max_range=6.0), x, y, th, r).report
+    assert (report.pose_landmarks, report.pose_kept, report.pose_shift) == (4, False, 0.0)
+    assert report.pose_gain < report.pose_noise * 3.0
+    assert any(line.startswith("poses      as logged") for line in report.lines())

@@ -369,6 +369,9 @@ def forward_map(
         pose_turn=0.0
         if fix is None or not fix.shift.size
         else float(np.abs(fix.shift[:, 2]).max()),
+        pose_kept=True if fix is None else fix.kept,
+        pose_gain=0.0 if fix is None else fix.gain,
+        pose_noise=0.0 if fix is None else fix.noise_gain,
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(

@@ -550,7 +550,10 @@ class FitReport:
     ``critical_angle`` (rad) and the answer rates ``rho_hi`` (within it), ``rho_lo`` (beyond
     it) and ``rho_omni``: the answer model fitted from the log; ``pose_landmarks``: the walls
     and corners the sweep pose graph matched across sweeps (0: poses not corrected),
-    ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep.
+    ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep;
+    ``pose_kept``: whether the correction passed the graph's likelihood-ratio test (if not,
+    the log was mapped at its poses, shift and turn 0), ``pose_gain``: how much it explained
+    (half a chi-square) and ``pose_noise``: what a fit to noise alone would, on average.
     """
 
     iterations: int
@@ -564,6 +567,9 @@ class FitReport:
     pose_landmarks: int = 0
     pose_shift: float = 0.0
     pose_turn: float = 0.0
+    pose_kept: bool = True
+    pose_gain: float = 0.0
+    pose_noise: float = 0.0
 
     def lines(self) -> list[str]:
         """A short human summary."""
@@ -577,7 +583,13 @@ class FitReport:
             f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
             f"{self.rho_omni:.2f} omni",
         ]
-        if self.pose_landmarks:
+        if self.pose_landmarks and not self.pose_kept:
+            out.append(
+                f"poses      as logged: the correction from {self.pose_landmarks} walls and "
+                f"corners explained no more than noise would (gain {self.pose_gain:.1f}, "
+                f"noise {self.pose_noise:.1f} on average)"
+            )
+        elif self.pose_landmarks:
             out.append(
                 f"poses      corrected from {self.pose_landmarks} walls and corners seen from "
                 f"two sweeps or more (largest shift {100 * self.pose_shift:.1f} cm, "

@@ -23,13 +23,16 @@ translation) by Gauss-Newton on
 with a Huber loss on every line factor (a corner, an edge or a ghost also makes a region of
 constant range; matched to a wall it is an outlier), the first sweep held fixed (the map's
 frame is the log's at its start). Lines are re-matched at the corrected poses and the graph
-solved again. ``docs/forward-map.md`` (section 5) reports what this gains.
+solved again. The correction is applied only when it explains the regions significantly
+better than the logged poses (a likelihood-ratio test against what a fit to noise would
+gain). ``docs/forward-map.md`` (sections 2 and 5) reports what this gains.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import NamedTuple
 
 import numba
@@ -97,6 +100,11 @@ class PoseGraphOptions:
     prune : float
         After a solve, a landmark whose RCDs' mean squared whitened residual is above this is
         dropped and the graph solved again (up to three times). Default 2.
+    test_level : float
+        The correction is kept only when it explains the regions of constant range better
+        than a fit of the same graph to noise around the logged poses would, but for this
+        false-alarm rate (a likelihood-ratio test, :func:`correct_sweep_poses`); else the
+        logged poses are kept. 0 keeps every correction. Default 0.01.
     """
 
     along: tuple[float, float] = (0.003, 0.02)
@@ -114,6 +122,7 @@ class PoseGraphOptions:
     prune: float = 2.0
     gate_cap: float = 0.1
     heading_turn: float = 0.02
+    test_level: float = 0.01
 
     def __post_init__(self) -> None:
         a, b = self.systematic
@@ -133,6 +142,8 @@ class PoseGraphOptions:
             raise ConfigError(f"gate_cap must be >= 0 (got {self.gate_cap!r})")
         if not (math.isfinite(self.heading_turn) and self.heading_turn >= 0.0):
             raise ConfigError(f"heading_turn must be >= 0 (got {self.heading_turn!r})")
+        if not (math.isfinite(self.test_level) and 0.0 <= self.test_level < 1.0):
+            raise ConfigError(f"test_level must be in [0, 1) (got {self.test_level!r})")
         if isinstance(self.min_sweeps, bool) or int(self.min_sweeps) < 2:
             raise ConfigError(f"min_sweeps must be an integer >= 2 (got {self.min_sweeps!r})")
         if isinstance(self.rounds, bool) or int(self.rounds) < 1:
@@ -142,9 +153,9 @@ class PoseGraphOptions:
 def graph_options(version: int) -> PoseGraphOptions:
     """The pose graph of ``ForwardOptions.pose_graph``: 2 the default options, 1 the fourth
     version's (a matching gate that grows with the whole distance driven, heading noise
-    that ignores the turn)."""
+    that ignores the turn, every correction kept)."""
     if version == 1:
-        return PoseGraphOptions(gate_cap=math.inf, heading_turn=0.0)
+        return PoseGraphOptions(gate_cap=math.inf, heading_turn=0.0, test_level=0.0)
     return PoseGraphOptions()
 
 
@@ -157,7 +168,10 @@ class PoseCorrection(NamedTuple):
     in the last round (lines and points); ``factors``: the RCDs matched to them; ``gain``: how
     much the correction lowered the objective (half a chi-square: odometry and RCD factors)
     against the logged poses; ``pruned``: the share of the last round's matched RCDs whose
-    landmarks were dropped as unexplained.
+    landmarks were dropped as unexplained; ``noise_gain``: the gain a fit of the graph to
+    noise alone would make, on average (half the effective number of pose parameters the
+    regions determine); ``kept``: whether the correction passed the likelihood-ratio test
+    (if not, the poses are the logged ones and the shifts zero).
     """
 
     x: NDArray[np.float64]
@@ -168,6 +182,8 @@ class PoseCorrection(NamedTuple):
     factors: int
     gain: float
     pruned: float
+    noise_gain: float = 0.0
+    kept: bool = True
 
 
 def _apply(
@@ -514,6 +530,55 @@ def _cost(
     return float(0.5 * (r_odo @ r_odo) + huber.sum())
 
 
+def _noise_gain(
+    graph: _Graph,
+    shift: NDArray[np.float64],
+    marks: NDArray[np.float64],
+    drift: NDArray[np.float64],
+) -> tuple[float, float]:
+    """The gain a fit to noise alone would make: ``(0.5 tr M, 0.5 tr M^2)``.
+
+    Linearised at the solution, the correction ``c`` has the odometry's prior precision
+    ``P`` (the logged poses are its mean) and the regions' information ``D`` (the landmarks
+    marginalised out, the Huber weights of the solution). Were the logged poses true, the
+    regions' whitened residuals ``e`` would be noise, ``N(0, I)``, and the gain of the fit
+    ``0.5 e' J (P + D)^-1 J' e``: twice it is a sum of chi-squares of one degree of freedom
+    weighted by the eigenvalues of ``M = (P + D)^-1 D``, of mean ``tr M`` (the effective
+    number of parameters the regions determine) and variance ``2 tr M^2``.
+    """
+    n_pose = 3 * (shift.shape[0] - 1)
+    _, j_odo = _odometry_rows(graph, shift, drift)
+    r_rcd, j_pose, j_mark = _landmark_rows(graph, shift, marks)
+    k = graph.options.huber
+    size = np.abs(r_rcd)
+    weight = np.where(size > k, k / np.maximum(size, 1e-12), 1.0)
+    q = n_pose + 2  # the poses and the systematic errors; the landmarks after them
+    j_rcd = np.hstack([j_pose[:, 3:], np.zeros((r_rcd.size, 2)), j_mark])
+    a = j_rcd.T @ (weight[:, None] * j_rcd)
+    a_mm = a[q:, q:] + _GN_DAMPING * np.eye(a.shape[0] - q)
+    d = a[:q, :q] - a[:q, q:] @ np.linalg.solve(a_mm, a[q:, :q])
+    prior = j_odo.T @ j_odo
+    m = np.linalg.solve(prior + d + _GN_DAMPING * np.eye(q), d)
+    return 0.5 * float(np.trace(m)), 0.5 * float(np.sum(m * m.T))
+
+
+def _gain_quantile(mean: float, square: float, p: float) -> float:
+    """The ``p`` quantile of the noise gain of :func:`_noise_gain` (its mean ``0.5 tr M``
+    and ``0.5 tr M^2``): twice it taken as ``c chi2(nu)`` with the same mean and variance
+    (Satterthwaite), the chi-square's quantile by Wilson and Hilferty's cube root.
+
+    >>> round(2.0 * _gain_quantile(3.0, 3.0, 0.99), 2)  # c = 1, nu = 6: chi2(6) at 0.99: 16.81
+    16.84
+    """
+    if mean <= 0.0 or square <= 0.0:
+        return 0.0
+    c = square / mean
+    nu = 2.0 * mean * mean / square
+    z = NormalDist().inv_cdf(p)
+    h = 2.0 / (9.0 * nu)
+    return 0.5 * c * nu * max(0.0, 1.0 - h + z * math.sqrt(h)) ** 3
+
+
 def correct_sweep_poses(
     x: NDArray[np.float64],
     y: NDArray[np.float64],
@@ -538,8 +603,14 @@ def correct_sweep_poses(
     -------
     PoseCorrection
         The poses unchanged (shifts of zero) where the log has fewer than two sweeps or no
-        landmark seen from two of them. A reading outside every sweep takes the shift of the
-        last sweep before it (the first sweep's before any).
+        landmark seen from two of them, or where the correction fails the likelihood-ratio
+        test: its gain (how much lower the objective is than at the logged poses) must exceed
+        the ``1 - test_level`` quantile of the gain a fit to noise around the logged poses
+        would make (:func:`_noise_gain`). A long log whose regions hold its poses only weakly
+        fits more free parameters, and its noise gain is larger: the office's perfect log
+        (147 sweeps) gains 16-21 where noise would gain 16 on average, a drifting one 360-410.
+        A reading outside every sweep takes the shift of the last sweep before it (the first
+        sweep's before any).
     """
     options = PoseGraphOptions() if options is None else options
     groups = sweeps(x, y, theta)
@@ -591,8 +662,23 @@ def correct_sweep_poses(
     marks0, point0 = _initial_marks(graph.rcd, graph.label, zero, centre, options)
     graph0 = graph._replace(point=point0)
     gain = _cost(graph0, zero, marks0, np.zeros(2)) - _cost(graph, shift, marks, drift)
+    noise_mean, noise_square = _noise_gain(graph, shift, marks, drift)
+    significant = options.test_level == 0.0 or gain > _gain_quantile(
+        noise_mean, noise_square, 1.0 - options.test_level
+    )
+    if not significant:
+        return unchanged._replace(
+            landmarks=seen,
+            factors=factors,
+            gain=gain,
+            pruned=pruned,
+            noise_gain=noise_mean,
+            kept=False,
+        )
     # every reading takes its sweep's shift (the last sweep's before it outside sweeps)
     firsts = np.array([g[0] for g in groups])
     owner = np.clip(np.searchsorted(firsts, np.arange(x.size), side="right") - 1, 0, None)
     nx, ny = _apply(shift[owner], centre[owner], x, y)
-    return PoseCorrection(nx, ny, theta + shift[owner, 2], shift, seen, factors, gain, pruned)
+    return PoseCorrection(
+        nx, ny, theta + shift[owner, 2], shift, seen, factors, gain, pruned, noise_mean, True
+    )
