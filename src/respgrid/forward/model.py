@@ -190,9 +190,11 @@ class ForwardOptions:
         Correct the sensor poses of each sweep (a rotating head's full turn from one place)
         before mapping, by the sweep pose graph of :mod:`respgrid.forward.poses`: the walls'
         regions of constant range matched across sweeps, odometry between them. A log
-        without such sweeps is mapped at its poses. Default True (fifth version; on seeds
-        >= 1000 it gains 0.04 top-K F1 on the mean of the six cells of paper-lab and
-        mirror-hallway: docs/forward-map.md, 5).
+        without such sweeps, or whose correction fails the graph's likelihood-ratio test, is
+        mapped at its poses. Default True (fifth version; on seeds 1000-1004 it gains 0.035
+        top-K F1 on the mean of the six drifting cells of paper-lab and mirror-hallway and
+        leaves the perfect-odometry logs, the office's included, as they were but one:
+        docs/forward-map.md, 5).
     pose_graph : int
         The pose graph's version: 2 (default) caps the matching gate's drift term and lets
         the heading noise grow with the robot's turn; 1 is the fourth version's graph (it
