@@ -14,11 +14,14 @@ x cone cells: the cost model; counted as the response grid's hits over the same 
 and the peak memory the build allocates (tracemalloc), against cells and readings. The
 response grid (Bayes, n = 8) over the same readings is the baseline of the same run.
 
-``--quality``: mean top-K F1 (the study's scoring) of the forward map (``--poses``: with
-the sweep pose graph, ``ForwardOptions(poses=True)``) and of the best of the nine paper
-configurations (three methods x n in {1, 8, 16}) on paper-lab and mirror-hallway at the
-study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees), on the given seeds.
-Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
+``--quality``: mean top-K F1 (the study's scoring) of the forward map (the default options;
+``--poses`` / ``--no-poses``: with the sweep pose graph on / off; ``--compare-poses``: both,
+paired on each run) and of the best of the nine paper configurations (three methods x n in
+{1, 8, 16}; ``--no-paper`` skips them) on paper-lab and mirror-hallway (``--worlds``, e.g.
+``office``) at the study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees;
+``--margins``), on the given seeds, with the study's drifting odometry (``--perfect``: the
+true poses logged). ``--no-speed`` skips the speed rows. Tuning uses seeds >= 1000 only;
+the scored seeds 0-9 are the study's.
 """
 
 from __future__ import annotations

@@ -556,9 +556,11 @@ def _noise_gain(
     j_rcd = np.hstack([j_pose[:, 3:], np.zeros((r_rcd.size, 2)), j_mark])
     a = j_rcd.T @ (weight[:, None] * j_rcd)
     a_mm = a[q:, q:] + _GN_DAMPING * np.eye(a.shape[0] - q)
-    d = a[:q, :q] - a[:q, q:] @ np.linalg.solve(a_mm, a[q:, :q])
-    prior = j_odo.T @ j_odo
-    m = np.linalg.solve(prior + d + _GN_DAMPING * np.eye(q), d)
+    try:
+        d = a[:q, :q] - a[:q, q:] @ np.linalg.solve(a_mm, a[q:, :q])
+        m = np.linalg.solve(j_odo.T @ j_odo + d + _GN_DAMPING * np.eye(q), d)
+    except np.linalg.LinAlgError:  # pragma: no cover - damped, so not met in practice
+        return math.inf, math.inf  # no test possible: the correction is not kept
     return 0.5 * float(np.trace(m)), 0.5 * float(np.sum(m * m.T))
 
 
@@ -570,6 +572,8 @@ def _gain_quantile(mean: float, square: float, p: float) -> float:
     >>> round(2.0 * _gain_quantile(3.0, 3.0, 0.99), 2)  # c = 1, nu = 6: chi2(6) at 0.99: 16.81
     16.84
     """
+    if not (math.isfinite(mean) and math.isfinite(square)):
+        return math.inf
     if mean <= 0.0 or square <= 0.0:
         return 0.0
     c = square / mean
