@@ -55,6 +55,7 @@ from respgrid.core.cone import (
     sector_bbox_edges,
 )
 from respgrid.core.grid import bin_of
+from respgrid.fusion.bits import as_bits, from_bits
 from respgrid.core.params import (
     BIN,
     COS_A,
@@ -376,10 +377,22 @@ def _ds_row(flat: State, base: np.uint64, cells: Cells, deltas: Deltas) -> None:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
+def _kept(value: np.float32, blank: np.uint32) -> np.float32:
+    """``value``, bit for bit, stored so that the store stays a full-width one: ``blank`` is
+    0 at run time, and the compiler cannot tell (see :mod:`respgrid.fusion.bits`)."""
+    return from_bits(np.uint32(as_bits(value) | blank))
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _wta_row(
-    flat: State, base: np.uint64, cells: Cells, ev_col: EvColumn, dyc2: np.float32
+    flat: State,
+    base: np.uint64,
+    cells: Cells,
+    ev_col: EvColumn,
+    dyc2: np.float32,
+    blank: np.uint32,
 ) -> None:
-    """``ev_col`` and ``dyc2``: see :func:`_evidence`."""
+    """``ev_col`` and ``dyc2``: see :func:`_evidence`; ``blank``: see :func:`_kept`."""
     fa, fb = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     left = min(hi, f_lo - 1)
@@ -387,19 +400,19 @@ def _wta_row(
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if (c <= left and e > v) else v
+        fa[j] = _kept(e if (c <= left and e > v) else v, blank)
     right = max(lo, f_hi + 1)
     for c in range(right, _padded_end(right, hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fa[j]
-        fa[j] = e if (c <= hi and e > v) else v
+        fa[j] = _kept(e if (c <= hi and e > v) else v, blank)
     for c in range(f_lo, _padded_end(f_lo, f_hi, cols) + 1):
         e = _evidence(c, ev_col, dyc2)
         j = base + np.uint64(c)
         v = fb[j]
         masked = (c >= m_lo and c <= m_hi) or c > f_hi
-        fb[j] = e if (not masked and e > v) else v
+        fb[j] = _kept(e if (not masked and e > v) else v, blank)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -456,6 +469,8 @@ def _worker(
     # reference count update on a cache line every thread writes. The flat views are made
     # once per call.
     grid = grid.copy()
+    # 0 (a thread's index is far below 2**62), a value the compiler cannot know: _kept.
+    blank = np.uint32(worker >> 62)
     flat = State(state_a.reshape(state_a.size), state_b.reshape(state_b.size))
     fa = flat.a
     fcov = coverage.reshape(coverage.size)
@@ -537,7 +552,7 @@ def _worker(
                     elif method == DEMPSTER_SHAFER:
                         _ds_row(flat, base, cells, deltas)
                     else:
-                        _wta_row(flat, base, cells, ev_col, dyc2)
+                        _wta_row(flat, base, cells, ev_col, dyc2, blank)
                     if use_coverage and method != BAYES:
                         _cover_row(cells, cov)
                     if use_hits:
