@@ -108,7 +108,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
     },
     "respgrid.fusion": {
         "rule": set(),  # the Method enum and the FusionRule interface
-        "kernels": set(),
+        "bits": set(),  # a float32's bits, for winner-take-all's full-width stores
+        "kernels": {"bits"},
         "bayes": {"kernels", "rule"},
         "dempster_shafer": {"kernels", "rule"},
         "winner_take_all": {"kernels", "rule"},
