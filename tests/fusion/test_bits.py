@@ -18,8 +18,10 @@ from respgrid.fusion.bits import as_bits, from_bits
 # +0, -0, 1, the largest float32, +inf, -inf, a quiet NaN with a payload, a signalling NaN,
 # a negative NaN, the smallest subnormal.
 SPECIAL = np.array(
-    [0, 0x80000000, 0x3F800000, 0x7F7FFFFF, 0x7F800000, 0xFF800000, 0x7FC01234, 0x7F800001]
-    + [0xFFC00001, 0x00000001],
+    [
+        *(0x00000000, 0x80000000, 0x3F800000, 0x7F7FFFFF, 0x7F800000),
+        *(0xFF800000, 0x7FC01234, 0x7F800001, 0xFFC00001, 0x00000001),
+    ],
     dtype=np.uint32,
 )
 
@@ -43,7 +45,9 @@ def test_bits_round_trip_every_special_value() -> None:
     values = np.empty(SPECIAL.size, dtype=np.float32)
     _floats(SPECIAL, values)
     np.testing.assert_array_equal(values.view(np.uint32), SPECIAL)
-    assert values[2] == 1.0 and math.isinf(values[4]) and math.isnan(values[6])
+    assert values[2] == 1.0
+    assert math.isinf(values[4])
+    assert math.isnan(values[6])
 
 
 @numba.njit

@@ -55,7 +55,6 @@ from respgrid.core.cone import (
     sector_bbox_edges,
 )
 from respgrid.core.grid import bin_of
-from respgrid.fusion.bits import as_bits, from_bits
 from respgrid.core.params import (
     BIN,
     COS_A,
@@ -84,6 +83,7 @@ from respgrid.core.params import (
     X,
     Y,
 )
+from respgrid.fusion.bits import as_bits, from_bits
 
 __all__ = [
     "BAD_POSE",
@@ -380,7 +380,8 @@ def _ds_row(flat: State, base: np.uint64, cells: Cells, deltas: Deltas) -> None:
 def _kept(value: np.float32, blank: np.uint32) -> np.float32:
     """``value``, bit for bit, stored so that the store stays a full-width one: ``blank`` is
     0 at run time, and the compiler cannot tell (see :mod:`respgrid.fusion.bits`)."""
-    return from_bits(np.uint32(as_bits(value) | blank))
+    kept: np.float32 = from_bits(np.uint32(as_bits(value) | blank))
+    return kept
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
