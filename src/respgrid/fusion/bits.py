@@ -2,9 +2,9 @@
 
 Winner-take-all's row loops store ``max`` of a cell's value and its evidence, the old value
 where a lane is masked. Written as a select of the loaded value, LLVM's code generator turns
-that store into a masked store (``vmovups ... {k}``), which on the AMD EPYC host ran the
-method at 0.55-0.69x Bayes instead of a full store's 0.69-0.88x (docs/performance.md,
-"Masked stores"). OR-ing the selected value's bits with a word that is zero at run time, but
+that store into a masked store (``vmovups ... {k}``): on the AMD EPYC host the method ran
+at 0.43-0.64x Bayes with it, at 0.63-0.69x with a full store, in the same runs (load 4-5;
+docs/performance.md, "Masked stores"). OR-ing the selected value's bits with a word that is zero at run time, but
 that the compiler cannot see is zero, keeps the store a full one, and leaves every bit as it
 was (NaN payloads and signed zeros included). A bitcast vectorises; it is not a call.
 """
