@@ -4,9 +4,10 @@ Winner-take-all's row loops store ``max`` of a cell's value and its evidence, th
 where a lane is masked. Written as a select of the loaded value, LLVM's code generator turns
 that store into a masked store (``vmovups ... {k}``): on the AMD EPYC host the method ran
 at 0.43-0.64x Bayes with it, at 0.63-0.69x with a full store, in the same runs (load 4-5;
-docs/performance.md, "Masked stores"). OR-ing the selected value's bits with a word that is zero at run time, but
-that the compiler cannot see is zero, keeps the store a full one, and leaves every bit as it
-was (NaN payloads and signed zeros included). A bitcast vectorises; it is not a call.
+docs/performance.md, "Masked stores"). OR-ing the selected value's bits with a word that is
+zero at run time, but that the compiler cannot see is zero, keeps the store a full one, and
+leaves every bit as it was (NaN payloads and signed zeros included). A bitcast vectorises;
+it is not a call.
 """
 
 from __future__ import annotations
