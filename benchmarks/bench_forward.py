@@ -24,6 +24,7 @@ Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
 from __future__ import annotations
 
 import argparse
+import ast
 import math
 import statistics
 import time
@@ -136,6 +137,61 @@ def _quality(seeds: list[int], options: ForwardOptions) -> None:
             )
 
 
+def _parse_variant(text: str) -> tuple[str, dict[str, object]]:
+    """``NAME:key=value,key=value`` (values as Python literals; strings bare)."""
+    name, _, body = text.partition(":")
+    fields: dict[str, object] = {}
+    for item in filter(None, body.split(",")):
+        key, _, value = item.partition("=")
+        try:
+            fields[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            fields[key.strip()] = value.strip()
+    return name, fields
+
+
+def _paired(seeds: list[int], variants: list[str], *, perfect: bool, paper: bool) -> None:
+    """The default and each variant on the same runs, taking turns in one process: mean
+    F1 per cell, the difference to the default and the seeds above it."""
+    named = [("default", ForwardOptions())] + [
+        (name, ForwardOptions(**fields)) for name, fields in map(_parse_variant, variants)
+    ]
+    table: dict[str, list[float]] = {name: [] for name, _ in named}
+    table["best of nine"] = []
+    for world in ("paper-lab", "mirror-hallway"):
+        for margin in MARGINS_DB:
+            scores: dict[str, list[float]] = {name: [] for name, _ in named}
+            best: list[float] = []
+            for seed in seeds:
+                run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
+                for name, options in named:
+                    scores[name].append(_forward_f1(run, options)[0])
+                if paper:
+                    best.append(
+                        max(
+                            score_variant(
+                                Variant(method=m, directions=n), run, keep_maps=False
+                            ).metrics.f1
+                            for m, n in PAPER_CONFIGS
+                        )
+                    )
+            base = scores["default"]
+            cells = []
+            for name, _ in named:
+                mean = statistics.fmean(scores[name])
+                table[name].append(mean)
+                up = sum(a > b for a, b in zip(scores[name], base, strict=True))
+                cells.append(f"{name} {mean:.3f} ({mean - statistics.fmean(base):+.3f}, {up} up)")
+            if paper:
+                table["best of nine"].append(statistics.fmean(best))
+                cells.append(f"best-of-nine {statistics.fmean(best):.3f}")
+            print(f"{world:<15} {margin:.0f} dB  " + "  ".join(cells), flush=True)
+    for name, values in table.items():
+        if values:
+            row = " / ".join(f"{v:.3f}" for v in values)
+            print(f"{name:<14} {row}  mean {statistics.fmean(values):.3f}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quality", action="store_true")
@@ -144,7 +200,19 @@ def main() -> int:
     parser.add_argument(
         "--poses", action="store_true", help="quality: the forward map with poses=True"
     )
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="paired quality: NAME:key=value,... (ForwardOptions fields), against the default",
+    )
+    parser.add_argument("--perfect", action="store_true", help="paired: perfect odometry")
+    parser.add_argument("--no-paper", action="store_true", help="paired: skip the nine")
     args = parser.parse_args()
+    if args.variant:
+        seeds = [int(s) for s in args.seeds.split(",")]
+        _paired(seeds, args.variant, perfect=args.perfect, paper=not args.no_paper)
+        return 0
     print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
     run = make_run("paper-lab", 1000)
     rd = run.sim.readings

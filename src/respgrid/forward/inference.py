@@ -40,6 +40,7 @@ from respgrid.forward.model import (
     ForwardOptions,
     continuity_log_prior,
     fit_answer_model,
+    fit_falloff,
     sweep_visibility,
 )
 from respgrid.forward.poses import PoseCorrection, correct_sweep_poses
@@ -200,9 +201,13 @@ def _posterior(
     shape = acc.causes.shape[2:]
     p = np.empty(shape)
     orient = np.empty((k + 1, *shape))
+    passes = acc.passes.sum(axis=0)
+    grouped = acc.grouped.sum(axis=0) if options.redundancy != "independent" else passes
+    scope = {"all": (grouped, grouped, grouped), "lo": (passes, grouped, passes)}
+    facing = acc.facing.sum(axis=0) if options.answer_falloff else acc.facing[0]
     kernels.posterior(
-        acc.causes.sum(axis=0),
-        acc.passes.sum(axis=0),
+        (acc.causes.sum(axis=0), facing),
+        scope[options.redundancy_scope],
         gains,
         (log_prior, math.log1p(-options.prior)),
         answer.window,
@@ -298,13 +303,23 @@ def forward_map(
     if options.sweeps and options.visibility and params.shape[0]:
         echo_r = np.where(params[:, C_NO_ECHO] > 0.5, math.inf, params[:, C_R])
         swept = sweep_visibility(
-            params[:, C_X], params[:, C_Y], params[:, C_THETA], echo_r, math.inf
+            params[:, C_X],
+            params[:, C_Y],
+            params[:, C_THETA],
+            echo_r,
+            math.inf,
+            options.sweep_scale,
         )
     if swept is not None:
         answer = answer._replace(gamma_bins=max(1, round(swept / (math.pi / k))))
     physics = options.physics()
     grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
-    acc = kernels.empty_accumulators(k, spec.shape)
+    acc = kernels.empty_accumulators(
+        k,
+        spec.shape,
+        grouped=options.redundancy != "independent",
+        facing=options.answer_falloff and options.visibility,
+    )
     table = np.zeros((k, *spec.shape))
     face = np.zeros((k, *spec.shape))
     history: list[float] = []
@@ -333,6 +348,9 @@ def forward_map(
             # and omni surfaces stay fixed (fitted, they drift up: docs/forward-map.md, 5).
             gamma_bins = answer.gamma_bins if swept is not None else fitted.gamma_bins
             answer = answer._replace(gamma_bins=gamma_bins, rho_hi=fitted.rho_hi)
+            if options.answer_falloff and options.visibility:
+                rho_hi, falloff = fit_falloff(stats[0, :-1], stats[1, :-1], answer, k)
+                answer = answer._replace(rho_hi=rho_hi, falloff=falloff)
         if progress is not None:
             progress(iterations, options.max_iterations)
         # The E-step's log-likelihood is that of the map before this iteration's update: the
@@ -359,6 +377,7 @@ def forward_map(
         rho_lo=answer.rho_lo,
         rho_omni=answer.rho_omni,
         critical_angle_from="em" if swept is None else "sweeps",
+        falloff=answer.falloff,
         pose_landmarks=0 if fix is None else fix.landmarks,
         pose_shift=0.0
         if fix is None or not fix.shift.size

@@ -41,13 +41,23 @@ from respgrid.forward.model import (
     C_X,
     C_Y,
     COVERAGE_BINS,
+    GROUP_MOVE,
     SECTORS,
     AnswerModel,
     Physics,
+    facing_rate,
     incidence_bins,
 )
 
-__all__ = ["CHUNKS", "Accumulators", "answer_table", "e_step", "empty_accumulators", "face_table"]
+__all__ = [
+    "CHUNKS",
+    "Accumulators",
+    "answer_table",
+    "e_step",
+    "empty_accumulators",
+    "face_table",
+    "group_ends",
+]
 
 CHUNKS = 2
 # A cell that less than this share of a reading's sound reaches (one confident surface in
@@ -85,17 +95,24 @@ class Accumulators(NamedTuple):
     stats: NDArray[np.float64]
     seen: NDArray[np.uint8]
     loglik: NDArray[np.float64]
+    grouped: NDArray[np.float64]
+    facing: NDArray[np.float64]
 
 
-def empty_accumulators(k: int, shape: tuple[int, int]) -> Accumulators:
+def empty_accumulators(
+    k: int, shape: tuple[int, int], *, grouped: bool = False, facing: bool = False
+) -> Accumulators:
     """Zeroed :class:`Accumulators` for ``CHUNKS`` chunks, ``k`` bearing bins, a grid of
-    ``shape``."""
+    ``shape``; ``grouped``: with the passes of each group of readings counted once
+    (``(chunks, K + 1, rows, cols)``, else a placeholder)."""
     return Accumulators(
         causes=np.zeros((CHUNKS, k + 1, *shape)),
         passes=np.zeros((CHUNKS, k + 1, *shape)),
         stats=np.zeros((CHUNKS, 2, k // 2 + 2)),
         seen=np.zeros((CHUNKS, *shape), dtype=np.uint8),
         loglik=np.zeros(CHUNKS),
+        grouped=np.zeros((CHUNKS, k + 1, *shape) if grouped else (CHUNKS, 1, 1, 1)),
+        facing=np.zeros((CHUNKS, k, *shape) if facing else (CHUNKS, 1, 1, 1)),
     )
 
 
@@ -261,11 +278,93 @@ def _answer(
     if answer.facing_bins > 0:
         within = cell[S_OFF] < answer.gamma_bins
         if cell[S_OUTER]:
-            return float(flat_face[m, i] * (answer.rho_hi if within else answer.rho_lo))
+            rate = facing_rate(answer, cell[S_OFF], flat_table.shape[0])
+            return float(flat_face[m, i] * (rate if within else answer.rho_lo))
         a = float(flat_table[m, i])
+        if within and answer.falloff > 0.0:
+            rate = facing_rate(answer, cell[S_OFF], flat_table.shape[0])
+            return a + (rate - answer.rho_hi) * float(flat_face[m, i])
         return a if within else a - lift * float(flat_face[m, i])
     a = float(flat_table[m, i])
     return a * phys.side_answer if cell[S_OUTER] else a
+
+
+# The slots of a group's evidence of one cell (scratch ``(GROUP_SLOTS, cells)``): for the
+# bearing bin's hypotheses and the beam cone's (omni), the sum and the largest of the
+# passes and of the causes of the group's readings, and how many of them reached the cell.
+GROUP_SLOTS = 10
+G_PASS, G_PASS_MAX, G_PASS_OMNI, G_PASS_OMNI_MAX = 0, 1, 2, 3
+G_CAUSE, G_CAUSE_MAX, G_CAUSE_OMNI, G_CAUSE_OMNI_MAX = 4, 5, 6, 7
+G_COUNT, G_COUNT_OMNI = 8, 9
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_add(
+    group: tuple,  # type: ignore[type-arg]
+    where: tuple[int, int, bool],
+    cause: float,
+    passed: float,
+    phys: Physics,
+) -> None:
+    """Add one reading's evidence of flat cell ``i`` (bearing bin ``m``) to its group's."""
+    acc, bearing, touched = group
+    i, m, omni = where
+    if acc[G_COUNT, i] == 0.0:
+        touched[touched[-1]] = i
+        touched[-1] += 1
+        bearing[i] = m
+    acc[G_COUNT, i] += 1.0
+    acc[G_PASS, i] += passed
+    acc[G_PASS_MAX, i] = max(acc[G_PASS_MAX, i], passed)
+    acc[G_CAUSE, i] += cause
+    acc[G_CAUSE_MAX, i] = max(acc[G_CAUSE_MAX, i], cause)
+    if omni:
+        acc[G_COUNT_OMNI, i] += 1.0
+        acc[G_PASS_OMNI, i] += passed
+        acc[G_PASS_OMNI_MAX, i] = max(acc[G_PASS_OMNI_MAX, i], passed)
+        acc[G_CAUSE_OMNI, i] += cause
+        acc[G_CAUSE_OMNI_MAX, i] = max(acc[G_CAUSE_OMNI_MAX, i], cause)
+
+
+@numba.njit(cache=True, nogil=True)
+def _reduced(
+    acc: NDArray[np.float64], slots: tuple[int, int], i: int, mode: int, power: float
+) -> float:
+    """A group's evidence of cell ``i`` counted once: the sum over its ``n`` readings that
+    reached the cell divided by ``n ** power`` (mode 1; power 1: the mean) or the largest
+    (mode 2)."""
+    slot, count = slots
+    if acc[count, i] == 0.0:
+        return 0.0
+    if mode == 1:
+        return acc[slot, i] / acc[count, i] ** power
+    return acc[slot + 1, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_flush(
+    group: tuple,  # type: ignore[type-arg]
+    out: tuple,  # type: ignore[type-arg]
+    phys: Physics,
+) -> None:
+    """Add the group's evidence, each cell counted once (:func:`_reduced`), to the
+    accumulators, and clear the group."""
+    acc, bearing, touched = group
+    causes, passes = out[0], out[4]
+    k = causes.shape[0] - 1
+    cols = causes.shape[2]
+    mode, power = phys.redundancy, phys.redundancy_power
+    for t in range(touched[-1]):
+        i = touched[t]
+        r, c, m = i // cols, i % cols, bearing[i]
+        passes[m, r, c] += _reduced(acc, (G_PASS, G_COUNT), i, mode, power)
+        passes[k, r, c] += _reduced(acc, (G_PASS_OMNI, G_COUNT_OMNI), i, mode, power)
+        if phys.redundancy_causes:
+            causes[m, r, c] += _reduced(acc, (G_CAUSE, G_COUNT), i, mode, power)
+            causes[k, r, c] += _reduced(acc, (G_CAUSE_OMNI, G_COUNT_OMNI), i, mode, power)
+        for g in range(GROUP_SLOTS):
+            acc[g, i] = 0.0
+    touched[-1] = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -288,8 +387,8 @@ def _reading(
     the critical angle is one of incidence there.
     """
     answer, phys = model
-    causes, passes, stats, seen = out
-    bins_f, cells, h_cell = scratch
+    causes, passes, stats, seen = out[0], out[1], out[2], out[3]
+    bins_f, cells, h_cell, group = scratch
     k = state.table.shape[0]
     rows, cols = state.p.shape
     res = grid[2]
@@ -427,12 +526,24 @@ def _reading(
             passed = trans * tb[b] * (1.0 - alpha) * u_rest * gb[b + 1] * (1.0 - h_own / h0)
             passed /= like
         r, c = i // cols, i % cols
+        # What omni and turned-away surfaces answer to: the beam's own cone.
+        omni = not (wide and outer)
+        if evidence and wide and off < gamma and out[5].shape[0] == k:
+            rate = facing_rate(answer, off, k)
+            out[5][m, r, c] += cause * math.log(rate / answer.rho_lo) + weight * passed * (
+                math.log1p(-rate) - math.log1p(-answer.rho_lo)
+            )
         if evidence:
-            causes[m, r, c] += cause
+            if phys.redundancy > 0 and (omni or not phys.redundancy_nominal):
+                _group_add(group, (i, m, omni), cause, weight * passed, phys)
+            elif phys.redundancy > 0:  # beyond the nominal cone: each reading on its own
+                out[4][m, r, c] += weight * passed
+            if not phys.redundancy_causes:
+                causes[m, r, c] += cause
             passes[m, r, c] += weight * passed
-            if not (wide and outer):
-                # What omni and turned-away surfaces answer to: the beam's own cone.
-                causes[k, r, c] += cause
+            if omni:
+                if not phys.redundancy_causes:
+                    causes[k, r, c] += cause
                 passes[k, r, c] += weight * passed
         # Answer statistics of the cells that are most likely occupied (the M-step): by
         # incidence (narrow-cone model) or, for facing surfaces, by off-axis angle.
@@ -464,9 +575,31 @@ def _chunk(
     out: tuple,  # type: ignore[type-arg]
 ) -> float:
     total = 0.0
+    last = scratch[4]
+    grouped = model[1].redundancy > 0
     for j in range(params.shape[0]):
-        total += _reading(params[j], state, grid, model, scratch, out)
+        total += _reading(params[j], state, grid, model, scratch[:4], out)
+        if grouped and last[j]:
+            _group_flush(scratch[3], out, model[1])
     return total
+
+
+def group_ends(params: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """1 for the last reading of each group: a run of consecutive readings (rows of
+    ``params``) whose sensor lies within ``GROUP_MOVE`` of the run's first (a sweep of a
+    rotating head, or a stopped robot's ring of sonars)."""
+    count = params.shape[0]
+    last = np.zeros(count, dtype=np.uint8)
+    if count == 0:
+        return last
+    x, y = params[:, C_X], params[:, C_Y]
+    first = 0
+    for j in range(1, count):
+        if math.hypot(x[j] - x[first], y[j] - y[first]) > GROUP_MOVE:
+            last[j - 1] = 1
+            first = j
+    last[count - 1] = 1
+    return last
 
 
 def e_step(
@@ -477,22 +610,39 @@ def e_step(
     acc: Accumulators,
 ) -> None:
     """Run the E-step of every reading (rows of ``params``) into ``acc`` (zeroed here)."""
-    for name in ("causes", "passes", "stats", "seen", "loglik"):
+    for name in ("causes", "passes", "stats", "seen", "loglik", "grouped", "facing"):
         getattr(acc, name)[...] = 0.0
     count = params.shape[0]
     bounds = np.array([count * q // CHUNKS for q in range(CHUNKS + 1)], dtype=np.int64)
+    grouped = model[1].redundancy > 0
+    last = group_ends(params) if grouped else np.zeros(count, dtype=np.uint8)
+    if grouped:
+        # A group is reduced within its chunk: the chunks start where groups start.
+        starts = np.flatnonzero(np.concatenate(([1], last[:-1]))) if count else np.zeros(1)
+        for q in range(1, CHUNKS):
+            after = starts[starts >= bounds[q]]
+            bounds[q] = after[0] if after.size else count
     reach = float(params[:, C_RMAX].max()) if count else 1.0
     bins = int(reach / grid[2]) + 2
     size = state.p.size
+    gsize = size if grouped else 1
 
     def run(q: int) -> None:
+        group = (
+            np.zeros((GROUP_SLOTS, gsize)),
+            np.zeros(gsize, dtype=np.int64),  # per touched cell: its bearing bin
+            np.zeros(gsize + 1, dtype=np.int64),  # the touched cells, their number last
+        )
+        part = params[bounds[q] : bounds[q + 1]]
         scratch = (
             np.zeros((8, bins * MAX_SECTORS + 1)),
             np.zeros((size, len(CELL_SLOTS)), dtype=np.int64),
             np.zeros(size),  # per listed cone cell: its range likelihood
+            group,
+            last[bounds[q] : bounds[q + 1]],
         )
         out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
-        part = params[bounds[q] : bounds[q + 1]]
+        out = (*out, acc.grouped[q], acc.facing[q])
         acc.loglik[q] = _chunk(part, state, grid, model, scratch, out)
 
     # The chunks run on threads (the kernel releases the GIL); each owns its accumulators.
@@ -567,8 +717,8 @@ def face_table(
 
 @numba.njit(cache=True, nogil=True)
 def posterior(
-    causes: NDArray[np.float64],
-    passes: NDArray[np.float64],
+    causes: tuple,  # type: ignore[type-arg]
+    passes: tuple,  # type: ignore[type-arg]
     gains: NDArray[np.float64],
     priors: tuple[NDArray[np.float64], float],
     gamma_bins: int,
@@ -576,8 +726,12 @@ def posterior(
 ) -> None:
     """The map's M-step per cell (see :func:`respgrid.forward.inference.forward_map`).
 
-    ``causes``, ``passes``: ``(K + 1, rows, cols)``, per bearing bin, then the evidence of the
-    beam's own cone (what omni surfaces answer to). ``gains``: ``(3, 2)``, for ``rho_hi``,
+    ``causes``: ``(K + 1, rows, cols)``, per bearing bin, then the evidence of the beam's own
+    cone (what omni surfaces answer to), and the facing gains (``Accumulators.facing``, or
+    a placeholder: then from ``gains``); ``passes``: three such arrays, the passes that a
+    facing surface pays for, those a turned-away surface pays for, and those of omni (the
+    same array three times, or the passes of each group of readings counted once for some:
+    ``ForwardOptions.redundancy``). ``gains``: ``(3, 2)``, for ``rho_hi``,
     ``rho_lo``, ``rho_omni`` the log gain of one cause ``log(rho / eps_cause)`` and of one
     pass ``log(1 - rho)``; ``priors``: the log prior of each occupied state ``(K + 1, rows,
     cols)`` (normal bins, omni) and of free. ``out``: p ``(rows, cols)`` and the orientation
@@ -585,7 +739,10 @@ def posterior(
     """
     p_out, orient_out = out
     occupied_prior, free_prior = priors
+    passes, passes_lo, passes_omni = passes
+    causes, facing = causes
     k = causes.shape[0] - 1
+    by_angle = facing.shape[0] == k
     rows, cols = causes.shape[1], causes.shape[2]
     x = np.empty(k)
     w = np.empty(k)
@@ -595,17 +752,21 @@ def posterior(
             c_all = 0.0
             p_all = 0.0
             for m in range(k):
-                cm, pm = causes[m, r, c], passes[m, r, c]
+                cm, pm, plo = causes[m, r, c], passes[m, r, c], passes_lo[m, r, c]
                 c_all += cm
-                p_all += pm
-                x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
+                p_all += plo
+                if by_angle:
+                    x[m] = facing[m, r, c]
+                else:
+                    x[m] = cm * (gains[0, 0] - gains[1, 0]) + pm * (gains[0, 1] - gains[1, 1])
+                x[m] += (pm - plo) * gains[1, 1]  # exactly 0 where the two passes agree
             _window_sums(x, gamma_bins, w)
             lo = c_all * gains[1, 0] + p_all * gains[1, 1]
             top = float(free_prior)
             for kk in range(k):
                 lj[kk] = occupied_prior[kk, r, c] + lo + w[kk]
                 top = max(top, float(lj[kk]))
-            c_omni, p_omni = causes[k, r, c], passes[k, r, c]
+            c_omni, p_omni = causes[k, r, c], passes_omni[k, r, c]
             lj[k] = occupied_prior[k, r, c] + c_omni * gains[2, 0] + p_omni * gains[2, 1]
             top = max(top, float(lj[k]))
             occupied = 0.0

@@ -67,6 +67,13 @@ SECTORS = 16
 _START_METHODS = ("bayes", "dempster-shafer", "winner-take-all")
 # Direction bins (over 2 pi) of the coverage bits, as a response grid with n = 8 has.
 COVERAGE_BINS = 8
+# How the readings of one group (consecutive readings from one sensor position, a sweep)
+# count as evidence of a cell (ForwardOptions.redundancy), by the kernels' code: each on its
+# own (the sum), or once per group (the mean or the largest over the group's readings that
+# reach the cell).
+REDUNDANCY = {"independent": 0, "mean": 1, "max": 2}
+# Readings whose sensor lies within this distance (m) of the first of their run are a group.
+GROUP_MOVE = 0.05
 
 
 class AnswerModel(NamedTuple):
@@ -81,6 +88,9 @@ class AnswerModel(NamedTuple):
     rho_lo: float
     rho_omni: float
     facing_bins: int = 0
+    # The facing surface's answer falls with the off-axis angle within gamma (per rad^2;
+    # 0: one rate, rho_hi, at every angle): facing_rate.
+    falloff: float = 0.0
 
     @property
     def window(self) -> int:
@@ -102,6 +112,10 @@ class Physics(NamedTuple):
     side_answer: float  # answer of a cell beyond the beam's half-angle, relative to within
     cell_noise: float  # the cell's share of the range noise, in cells (quantisation)
     range_per_cell: bool  # range likelihood at each cell's own distance (else its bin's centre)
+    redundancy: int  # REDUNDANCY code: how the readings of one pose's group count per cell
+    redundancy_causes: bool  # the group's causes are reduced too (else only its passes)
+    redundancy_power: float  # "mean": a group's sum over n readings is divided by n ** this
+    redundancy_nominal: bool  # only the nominal cone's readings are grouped
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -224,6 +238,13 @@ class ForwardOptions:
     range_per_cell: bool = True
     cell_noise: float = 0.5
     poses: bool = False
+    redundancy: str = "independent"
+    redundancy_causes: bool = False
+    redundancy_power: float = 1.0
+    redundancy_scope: str = "all"
+    redundancy_nominal: bool = False
+    answer_falloff: bool = False
+    sweep_scale: float = 0.8
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -278,6 +299,28 @@ class ForwardOptions:
             )
         if not isinstance(self.sweeps, bool):
             raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
+        if self.redundancy not in REDUNDANCY:
+            raise ConfigError(
+                f"redundancy must be one of {', '.join(REDUNDANCY)} (got {self.redundancy!r})"
+            )
+        if not isinstance(self.redundancy_causes, bool):
+            raise ConfigError(
+                f"redundancy_causes must be True or False (got {self.redundancy_causes!r})"
+            )
+        if not (
+            isinstance(self.redundancy_power, int | float) and 0.0 <= self.redundancy_power <= 1.0
+        ):
+            raise ConfigError(f"redundancy_power must be in [0, 1] (got {self.redundancy_power!r})")
+        if self.redundancy_scope not in ("all", "lo"):
+            raise ConfigError(f"redundancy_scope must be all or lo (got {self.redundancy_scope!r})")
+        if not (isinstance(self.sweep_scale, int | float) and 0.0 < self.sweep_scale <= 2.0):
+            raise ConfigError(f"sweep_scale must be in (0, 2] (got {self.sweep_scale!r})")
+        if not isinstance(self.redundancy_nominal, bool):
+            raise ConfigError(
+                f"redundancy_nominal must be True or False (got {self.redundancy_nominal!r})"
+            )
+        if not isinstance(self.answer_falloff, bool):
+            raise ConfigError(f"answer_falloff must be True or False (got {self.answer_falloff!r})")
         if not isinstance(self.poses, bool):
             raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if not isinstance(self.visibility, bool):
@@ -310,6 +353,10 @@ class ForwardOptions:
             side_answer=self.side_answer,
             cell_noise=self.cell_noise,
             range_per_cell=self.range_per_cell,
+            redundancy=REDUNDANCY[self.redundancy],
+            redundancy_causes=self.redundancy_causes,
+            redundancy_power=float(self.redundancy_power),
+            redundancy_nominal=self.redundancy_nominal,
         )
 
     def initial_answer(self) -> AnswerModel:
@@ -406,6 +453,7 @@ def sweep_visibility(
     theta: NDArray[np.float64],
     r: NDArray[np.float64],
     max_range: float,
+    scale: float = _RCD_SCALE,
 ) -> float | None:
     """The visibility angle of smooth surfaces, from the log's regions of constant range.
 
@@ -455,7 +503,7 @@ def sweep_visibility(
         widths.append(run)
     if len(widths) < _RCD_MIN:
         return None
-    angle = _RCD_SCALE * float(np.percentile(widths, _RCD_QUANTILE))
+    angle = scale * float(np.percentile(widths, _RCD_QUANTILE))
     return min(max(angle, math.radians(5.0)), math.radians(60.0))
 
 
@@ -464,6 +512,40 @@ def incidence_bins(m: int, k: int, orientations: int) -> int:
     """Circular distance between bearing bin ``m`` and normal bin ``k`` (both over ``[0, pi)``)."""
     d = abs(m - k) % orientations
     return min(d, orientations - d)
+
+
+@numba.njit(cache=True, nogil=True)
+def facing_rate(answer: AnswerModel, off: int, orientations: int) -> float:
+    """The answer rate of a facing surface ``off`` orientation bins off the beam axis
+    (within ``gamma``): ``rho_hi exp(-falloff theta^2)`` at the bin's centre angle
+    ``theta``, at least ``rho_lo``."""
+    if answer.falloff <= 0.0:
+        return answer.rho_hi
+    theta = (off + 0.5) * (math.pi / orientations)
+    return max(answer.rho_hi * math.exp(-answer.falloff * theta * theta), answer.rho_lo)
+
+
+# The falloffs (per rad^2) and axis rates the M-step tries (fit_falloff).
+_FALLOFFS = np.arange(0.0, 20.01, 0.25)
+_AXIS_RATES = np.arange(0.30, 0.801, 0.01)
+
+
+def fit_falloff(
+    answered: NDArray[np.float64], exposed: NDArray[np.float64], answer: AnswerModel, k: int
+) -> tuple[float, float]:
+    """The M-step of the facing surfaces' answer rate by off-axis angle: ``(rho_hi,
+    falloff)`` of :func:`facing_rate` maximising the binomial likelihood of the expected
+    answers and exposures per off-axis bin within ``gamma`` (``answered``, ``exposed``:
+    one value per bin from 0)."""
+    g = min(answer.gamma_bins, answered.shape[0])
+    theta = (np.arange(g) + 0.5) * (math.pi / k)
+    a, e = answered[:g], exposed[:g]
+    missed = np.maximum(e - a, 0.0)
+    rates = _AXIS_RATES[:, None, None] * np.exp(-_FALLOFFS[None, :, None] * theta**2)
+    rates = np.clip(rates, max(answer.rho_lo, _RATE_MIN), _RATE_MAX)
+    ll = (a * np.log(rates) + missed * np.log1p(-rates)).sum(axis=2)
+    i, j = np.unravel_index(int(np.argmax(ll)), ll.shape)
+    return float(_AXIS_RATES[i]), float(_FALLOFFS[j])
 
 
 def fit_answer_model(
@@ -541,8 +623,9 @@ class FitReport:
     ``iterations``: EM iterations run; ``converged``: the stopping rule held (else the cap);
     ``log_likelihood``: the log's log-likelihood under the map of each iteration's E-step;
     ``critical_angle`` (rad) and the answer rates ``rho_hi`` (within it), ``rho_lo`` (beyond
-    it) and ``rho_omni``: the answer model fitted from the log; ``pose_landmarks``: the walls
-    and corners the sweep pose graph matched across sweeps (0: poses not corrected),
+    it) and ``rho_omni``: the answer model fitted from the log; ``falloff`` (per rad^2): how
+    the facing surfaces' rate falls with the off-axis angle (0: one rate); ``pose_landmarks``:
+    the walls and corners the sweep pose graph matched across sweeps (0: poses not corrected),
     ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep.
     """
 
@@ -554,6 +637,7 @@ class FitReport:
     rho_lo: float
     rho_omni: float
     critical_angle_from: str = "em"
+    falloff: float = 0.0
     pose_landmarks: int = 0
     pose_shift: float = 0.0
     pose_turn: float = 0.0
