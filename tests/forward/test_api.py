@@ -459,3 +459,24 @@ def test_a_third_version_file_loads_with_the_bin_centre_range_model(
     assert (third.options.range_per_cell, third.options.cell_noise) == (False, 1.0)
     expected = {**asdict(fmap.options), "range_per_cell": False, "cell_noise": 1.0}
     assert third.options == ForwardOptions(**expected)
+
+
+def test_a_fourth_version_file_loads_with_independent_readings(
+    fmap: ForwardMap, tmp_path: Path
+) -> None:
+    # A file written before the readings' redundancy and the falloff lacks their options: it
+    # reads with every reading counted on its own and one answer rate, as it was built.
+    from respgrid.store.state import read_state
+
+    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
+    for key in ("checksum", "format", "version"):
+        meta.pop(key)
+    fifth = ("redundancy", "redundancy_scope", "redundancy_nominal", "answer_falloff")
+    for key in (*fifth, "sweep_scale"):
+        meta["options"].pop(key)
+    meta["report"].pop("falloff")
+    write_forward(tmp_path / "fourth.npz", meta, arrays)
+    fourth = ForwardMap.load(tmp_path / "fourth.npz")
+    assert fourth.options.redundancy == "independent"
+    assert (fourth.options.answer_falloff, fourth.options.sweep_scale) == (False, 0.8)
+    assert fourth.report.falloff == 0.0

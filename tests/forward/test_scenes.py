@@ -111,3 +111,31 @@ def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
     )
     near = np.maximum.reduce([narrow.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
     assert np.mean(near > 0.6) < 0.2
+
+
+def test_a_wall_passed_by_many_readings_of_few_sweeps_is_kept() -> None:
+    # A wall along y = 2, seen head-on (echo at 1 m) by single readings 25 cm apart, and
+    # passed at 22-68 degrees of incidence by sweeps from its two sides: 50 sweeps a side,
+    # 7 readings each 7.5 degrees apart, no echo. A wall cell lies in the beams of two or
+    # three readings of each sweep; they do not answer for one reason (the wall turns their
+    # sound away), so counting each as independent evidence erodes the wall.
+    x, y, th, r = [], [], [], []
+    for xi in np.arange(1.5, 3.51, 0.25):
+        x.append(xi), y.append(1.0), th.append(math.pi / 2), r.append(0.995)
+    for xi in np.arange(0.2, 1.61, 0.02):
+        for side in (0, 1):
+            for a in np.radians(np.arange(22.5, 67.6, 7.5)):
+                x.append(5.0 - xi if side else xi), y.append(1.0), r.append(math.inf)
+                th.append(math.pi - a if side else a)
+    rows, cols = _cells(np.arange(1.5, 3.51, 0.05), np.full(41, 2.01))
+
+    def kept(options: ForwardOptions) -> float:
+        occ = forward_map(SPEC, SONAR, x, y, th, r, options=options).occupancy()
+        near = np.maximum.reduce([occ[rows + d, cols] for d in (-1, 0, 1)])
+        return float(np.mean(near > 0.5))
+
+    assert kept(ForwardOptions(redundancy="independent")) < 0.7
+    # Each sweep's passes of a cell counted once (their mean) for the surfaces that turn
+    # the sound away: the wall is kept.
+    once = ForwardOptions(redundancy="mean", redundancy_scope="lo", redundancy_nominal=True)
+    assert kept(once) > 0.95

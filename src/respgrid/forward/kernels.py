@@ -337,8 +337,8 @@ def _reduced(
     if acc[count, i] == 0.0:
         return 0.0
     if mode == 1:
-        return acc[slot, i] / acc[count, i] ** power
-    return acc[slot + 1, i]
+        return float(acc[slot, i] / acc[count, i] ** power)
+    return float(acc[slot + 1, i])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -534,15 +534,20 @@ def _reading(
                 math.log1p(-rate) - math.log1p(-answer.rho_lo)
             )
         if evidence:
-            if phys.redundancy > 0 and (omni or not phys.redundancy_nominal):
+            grouping = phys.redundancy > 0 and (no_echo or not phys.redundancy_silent)
+            grouping = grouping and (omni or not phys.redundancy_nominal)
+            if grouping:
                 _group_add(group, (i, m, omni), cause, weight * passed, phys)
-            elif phys.redundancy > 0:  # beyond the nominal cone: each reading on its own
+            elif phys.redundancy > 0:  # not grouped: each reading on its own
                 out[4][m, r, c] += weight * passed
-            if not phys.redundancy_causes:
+                if omni:
+                    out[4][k, r, c] += weight * passed
+            per_reading = not (grouping and phys.redundancy_causes)
+            if per_reading:
                 causes[m, r, c] += cause
             passes[m, r, c] += weight * passed
             if omni:
-                if not phys.redundancy_causes:
+                if per_reading:
                     causes[k, r, c] += cause
                 passes[k, r, c] += weight * passed
         # Answer statistics of the cells that are most likely occupied (the M-step): by
@@ -641,8 +646,8 @@ def e_step(
             group,
             last[bounds[q] : bounds[q + 1]],
         )
-        out = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
-        out = (*out, acc.grouped[q], acc.facing[q])
+        sums = (acc.causes[q], acc.passes[q], acc.stats[q], acc.seen[q])
+        out = (*sums, acc.grouped[q], acc.facing[q])
         acc.loglik[q] = _chunk(part, state, grid, model, scratch, out)
 
     # The chunks run on threads (the kernel releases the GIL); each owns its accumulators.

@@ -30,7 +30,7 @@ __all__ = ["FitReport", "ForwardMap"]
 UNOBSERVED = 0.5
 # The options a file of an earlier version was built with, where its metadata lacks them
 # (continuity: the first two versions; range_per_cell, cell_noise and poses: the first
-# three).
+# three; the readings' redundancy, the falloff and the sweep scale: the first four).
 _FIRST_VERSION = {
     "visibility": False,
     "start": "bayes",
@@ -38,6 +38,11 @@ _FIRST_VERSION = {
     "sweeps": False,
     "gain_tolerance": 0.0,
     "continuity": 0.0,
+    "redundancy": "independent",
+    "redundancy_scope": "all",
+    "redundancy_nominal": False,
+    "answer_falloff": False,
+    "sweep_scale": 0.8,
     "range_per_cell": False,
     "cell_noise": 1.0,
     "poses": False,

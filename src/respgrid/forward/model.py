@@ -116,6 +116,7 @@ class Physics(NamedTuple):
     redundancy_causes: bool  # the group's causes are reduced too (else only its passes)
     redundancy_power: float  # "mean": a group's sum over n readings is divided by n ** this
     redundancy_nominal: bool  # only the nominal cone's readings are grouped
+    redundancy_silent: bool  # only no-echo readings are grouped
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -195,6 +196,34 @@ class ForwardOptions:
         sigma_rel r)^2)``, in [0, 2]. Default 0.5 (the position of a surface inside its cell;
         chosen on seeds 1000-1004 with 0.3, 0.7 and 1.0: docs/forward-map.md, 5); the first
         three versions took a whole cell (1.0) to cover the bin-centre rounding.
+    redundancy : str
+        How the readings of one group (consecutive readings from within 5 cm of the
+        group's first position: a sweep) count as evidence of a cell they reach:
+        ``"independent"`` (each on its own, the sum), ``"mean"`` (the group's sum over its
+        ``n`` readings that reach the cell divided by ``n ** redundancy_power``) or
+        ``"max"`` (the largest). Readings of one sweep that pass a wall obliquely do so for
+        one reason (the wall turns their sound away): counted on their own they erode walls
+        seen head-on from few places (Konolige's redundant readings, MURIEL 1997).
+    redundancy_scope : str
+        Which surfaces the grouped passes are counted for: ``"all"``, or ``"lo"`` (those
+        that answer the ray with ``rho_lo``: turned away; a facing surface, which would
+        have answered each reading, and omni pay every reading's pass).
+    redundancy_nominal : bool
+        Group only the readings whose nominal cone holds the cell (beyond it, within the
+        visibility angle, each reading on its own). Default False.
+    redundancy_silent : bool
+        Group only no-echo readings. Default False.
+    redundancy_causes : bool
+        Reduce the group's causes too (else every reading's cause counts). Default False.
+    redundancy_power : float
+        The exponent of ``"mean"``, in [0, 1]. Default 1 (the mean).
+    answer_falloff : bool
+        The answer rate of a facing surface within ``gamma`` falls with the off-axis angle
+        ``theta``, ``rho_hi exp(-falloff theta^2)`` (at least ``rho_lo``), both fitted by
+        the EM's M-step (:func:`fit_falloff`); False (default): one rate ``rho_hi``.
+    sweep_scale : float
+        The factor on the sweeps' 95th percentile of their regions' widths that gives
+        ``gamma`` (:func:`sweep_visibility`), in (0, 2]. Default 0.8.
     start, start_directions : str, int
         The response grid the EM starts from: its fusion rule (``"bayes"``,
         ``"dempster-shafer"``, ``"winner-take-all"``) and directions (1, 8 or 16). Default
@@ -235,16 +264,17 @@ class ForwardOptions:
     sweeps: bool = True
     start: str = "dempster-shafer"
     start_directions: int = 16
-    range_per_cell: bool = True
-    cell_noise: float = 0.5
-    poses: bool = False
     redundancy: str = "independent"
     redundancy_causes: bool = False
     redundancy_power: float = 1.0
     redundancy_scope: str = "all"
     redundancy_nominal: bool = False
+    redundancy_silent: bool = False
     answer_falloff: bool = False
     sweep_scale: float = 0.8
+    range_per_cell: bool = True
+    cell_noise: float = 0.5
+    poses: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -297,8 +327,6 @@ class ForwardOptions:
             raise ConfigError(
                 f"start_directions must be 1, 8 or 16 (got {self.start_directions!r})"
             )
-        if not isinstance(self.sweeps, bool):
-            raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
         if self.redundancy not in REDUNDANCY:
             raise ConfigError(
                 f"redundancy must be one of {', '.join(REDUNDANCY)} (got {self.redundancy!r})"
@@ -319,8 +347,14 @@ class ForwardOptions:
             raise ConfigError(
                 f"redundancy_nominal must be True or False (got {self.redundancy_nominal!r})"
             )
+        if not isinstance(self.redundancy_silent, bool):
+            raise ConfigError(
+                f"redundancy_silent must be True or False (got {self.redundancy_silent!r})"
+            )
         if not isinstance(self.answer_falloff, bool):
             raise ConfigError(f"answer_falloff must be True or False (got {self.answer_falloff!r})")
+        if not isinstance(self.sweeps, bool):
+            raise ConfigError(f"sweeps must be True or False (got {self.sweeps!r})")
         if not isinstance(self.poses, bool):
             raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if not isinstance(self.visibility, bool):
@@ -357,6 +391,7 @@ class ForwardOptions:
             redundancy_causes=self.redundancy_causes,
             redundancy_power=float(self.redundancy_power),
             redundancy_nominal=self.redundancy_nominal,
+            redundancy_silent=self.redundancy_silent,
         )
 
     def initial_answer(self) -> AnswerModel:
