@@ -18,7 +18,13 @@ response grid (Bayes, n = 8) over the same readings is the baseline of the same 
 the sweep pose graph, ``ForwardOptions(poses=True)``) and of the best of the nine paper
 configurations (three methods x n in {1, 8, 16}) on paper-lab and mirror-hallway at the
 study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees), on the given seeds.
-Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's.
+Tuning uses seeds >= 1000 only; the scored seeds 0-9 are the study's. With ``--variant
+NAME:key=value,...`` (``ForwardOptions`` fields, repeatable) each variant is scored beside
+the default on the same runs.
+
+``--variant`` without ``--quality``: the paired comparison, taking turns in one process, of
+the default and each variant (mean F1 per cell, the difference to the default, the seeds
+above it; ``--perfect``: perfect odometry; ``--no-paper``: without the best of nine).
 """
 
 from __future__ import annotations
@@ -106,19 +112,24 @@ def _forward_f1(run: Run, options: ForwardOptions) -> tuple[float, int]:
     return metrics.f1, fmap.iterations
 
 
-def _quality(seeds: list[int], options: ForwardOptions) -> None:
+def _quality(
+    seeds: list[int], options: ForwardOptions, variants: list[tuple[str, ForwardOptions]]
+) -> None:
     for world in ("paper-lab", "mirror-hallway"):
         for margin in MARGINS_DB:
             fwd: list[float] = []
             iterations: list[int] = []
             ceilings: list[float] = []
             paper: dict[str, list[float]] = {}
+            others: dict[str, list[float]] = {name: [] for name, _ in variants}
             for seed in seeds:
                 run = make_run(world, seed, margin_db=margin)
                 f1, its = _forward_f1(run, options)
                 fwd.append(f1)
                 iterations.append(its)
                 ceilings.append(run.ceiling)
+                for name, variant in variants:
+                    others[name].append(_forward_f1(run, variant)[0])
                 for method, n in PAPER_CONFIGS:
                     result = score_variant(
                         Variant(method=method, directions=n), run, keep_maps=False
@@ -135,6 +146,15 @@ def _quality(seeds: list[int], options: ForwardOptions) -> None:
                 f"target {target:.3f}  ceiling {ceiling:.3f}  wins {wins}/{len(seeds)}  "
                 f"iterations {statistics.fmean(iterations):.1f}"
             )
+            for name, values in others.items():
+                up = sum(a > b for a, b in zip(values, fwd, strict=True))
+                above = sum(a > b for a, b in zip(values, paper[best], strict=True))
+                print(
+                    f"{'':<15} {'':>8}  {name} {statistics.fmean(values):.3f}  diff "
+                    f"{statistics.fmean(values) - statistics.fmean(fwd):+.3f} "
+                    f"({up}/{len(seeds)} above forward)  wins {above}/{len(seeds)}",
+                    flush=True,
+                )
 
 
 def _parse_variant(text: str) -> tuple[str, dict[str, object]]:
@@ -150,7 +170,14 @@ def _parse_variant(text: str) -> tuple[str, dict[str, object]]:
     return name, fields
 
 
-def _paired(seeds: list[int], variants: list[str], *, perfect: bool, paper: bool) -> None:
+def _paired(
+    seeds: list[int],
+    variants: list[str],
+    *,
+    perfect: bool,
+    paper: bool,
+    cells: list[tuple[str, float]] | None = None,
+) -> None:
     """The default and each variant on the same runs, taking turns in one process: mean
     F1 per cell, the difference to the default and the seeds above it."""
     named = [("default", ForwardOptions())] + [
@@ -158,34 +185,34 @@ def _paired(seeds: list[int], variants: list[str], *, perfect: bool, paper: bool
     ]
     table: dict[str, list[float]] = {name: [] for name, _ in named}
     table["best of nine"] = []
-    for world in ("paper-lab", "mirror-hallway"):
-        for margin in MARGINS_DB:
-            scores: dict[str, list[float]] = {name: [] for name, _ in named}
-            best: list[float] = []
-            for seed in seeds:
-                run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
-                for name, options in named:
-                    scores[name].append(_forward_f1(run, options)[0])
-                if paper:
-                    best.append(
-                        max(
-                            score_variant(
-                                Variant(method=m, directions=n), run, keep_maps=False
-                            ).metrics.f1
-                            for m, n in PAPER_CONFIGS
-                        )
-                    )
-            base = scores["default"]
-            cells = []
-            for name, _ in named:
-                mean = statistics.fmean(scores[name])
-                table[name].append(mean)
-                up = sum(a > b for a, b in zip(scores[name], base, strict=True))
-                cells.append(f"{name} {mean:.3f} ({mean - statistics.fmean(base):+.3f}, {up} up)")
+    every = [(w, m) for w in ("paper-lab", "mirror-hallway") for m in MARGINS_DB]
+    for world, margin in every if cells is None else cells:
+        scores: dict[str, list[float]] = {name: [] for name, _ in named}
+        best: list[float] = []
+        for seed in seeds:
+            run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
+            for name, options in named:
+                scores[name].append(_forward_f1(run, options)[0])
             if paper:
-                table["best of nine"].append(statistics.fmean(best))
-                cells.append(f"best-of-nine {statistics.fmean(best):.3f}")
-            print(f"{world:<15} {margin:.0f} dB  " + "  ".join(cells), flush=True)
+                best.append(
+                    max(
+                        score_variant(
+                            Variant(method=m, directions=n), run, keep_maps=False
+                        ).metrics.f1
+                        for m, n in PAPER_CONFIGS
+                    )
+                )
+        base = scores["default"]
+        parts = []
+        for name, _ in named:
+            mean = statistics.fmean(scores[name])
+            table[name].append(mean)
+            up = sum(a > b for a, b in zip(scores[name], base, strict=True))
+            parts.append(f"{name} {mean:.3f} ({mean - statistics.fmean(base):+.3f}, {up} up)")
+        if paper:
+            table["best of nine"].append(statistics.fmean(best))
+            parts.append(f"best-of-nine {statistics.fmean(best):.3f}")
+        print(f"{world:<15} {margin:.0f} dB  " + "  ".join(parts), flush=True)
     for name, values in table.items():
         if values:
             row = " / ".join(f"{v:.3f}" for v in values)
@@ -207,11 +234,16 @@ def main() -> int:
         help="paired quality: NAME:key=value,... (ForwardOptions fields), against the default",
     )
     parser.add_argument("--perfect", action="store_true", help="paired: perfect odometry")
+    # With --quality, each --variant is scored beside the default on the same runs.
     parser.add_argument("--no-paper", action="store_true", help="paired: skip the nine")
+    parser.add_argument("--cells", default="", help="paired: WORLD:DB,... (default: all six)")
     args = parser.parse_args()
-    if args.variant:
+    if args.variant and not args.quality:
         seeds = [int(s) for s in args.seeds.split(",")]
-        _paired(seeds, args.variant, perfect=args.perfect, paper=not args.no_paper)
+        cells = None
+        if args.cells:
+            cells = [(w, float(m)) for w, m in (c.split(":") for c in args.cells.split(","))]
+        _paired(seeds, args.variant, perfect=args.perfect, paper=not args.no_paper, cells=cells)
         return 0
     print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
     run = make_run("paper-lab", 1000)
@@ -221,7 +253,11 @@ def main() -> int:
     if args.udacity is not None:
         _udacity(args.udacity)
     if args.quality:
-        _quality([int(s) for s in args.seeds.split(",")], ForwardOptions(poses=args.poses))
+        variants = [
+            (name, ForwardOptions(**fields)) for name, fields in map(_parse_variant, args.variant)
+        ]
+        seeds = [int(s) for s in args.seeds.split(",")]
+        _quality(seeds, ForwardOptions(poses=args.poses), variants)
     return 0
 
 
