@@ -147,3 +147,22 @@ def test_grouped_e_steps_do_not_depend_on_the_threads(mode: str) -> None:
         numba.set_num_threads(threads)
     for name in ("causes", "passes", "grouped", "loglik"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+
+
+def test_the_report_names_a_fitted_falloff() -> None:
+    from respgrid.forward.model import FitReport
+
+    report = FitReport(
+        iterations=3,
+        converged=True,
+        log_likelihood=(1.0,),
+        critical_angle=0.4,
+        rho_hi=0.8,
+        rho_lo=0.05,
+        rho_omni=0.3,
+        falloff=6.25,
+    )
+    assert "exp(-6.25 theta^2)" in report.lines()[1]
+    from dataclasses import replace
+
+    assert "theta" not in replace(report, falloff=0.0).lines()[1]

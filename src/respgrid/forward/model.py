@@ -689,6 +689,8 @@ class FitReport:
             f"answer rates {self.rho_hi:.2f} within, {self.rho_lo:.3f} beyond, "
             f"{self.rho_omni:.2f} omni",
         ]
+        if self.falloff > 0.0:
+            out[1] += f", falling off axis by exp(-{self.falloff:.2f} theta^2)"
         if self.pose_landmarks:
             out.append(
                 f"poses      corrected from {self.pose_landmarks} walls and corners seen from "
