@@ -104,7 +104,9 @@ def empty_accumulators(
 ) -> Accumulators:
     """Zeroed :class:`Accumulators` for ``CHUNKS`` chunks, ``k`` bearing bins, a grid of
     ``shape``; ``grouped``: with the passes of each group of readings counted once
-    (``(chunks, K + 1, rows, cols)``, else a placeholder)."""
+    (``(chunks, K + 1, rows, cols)``, else a placeholder); ``facing``: with the facing
+    gains of the answer rate by off-axis angle (``(chunks, K, rows, cols)``, else a
+    placeholder)."""
     return Accumulators(
         causes=np.zeros((CHUNKS, k + 1, *shape)),
         passes=np.zeros((CHUNKS, k + 1, *shape)),
@@ -304,7 +306,6 @@ def _group_add(
     where: tuple[int, int, bool],
     cause: float,
     passed: float,
-    phys: Physics,
 ) -> None:
     """Add one reading's evidence of flat cell ``i`` (bearing bin ``m``) to its group's."""
     acc, bearing, touched = group
@@ -537,7 +538,7 @@ def _reading(
             grouping = phys.redundancy > 0 and (no_echo or not phys.redundancy_silent)
             grouping = grouping and (omni or not phys.redundancy_nominal)
             if grouping:
-                _group_add(group, (i, m, omni), cause, weight * passed, phys)
+                _group_add(group, (i, m, omni), cause, weight * passed)
             elif phys.redundancy > 0:  # not grouped: each reading on its own
                 out[4][m, r, c] += weight * passed
                 if omni:
