@@ -115,7 +115,7 @@ def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
 
 def test_a_wall_passed_by_many_readings_of_few_sweeps_is_kept() -> None:
     # A wall along y = 2, seen head-on (echo at 1 m) by single readings 25 cm apart, and
-    # passed at 22-68 degrees of incidence by sweeps from its two sides: 50 sweeps a side,
+    # passed at 22-68 degrees of incidence by sweeps from its two sides: 71 sweeps a side,
     # 7 readings each 7.5 degrees apart, no echo. A wall cell lies in the beams of two or
     # three readings of each sweep; they do not answer for one reason (the wall turns their
     # sound away), so counting each as independent evidence erodes the wall.
