@@ -21,12 +21,19 @@ paired on each run) and of the best of the nine paper configurations (three meth
 ``office``) at the study's margins (31, 44, 55 dB: critical angles 15, 25, 40 degrees;
 ``--margins``), on the given seeds, with the study's drifting odometry (``--perfect``: the
 true poses logged). ``--no-speed`` skips the speed rows. Tuning uses seeds >= 1000 only;
-the scored seeds 0-9 are the study's.
+the scored seeds 0-9 are the study's. With ``--variant NAME:key=value,...`` (``ForwardOptions``
+fields, repeatable) each variant is scored beside the forward map on the same runs.
+
+``--variant`` without ``--quality``: the paired comparison, taking turns in one process, of
+the default and each variant (mean F1 per cell, the difference to the default, the seeds
+above it; ``--perfect``: perfect odometry; ``--no-paper``: without the best of nine;
+``--cells WORLD:DB,...``: the cells, all six by default).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import math
 import statistics
 import time
@@ -118,9 +125,11 @@ def _quality(
     perfect: bool = False,
     compare_poses: bool = False,
     paper_configs: bool = True,
+    variants: tuple[tuple[str, ForwardOptions], ...] = (),
 ) -> None:
     """One row per world and margin; ``compare_poses``: the forward map with ``poses=False``
-    and ``poses=True`` on each run, paired (``options`` otherwise)."""
+    and ``poses=True`` on each run, paired (``options`` otherwise); each of ``variants`` on
+    a line of its own below, against the last forward contender."""
     contenders = (
         {"no poses": replace(options, poses=False), "poses": replace(options, poses=True)}
         if compare_poses
@@ -132,6 +141,7 @@ def _quality(
             iterations: dict[str, list[int]] = {name: [] for name in contenders}
             ceilings: list[float] = []
             paper: dict[str, list[float]] = {}
+            others: dict[str, list[float]] = {name: [] for name, _ in variants}
             for seed in seeds:
                 run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
                 for name, opts in contenders.items():
@@ -139,6 +149,8 @@ def _quality(
                     fwd[name].append(f1)
                     iterations[name].append(its)
                 ceilings.append(run.ceiling)
+                for name, variant in variants:
+                    others[name].append(_forward_f1(run, variant)[0])
                 if paper_configs:
                     for method, n in PAPER_CONFIGS:
                         result = score_variant(
@@ -171,6 +183,80 @@ def _quality(
                 )
             parts.append(f"ceiling {ceiling:.3f}")
             print("  ".join(parts), flush=True)
+            last = fwd[list(contenders)[-1]]
+            for name, values in others.items():
+                up = sum(a > b for a, b in zip(values, last, strict=True))
+                line = (
+                    f"{'':<15} {'':>8}  {name} {statistics.fmean(values):.3f}  diff "
+                    f"{statistics.fmean(values) - statistics.fmean(last):+.3f} "
+                    f"({up}/{len(seeds)} above forward)"
+                )
+                if paper:
+                    above = sum(a > b for a, b in zip(values, paper[best], strict=True))
+                    line += f"  wins {above}/{len(seeds)}"
+                print(line, flush=True)
+
+
+def _parse_variant(text: str) -> tuple[str, dict[str, object]]:
+    """``NAME:key=value,key=value`` (values as Python literals; strings bare)."""
+    name, _, body = text.partition(":")
+    fields: dict[str, object] = {}
+    for item in filter(None, body.split(",")):
+        key, _, value = item.partition("=")
+        try:
+            fields[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            fields[key.strip()] = value.strip()
+    return name, fields
+
+
+def _paired(
+    seeds: list[int],
+    variants: list[str],
+    *,
+    perfect: bool,
+    paper: bool,
+    cells: list[tuple[str, float]] | None = None,
+) -> None:
+    """The default and each variant on the same runs, taking turns in one process: mean
+    F1 per cell, the difference to the default and the seeds above it."""
+    named = [("default", ForwardOptions())] + [
+        (name, ForwardOptions(**fields)) for name, fields in map(_parse_variant, variants)
+    ]
+    table: dict[str, list[float]] = {name: [] for name, _ in named}
+    table["best of nine"] = []
+    every = [(w, m) for w in ("paper-lab", "mirror-hallway") for m in MARGINS_DB]
+    for world, margin in every if cells is None else cells:
+        scores: dict[str, list[float]] = {name: [] for name, _ in named}
+        best: list[float] = []
+        for seed in seeds:
+            run = make_run(world, seed, margin_db=margin, perfect_odometry=perfect)
+            for name, options in named:
+                scores[name].append(_forward_f1(run, options)[0])
+            if paper:
+                best.append(
+                    max(
+                        score_variant(
+                            Variant(method=m, directions=n), run, keep_maps=False
+                        ).metrics.f1
+                        for m, n in PAPER_CONFIGS
+                    )
+                )
+        base = scores["default"]
+        parts = []
+        for name, _ in named:
+            mean = statistics.fmean(scores[name])
+            table[name].append(mean)
+            up = sum(a > b for a, b in zip(scores[name], base, strict=True))
+            parts.append(f"{name} {mean:.3f} ({mean - statistics.fmean(base):+.3f}, {up} up)")
+        if paper:
+            table["best of nine"].append(statistics.fmean(best))
+            parts.append(f"best-of-nine {statistics.fmean(best):.3f}")
+        print(f"{world:<15} {margin:.0f} dB  " + "  ".join(parts), flush=True)
+    for name, values in table.items():
+        if values:
+            row = " / ".join(f"{v:.3f}" for v in values)
+            print(f"{name:<14} {row}  mean {statistics.fmean(values):.3f}")
 
 
 def main() -> int:
@@ -198,9 +284,23 @@ def main() -> int:
     parser.add_argument(
         "--no-speed", action="store_true", help="skip the speed rows (quality only)"
     )
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="NAME:key=value,... (ForwardOptions fields): scored beside the default",
+    )
+    parser.add_argument("--cells", default="", help="paired: WORLD:DB,... (default: all six)")
     args = parser.parse_args()
     if args.poses and args.no_poses:
         parser.error("--poses and --no-poses exclude each other")
+    if args.variant and not args.quality:
+        seeds = [int(s) for s in args.seeds.split(",")]
+        cells = None
+        if args.cells:
+            cells = [(w, float(m)) for w, m in (c.split(":") for c in args.cells.split(","))]
+        _paired(seeds, args.variant, perfect=args.perfect, paper=not args.no_paper, cells=cells)
+        return 0
     print(f"compile      {_compile():.1f} s (first build: numba compiles or loads its cache)")
     if not args.no_speed:
         run = make_run("paper-lab", 1000)
@@ -221,6 +321,10 @@ def main() -> int:
             perfect=args.perfect,
             compare_poses=args.compare_poses,
             paper_configs=not args.no_paper,
+            variants=tuple(
+                (name, ForwardOptions(**fields))
+                for name, fields in map(_parse_variant, args.variant)
+            ),
         )
     return 0
 
