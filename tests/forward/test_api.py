@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -146,14 +147,21 @@ def test_load_refuses_inconsistent_files(fmap: ForwardMap, tmp_path: Path) -> No
     assert json.dumps(meta_ok)
 
 
-def test_a_first_version_file_loads_with_its_options(fmap: ForwardMap, tmp_path: Path) -> None:
-    # A file written before the visibility model lacks its options: they read as the first
-    # version's (the narrow-cone model from a Bayes n = 8 start, no sweeps, no gain rule).
+def _saved_state(fmap: ForwardMap, tmp_path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``fmap`` saved and read back: the file's metadata (less the fields the writer sets)
+    and arrays, the makings of a file of an earlier version."""
     from respgrid.store.state import read_state
 
     meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
     for key in ("checksum", "format", "version"):
         meta.pop(key)
+    return meta, arrays
+
+
+def test_a_first_version_file_loads_with_its_options(fmap: ForwardMap, tmp_path: Path) -> None:
+    # A file written before the visibility model lacks its options: they read as the first
+    # version's (the narrow-cone model from a Bayes n = 8 start, no sweeps, no gain rule).
+    meta, arrays = _saved_state(fmap, tmp_path)
     for key in ("visibility", "facing", "start", "start_directions", "sweeps", "gain_tolerance"):
         meta["options"].pop(key)
     write_forward(tmp_path / "old.npz", meta, arrays)
@@ -172,11 +180,7 @@ def test_a_second_version_file_loads_without_the_continuity_prior(
 ) -> None:
     # A file written before the continuity prior lacks its option: it reads as 0 (off), and
     # the file's other options stay as written.
-    from respgrid.store.state import read_state
-
-    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
-    for key in ("checksum", "format", "version"):
-        meta.pop(key)
+    meta, arrays = _saved_state(fmap, tmp_path)
     meta["options"].pop("continuity")
     write_forward(tmp_path / "second.npz", meta, arrays)
     second = ForwardMap.load(tmp_path / "second.npz")
@@ -449,11 +453,7 @@ def test_a_third_version_file_loads_with_the_bin_centre_range_model(
 ) -> None:
     # A file written before the per-cell range likelihood lacks its options: it reads as the
     # bin-centre model with a whole cell in the range noise, as it was built.
-    from respgrid.store.state import read_state
-
-    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
-    for key in ("checksum", "format", "version"):
-        meta.pop(key)
+    meta, arrays = _saved_state(fmap, tmp_path)
     for key in ("range_per_cell", "cell_noise"):
         meta["options"].pop(key)
     write_forward(tmp_path / "third.npz", meta, arrays)
@@ -469,11 +469,7 @@ def test_a_fourth_version_file_loads_with_its_pose_graph(
 ) -> None:
     # A file of the fourth version stored whether its poses were corrected, not the pose
     # graph's version: it reads as built, the poses as stored, by the graph of version 1.
-    from respgrid.store.state import read_state
-
-    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
-    for key in ("checksum", "format", "version"):
-        meta.pop(key)
+    meta, arrays = _saved_state(fmap, tmp_path)
     meta["options"].pop("pose_graph")
     meta["options"]["poses"] = poses
     write_forward(tmp_path / "fourth.npz", meta, arrays)
@@ -486,11 +482,7 @@ def test_a_fourth_version_file_loads_with_independent_readings(
 ) -> None:
     # A file written before the readings' redundancy and the falloff lacks their options: it
     # reads with every reading counted on its own and one answer rate, as it was built.
-    from respgrid.store.state import read_state
-
-    meta, arrays = read_state(fmap.save(tmp_path / "new.npz"))
-    for key in ("checksum", "format", "version"):
-        meta.pop(key)
+    meta, arrays = _saved_state(fmap, tmp_path)
     fifth = ("redundancy", "redundancy_scope", "redundancy_nominal", "answer_falloff")
     for key in (*fifth, "sweep_scale"):
         meta["options"].pop(key)
