@@ -416,11 +416,7 @@ def _causes_of_two_cells(options: ForwardOptions) -> tuple[float, float, float]:
     for cell in (near, far):
         p[cell] = 0.9
     answer = AnswerModel(gamma_bins=3, rho_hi=0.8, rho_lo=0.05, rho_omni=0.3, facing_bins=3)
-    table = np.zeros((k, *spec.shape))
-    face = np.zeros((k, *spec.shape))
-    kernels.answer_table(p, orient, answer, table)
-    kernels.face_table(p, orient, answer.facing_bins, face)
-    state = kernels.CellState(p=p, table=table, face=face, kmap=np.full(spec.shape, -1))
+    state = kernels.cell_state(p, orient, answer, np.full(spec.shape, -1))
     row = dict(x=sx, y=sy, theta=0.0, r=s_near, half=math.radians(10.0), rmin=0.1, rmax=3.0)
     params = np.array([[row.get(name, 0.0) for name in READING_COLUMNS]])
     acc = kernels.empty_accumulators(k, spec.shape)

@@ -36,11 +36,7 @@ def _e_step(params: np.ndarray, options: ForwardOptions) -> kernels.Accumulators
     p = np.full(SPEC.shape, 0.3)  # below one half: nothing blocks, every reach is a pass
     orient = np.full((K + 1, *SPEC.shape), 1.0 / (K + 1))
     answer = AnswerModel(gamma_bins=3, rho_hi=0.8, rho_lo=0.05, rho_omni=0.3, facing_bins=3)
-    table = np.zeros((K, *SPEC.shape))
-    face = np.zeros((K, *SPEC.shape))
-    kernels.answer_table(p, orient, answer, table)
-    kernels.face_table(p, orient, answer.facing_bins, face)
-    state = kernels.CellState(p=p, table=table, face=face, kmap=np.full(SPEC.shape, -1))
+    state = kernels.cell_state(p, orient, answer, np.full(SPEC.shape, -1))
     acc = kernels.empty_accumulators(K, SPEC.shape, grouped=options.redundancy != "independent")
     grid = np.array([SPEC.origin[0], SPEC.origin[1], SPEC.resolution])
     kernels.e_step(params, state, grid, (answer, options.physics()), acc)

@@ -323,17 +323,12 @@ def forward_map(
         grouped=options.redundancy != "independent",
         facing=options.answer_falloff and options.visibility,
     )
-    table = np.zeros((k, *spec.shape))
-    face = np.zeros((k, *spec.shape))
+    state: kernels.CellState | None = None
     history: list[float] = []
     iterations = 0
     converged = False
     for iterations in range(1, options.max_iterations + 1):
-        kernels.answer_table(p, orient, answer, table)
-        if answer.facing_bins > 0:
-            kernels.face_table(p, orient, answer.facing_bins, face)
-        kmap = _likely_orientation(orient)
-        state = kernels.CellState(p=p, table=table, face=face, kmap=kmap)
+        state = kernels.cell_state(p, orient, answer, _likely_orientation(orient), state)
         kernels.e_step(params, state, grid, (answer, physics), acc)
         history.append(float(acc.loglik.sum()))
         p_new, orient_new = _posterior(acc, answer, options, (p, orient))

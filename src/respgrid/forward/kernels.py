@@ -53,6 +53,7 @@ __all__ = [
     "CHUNKS",
     "Accumulators",
     "answer_table",
+    "cell_state",
     "e_step",
     "empty_accumulators",
     "face_table",
@@ -125,6 +126,25 @@ class CellState(NamedTuple):
     table: NDArray[np.float64]  # (K, rows, cols) expected answer per bearing bin over [0, pi)
     face: NDArray[np.float64]  # (K, rows, cols) p(occupied, a normal facing the bearing bin)
     kmap: NDArray[np.int64]  # (rows, cols) most likely orientation bin, K for omni
+
+
+def cell_state(
+    p: NDArray[np.float64],
+    orient: NDArray[np.float64],
+    answer: AnswerModel,
+    kmap: NDArray[np.int64],
+    reuse: CellState | None = None,
+) -> CellState:
+    """The map ``p``, ``orient`` (``(K + 1, rows, cols)``, omni last) as the kernels read it
+    under ``answer``: its answer table and, where the model has a facing window, its facing
+    table (else zeros), written into ``reuse``'s arrays when given (an EM iteration's)."""
+    shape = (orient.shape[0] - 1, *p.shape)
+    table = np.zeros(shape) if reuse is None else reuse.table
+    face = np.zeros(shape) if reuse is None else reuse.face
+    answer_table(p, orient, answer, table)
+    if answer.facing_bins > 0:
+        face_table(p, orient, answer.facing_bins, face)
+    return CellState(p=p, table=table, face=face, kmap=kmap)
 
 
 @numba.njit(cache=True, nogil=True)
