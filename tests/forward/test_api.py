@@ -249,6 +249,10 @@ def test_forward_map_refuses_bad_input(call: object, match: str) -> None:
         ({"cell_noise": math.nan}, r"cell_noise must be in \[0, 2\]"),
         ({"pose_graph": 0}, "pose_graph must be 1 or 2"),
         ({"pose_graph": True}, "pose_graph must be 1 or 2"),
+        ({"fuse": "classic"}, "fuse must be none or one of bayes, dempster-shafer"),
+        ({"fuse_directions": 2}, "fuse_directions must be 1, 8 or 16"),
+        ({"fuse_weight": 1.5}, r"fuse_weight must be in \[0, 1\]"),
+        ({"fuse_weight": True}, r"fuse_weight must be in \[0, 1\]"),
     ],
 )
 def test_options_validate(kwargs: dict[str, float], match: str) -> None:
@@ -488,3 +492,55 @@ def test_a_fourth_version_file_loads_with_independent_readings(
     assert fourth.options.redundancy == "independent"
     assert (fourth.options.answer_falloff, fourth.options.sweep_scale) == (False, 0.8)
     assert fourth.report.falloff == 0.0
+
+
+def test_the_map_is_the_posterior_ranked_with_a_response_grid(fmap: ForwardMap) -> None:
+    # The default fuses: the observed cells hold the posterior's values in a new order.
+    assert fmap.report.fused == "winner-take-all n=1"
+    observed = fmap.observed()
+    occ, post = fmap.occupancy(), fmap.posterior()
+    assert np.array_equal(np.sort(occ[observed]), np.sort(post[observed]))
+    assert np.array_equal(occ[~observed], post[~observed])
+    assert np.all(occ[~observed] == 0.5)
+    assert fmap.report.fuse_moved == int(np.count_nonzero(occ != post))
+    lines = fmap.report.lines()
+    assert any(line.startswith("fused      ranked with winner-take-all") for line in lines)
+    # Without fusion the map is the posterior, bit for bit.
+    plain = forward_map(
+        SPEC, SonarModel(max_range=5.0), *_box_log(), options=ForwardOptions(fuse="none")
+    )
+    assert np.array_equal(plain.occupancy(), plain.posterior())
+    assert np.array_equal(plain.posterior(), post)
+    assert plain.report.fused == ""
+    assert not any(line.startswith("fused") for line in plain.report.lines())
+
+
+def test_the_posterior_round_trips(fmap: ForwardMap, tmp_path: Path) -> None:
+    back = ForwardMap.load(fmap.save(tmp_path / "f.npz"))
+    assert np.array_equal(back.posterior(), fmap.posterior())
+    assert np.array_equal(back.occupancy(), fmap.occupancy())
+
+
+def test_a_fifth_version_file_loads_unfused(fmap: ForwardMap, tmp_path: Path) -> None:
+    # A file written before the rank fusion holds the EM's posterior as its map and no
+    # posterior array: it reads as it was built, not fused, the posterior its map.
+    meta, arrays = _saved_state(fmap, tmp_path)
+    for key in ("fuse", "fuse_directions", "fuse_weight"):
+        meta["options"].pop(key)
+    for key in ("fused", "fuse_weight", "fuse_moved"):
+        meta["report"].pop(key)
+    arrays["probability"] = arrays.pop("posterior")
+    write_forward(tmp_path / "fifth.npz", meta, arrays)
+    fifth = ForwardMap.load(tmp_path / "fifth.npz")
+    assert (fifth.options.fuse, fifth.options.fuse_weight) == ("none", 0.0)
+    assert fifth.report.fused == ""
+    assert np.array_equal(fifth.occupancy(), fmap.posterior())
+    assert np.array_equal(fifth.posterior(), fifth.occupancy())
+
+
+def test_a_posterior_of_the_wrong_shape_is_refused(fmap: ForwardMap, tmp_path: Path) -> None:
+    meta, arrays = _saved_state(fmap, tmp_path)
+    arrays["posterior"] = arrays["posterior"][:-1]
+    write_forward(tmp_path / "bad.npz", meta, arrays)
+    with pytest.raises(StateFormatError, match="array 'posterior' should have shape"):
+        ForwardMap.load(tmp_path / "bad.npz")

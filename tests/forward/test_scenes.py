@@ -100,10 +100,16 @@ def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
     front_rows, front_cols = _cells(np.arange(1.5, 4.01, 0.05), np.full(51, 2.225))
     options = ForwardOptions(initial_critical_angle=math.radians(35.0), fit_answer=False)
     fmap = forward_map(SPEC, SONAR, x, y, th, r, options=options)
-    near = np.maximum.reduce([fmap.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
     # The visibility model (a facing surface within the visibility angle answers, inside the
-    # beam's nominal cone or not) puts the wall where it is ...
+    # beam's nominal cone or not) puts the wall where it is: the EM's posterior ...
+    near = np.maximum.reduce([fmap.posterior()[rows + d, cols] for d in (-1, 0, 1)])
     assert np.mean(near > 0.6) > 0.8
+    assert np.mean(fmap.posterior()[front_rows, front_cols] > 0.5) < 0.2
+    # ... and the map re-ranked with the winner-take-all grid, which put the wall on the arcs
+    # in front: the re-ranking gives some of the wall's high values to other cells, but the
+    # wall stays above 0.5 and the arcs below.
+    near = np.maximum.reduce([fmap.occupancy()[rows + d, cols] for d in (-1, 0, 1)])
+    assert np.mean(near > 0.5) > 0.9
     assert np.mean(fmap.occupancy()[front_rows, front_cols] > 0.5) < 0.2
     # ... the narrow-cone model, where the answer must come from the nominal cone, misses it.
     narrow = forward_map(
@@ -130,7 +136,8 @@ def test_a_wall_passed_by_many_readings_of_few_sweeps_is_kept() -> None:
     rows, cols = _cells(np.arange(1.5, 3.51, 0.05), np.full(41, 2.01))
 
     def kept(options: ForwardOptions) -> float:
-        occ = forward_map(SPEC, SONAR, x, y, th, r, options=options).occupancy()
+        # the EM's own posterior: the options below are the EM's
+        occ = forward_map(SPEC, SONAR, x, y, th, r, options=options).posterior()
         near = np.maximum.reduce([occ[rows + d, cols] for d in (-1, 0, 1)])
         return float(np.mean(near > 0.5))
 

@@ -27,6 +27,7 @@ from respgrid.core.grid import GridSpec
 from respgrid.core.sonar import NoEchoPolicy, SonarModel
 from respgrid.errors import ConfigError
 from respgrid.forward import kernels
+from respgrid.forward.fuse import rank_fuse
 from respgrid.forward.map import FitReport, ForwardMap
 from respgrid.forward.model import (
     C_NO_ECHO,
@@ -366,6 +367,13 @@ def forward_map(
             converged = True
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
+    posterior = p
+    moved = 0
+    if options.fuse != "none" and options.fuse_weight > 0.0:
+        other = ResponseGrid(spec, default, options.fuse, options.fuse_directions, coverage=False)
+        other.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
+        p = rank_fuse(posterior, other.occupancy(), seen_bits > 0, float(options.fuse_weight))
+        moved = int(np.count_nonzero(p != posterior))
     report = FitReport(
         iterations=iterations,
         converged=converged,
@@ -386,12 +394,18 @@ def forward_map(
         pose_kept=True if fix is None else fix.kept,
         pose_gain=0.0 if fix is None else fix.gain,
         pose_noise=0.0 if fix is None else fix.noise_gain,
+        fused=""
+        if options.fuse == "none" or options.fuse_weight == 0.0
+        else f"{options.fuse} n={options.fuse_directions}",
+        fuse_weight=float(options.fuse_weight) if options.fuse != "none" else 0.0,
+        fuse_moved=moved,
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell
     return ForwardMap(
         spec=spec,
         sonar=default,
         probability=p,
+        posterior=posterior,
         orientation=orient,
         seen_bits=seen_bits,
         report=report,

@@ -48,6 +48,8 @@ _FIRST_VERSION = {
     "cell_noise": 1.0,
     "poses": False,
     "pose_graph": 1,
+    "fuse": "none",
+    "fuse_weight": 0.0,
 }
 
 
@@ -69,10 +71,14 @@ class ForwardMap:
         counts: tuple[int, int],
         seed: int,
         options: ForwardOptions,
+        posterior: NDArray[np.float64] | None = None,
     ) -> None:
         self._spec = spec
         self._sonar = sonar
         self._p = np.asarray(probability, dtype=np.float64)
+        # The EM's posterior before the rank fusion (ForwardOptions.fuse); the same array when
+        # the map was not fused.
+        self._posterior = self._p if posterior is None else np.asarray(posterior, np.float64)
         self._orientation = np.asarray(orientation, dtype=np.float64)
         self._seen = np.asarray(seen_bits, dtype=np.uint8)
         self.report = report
@@ -115,6 +121,12 @@ class ForwardMap:
     def occupancy(self) -> NDArray[np.float64]:
         """p(occupied), ``(rows, cols)`` float64 in [0, 1]; exactly 0.5 where never observed."""
         return np.where(self.observed(), np.clip(self._p, 0.0, 1.0), UNOBSERVED)
+
+    def posterior(self) -> NDArray[np.float64]:
+        """The EM's p(occupied) before the rank fusion (``ForwardOptions.fuse``), as
+        :meth:`occupancy` gives it (0.5 where never observed); :meth:`occupancy` itself when
+        the map was not fused."""
+        return np.where(self.observed(), np.clip(self._posterior, 0.0, 1.0), UNOBSERVED)
 
     def orientation(self) -> NDArray[np.float64]:
         """Posterior over each cell's surface given occupied, ``(K + 1, rows, cols)``: normal
@@ -196,6 +208,8 @@ class ForwardMap:
             "orientation": (k + 1, *spec.shape),
             "coverage_bits": spec.shape,
         }
+        if "posterior" in arrays:  # written from the sixth version on
+            expected["posterior"] = spec.shape
         for name, shape in expected.items():
             got = arrays[name].shape if name in arrays else "missing"
             if got != shape:
@@ -212,12 +226,14 @@ class ForwardMap:
             counts=counts,
             seed=seed,
             options=options,
+            posterior=arrays["posterior"].astype(np.float64) if "posterior" in arrays else None,
         )
 
     def arrays(self) -> dict[str, NDArray[np.generic]]:
         """The stored arrays by name (what :meth:`save` writes)."""
         return {
             "probability": self._p.copy(),
+            "posterior": self._posterior.copy(),
             "orientation": self._orientation.astype(np.float32),
             "coverage_bits": self._seen.copy(),
         }

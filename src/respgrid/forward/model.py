@@ -243,6 +243,15 @@ class ForwardOptions:
         the heading noise grow with the robot's turn; 1 is the fourth version's graph (it
         moved the sweeps of the office's perfect-odometry log by 54 cm). Files written
         before the option existed load with 1.
+    fuse, fuse_directions, fuse_weight : str, int, float
+        After the EM, the observed cells are re-ranked with a response grid over the same
+        readings at the same poses (its fusion rule and directions; ``"none"``: the EM's
+        posterior as it is) by the score ``(1 - w) rank(posterior) + w rank(grid)`` and take
+        the posterior's values in that order (:mod:`respgrid.forward.fuse`; the posterior
+        stays available as :meth:`ForwardMap.posterior`). Default winner-take-all, n = 1,
+        ``w`` = 0.4 (sixth version, fitted on seeds 1000-1009 of paper-lab and the mirror
+        hallway: docs/forward-map.md, 5). Files written before the option existed load with
+        ``"none"``.
     """
 
     orientations: int = 36
@@ -282,6 +291,9 @@ class ForwardOptions:
     cell_noise: float = 0.5
     poses: bool = True
     pose_graph: int = 2
+    fuse: str = "winner-take-all"
+    fuse_directions: int = 1
+    fuse_weight: float = 0.4
 
     def __post_init__(self) -> None:
         if isinstance(self.orientations, bool) or not 8 <= int(self.orientations) <= 90:
@@ -334,6 +346,18 @@ class ForwardOptions:
             raise ConfigError(
                 f"start_directions must be 1, 8 or 16 (got {self.start_directions!r})"
             )
+        if self.fuse != "none" and self.fuse not in _START_METHODS:
+            raise ConfigError(
+                f"fuse must be none or one of {', '.join(_START_METHODS)} (got {self.fuse!r})"
+            )
+        if isinstance(self.fuse_directions, bool) or self.fuse_directions not in (1, 8, 16):
+            raise ConfigError(f"fuse_directions must be 1, 8 or 16 (got {self.fuse_directions!r})")
+        if not (
+            isinstance(self.fuse_weight, int | float)
+            and not isinstance(self.fuse_weight, bool)
+            and 0.0 <= self.fuse_weight <= 1.0
+        ):
+            raise ConfigError(f"fuse_weight must be in [0, 1] (got {self.fuse_weight!r})")
         if self.redundancy not in REDUNDANCY:
             raise ConfigError(
                 f"redundancy must be one of {', '.join(REDUNDANCY)} (got {self.redundancy!r})"
@@ -673,7 +697,10 @@ class FitReport:
     ``pose_shift`` (m) and ``pose_turn`` (rad): its largest correction of a sweep;
     ``pose_kept``: whether the correction passed the graph's likelihood-ratio test (if not,
     the log was mapped at its poses, shift and turn 0), ``pose_gain``: how much it explained
-    (half a chi-square) and ``pose_noise``: what a fit to noise alone would, on average.
+    (half a chi-square) and ``pose_noise``: what a fit to noise alone would, on average;
+    ``fused``: the response grid the posterior was re-ranked with (``"winner-take-all n=1"``;
+    empty: not fused), ``fuse_weight`` its share and ``fuse_moved`` the observed cells whose
+    value the re-ranking changed.
     """
 
     iterations: int
@@ -691,6 +718,9 @@ class FitReport:
     pose_kept: bool = True
     pose_gain: float = 0.0
     pose_noise: float = 0.0
+    fused: str = ""
+    fuse_weight: float = 0.0
+    fuse_moved: int = 0
 
     def lines(self) -> list[str]:
         """A short human summary."""
@@ -717,5 +747,10 @@ class FitReport:
                 f"poses      corrected from {self.pose_landmarks} walls and corners seen from "
                 f"two sweeps or more (largest shift {100 * self.pose_shift:.1f} cm, "
                 f"{math.degrees(self.pose_turn):.2f} deg)"
+            )
+        if self.fused:
+            out.append(
+                f"fused      ranked with {self.fused} (weight {self.fuse_weight:.2f}): "
+                f"{self.fuse_moved} cells changed value"
             )
         return out
