@@ -298,3 +298,35 @@ def test_fast_rows_equal_the_cell_by_cell_path_bit_for_bit(method: str, directio
             assert want.tobytes() == got.tobytes()
     # The scales the kernel kept are those of its times, as a loaded grid computes them.
     np.testing.assert_array_equal(states[1].scale, time_scales(states[1].t_last, 0.5))
+
+
+def test_a_row_blocks_first_loops_by_hand() -> None:
+    # Bayes, prior 0, half-life 2 s; every bin 1.0 as of t_last = 0 (time scale 1). A
+    # reading at t = 2 halves it (factor 2 ** -1), then adds -0.25 in front, 0.75 on the arc.
+    # Row 0: cells 1..4, front 1..2, cell 3 unseen; row 1 empty; row 2: cells 0..2 on the
+    # arc, cell 1 updated at t = 5 (later than the reading: left for the exact factor).
+    cols = 10
+    a = np.ones(3 * cols, dtype=np.float32)
+    t_last = np.zeros(3 * cols)
+    t_last[2 * cols + 1] = 5.0
+    g = time_scales(t_last, 2.0)
+    flat = decay_rows.Flat(a, np.zeros(1, dtype=np.float32), t_last, g)
+    rows = np.zeros((7, 16), dtype=np.int32)  # status, lo, hi, front lo, hi, unseen lo, hi
+    rows[:, 0] = (1, 1, 4, 1, 2, 3, 3)
+    rows[:, 2] = (1, 0, 2, 0, -1, 0, -1)
+    left = np.full(16, -1, dtype=np.int64)
+    now = reading_now(2.0, 2.0, 0.0, (-0.25, 0.75))
+    block = decay_rows.Block(rows, 3, 0, 0, cols, left)
+    assert decay_rows.bayes_rows(flat, block, now) == 1
+    assert left[:3].tolist() == [0, 0, 1]
+    want = np.ones(3 * cols, dtype=np.float32)
+    want[[1, 2]] = 0.25
+    want[[4, 20, 22]] = 1.25
+    np.testing.assert_array_equal(a, want)
+    moved = [1, 2, 4, 20, 22]
+    want_t = np.zeros(3 * cols)
+    want_t[moved] = 2.0
+    want_t[21] = 5.0
+    np.testing.assert_array_equal(t_last, want_t)
+    np.testing.assert_array_equal(g, time_scales(want_t, 2.0))  # 2 ** (2 / 2) where moved
+    assert g[1] == 2.0

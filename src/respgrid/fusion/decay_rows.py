@@ -22,11 +22,12 @@ and a reading older than the bin (readings out of time order: its evidence is di
 the bin's time). A bin never updated (``t_last =
 -inf``, ``g = 0``) holds the prior and keeps it, as before.
 
-The fast rows' loops (:func:`bayes_row`, :func:`ds_row`, :func:`wta_row`) are, as in the plain
-kernels (:mod:`respgrid.fusion.kernels`), one loop of selects that the compiler vectorises,
-run to a multiple of 8 cells where the row allows; the unseen cells, those past the row's end
-and the bins of the exact factor keep their values; a second loop (:func:`bayes_exact_row`,
-...) then applies those, and :func:`far_cells` with :func:`cell` the few beyond 928
+Each fast row's first loop (in :func:`bayes_rows`, :func:`ds_rows`, :func:`wta_rows`, which
+run it on every fast row of a row block in one call) is, as in the plain kernels
+(:mod:`respgrid.fusion.kernels`), one loop of selects that the compiler vectorises, run to a
+multiple of 8 cells where the row allows; the unseen cells, those past the row's end and the
+bins of the exact factor keep their values; a second loop (:func:`bayes_exact_row`, ...)
+then applies those, and :func:`far_cells` with :func:`cell` the few beyond 928
 half-lives, where the vectorised exp2 does not hold. Each loop uses the very operations of
 :func:`cell`, so either path gives the same bits (``tests/fusion/test_decay_rows.py``).
 """
@@ -40,6 +41,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from respgrid.core.cone import ROW_INTERVAL
 from respgrid.fusion import kernels
 from respgrid.fusion.exp2 import EXP2_MIN, exp2
 from respgrid.fusion.kernels import Cells
@@ -47,14 +49,15 @@ from respgrid.fusion.prefetch import prefetch
 
 __all__ = [
     "EPOCH_HALF_LIVES",
+    "Block",
     "Flat",
     "Now",
     "Offsets",
     "bayes_exact_row",
-    "bayes_row",
+    "bayes_rows",
     "cell",
     "ds_exact_row",
-    "ds_row",
+    "ds_rows",
     "far_cells",
     "padded_end",
     "prefetch_bins",
@@ -62,7 +65,7 @@ __all__ = [
     "time_scale",
     "time_scales",
     "wta_exact_row",
-    "wta_row",
+    "wta_rows",
 ]
 
 # An epoch's length in half-lives. The exponents of g and of the reading's scalars lie in
@@ -102,6 +105,21 @@ class Now(NamedTuple):
     p_cur: float
     p_prev: float
     g: float
+
+
+class Block(NamedTuple):
+    """A row block's fast rows as the block loops take them: ``rows`` the
+    :func:`respgrid.core.cone.row_block` output (int32 ``(ROW_FIELDS, BLOCK_ROWS)``), the
+    first ``n_rows`` of its rows in use, the first row ``first`` and its column 0 in the flat
+    layers ``base``, the columns ``cols``, and ``left`` (int64 ``(BLOCK_ROWS,)``) that each
+    row's count of bins left is written to."""
+
+    rows: NDArray[np.int32]
+    n_rows: int
+    first: int
+    base: int
+    cols: int
+    left: NDArray[np.int64]
 
 
 class Offsets(NamedTuple):
@@ -266,99 +284,139 @@ def padded_end(first: int, last: int, cols: int) -> int:
 
 # In the row loops a bin is "left" when cell() gives it the exact factor; its value, t_last
 # and scale stay as they are until far_cells applies it. For the others the reading is as new
-# as the bin or newer, so its evidence counts in full (cell's scale is 1). Each loop is a call
-# of its own: inlined into the walk, the arrays unpacked from ``flat`` cost an atomic
-# reference-count update each per row, before and after the loop (docs/performance.md).
+# as the bin or newer, so its evidence counts in full (cell's scale is 1). The first loops are
+# calls of their own: inlined into the walk, the arrays unpacked from ``flat`` cost an atomic
+# reference-count update each per row, before and after the loop; and one call per row block
+# rather than per row, so that a row pays no call (about 45 arguments: the arrays' fields,
+# the reading, the row) nor the loop's set-up of its constants (docs/performance.md).
 
 
 @numba.njit(cache=True, error_model="numpy")
-def bayes_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
-    """Bayes: every bin decayed, then ``log_odds += delta``; the bins left."""
+def bayes_rows(flat: Flat, block: Block, now: Now) -> int:
+    """Bayes, the first loop of every fast row of ``block``: every bin decayed, then
+    ``log_odds += delta``; each row's count of bins left in ``block.left``, their sum
+    returned."""
     fa, _, ft, fg = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    left = 0
-    for c in range(lo, padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        g = fg[j]
-        v = fa[j]
-        exact = _exact(tl, now)
-        newer = now.t > tl
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or exact
-        d = now.d_front if (c >= f_lo and c <= f_hi) else now.d_arc
-        kept = _decay(v, _by_scale(tl, g, now), now.prior) if newer else v
-        moved = newer and not skip
-        fa[j] = v if skip else kept + np.float32(d)
-        ft[j] = now.t if moved else tl
-        fg[j] = now.g if moved else g
-        left += 1 if (exact and not masked) else 0
-    return left
+    blk, count, base0, cols = block.rows, block.n_rows, block.base, block.cols
+    total = 0
+    for k in range(count):
+        if blk[0, k] != ROW_INTERVAL:  # empty, or the exact rows' path
+            block.left[k] = 0
+            continue
+        lo, hi, f_lo, f_hi = int(blk[1, k]), int(blk[2, k]), int(blk[3, k]), int(blk[4, k])
+        m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
+        base = np.uint64(base0 + k * cols)
+        left = 0
+        for c in range(lo, padded_end(lo, hi, cols) + 1):
+            j = base + np.uint64(c)
+            tl = ft[j]
+            g = fg[j]
+            v = fa[j]
+            exact = _exact(tl, now)
+            newer = now.t > tl
+            masked = (c >= m_lo and c <= m_hi) or c > hi
+            skip = masked or exact
+            d = now.d_front if (c >= f_lo and c <= f_hi) else now.d_arc
+            kept = _decay(v, _by_scale(tl, g, now), now.prior) if newer else v
+            moved = newer and not skip
+            fa[j] = v if skip else kept + np.float32(d)
+            ft[j] = now.t if moved else tl
+            fg[j] = now.g if moved else g
+            left += 1 if (exact and not masked) else 0
+        block.left[k] = left
+        total += left
+    return total
 
 
 @numba.njit(cache=True, error_model="numpy")
-def ds_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
-    """Dempster-Shafer: both layers decayed, then the weight added to ``w_no_response`` in
-    front or ``w_response`` on the arc; the bins left."""
+def ds_rows(flat: Flat, block: Block, now: Now) -> int:
+    """Dempster-Shafer, the first loop of every fast row of ``block``: both layers decayed,
+    then the weight added to ``w_no_response`` in front or ``w_response`` on the arc; the bins
+    left as for :func:`bayes_rows`."""
     fa, fb, ft, fg = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    left = 0
-    for c in range(lo, padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        g = fg[j]
-        va = fa[j]
-        vb = fb[j]
-        exact = _exact(tl, now)
-        newer = now.t > tl
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or exact
-        front = c >= f_lo and c <= f_hi
-        add = np.float32(now.d_front if front else now.d_arc)
-        f = _by_scale(tl, g, now)
-        ka = _decay(va, f, now.prior) if newer else va
-        kb = np.float32(np.float64(vb) * f) if newer else vb
-        moved = newer and not skip
-        fa[j] = va if skip else (ka if front else ka + add)
-        fb[j] = vb if skip else (kb + add if front else kb)
-        ft[j] = now.t if moved else tl
-        fg[j] = now.g if moved else g
-        left += 1 if (exact and not masked) else 0
-    return left
+    blk, count, base0, cols = block.rows, block.n_rows, block.base, block.cols
+    total = 0
+    for k in range(count):
+        if blk[0, k] != ROW_INTERVAL:  # empty, or the exact rows' path
+            block.left[k] = 0
+            continue
+        lo, hi, f_lo, f_hi = int(blk[1, k]), int(blk[2, k]), int(blk[3, k]), int(blk[4, k])
+        m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
+        base = np.uint64(base0 + k * cols)
+        left = 0
+        for c in range(lo, padded_end(lo, hi, cols) + 1):
+            j = base + np.uint64(c)
+            tl = ft[j]
+            g = fg[j]
+            va = fa[j]
+            vb = fb[j]
+            exact = _exact(tl, now)
+            newer = now.t > tl
+            masked = (c >= m_lo and c <= m_hi) or c > hi
+            skip = masked or exact
+            front = c >= f_lo and c <= f_hi
+            add = np.float32(now.d_front if front else now.d_arc)
+            f = _by_scale(tl, g, now)
+            ka = _decay(va, f, now.prior) if newer else va
+            kb = np.float32(np.float64(vb) * f) if newer else vb
+            moved = newer and not skip
+            fa[j] = va if skip else (ka if front else ka + add)
+            fb[j] = vb if skip else (kb + add if front else kb)
+            ft[j] = now.t if moved else tl
+            fg[j] = now.g if moved else g
+            left += 1 if (exact and not masked) else 0
+        block.left[k] = left
+        total += left
+    return total
 
 
 @numba.njit(cache=True, error_model="numpy")
-def wta_row(flat: Flat, base: np.uint64, cells: Cells, now: Now, where: Offsets) -> int:
-    """Winner-take-all: both layers decayed, then ``max`` with ``1 / s`` (float64 distance,
-    as :func:`cell`), in ``ev_no_response`` in front, ``ev_response`` on the arc; the bins
-    left."""
+def wta_rows(
+    flat: Flat, block: Block, now: Now, where: tuple[float, float, float, float, float]
+) -> int:
+    """Winner-take-all, the first loop of every fast row of ``block``: both layers decayed,
+    then ``max`` with ``1 / s`` (float64 distance, as :func:`cell`), in ``ev_no_response`` in
+    front, ``ev_response`` on the arc; the bins left as for :func:`bayes_rows`. ``where``:
+    ``ox, res, sx, oy, sy`` (metres), so that cell ``c`` of row ``r`` lies at
+    ``dx = ox + (c + 0.5) res - sx``, ``dy = oy + (r + 0.5) res - sy`` from the sensor."""
     fa, fb, ft, fg = flat
-    lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
-    ox, res, sx, dy = where
-    left = 0
-    for c in range(lo, padded_end(lo, hi, cols) + 1):
-        j = base + np.uint64(c)
-        tl = ft[j]
-        g = fg[j]
-        va = fa[j]
-        vb = fb[j]
-        exact = _exact(tl, now)
-        newer = now.t > tl
-        masked = (c >= m_lo and c <= m_hi) or c > hi
-        skip = masked or exact
-        front = c >= f_lo and c <= f_hi
-        dx = ox + (c + 0.5) * res - sx
-        ev = np.float32(1.0 / math.sqrt(dx * dx + dy * dy))
-        f = _by_scale(tl, g, now)
-        ka = _decay(va, f, now.prior) if newer else va
-        kb = np.float32(np.float64(vb) * f) if newer else vb
-        moved = newer and not skip
-        fa[j] = va if skip else (ka if front else (ev if ev > ka else ka))
-        fb[j] = vb if skip else ((ev if ev > kb else kb) if front else kb)
-        ft[j] = now.t if moved else tl
-        fg[j] = now.g if moved else g
-        left += 1 if (exact and not masked) else 0
-    return left
+    ox, res, sx, oy, sy = where
+    blk, count, base0, cols, q = block.rows, block.n_rows, block.base, block.cols, block.first
+    total = 0
+    for k in range(count):
+        if blk[0, k] != ROW_INTERVAL:  # empty, or the exact rows' path
+            block.left[k] = 0
+            continue
+        lo, hi, f_lo, f_hi = int(blk[1, k]), int(blk[2, k]), int(blk[3, k]), int(blk[4, k])
+        m_lo, m_hi = int(blk[5, k]), int(blk[6, k])
+        base = np.uint64(base0 + k * cols)
+        dy = oy + (q + k + 0.5) * res - sy
+        left = 0
+        for c in range(lo, padded_end(lo, hi, cols) + 1):
+            j = base + np.uint64(c)
+            tl = ft[j]
+            g = fg[j]
+            va = fa[j]
+            vb = fb[j]
+            exact = _exact(tl, now)
+            newer = now.t > tl
+            masked = (c >= m_lo and c <= m_hi) or c > hi
+            skip = masked or exact
+            front = c >= f_lo and c <= f_hi
+            dx = ox + (c + 0.5) * res - sx
+            ev = np.float32(1.0 / math.sqrt(dx * dx + dy * dy))
+            f = _by_scale(tl, g, now)
+            ka = _decay(va, f, now.prior) if newer else va
+            kb = np.float32(np.float64(vb) * f) if newer else vb
+            moved = newer and not skip
+            fa[j] = va if skip else (ka if front else (ev if ev > ka else ka))
+            fb[j] = vb if skip else ((ev if ev > kb else kb) if front else kb)
+            ft[j] = now.t if moved else tl
+            fg[j] = now.g if moved else g
+            left += 1 if (exact and not masked) else 0
+        block.left[k] = left
+        total += left
+    return total
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -404,7 +462,7 @@ def _exact_factors(tl: float, now: Now) -> tuple[float, float, bool, bool]:
 
 @numba.njit(cache=True, error_model="numpy")
 def bayes_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
-    """Bayes, the bins :func:`bayes_row` left; the bins left again."""
+    """Bayes, the bins :func:`bayes_rows` left in one row; the bins left again."""
     fa, _, ft, fg = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     left = 0
@@ -428,7 +486,7 @@ def bayes_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
 
 @numba.njit(cache=True, error_model="numpy")
 def ds_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
-    """Dempster-Shafer, the bins :func:`ds_row` left; the bins left again."""
+    """Dempster-Shafer, the bins :func:`ds_rows` left in one row; the bins left again."""
     fa, fb, ft, fg = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     left = 0
@@ -456,7 +514,7 @@ def ds_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now) -> int:
 
 @numba.njit(cache=True, error_model="numpy")
 def wta_exact_row(flat: Flat, base: np.uint64, cells: Cells, now: Now, where: Offsets) -> int:
-    """Winner-take-all, the bins :func:`wta_row` left; the bins left again."""
+    """Winner-take-all, the bins :func:`wta_rows` left in one row; the bins left again."""
     fa, fb, ft, fg = flat
     lo, hi, f_lo, f_hi, m_lo, m_hi, cols = cells
     ox, res, sx, dy = where

@@ -82,20 +82,21 @@ from respgrid.core.params import (
 )
 from respgrid.fusion import kernels
 from respgrid.fusion.decay_rows import (
+    Block,
     Flat,
     Offsets,
     bayes_exact_row,
-    bayes_row,
+    bayes_rows,
     cell,
     ds_exact_row,
-    ds_row,
+    ds_rows,
     far_cells,
     padded_end,
     prefetch_bins,
     reading_now,
     time_scales,
     wta_exact_row,
-    wta_row,
+    wta_rows,
 )
 from respgrid.fusion.kernels import Cells, Job, Layers, Threads
 
@@ -296,10 +297,15 @@ def _compile_rows() -> None:
     now = reading_now(0.0, 1.0, 0.0, (0.0, 0.0))
     base = np.uint64(0)
     where = Offsets(0.0, 1.0, 0.0, 0.0)
-    for row in (bayes_row, bayes_exact_row, ds_row, ds_exact_row):
+    for row in (bayes_exact_row, ds_exact_row):
         row(flat, base, cells, now)
-    wta_row(flat, base, cells, now, where)
     wta_exact_row(flat, base, cells, now, where)
+    # A block of empty rows, typed as the walk's (int32 rows, int64 counts and offsets).
+    rows = np.zeros((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+    block = Block(rows, 0, 0, 0, 1, np.zeros(BLOCK_ROWS, dtype=np.int64))
+    bayes_rows(flat, block, now)
+    ds_rows(flat, block, now)
+    wta_rows(flat, block, now, (0.0, 1.0, 0.0, 0.0, 0.0))
 
 
 def _run(entry: Callable[..., None], *args: object) -> None:
@@ -388,6 +394,8 @@ def _walker(method: int) -> Callable[..., None]:
         spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
         geom = np.empty(GEOM_SIZE, dtype=np.float64)
         blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+        lefts = np.zeros(BLOCK_ROWS, dtype=np.int64)
+        plain_rest = use_coverage or use_hits  # a fast row's work after its first loop
         # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
         # rather than a division per row. Ownership only decides who computes a row, so the
         # result is the same for any stripe.
@@ -426,15 +434,26 @@ def _walker(method: int) -> Callable[..., None]:
                 rb = min(r1, (st << shift) + step - 1)
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
+                    count = min(BLOCK_ROWS, rb - q + 1)
                     # The block's bins prefetched before its rows' loops: in a large map
                     # the rows miss L2 one after another otherwise (docs/performance.md).
-                    for k in range(min(BLOCK_ROWS, rb - q + 1) if far else 0):
+                    for k in range(count if far else 0):
                         if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
                             pbase = (b * rows + q + k) * cols
                             prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
-                    for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                    # The fast rows' first loops, the block's in one call.
+                    block = Block(blk, count, q, (b * rows + q) * cols, cols, lefts)
+                    if method == kernels.BAYES:
+                        bayes_rows(flat, block, now)
+                    elif method == kernels.DEMPSTER_SHAFER:
+                        ds_rows(flat, block, now)
+                    else:
+                        wta_rows(flat, block, now, (ox, res, sx, oy, sy))
+                    for k in range(count):
                         status = blk[0, k]
                         if status == ROW_EMPTY:
+                            continue
+                        if status != ROW_EXACT and lefts[k] == 0 and not plain_rest:
                             continue
                         row = q + k
                         base = (b * rows + row) * cols  # the row's column 0 in a and t_last
@@ -473,12 +492,7 @@ def _walker(method: int) -> Callable[..., None]:
                             cols,
                         )
                         ubase = np.uint64(base)
-                        if method == kernels.BAYES:
-                            left = bayes_row(flat, ubase, cells, now)
-                        elif method == kernels.DEMPSTER_SHAFER:
-                            left = ds_row(flat, ubase, cells, now)
-                        else:
-                            left = wta_row(flat, ubase, cells, now, where)
+                        left = lefts[k]
                         if left and method == kernels.BAYES:
                             left = bayes_exact_row(flat, ubase, cells, now)
                         elif left and method == kernels.DEMPSTER_SHAFER:
