@@ -61,6 +61,7 @@ __all__ = [
     "far_cells",
     "padded_end",
     "prefetch_bins",
+    "prefetch_block",
     "reading_now",
     "time_scale",
     "time_scales",
@@ -257,7 +258,7 @@ def cell(method: int, flat: Flat, j: tuple[int, int], arc: bool, now: Now, s: fl
             fb[jb] = max(fb[jb], ev)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def prefetch_bins(flat: Flat, base: int, lo: int, hi: int, two: bool) -> None:
     """Prefetch the lines of bins ``base + lo .. base + hi`` in every array of ``flat``
     (``b`` when ``two``): one prefetch per 16 float32 or 8 float64 bins, and the last bin's.
@@ -273,6 +274,16 @@ def prefetch_bins(flat: Flat, base: int, lo: int, hi: int, two: bool) -> None:
         j = base + min(c, hi)
         prefetch(flat.t, j)
         prefetch(flat.g, j)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def prefetch_block(flat: Flat, block: Block, two: bool) -> None:
+    """:func:`prefetch_bins` of every fast row of ``block``, in one call (a call per row
+    cost about as much as the prefetches: docs/performance.md)."""
+    blk, cols = block.rows, block.cols
+    for k in range(block.n_rows):
+        if blk[0, k] == ROW_INTERVAL:
+            prefetch_bins(flat, block.base + k * cols, int(blk[1, k]), int(blk[2, k]), two)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")

@@ -34,7 +34,7 @@ and moves ``t_last`` and the time scale, the others cell by cell on
 bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
 among threads as the update kernels do, with the same result. On a state larger than
 :data:`PREFETCH_MIN_BYTES` the walk prefetches a row block's bins before its row loops
-(:func:`respgrid.fusion.decay_rows.prefetch_bins`), so that the cache misses of a cone's rows
+(:func:`respgrid.fusion.decay_rows.prefetch_block`), so that the cache misses of a cone's rows
 overlap.
 """
 
@@ -92,7 +92,7 @@ from respgrid.fusion.decay_rows import (
     ds_rows,
     far_cells,
     padded_end,
-    prefetch_bins,
+    prefetch_block,
     reading_now,
     time_scales,
     wta_exact_row,
@@ -435,14 +435,12 @@ def _walker(method: int) -> Callable[..., None]:
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
                     count = min(BLOCK_ROWS, rb - q + 1)
+                    block = Block(blk, count, q, (b * rows + q) * cols, cols, lefts)
                     # The block's bins prefetched before its rows' loops: in a large map
                     # the rows miss L2 one after another otherwise (docs/performance.md).
-                    for k in range(count if far else 0):
-                        if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
-                            pbase = (b * rows + q + k) * cols
-                            prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
+                    if far:
+                        prefetch_block(flat, block, two)
                     # The fast rows' first loops, the block's in one call.
-                    block = Block(blk, count, q, (b * rows + q) * cols, cols, lefts)
                     if method == kernels.BAYES:
                         bayes_rows(flat, block, now)
                     elif method == kernels.DEMPSTER_SHAFER:
