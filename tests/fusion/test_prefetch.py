@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from respgrid.fusion.decay_rows import Flat, prefetch_bins
+from respgrid.fusion.decay_rows import Block, Flat, prefetch_bins, prefetch_block
 from respgrid.fusion.prefetch import prefetch
 
 
@@ -49,3 +49,18 @@ def _prefetch_a_float(x: float) -> None:
 def test_prefetch_takes_an_array_and_an_integer_only() -> None:
     with pytest.raises(numba.TypingError, match="prefetch"):
         _prefetch_a_float(1.0)
+
+
+@pytest.mark.parametrize("two", [False, True])
+def test_prefetch_block_changes_nothing(two: bool) -> None:
+    # Two fast rows of 10 columns (one reaching the last column), one empty, one exact.
+    a = np.arange(40, dtype=np.float32)
+    flat = Flat(a, -a, np.arange(40, dtype=np.float64), np.ones(40))
+    before = [x.copy() for x in flat]
+    rows = np.zeros((7, 16), dtype=np.int32)
+    rows[:3, 0] = (1, 2, 9)
+    rows[:3, 2] = (2, 0, 9)
+    rows[:3, 3] = (1, 0, 4)
+    prefetch_block(flat, Block(rows, 4, 0, 0, 10, np.zeros(16, dtype=np.int64)), two)
+    for x, x0 in zip(flat, before, strict=True):
+        np.testing.assert_array_equal(x, x0)
