@@ -29,10 +29,10 @@ Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns o
 :data:`respgrid.core.params.T`), read by name.
 The kernel walks the cone as the update kernels do, sixteen rows at a time
 (:func:`respgrid.core.cone.row_block`), each fast row in one vectorised loop that decays, adds
-and moves ``t_last`` and the time scale, the others cell by cell on
-:func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give the same
-bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
-among threads as the update kernels do, with the same result. On a state larger than
+and moves ``t_last`` and the time scale (a block's fast rows in one call), the others cell by
+cell on :func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give
+the same bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows among
+threads as the update kernels do, with the same result. On a state larger than
 :data:`PREFETCH_MIN_BYTES` the walk prefetches a row block's bins before its row loops
 (:func:`respgrid.fusion.decay_rows.prefetch_block`), so that the cache misses of a cone's rows
 overlap.
