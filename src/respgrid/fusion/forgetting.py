@@ -29,12 +29,12 @@ Per-reading parameters are the rows of :data:`FORGETTING_COLUMNS`: the columns o
 :data:`respgrid.core.params.T`), read by name.
 The kernel walks the cone as the update kernels do, sixteen rows at a time
 (:func:`respgrid.core.cone.row_block`), each fast row in one vectorised loop that decays, adds
-and moves ``t_last`` and the time scale, the others cell by cell on
-:func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give the same
-bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows
-among threads as the update kernels do, with the same result. On a state larger than
+and moves ``t_last`` and the time scale (a block's fast rows in one call), the others cell by
+cell on :func:`respgrid.core.cone.row_spans`'s spans, with the same operations, so both give
+the same bits (:mod:`respgrid.fusion.decay_rows`); the parallel variant splits the rows among
+threads as the update kernels do, with the same result. On a state larger than
 :data:`PREFETCH_MIN_BYTES` the walk prefetches a row block's bins before its row loops
-(:func:`respgrid.fusion.decay_rows.prefetch_bins`), so that the cache misses of a cone's rows
+(:func:`respgrid.fusion.decay_rows.prefetch_block`), so that the cache misses of a cone's rows
 overlap.
 """
 
@@ -82,20 +82,21 @@ from respgrid.core.params import (
 )
 from respgrid.fusion import kernels
 from respgrid.fusion.decay_rows import (
+    Block,
     Flat,
     Offsets,
     bayes_exact_row,
-    bayes_row,
+    bayes_rows,
     cell,
     ds_exact_row,
-    ds_row,
+    ds_rows,
     far_cells,
     padded_end,
-    prefetch_bins,
+    prefetch_block,
     reading_now,
     time_scales,
     wta_exact_row,
-    wta_row,
+    wta_rows,
 )
 from respgrid.fusion.kernels import Cells, Job, Layers, Threads
 
@@ -296,10 +297,15 @@ def _compile_rows() -> None:
     now = reading_now(0.0, 1.0, 0.0, (0.0, 0.0))
     base = np.uint64(0)
     where = Offsets(0.0, 1.0, 0.0, 0.0)
-    for row in (bayes_row, bayes_exact_row, ds_row, ds_exact_row):
+    for row in (bayes_exact_row, ds_exact_row):
         row(flat, base, cells, now)
-    wta_row(flat, base, cells, now, where)
     wta_exact_row(flat, base, cells, now, where)
+    # A block of empty rows, typed as the walk's (int32 rows, int64 counts and offsets).
+    rows = np.zeros((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+    block = Block(rows, 0, 0, 0, 1, np.zeros(BLOCK_ROWS, dtype=np.int64))
+    bayes_rows(flat, block, now)
+    ds_rows(flat, block, now)
+    wta_rows(flat, block, now, (0.0, 1.0, 0.0, 0.0, 0.0))
 
 
 def _run(entry: Callable[..., None], *args: object) -> None:
@@ -388,6 +394,8 @@ def _walker(method: int) -> Callable[..., None]:
         spans = np.empty((MAX_SPANS_PER_ROW, 4), dtype=np.int64)
         geom = np.empty(GEOM_SIZE, dtype=np.float64)
         blk = np.empty((ROW_FIELDS, BLOCK_ROWS), dtype=np.int32)
+        lefts = np.zeros(BLOCK_ROWS, dtype=np.int64)
+        plain_rest = use_coverage or use_hits  # a fast row's work after its first loop
         # Stripes of 1 << shift rows (stripe rounded up to a power of two), found by shifts
         # rather than a division per row. Ownership only decides who computes a row, so the
         # result is the same for any stripe.
@@ -426,15 +434,24 @@ def _walker(method: int) -> Callable[..., None]:
                 rb = min(r1, (st << shift) + step - 1)
                 for q in range(ra, rb + 1, BLOCK_ROWS):
                     row_block(geom, grid, cols, q, blk)
+                    count = min(BLOCK_ROWS, rb - q + 1)
+                    block = Block(blk, count, q, (b * rows + q) * cols, cols, lefts)
                     # The block's bins prefetched before its rows' loops: in a large map
                     # the rows miss L2 one after another otherwise (docs/performance.md).
-                    for k in range(min(BLOCK_ROWS, rb - q + 1) if far else 0):
-                        if blk[0, k] != ROW_EMPTY and blk[0, k] != ROW_EXACT:
-                            pbase = (b * rows + q + k) * cols
-                            prefetch_bins(flat, pbase, int(blk[1, k]), int(blk[2, k]), two)
-                    for k in range(min(BLOCK_ROWS, rb - q + 1)):
+                    if far:
+                        prefetch_block(flat, block, two)
+                    # The fast rows' first loops, the block's in one call.
+                    if method == kernels.BAYES:
+                        bayes_rows(flat, block, now)
+                    elif method == kernels.DEMPSTER_SHAFER:
+                        ds_rows(flat, block, now)
+                    else:
+                        wta_rows(flat, block, now, (ox, res, sx, oy, sy))
+                    for k in range(count):
                         status = blk[0, k]
                         if status == ROW_EMPTY:
+                            continue
+                        if status != ROW_EXACT and lefts[k] == 0 and not plain_rest:
                             continue
                         row = q + k
                         base = (b * rows + row) * cols  # the row's column 0 in a and t_last
@@ -473,12 +490,7 @@ def _walker(method: int) -> Callable[..., None]:
                             cols,
                         )
                         ubase = np.uint64(base)
-                        if method == kernels.BAYES:
-                            left = bayes_row(flat, ubase, cells, now)
-                        elif method == kernels.DEMPSTER_SHAFER:
-                            left = ds_row(flat, ubase, cells, now)
-                        else:
-                            left = wta_row(flat, ubase, cells, now, where)
+                        left = lefts[k]
                         if left and method == kernels.BAYES:
                             left = bayes_exact_row(flat, ubase, cells, now)
                         elif left and method == kernels.DEMPSTER_SHAFER:
