@@ -253,8 +253,10 @@ def test_each_step_within_one_float32_ulp_of_the_exact_factor(method: str) -> No
     worst_step = 0
     for i in range(params.shape[0]):
         one = params[i : i + 1]
-        for name, value in kernel.state_arrays().items():
-            ref.state_arrays()[name][...] = value
+        # state_arrays() gives copies: the reference takes the kernel's own arrays
+        for mine, theirs in zip(_state(kernel), _state(ref), strict=True):
+            if mine is not None:
+                theirs[...] = mine
         forgetting.apply_forgetting(
             kernel._rule.code, one, where, _state(kernel), _no_layers(kernel), decay
         )
