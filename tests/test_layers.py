@@ -147,7 +147,8 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "kernels": {"model"},
         "rcd": set(),
         "poses": {"rcd"},
-        "inference": {"kernels", "map", "model", "poses"},
+        "fuse": set(),
+        "inference": {"fuse", "kernels", "map", "model", "poses"},
     },
     "respgrid.pipeline": {
         "checkpoint": set(),
