@@ -512,6 +512,9 @@ def test_the_map_is_the_posterior_ranked_with_a_response_grid(fmap: ForwardMap) 
     assert np.array_equal(plain.occupancy(), plain.posterior())
     assert np.array_equal(plain.posterior(), post)
     assert plain.report.fused == ""
+    # a file holds the posterior only where it differs from the map
+    assert "posterior" in fmap.arrays()
+    assert "posterior" not in plain.arrays()
     assert not any(line.startswith("fused") for line in plain.report.lines())
 
 

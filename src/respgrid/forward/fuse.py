@@ -13,7 +13,8 @@ strongest single reading's evidence). So each observed cell gets the score
 the posterior's own values in the order of ``s`` (ties in ``s`` broken by the posterior):
 the map's histogram is the EM's, so a threshold (the export's 0.5) keeps its meaning and
 marks as many cells, only which ones changes. ``w = 0`` is the posterior, bit for bit.
-docs/forward-map.md, section 2, says what was measured and why the weight is 0.4.
+docs/forward-map.md says how it works (section 2) and what was measured, and why the weight
+is 0.4 (section 5, the sixth version).
 """
 
 from __future__ import annotations

@@ -367,9 +367,10 @@ def forward_map(
             converged = True
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
-    posterior = p
+    posterior: NDArray[np.float64] | None = None  # the EM's map, kept beside the fused one
     moved = 0
     if options.fuse != "none" and options.fuse_weight > 0.0:
+        posterior = p
         other = ResponseGrid(spec, default, options.fuse, options.fuse_directions, coverage=False)
         other.update_many(xs, ys, ths, rs, t=ts, sonar=per_reading)
         p = rank_fuse(posterior, other.occupancy(), seen_bits > 0, float(options.fuse_weight))
@@ -394,10 +395,8 @@ def forward_map(
         pose_kept=True if fix is None else fix.kept,
         pose_gain=0.0 if fix is None else fix.gain,
         pose_noise=0.0 if fix is None else fix.noise_gain,
-        fused=""
-        if options.fuse == "none" or options.fuse_weight == 0.0
-        else f"{options.fuse} n={options.fuse_directions}",
-        fuse_weight=float(options.fuse_weight) if options.fuse != "none" else 0.0,
+        fused="" if posterior is None else f"{options.fuse} n={options.fuse_directions}",
+        fuse_weight=0.0 if posterior is None else float(options.fuse_weight),
         fuse_moved=moved,
     )
     assert COVERAGE_BINS == 8  # one uint8 of coverage bits per cell

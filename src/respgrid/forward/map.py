@@ -230,10 +230,13 @@ class ForwardMap:
         )
 
     def arrays(self) -> dict[str, NDArray[np.generic]]:
-        """The stored arrays by name (what :meth:`save` writes)."""
-        return {
+        """The stored arrays by name (what :meth:`save` writes); ``posterior`` only when the
+        map was fused (else it is ``probability`` itself, and :meth:`load` reads it so)."""
+        out: dict[str, NDArray[np.generic]] = {
             "probability": self._p.copy(),
-            "posterior": self._posterior.copy(),
             "orientation": self._orientation.astype(np.float32),
             "coverage_bits": self._seen.copy(),
         }
+        if self._posterior is not self._p:
+            out["posterior"] = self._posterior.copy()
+        return out

@@ -2,8 +2,8 @@
 
 A forward map's state file is a ``respgrid-state`` file whose metadata says ``"kind":
 "forward-map"``; it holds ``probability`` (float64 ``(rows, cols)``: the map's p(occupied)),
-``posterior`` (the same, the EM's before the rank fusion; from the sixth version on, absent
-in earlier files), ``orientation`` (float32 ``(K + 1, rows, cols)``) and ``coverage_bits``
+``posterior`` (the same, the EM's before the rank fusion; only in fused maps, from the
+sixth version on), ``orientation`` (float32 ``(K + 1, rows, cols)``) and ``coverage_bits``
 (uint8 ``(rows, cols)``), and in its metadata the grid, the sonar model, the options, the
 seed and the fit report.
 :meth:`respgrid.ResponseGrid.load` refuses such a file and names :meth:`ForwardMap.load`.
