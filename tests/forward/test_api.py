@@ -185,7 +185,7 @@ def test_a_second_version_file_loads_without_the_continuity_prior(
     write_forward(tmp_path / "second.npz", meta, arrays)
     second = ForwardMap.load(tmp_path / "second.npz")
     assert second.options.continuity == 0.0
-    assert fmap.options.continuity == 1.0
+    assert fmap.options.continuity == 2.0
     assert second.options == ForwardOptions(**{**asdict(fmap.options), "continuity": 0.0})
 
 

@@ -101,9 +101,11 @@ def test_a_wall_seen_off_axis_is_placed_at_the_foot_of_its_normal() -> None:
     options = ForwardOptions(initial_critical_angle=math.radians(35.0), fit_answer=False)
     fmap = forward_map(SPEC, SONAR, x, y, th, r, options=options)
     # The visibility model (a facing surface within the visibility angle answers, inside the
-    # beam's nominal cone or not) puts the wall where it is: the EM's posterior ...
+    # beam's nominal cone or not) puts the wall where it is: the EM's posterior (above 0.5 on
+    # it, not surely above 0.6: the continuity prior at its default 2.0 wants a wall one cell
+    # thick, and this wall's echoes spread over two rows) ...
     near = np.maximum.reduce([fmap.posterior()[rows + d, cols] for d in (-1, 0, 1)])
-    assert np.mean(near > 0.6) > 0.8
+    assert np.mean(near > 0.5) > 0.9
     assert np.mean(fmap.posterior()[front_rows, front_cols] > 0.5) < 0.2
     # ... and the map re-ranked with the winner-take-all grid, which put the wall on the arcs
     # in front: the re-ranking gives some of the wall's high values to other cells, but the
@@ -141,8 +143,12 @@ def test_a_wall_passed_by_many_readings_of_few_sweeps_is_kept() -> None:
         near = np.maximum.reduce([occ[rows + d, cols] for d in (-1, 0, 1)])
         return float(np.mean(near > 0.5))
 
-    assert kept(ForwardOptions(redundancy="independent")) < 0.7
+    # The continuity prior off on both sides, so that only the counting differs (at its
+    # default 2.0 the prior alone keeps 0.78 of the wall counted independently).
+    assert kept(ForwardOptions(redundancy="independent", continuity=0.0)) < 0.7
     # Each sweep's passes of a cell counted once (their mean) for the surfaces that turn
     # the sound away: the wall is kept.
-    once = ForwardOptions(redundancy="mean", redundancy_scope="lo", redundancy_nominal=True)
+    once = ForwardOptions(
+        redundancy="mean", redundancy_scope="lo", redundancy_nominal=True, continuity=0.0
+    )
     assert kept(once) > 0.95

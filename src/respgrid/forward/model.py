@@ -155,9 +155,10 @@ class ForwardOptions:
         Weight ``beta`` (nats) of the surface-continuity prior
         (:func:`continuity_log_prior`): a surface of normal bin ``k`` is more likely where its
         neighbours along the surface are occupied, and less where its neighbours along the
-        normal are (a wall is a thin line). >= 0; 0 is off. Default 1.0 (chosen with the
-        per-cell range likelihood on seeds 1000-1004 of paper-lab and mirror-hallway at 31,
-        44, 55 dB; 0.5 in the third version: docs/forward-map.md, 5).
+        normal are (a wall is a thin line). >= 0; 0 is off. Default 2.0 (chosen with the
+        rank fusion on seeds 1000-1004 of paper-lab and mirror-hallway at 31, 44, 55 dB,
+        against 1.0, 1.5, 3.0 and 4.0; 1.0 in the fourth to sixth versions, 0.5 in the third:
+        docs/forward-map.md, 5).
     initial_critical_angle : float
         Radians; the EM's starting value of ``gamma``. Default 15 degrees.
     fit_answer : bool
@@ -262,7 +263,7 @@ class ForwardOptions:
     prior: float = 0.5
     omni_prior: float = 0.1
     smoothness: float = 0.0
-    continuity: float = 1.0
+    continuity: float = 2.0
     initial_critical_angle: float = math.radians(15.0)
     fit_answer: bool = True
     eps: float = 0.05
