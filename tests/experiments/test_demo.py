@@ -123,3 +123,40 @@ def test_which_runs_get_the_forward_row() -> None:
     assert FORWARD not in _study_rows(DemoConfig(worlds=("all",), forward=False))
     assert (FORWARD in _study_rows(DemoConfig())) is QUICK_DEMO_FORWARD
     assert FORWARD in _study_rows(DemoConfig(forward=True))
+
+
+def test_every_row_tables_follow_the_rows_order() -> None:
+    # The report's per-world tables come in the order of the rows (drifting odometry first),
+    # the same on every run: not in a set's order, which follows Python's hash seed.
+    from respgrid.experiments.demo import _every_row_lines
+
+    stat = {"mean": 0.5, "std": 0.0}
+    rows = [
+        {
+            "world": world,
+            "odometry": odometry,
+            "alpha": "per-metre",
+            "method": "bayes",
+            "directions": 8,
+            "critical_angle_deg": 40.5,
+            "ceiling": stat,
+            "f1": stat,
+            "ceiling_share": stat,
+        }
+        for world, odometry in [
+            ("office", "perfect"),
+            ("paper-lab", "drift"),
+            ("mirror-hallway", "drift"),
+            ("office", "drift"),
+            ("paper-lab", "drift"),
+        ]
+    ]
+    lines = _every_row_lines(DemoConfig(worlds=("all",)), rows)
+    headers = [line for line in lines if line.startswith("### ")]
+    assert headers == [
+        "### paper-lab",
+        "### mirror-hallway",
+        "### office",
+        "### office, perfect odometry",
+    ]
+    assert "| bayes n=8 | 0.500 ± 0.000 (50 %) |" in lines

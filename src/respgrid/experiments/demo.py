@@ -478,7 +478,11 @@ def _every_row_lines(config: DemoConfig, rows: list[dict[str, Any]]) -> list[str
         "one cell of a direct echo's arc: what the sonar let any method see).",
         "",
     ]
-    groups = sorted({(r["world"], r["odometry"]) for r in rows}, key=lambda g: g[1] != "drift")
+    # In the rows' order (drifting odometry first), not a set's: a set of strings iterates
+    # in an order that changes from run to run with Python's hash seed.
+    groups = sorted(
+        dict.fromkeys((r["world"], r["odometry"]) for r in rows), key=lambda g: g[1] != "drift"
+    )
     for world, odometry in groups:
         chosen = {
             (_row_label(r), r["critical_angle_deg"]): r
