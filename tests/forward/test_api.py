@@ -547,3 +547,21 @@ def test_a_posterior_of_the_wrong_shape_is_refused(fmap: ForwardMap, tmp_path: P
     write_forward(tmp_path / "bad.npz", meta, arrays)
     with pytest.raises(StateFormatError, match="array 'posterior' should have shape"):
         ForwardMap.load(tmp_path / "bad.npz")
+
+
+def test_a_sixth_version_file_loads_with_the_graphs_test_choosing_the_poses(
+    fmap: ForwardMap, tmp_path: Path
+) -> None:
+    # A file written before the forward model could choose the poses lacks the option and the
+    # report's fields: it reads with the graph's test deciding, as it was built.
+    meta, arrays = _saved_state(fmap, tmp_path)
+    for key in ("pose_choice", "pose_penalty"):
+        meta["options"].pop(key)
+    fields = ("chosen_by", "test_kept", "loglik_logged", "loglik_corrected", "loglik_iteration")
+    for key in fields:
+        meta["report"].pop(f"pose_{key}")
+    write_forward(tmp_path / "sixth.npz", meta, arrays)
+    sixth = ForwardMap.load(tmp_path / "sixth.npz")
+    assert (sixth.options.pose_choice, sixth.options.pose_penalty) == ("test", 0.0)
+    assert sixth.report.pose_chosen_by == "test"
+    assert sixth.report.lines() == ForwardMap.load(tmp_path / "new.npz").report.lines()

@@ -339,3 +339,116 @@ def test_a_correction_no_better_than_noise_is_not_kept() -> None:
     assert (report.pose_landmarks, report.pose_kept, report.pose_shift) == (4, False, 0.0)
     assert report.pose_gain < report.pose_noise * 3.0
     assert any(line.startswith("poses      as logged") for line in report.lines())
+
+
+# The poses chosen by the forward model (ForwardOptions.pose_choice, the seventh version).
+
+
+def _corridor_choice(logged, corrected, options=None):
+    """_choose_poses on the corridor log taken at the true poses and logged at ``logged``,
+    with ``corrected`` offered as the graph's (kept) correction."""
+    from respgrid.forward.inference import _choose_poses
+    from respgrid.forward.poses import PoseCorrection
+
+    x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
+    cx, cy, cth, *_ = _log(CORRIDOR, corrected, HALLWAY)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
+    sonar = SonarModel(max_range=6.0)
+    shift = np.array([[a[0] - b[0], a[1] - b[1], a[2] - b[2]] for a, b in zip(corrected, logged)])
+    fix = PoseCorrection(cx, cy, cth, shift, 4, 60, 100.0, 0.0, 5.0, True)
+    options = ForwardOptions(pose_choice="likelihood") if options is None else options
+    return _choose_poses(
+        spec, (sonar, None, [sonar] * x.size), ((x, y, th), (cx, cy, cth), fix), (r, None),
+        options, None,
+    )
+
+
+def test_corrected_poses_that_explain_the_log_worse_are_not_taken() -> None:
+    # A log at its true poses, offered a "correction" that moves every other sweep 10 cm
+    # across the hallway: the walls it maps explain the readings worse, the logged poses stay.
+    wrong = [(px, py + (0.1 if k % 2 else -0.1), h) for k, (px, py, h) in enumerate(CORRIDOR)]
+    fit, fix, choice = _corridor_choice(CORRIDOR, wrong)
+    assert choice is not None
+    assert choice.corrected < choice.logged
+    assert not fix.kept
+    assert not fix.shift.any()
+    x, y, th, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+    assert np.array_equal(fit.poses[0], x) and np.array_equal(fit.poses[1], y)
+    assert choice.test_kept  # what the graph's test said, kept apart from the choice
+
+
+def test_corrected_poses_that_explain_the_log_better_are_taken() -> None:
+    # The drifting log, offered the true poses: they explain the readings better.
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    fit, fix, choice = _corridor_choice(logged, CORRIDOR)
+    assert choice is not None
+    assert choice.corrected > choice.logged
+    assert fix.kept
+    x, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+    assert np.array_equal(fit.poses[0], x)
+    # the per-reading figures: the log-likelihood of the E-step of the last iteration both
+    # EMs ran, over the readings used
+    assert 1 <= choice.iteration <= len(fit.history)
+    assert choice.corrected == pytest.approx(fit.history[choice.iteration - 1] / fit.used)
+    # a handicap larger than the margin keeps the logged poses
+    margin = (choice.corrected - choice.logged) * fit.used
+    heavy = ForwardOptions(pose_choice="likelihood", pose_penalty=1.01 * margin / 5.0)
+    assert not _corridor_choice(logged, CORRIDOR, heavy)[1].kept
+    light = ForwardOptions(pose_choice="likelihood", pose_penalty=0.99 * margin / 5.0)
+    assert _corridor_choice(logged, CORRIDOR, light)[1].kept
+
+
+def test_forward_map_reports_the_poses_the_forward_model_chose() -> None:
+    # The drifting corridor: the graph's correction (about 10 cm) passes its test, but the
+    # forward model explains the readings a little better at the logged poses (smeared walls
+    # catch the drifted sweeps' ranges), so "likelihood" maps the log as logged.
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
+    sonar = SonarModel(max_range=6.0)
+    fmap = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="likelihood"))
+    report = fmap.report
+    assert report.pose_chosen_by == "likelihood"
+    assert report.pose_test_kept and not report.pose_kept
+    assert report.pose_loglik_logged > report.pose_loglik_corrected
+    assert report.pose_loglik_iteration == report.iterations
+    assert (report.pose_landmarks, report.pose_shift, report.pose_turn) == (4, 0.0, 0.0)
+    line = next(line for line in report.lines() if line.startswith("poses"))
+    assert line.startswith("poses      as logged: chosen by the forward model")
+    assert "the graph's test kept the correction" in line
+    # chosen against, the map is the one at the logged poses, bit for bit
+    off = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(poses=False))
+    assert np.array_equal(fmap.occupancy(), off.occupancy())
+    # the graph's test decides by default, and says so
+    plain = forward_map(spec, sonar, x, y, th, r)
+    assert (plain.report.pose_chosen_by, plain.report.pose_loglik_logged) == ("test", 0.0)
+    assert plain.report.pose_kept and plain.report.pose_shift > 0.08
+    # "rejected" asks the forward model only where the test rejected: here it kept
+    only = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="rejected"))
+    assert only.report.pose_chosen_by == "test"
+    assert np.array_equal(only.occupancy(), plain.occupancy())
+    # a perfect log, whose correction the test rejects, is asked
+    x, y, th, r, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+    perfect = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="rejected"))
+    assert perfect.report.pose_chosen_by == "likelihood"
+    assert not perfect.report.pose_test_kept
+
+
+def test_a_log_the_graph_cannot_correct_is_built_once() -> None:
+    # no sweep, nothing to choose: the map as without the graph
+    x = np.linspace(0.5, 3.5, 60)
+    y, th, r = np.full(60, 1.0), np.full(60, math.pi / 2), np.full(60, 2.5)
+    spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.1)
+    fmap = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(pose_choice="likelihood"))
+    assert fmap.report.pose_chosen_by == "test"
+    off = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(poses=False))
+    assert np.array_equal(fmap.occupancy(), off.occupancy())
+
+
+def test_the_pose_choice_options_are_checked() -> None:
+    with pytest.raises(ConfigError, match="pose_choice must be 'test', 'likelihood' or"):
+        ForwardOptions(pose_choice="both")
+    for bad in (-1.0, math.nan, math.inf, True, "1"):
+        with pytest.raises(ConfigError, match="pose_penalty must be a finite number >= 0"):
+            ForwardOptions(pose_penalty=bad)  # type: ignore[arg-type]
+    assert ForwardOptions(pose_penalty=2).pose_penalty == 2

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,7 +46,12 @@ from respgrid.forward.model import (
     fit_falloff,
     sweep_visibility,
 )
-from respgrid.forward.poses import PoseCorrection, correct_sweep_poses, graph_options
+from respgrid.forward.poses import (
+    PoseCorrection,
+    PoseGraphOptions,
+    correct_sweep_poses,
+    graph_options,
+)
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
@@ -94,7 +101,7 @@ def _corrected_poses(
     poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
     r: NDArray[np.float64],
     models: Sequence[SonarModel],
-    version: int,
+    graph: PoseGraphOptions,
 ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], PoseCorrection]:
     """The readings' sensor poses corrected by the sweep pose graph (readings with a pose
     that is not finite are left out of it and kept as they are)."""
@@ -104,7 +111,7 @@ def _corrected_poses(
     with np.errstate(invalid="ignore"):
         echo = np.where(np.isfinite(r) & (r < reach), r, math.inf)
     fix = correct_sweep_poses(
-        x[finite], y[finite], theta[finite], echo[finite], math.inf, graph_options(version)
+        x[finite], y[finite], theta[finite], echo[finite], math.inf, graph
     )
     out = []
     for whole, part in zip(poses, (fix.x, fix.y, fix.theta), strict=True):
@@ -220,76 +227,34 @@ def _posterior(
     return p, orient
 
 
-def forward_map(
+class _Fit(NamedTuple):
+    """One EM over the log at one set of sensor poses (:func:`_em`)."""
+
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    p: NDArray[np.float64]
+    orient: NDArray[np.float64]
+    answer: AnswerModel
+    swept: float | None
+    history: list[float]
+    iterations: int
+    converged: bool
+    seen_bits: NDArray[np.uint8]
+    used: int
+    skipped: int
+
+
+def _em(
     spec: GridSpec,
-    sonar: SonarModel | Sequence[SonarModel] | None,
-    x: ArrayLike,
-    y: ArrayLike,
-    theta: ArrayLike,
-    r: ArrayLike,
-    *,
-    t: ArrayLike | None = None,
-    seed: int = 0,
-    options: ForwardOptions | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> ForwardMap:
-    """The MAP map of a log under the forward sensor model (``docs/forward-map.md``).
-
-    Parameters
-    ----------
-    spec : GridSpec
-        Cells and their place in the map frame.
-    sonar : SonarModel or sequence of SonarModel
-        One model for every reading or one per reading (``None``: ``SonarModel()``).
-    x, y, theta, r : array_like, shape (N,)
-        Sensor poses in the map frame (m, rad) and ranges (m; ``inf`` or ``>= max_range`` is no
-        echo), as :meth:`ResponseGrid.update_many` takes them. Invalid readings are skipped.
-    t : array_like, shape (N,), optional
-        Log times (s); recorded, not used by the model.
-    seed : int
-        Recorded with the map. The inference draws no random numbers: a build is the same for
-        every seed and every thread count.
-    options : ForwardOptions, optional
-        Model and inference settings; default ``ForwardOptions()``.
-    progress : callable, optional
-        ``progress(iteration, max_iterations)`` after each EM iteration.
-
-    Returns
-    -------
-    ForwardMap
-
-    Examples
-    --------
-    >>> spec = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.05)
-    >>> fm = forward_map(spec, SonarModel(), [0.5] * 4, [1.0] * 4, [0.0] * 4, [2.0] * 4)
-    >>> row, col = spec.to_cell(2.5, 1.0)
-    >>> bool(fm.occupancy()[row, col] > 0.5), fm.occupancy()[0, 0] == 0.5
-    (True, True)
-    """
-    if not isinstance(spec, GridSpec):
-        raise ConfigError(f"spec must be a GridSpec (got {type(spec).__name__})")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise ConfigError(f"seed must be an integer (got {seed!r})")
-    options = ForwardOptions() if options is None else options
-    xs = _as_array("x", x, None)
-    count = xs.shape[0]
-    ys, ths, rs = (_as_array(n, v, count) for n, v in (("y", y), ("theta", theta), ("r", r)))
-    ts = None if t is None else _as_array("t", t, count)
-    default = SonarModel() if sonar is None else sonar
-    if isinstance(default, SonarModel):
-        models: Sequence[SonarModel] = [default] * count
-        per_reading = None
-    else:
-        models = list(default)
-        if len(models) != count:
-            raise ConfigError(f"forward_map: got {len(models)} sonar models for {count} readings")
-        if not all(isinstance(m, SonarModel) for m in models):
-            raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
-        per_reading = models
-        default = models[0] if models else SonarModel()
-    fix = None
-    if options.poses and count:
-        (xs, ys, ths), fix = _corrected_poses((xs, ys, ths), rs, models, options.pose_graph)
+    sonar: tuple[SonarModel, Sequence[SonarModel] | None, Sequence[SonarModel]],
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    readings: tuple[NDArray[np.float64], NDArray[np.float64] | None],
+    options: ForwardOptions,
+    progress: Callable[[int, int], None] | None,
+) -> _Fit:
+    """The EM of the map (module docstring) with the readings at ``poses``."""
+    default, per_reading, models = sonar
+    xs, ys, ths = poses
+    rs, ts = readings
     start = ResponseGrid(
         spec, default, options.start, options.start_directions, coverage=False, hits=True
     )
@@ -367,6 +332,167 @@ def forward_map(
             converged = True
             break
     seen_bits = np.bitwise_or.reduce(acc.seen, axis=0)
+    return _Fit(
+        poses=poses,
+        p=p,
+        orient=orient,
+        answer=answer,
+        swept=swept,
+        history=history,
+        iterations=iterations,
+        converged=converged,
+        seen_bits=seen_bits,
+        used=int(params.shape[0]),
+        skipped=skipped,
+    )
+
+
+class PoseChoice(NamedTuple):
+    """How :func:`_choose_poses` chose: the log-likelihood per reading at the logged and at
+    the corrected poses (nats) of the E-step of iteration ``iteration`` (the last both EMs
+    ran), and whether the graph's own test kept the correction."""
+
+    logged: float
+    corrected: float
+    test_kept: bool
+    iteration: int
+
+
+def _choose_poses(
+    spec: GridSpec,
+    sonar: tuple[SonarModel, Sequence[SonarModel] | None, Sequence[SonarModel]],
+    candidates: tuple[
+        tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+        tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+        PoseCorrection,
+    ],
+    readings: tuple[NDArray[np.float64], NDArray[np.float64] | None],
+    options: ForwardOptions,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[_Fit, PoseCorrection, PoseChoice | None]:
+    """The EM at the logged poses and at the graph's correction (the likelihood-ratio test
+    left out), and the one that explains the readings better after as many EM iterations:
+    the corrected poses win when the log-likelihood of the E-step of the last iteration both
+    EMs ran exceeds the logged poses' by more than ``options.pose_penalty`` times the gain a
+    fit of the graph to noise would make (``ForwardOptions.pose_choice``). Returns the winner, the correction as the report
+    states it (``kept``: the corrected poses were chosen) and the choice (``None``: the
+    graph found nothing to correct, one EM)."""
+    logged, corrected, fix = candidates
+    test_kept = fix.kept
+    if not fix.kept:
+        corrected, fix = _corrected_poses(
+            logged,
+            readings[0],
+            sonar[2],
+            replace(graph_options(options.pose_graph), test_level=0.0),
+        )
+    if not fix.shift.size or not np.any(fix.shift):
+        return _em(spec, sonar, logged, readings, options, progress), fix, None
+    at_logged = _em(spec, sonar, logged, readings, options, None)
+    at_corrected = _em(spec, sonar, corrected, readings, options, progress)
+    # like with like: the log-likelihood after as many EM updates at either (the E-step of
+    # the iteration both reached; the EM that ran longer had kept gaining)
+    both = min(len(at_logged.history), len(at_corrected.history))
+    logged_ll, corrected_ll = at_logged.history[both - 1], at_corrected.history[both - 1]
+    keep = corrected_ll - logged_ll > options.pose_penalty * fix.noise_gain
+    used = max(at_logged.used, 1)
+    choice = PoseChoice(logged_ll / used, corrected_ll / used, test_kept, both)
+    if keep:
+        return at_corrected, fix._replace(kept=True), choice
+    zero = np.zeros_like(fix.shift)
+    return at_logged, fix._replace(x=logged[0], y=logged[1], theta=logged[2], shift=zero, kept=False), choice
+
+
+def forward_map(
+    spec: GridSpec,
+    sonar: SonarModel | Sequence[SonarModel] | None,
+    x: ArrayLike,
+    y: ArrayLike,
+    theta: ArrayLike,
+    r: ArrayLike,
+    *,
+    t: ArrayLike | None = None,
+    seed: int = 0,
+    options: ForwardOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ForwardMap:
+    """The MAP map of a log under the forward sensor model (``docs/forward-map.md``).
+
+    Parameters
+    ----------
+    spec : GridSpec
+        Cells and their place in the map frame.
+    sonar : SonarModel or sequence of SonarModel
+        One model for every reading or one per reading (``None``: ``SonarModel()``).
+    x, y, theta, r : array_like, shape (N,)
+        Sensor poses in the map frame (m, rad) and ranges (m; ``inf`` or ``>= max_range`` is no
+        echo), as :meth:`ResponseGrid.update_many` takes them. Invalid readings are skipped.
+    t : array_like, shape (N,), optional
+        Log times (s); recorded, not used by the model.
+    seed : int
+        Recorded with the map. The inference draws no random numbers: a build is the same for
+        every seed and every thread count.
+    options : ForwardOptions, optional
+        Model and inference settings; default ``ForwardOptions()``.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)`` after each EM iteration.
+
+    Returns
+    -------
+    ForwardMap
+
+    Examples
+    --------
+    >>> spec = GridSpec.from_bounds(0.0, 0.0, 3.0, 2.0, resolution=0.05)
+    >>> fm = forward_map(spec, SonarModel(), [0.5] * 4, [1.0] * 4, [0.0] * 4, [2.0] * 4)
+    >>> row, col = spec.to_cell(2.5, 1.0)
+    >>> bool(fm.occupancy()[row, col] > 0.5), fm.occupancy()[0, 0] == 0.5
+    (True, True)
+    """
+    if not isinstance(spec, GridSpec):
+        raise ConfigError(f"spec must be a GridSpec (got {type(spec).__name__})")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ConfigError(f"seed must be an integer (got {seed!r})")
+    options = ForwardOptions() if options is None else options
+    xs = _as_array("x", x, None)
+    count = xs.shape[0]
+    ys, ths, rs = (_as_array(n, v, count) for n, v in (("y", y), ("theta", theta), ("r", r)))
+    ts = None if t is None else _as_array("t", t, count)
+    default = SonarModel() if sonar is None else sonar
+    if isinstance(default, SonarModel):
+        models: Sequence[SonarModel] = [default] * count
+        per_reading = None
+    else:
+        models = list(default)
+        if len(models) != count:
+            raise ConfigError(f"forward_map: got {len(models)} sonar models for {count} readings")
+        if not all(isinstance(m, SonarModel) for m in models):
+            raise ConfigError("forward_map: sonar must be a SonarModel or a sequence of them")
+        per_reading = models
+        default = models[0] if models else SonarModel()
+    logged = (xs, ys, ths)
+    sonars = (default, per_reading, models)
+    fix = None
+    chosen: PoseChoice | None = None
+    if options.poses and count:
+        corrected, fix = _corrected_poses(logged, rs, models, graph_options(options.pose_graph))
+        if options.pose_choice == "test" or (options.pose_choice == "rejected" and fix.kept):
+            fit = _em(spec, sonars, corrected, (rs, ts), options, progress)
+        else:
+            fit, fix, chosen = _choose_poses(
+                spec, sonars, (logged, corrected, fix), (rs, ts), options, progress
+            )
+    else:
+        fit = _em(spec, sonars, logged, (rs, ts), options, progress)
+    xs, ys, ths = fit.poses
+    p, orient, answer, swept = fit.p, fit.orient, fit.answer, fit.swept
+    history, iterations, converged, seen_bits = (
+        fit.history,
+        fit.iterations,
+        fit.converged,
+        fit.seen_bits,
+    )
+    k = options.orientations
     posterior: NDArray[np.float64] | None = None  # the EM's map, kept beside the fused one
     moved = 0
     if options.fuse != "none" and options.fuse_weight > 0.0:
@@ -395,6 +521,13 @@ def forward_map(
         pose_kept=True if fix is None else fix.kept,
         pose_gain=0.0 if fix is None else fix.gain,
         pose_noise=0.0 if fix is None else fix.noise_gain,
+        pose_chosen_by="test" if chosen is None else "likelihood",
+        pose_test_kept=(True if fix is None else fix.kept)
+        if chosen is None
+        else chosen.test_kept,
+        pose_loglik_logged=0.0 if chosen is None else chosen.logged,
+        pose_loglik_corrected=0.0 if chosen is None else chosen.corrected,
+        pose_loglik_iteration=0 if chosen is None else chosen.iteration,
         fused="" if posterior is None else f"{options.fuse} n={options.fuse_directions}",
         fuse_weight=0.0 if posterior is None else float(options.fuse_weight),
         fuse_moved=moved,
@@ -408,7 +541,7 @@ def forward_map(
         orientation=orient,
         seen_bits=seen_bits,
         report=report,
-        counts=(int(params.shape[0]), skipped),
+        counts=(fit.used, fit.skipped),
         seed=int(seed),
         options=options,
     )

@@ -31,7 +31,7 @@ UNOBSERVED = 0.5
 # The options a file of an earlier version was built with, where its metadata lacks them
 # (continuity: the first two versions; range_per_cell, cell_noise and poses: the first
 # three; pose_graph, the readings' redundancy, the falloff and the sweep scale: the first
-# four, whose graph, where poses were on, was version 1).
+# four, whose graph, where poses were on, was version 1; the pose choice: the first six).
 _FIRST_VERSION = {
     "visibility": False,
     "start": "bayes",
@@ -48,6 +48,8 @@ _FIRST_VERSION = {
     "cell_noise": 1.0,
     "poses": False,
     "pose_graph": 1,
+    "pose_choice": "test",
+    "pose_penalty": 0.0,
     "fuse": "none",
     "fuse_weight": 0.0,
 }

@@ -244,6 +244,18 @@ class ForwardOptions:
         the heading noise grow with the robot's turn; 1 is the fourth version's graph (it
         moved the sweeps of the office's perfect-odometry log by 54 cm). Files written
         before the option existed load with 1.
+    pose_choice : str
+        Which poses the map is built at when the graph corrects them: ``"test"`` (default)
+        the graph's likelihood-ratio test decides (:func:`correct_sweep_poses`);
+        ``"likelihood"`` the forward model decides: the EM is run at the logged poses and at
+        the graph's correction (its test left out), and the corrected poses are kept when
+        their log-likelihood of the readings, after as many iterations as both EMs ran,
+        exceeds the logged poses' by more than ``pose_penalty`` times the gain a fit of the
+        graph to noise would make (one extra EM); ``"rejected"`` the same, only for the logs whose correction the test
+        rejected. Files written before the option existed load with ``"test"``.
+    pose_penalty : float
+        The corrected poses' handicap in nats per nat of the graph's noise gain (the
+        graph's test counts its free parameters so), >= 0. Default 0.
     fuse, fuse_directions, fuse_weight : str, int, float
         After the EM, the observed cells are re-ranked with a response grid over the same
         readings at the same poses (its fusion rule and directions; ``"none"``: the EM's
@@ -292,6 +304,8 @@ class ForwardOptions:
     cell_noise: float = 0.5
     poses: bool = True
     pose_graph: int = 2
+    pose_choice: str = "test"
+    pose_penalty: float = 0.0
     fuse: str = "winner-take-all"
     fuse_directions: int = 1
     fuse_weight: float = 0.4
@@ -391,6 +405,20 @@ class ForwardOptions:
             raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if isinstance(self.pose_graph, bool) or self.pose_graph not in (1, 2):
             raise ConfigError(f"pose_graph must be 1 or 2 (got {self.pose_graph!r})")
+        if self.pose_choice not in ("test", "likelihood", "rejected"):
+            raise ConfigError(
+                "pose_choice must be 'test', 'likelihood' or 'rejected' "
+                f"(got {self.pose_choice!r})"
+            )
+        if not (
+            isinstance(self.pose_penalty, int | float)
+            and not isinstance(self.pose_penalty, bool)
+            and math.isfinite(self.pose_penalty)
+            and self.pose_penalty >= 0.0
+        ):
+            raise ConfigError(
+                f"pose_penalty must be a finite number >= 0 (got {self.pose_penalty!r})"
+            )
         if not isinstance(self.visibility, bool):
             raise ConfigError(f"visibility must be True or False (got {self.visibility!r})")
         if not (isinstance(self.facing, int | float) and 0.0 < self.facing < math.pi / 4):
@@ -699,6 +727,11 @@ class FitReport:
     ``pose_kept``: whether the correction passed the graph's likelihood-ratio test (if not,
     the log was mapped at its poses, shift and turn 0), ``pose_gain``: how much it explained
     (half a chi-square) and ``pose_noise``: what a fit to noise alone would, on average;
+    ``pose_chosen_by``: ``"test"`` (the graph's test chose the poses) or ``"likelihood"``
+    (the forward model did: ``pose_loglik_logged`` and ``pose_loglik_corrected`` are the
+    log-likelihood per reading at either, nats, of the E-step of iteration
+    ``pose_loglik_iteration``, the last both EMs ran; ``pose_kept`` then says the corrected
+    poses won); ``pose_test_kept``: what the graph's own test said;
     ``fused``: the response grid the posterior was re-ranked with (``"winner-take-all n=1"``;
     empty: not fused), ``fuse_weight`` its share and ``fuse_moved`` the observed cells whose
     value the re-ranking changed.
@@ -719,6 +752,11 @@ class FitReport:
     pose_kept: bool = True
     pose_gain: float = 0.0
     pose_noise: float = 0.0
+    pose_chosen_by: str = "test"
+    pose_test_kept: bool = True
+    pose_loglik_logged: float = 0.0
+    pose_loglik_corrected: float = 0.0
+    pose_loglik_iteration: int = 0
     fused: str = ""
     fuse_weight: float = 0.0
     fuse_moved: int = 0
@@ -737,7 +775,21 @@ class FitReport:
         ]
         if self.falloff > 0.0:
             out[1] += f", falling off axis by exp(-{self.falloff:.2f} theta^2)"
-        if self.pose_landmarks and not self.pose_kept:
+        if self.pose_chosen_by == "likelihood":
+            test = "kept" if self.pose_test_kept else "rejected"
+            out.append(
+                f"poses      {'corrected' if self.pose_kept else 'as logged'}: chosen by the "
+                f"forward model (log-likelihood per reading at iteration "
+                f"{self.pose_loglik_iteration}: {self.pose_loglik_logged:.4f} as logged, "
+                f"{self.pose_loglik_corrected:.4f} corrected from {self.pose_landmarks} walls "
+                f"and corners; the graph's test {test} the correction)"
+            )
+            if self.pose_kept:
+                out[-1] += (
+                    f", largest shift {100 * self.pose_shift:.1f} cm, "
+                    f"{math.degrees(self.pose_turn):.2f} deg"
+                )
+        elif self.pose_landmarks and not self.pose_kept:
             out.append(
                 f"poses      as logged: the correction from {self.pose_landmarks} walls and "
                 f"corners explained no more than noise would (gain {self.pose_gain:.1f}, "
