@@ -9,6 +9,14 @@ run: whether the graph's test kept the correction, the last E-step's log-likelih
 ``corrected when LL_corrected - LL_logged > c * noise`` can then be scored from the rows
 (the summary does so for a few ``c``, with and without the test deciding first). Tuning uses
 seeds >= 1000 only.
+
+``--summarise FILE`` reads the rows a run appended to ``FILE`` (``--json FILE``) and prints,
+per rule and cell, the mean top-K F1 the rule's choice would score: ``test`` (the graph's
+test), ``final`` (the EMs' last log-likelihoods), ``common`` (the log-likelihoods after as
+many iterations as both EMs ran: ``ForwardOptions(pose_choice="likelihood")``), ``rej-``
+(the rule asked only where the test rejected: ``pose_choice="rejected"``), ``always`` and
+``never`` (the correction without its test; the logged poses), ``c`` the penalty
+(``ForwardOptions.pose_penalty``).
 """
 
 from __future__ import annotations
@@ -36,13 +44,59 @@ def _build(run, sonar, poses, options):
     return f1, fmap.report.log_likelihood, fmap.iterations
 
 
+def _margin(row: dict, how: str) -> float:
+    """The corrected poses' log-likelihood less the logged poses' (nats) by rule ``how``."""
+    a, b = row["ll_logged"], row["ll_corrected"]
+    if how == "final":
+        return b[-1] - a[-1]
+    both = min(len(a), len(b))
+    return b[both - 1] - a[both - 1]
+
+
+def summarise(path: str) -> None:
+    """The rules of the module docstring scored from the rows in ``path``."""
+    rows = [json.loads(line) for line in open(path)]
+    rules = {"test": lambda row: row["kept"]}
+    for how in ("final", "common"):
+        for c in (0, 4, 12, 24, 32):
+            rules[f"{how} c={c}"] = lambda row, h=how, c=c: _margin(row, h) > c * row["noise"]
+            rules[f"rej-{how} c={c}"] = lambda row, h=how, c=c: row["kept"] or (
+                _margin(row, h) > c * row["noise"]
+            )
+    rules["always"] = lambda row: True
+    rules["never"] = lambda row: False
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["perfect"], row["world"], row["margin"]), []).append(row)
+    for perfect in (False, True):
+        keys = [key for key in groups if key[0] == perfect]
+        if not keys:
+            continue
+        names = " ".join(f"{w}:{m:.0f}({len(groups[(p, w, m)])})" for p, w, m in keys)
+        print(f"{'perfect' if perfect else 'drifting'} odometry: {names}")
+        for name, rule in rules.items():
+            means = [
+                statistics.fmean(
+                    row["f1_corrected"] if rule(row) else row["f1_logged"] for row in groups[key]
+                )
+                for key in keys
+            ]
+            picks = sum(bool(rule(row)) for key in keys for row in groups[key])
+            row_text = " ".join(f"{m:.3f}" for m in means)
+            print(f"  {name:<16} {row_text}  mean {statistics.fmean(means):.4f}  corrected {picks}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1000,1001,1002,1003,1004")
     parser.add_argument("--perfect", action="store_true")
     parser.add_argument("--cells", default="")
     parser.add_argument("--json", default="", help="append one JSON row per run to this file")
+    parser.add_argument("--summarise", default="", help="score the rules from these rows")
     args = parser.parse_args()
+    if args.summarise:
+        summarise(args.summarise)
+        return 0
     seeds = [int(s) for s in args.seeds.split(",")]
     if args.cells:
         cells = [(c.split(":")[0], float(c.split(":")[1])) for c in args.cells.split(",")]
