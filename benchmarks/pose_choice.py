@@ -55,13 +55,14 @@ def _margin(row: dict, how: str) -> float:
 
 def summarise(path: str) -> None:
     """The rules of the module docstring scored from the rows in ``path``."""
-    rows = [json.loads(line) for line in open(path)]
+    with open(path) as lines:
+        rows = [json.loads(line) for line in lines]
     rules = {"test": lambda row: row["kept"]}
     for how in ("final", "common"):
         for c in (0, 4, 12, 24, 32):
             rules[f"{how} c={c}"] = lambda row, h=how, c=c: _margin(row, h) > c * row["noise"]
-            rules[f"rej-{how} c={c}"] = lambda row, h=how, c=c: row["kept"] or (
-                _margin(row, h) > c * row["noise"]
+            rules[f"rej-{how} c={c}"] = lambda row, h=how, c=c: (
+                row["kept"] or (_margin(row, h) > c * row["noise"])
             )
     rules["always"] = lambda row: True
     rules["never"] = lambda row: False
@@ -123,10 +124,18 @@ def main() -> int:
             f1_u, ll_u, it_u = _build(run, sonar, free, off)
             cost = time.thread_time() - start
             row = {
-                "world": world, "margin": margin, "seed": seed, "perfect": args.perfect,
-                "kept": bool(tested.kept), "gain": fix.gain, "noise": fix.noise_gain,
-                "ll_logged": list(ll_l), "ll_corrected": list(ll_u), "f1_logged": f1_l,
-                "f1_corrected": f1_u, "readings": int(rd.x.size),
+                "world": world,
+                "margin": margin,
+                "seed": seed,
+                "perfect": args.perfect,
+                "kept": bool(tested.kept),
+                "gain": fix.gain,
+                "noise": fix.noise_gain,
+                "ll_logged": list(ll_l),
+                "ll_corrected": list(ll_u),
+                "f1_logged": f1_l,
+                "f1_corrected": f1_u,
+                "readings": int(rd.x.size),
                 "sweeps": int(fix.shift.shape[0]),
             }
             if args.json:

@@ -354,12 +354,18 @@ def _corridor_choice(logged, corrected, options=None):
     cx, cy, cth, *_ = _log(CORRIDOR, corrected, HALLWAY)
     spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
     sonar = SonarModel(max_range=6.0)
-    shift = np.array([[a[0] - b[0], a[1] - b[1], a[2] - b[2]] for a, b in zip(corrected, logged)])
+    shift = np.array(
+        [[a[0] - b[0], a[1] - b[1], a[2] - b[2]] for a, b in zip(corrected, logged, strict=True)]
+    )
     fix = PoseCorrection(cx, cy, cth, shift, 4, 60, 100.0, 0.0, 5.0, True)
     options = ForwardOptions(pose_choice="likelihood") if options is None else options
     return _choose_poses(
-        spec, (sonar, None, [sonar] * x.size), ((x, y, th), (cx, cy, cth), fix), (r, None),
-        options, None,
+        spec,
+        (sonar, None, [sonar] * x.size),
+        ((x, y, th), (cx, cy, cth), fix),
+        (r, None),
+        options,
+        None,
     )
 
 
@@ -372,8 +378,9 @@ def test_corrected_poses_that_explain_the_log_worse_are_not_taken() -> None:
     assert choice.corrected < choice.logged
     assert not fix.kept
     assert not fix.shift.any()
-    x, y, th, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
-    assert np.array_equal(fit.poses[0], x) and np.array_equal(fit.poses[1], y)
+    x, y, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+    assert np.array_equal(fit.poses[0], x)
+    assert np.array_equal(fit.poses[1], y)
     assert choice.test_kept  # what the graph's test said, kept apart from the choice
 
 
@@ -409,7 +416,8 @@ def test_forward_map_reports_the_poses_the_forward_model_chose() -> None:
     fmap = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="likelihood"))
     report = fmap.report
     assert report.pose_chosen_by == "likelihood"
-    assert report.pose_test_kept and not report.pose_kept
+    assert report.pose_test_kept
+    assert not report.pose_kept
     assert report.pose_loglik_logged > report.pose_loglik_corrected
     assert report.pose_loglik_iteration == report.iterations
     assert (report.pose_landmarks, report.pose_shift, report.pose_turn) == (4, 0.0, 0.0)
@@ -422,7 +430,8 @@ def test_forward_map_reports_the_poses_the_forward_model_chose() -> None:
     # the graph's test decides by default, and says so
     plain = forward_map(spec, sonar, x, y, th, r)
     assert (plain.report.pose_chosen_by, plain.report.pose_loglik_logged) == ("test", 0.0)
-    assert plain.report.pose_kept and plain.report.pose_shift > 0.08
+    assert plain.report.pose_kept
+    assert plain.report.pose_shift > 0.08
     # "rejected" asks the forward model only where the test rejected: here it kept
     only = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="rejected"))
     assert only.report.pose_chosen_by == "test"
@@ -439,7 +448,9 @@ def test_a_log_the_graph_cannot_correct_is_built_once() -> None:
     x = np.linspace(0.5, 3.5, 60)
     y, th, r = np.full(60, 1.0), np.full(60, math.pi / 2), np.full(60, 2.5)
     spec = GridSpec.from_bounds(0.0, 0.0, 4.0, 4.0, resolution=0.1)
-    fmap = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(pose_choice="likelihood"))
+    fmap = forward_map(
+        spec, SonarModel(), x, y, th, r, options=ForwardOptions(pose_choice="likelihood")
+    )
     assert fmap.report.pose_chosen_by == "test"
     off = forward_map(spec, SonarModel(), x, y, th, r, options=ForwardOptions(poses=False))
     assert np.array_equal(fmap.occupancy(), off.occupancy())

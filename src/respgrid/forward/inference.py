@@ -110,9 +110,7 @@ def _corrected_poses(
     reach = np.array([m.max_range for m in models]) if models else np.zeros(0)
     with np.errstate(invalid="ignore"):
         echo = np.where(np.isfinite(r) & (r < reach), r, math.inf)
-    fix = correct_sweep_poses(
-        x[finite], y[finite], theta[finite], echo[finite], math.inf, graph
-    )
+    fix = correct_sweep_poses(x[finite], y[finite], theta[finite], echo[finite], math.inf, graph)
     out = []
     for whole, part in zip(poses, (fix.x, fix.y, fix.theta), strict=True):
         column = whole.copy()
@@ -374,9 +372,9 @@ def _choose_poses(
     left out), and the one that explains the readings better after as many EM iterations:
     the corrected poses win when the log-likelihood of the E-step of the last iteration both
     EMs ran exceeds the logged poses' by more than ``options.pose_penalty`` times the gain a
-    fit of the graph to noise would make (``ForwardOptions.pose_choice``). Returns the winner, the correction as the report
-    states it (``kept``: the corrected poses were chosen) and the choice (``None``: the
-    graph found nothing to correct, one EM)."""
+    fit of the graph to noise would make (``ForwardOptions.pose_choice``). Returns the
+    winner, the correction as the report states it (``kept``: the corrected poses were
+    chosen) and the choice (``None``: the graph found nothing to correct, one EM)."""
     logged, corrected, fix = candidates
     test_kept = fix.kept
     if not fix.kept:
@@ -400,7 +398,11 @@ def _choose_poses(
     if keep:
         return at_corrected, fix._replace(kept=True), choice
     zero = np.zeros_like(fix.shift)
-    return at_logged, fix._replace(x=logged[0], y=logged[1], theta=logged[2], shift=zero, kept=False), choice
+    return (
+        at_logged,
+        fix._replace(x=logged[0], y=logged[1], theta=logged[2], shift=zero, kept=False),
+        choice,
+    )
 
 
 def forward_map(
@@ -522,9 +524,7 @@ def forward_map(
         pose_gain=0.0 if fix is None else fix.gain,
         pose_noise=0.0 if fix is None else fix.noise_gain,
         pose_chosen_by="test" if chosen is None else "likelihood",
-        pose_test_kept=(True if fix is None else fix.kept)
-        if chosen is None
-        else chosen.test_kept,
+        pose_test_kept=(True if fix is None else fix.kept) if chosen is None else chosen.test_kept,
         pose_loglik_logged=0.0 if chosen is None else chosen.logged,
         pose_loglik_corrected=0.0 if chosen is None else chosen.corrected,
         pose_loglik_iteration=0 if chosen is None else chosen.iteration,

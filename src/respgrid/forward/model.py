@@ -251,8 +251,11 @@ class ForwardOptions:
         the graph's correction (its test left out), and the corrected poses are kept when
         their log-likelihood of the readings, after as many iterations as both EMs ran,
         exceeds the logged poses' by more than ``pose_penalty`` times the gain a fit of the
-        graph to noise would make (one extra EM); ``"rejected"`` the same, only for the logs whose correction the test
-        rejected. Files written before the option existed load with ``"test"``.
+        graph to noise would make (one extra EM); ``"rejected"`` the same, only for the logs
+        whose correction the test rejected. Files written before the option existed load
+        with ``"test"``. Measured on seeds 1000-1004 and not shipped: the log-likelihood
+        prefers smeared maps and is noisy at the scale of a correction
+        (docs/forward-map.md, 5, the seventh version).
     pose_penalty : float
         The corrected poses' handicap in nats per nat of the graph's noise gain (the
         graph's test counts its free parameters so), >= 0. Default 0.
@@ -407,8 +410,7 @@ class ForwardOptions:
             raise ConfigError(f"pose_graph must be 1 or 2 (got {self.pose_graph!r})")
         if self.pose_choice not in ("test", "likelihood", "rejected"):
             raise ConfigError(
-                "pose_choice must be 'test', 'likelihood' or 'rejected' "
-                f"(got {self.pose_choice!r})"
+                f"pose_choice must be 'test', 'likelihood' or 'rejected' (got {self.pose_choice!r})"
             )
         if not (
             isinstance(self.pose_penalty, int | float)
