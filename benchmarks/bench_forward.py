@@ -36,6 +36,7 @@ import argparse
 import ast
 import math
 import statistics
+import tempfile
 import time
 import tracemalloc
 from dataclasses import replace
@@ -94,10 +95,15 @@ def _udacity(folder: Path) -> None:
     from respgrid.mapping.mapper import readings_bounds
 
     spec_file = Path(__file__).resolve().parents[1] / "docs/examples/udacity-robond-8sonar.toml"
-    target = folder / spec_file.name
-    if not target.exists():
-        target.write_text(spec_file.read_text(encoding="utf-8"), encoding="utf-8")
-    log = read_log(target, LogOptions(units=Units()))
+    # The log spec names its tables relative to itself: a copy in a temporary folder names
+    # them by absolute path, so nothing is written beside the user's data (often read-only).
+    text = spec_file.read_text(encoding="utf-8")
+    for name in ("poses.txt", "measurement.txt"):
+        text = text.replace(f'file = "{name}"', f'file = "{(folder / name).resolve().as_posix()}"')
+    with tempfile.TemporaryDirectory() as tmp:
+        target = Path(tmp) / spec_file.name
+        target.write_text(text, encoding="utf-8")
+        log = read_log(target, LogOptions(units=Units()))
     rd = log.readings
     models = sonar_models(log, SonarModel(max_range=5.0))
     assert models is not None
