@@ -27,10 +27,12 @@ import statistics
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from respgrid import ForwardOptions, forward_map
 from respgrid.evaluate import evaluate_map
 from respgrid.experiments.study import Variant, _sonar_for, make_run
-from respgrid.forward.inference import _corrected_poses
+from respgrid.forward.inference import _corrected_poses, _held_out, _sweep_folds
 from respgrid.forward.poses import graph_options
 
 PENALTIES = (0.0, 1.0, 2.0, 4.0)
@@ -41,7 +43,13 @@ def _build(run, sonar, poses, options):
     fmap = forward_map(run.truth.spec, sonar, *poses, rd.r, options=options)
     truth = run.truth
     f1 = evaluate_map(fmap.occupancy(), "forward", occupied=truth.occupied, seen=truth.seen).f1
-    return f1, fmap.report.log_likelihood, fmap.iterations
+    # the EM's own map (before the fusion) over the cells the readings saw: its expected
+    # surface (the sum of the occupancy) and its occupied cells, for a judge that charges a
+    # map for its surfaces
+    em = fmap.posterior()
+    seen = fmap.observed()
+    surface = (float(em[seen].sum()), int(np.count_nonzero(em[seen] > 0.5)), int(seen.sum()))
+    return f1, fmap.report.log_likelihood, fmap.iterations, surface
 
 
 def _margin(row: dict, how: str) -> float:
@@ -120,9 +128,14 @@ def main() -> int:
                 logged, rd.r, models, replace(graph_options(2), test_level=0.0)
             )
             start = time.thread_time()
-            f1_l, ll_l, it_l = _build(run, sonar, logged, off)
-            f1_u, ll_u, it_u = _build(run, sonar, free, off)
+            f1_l, ll_l, it_l, s_l = _build(run, sonar, logged, off)
+            f1_u, ll_u, it_u, s_u = _build(run, sonar, free, off)
             cost = time.thread_time() - start
+            # the held-out judge (pose_choice="held-out"): odd and even sweeps in turn
+            folds = _sweep_folds(logged)
+            both = (sonar, None, models)
+            held_l = _held_out(run.truth.spec, both, logged, (rd.r, None), folds, off)
+            held_u = _held_out(run.truth.spec, both, free, (rd.r, None), folds, off)
             row = {
                 "world": world,
                 "margin": margin,
@@ -135,6 +148,10 @@ def main() -> int:
                 "ll_corrected": list(ll_u),
                 "f1_logged": f1_l,
                 "f1_corrected": f1_u,
+                "surface_logged": list(s_l),
+                "surface_corrected": list(s_u),
+                "held_logged": list(held_l),
+                "held_corrected": list(held_u),
                 "readings": int(rd.x.size),
                 "sweeps": int(fix.shift.shape[0]),
             }
@@ -147,7 +164,8 @@ def main() -> int:
                 f"{world:<15}{margin:.0f} dB seed {seed}: test {'kept' if tested.kept else 'rej '}"
                 f" gain {fix.gain:7.1f} noise {fix.noise_gain:6.1f} | LL logged {ll_l:10.1f}"
                 f" corrected {ll_u:10.1f} diff {diff:+8.1f} | F1 logged {f1_l:.3f} "
-                f"corrected {f1_u:.3f} | it {it_l}/{it_u} {cost:.1f} s",
+                f"corrected {f1_u:.3f} | held-out diff {held_u[0] - held_l[0]:+8.1f} "
+                f"| it {it_l}/{it_u} {cost:.1f} s",
                 flush=True,
             )
             cell["test"].append(f1_u if tested.kept else f1_l)

@@ -457,9 +457,128 @@ def test_a_log_the_graph_cannot_correct_is_built_once() -> None:
 
 
 def test_the_pose_choice_options_are_checked() -> None:
-    with pytest.raises(ConfigError, match="pose_choice must be 'test', 'likelihood' or"):
+    with pytest.raises(
+        ConfigError, match="pose_choice must be 'test', 'likelihood', 'rejected' or"
+    ):
         ForwardOptions(pose_choice="both")
     for bad in (-1.0, math.nan, math.inf, True, "1"):
         with pytest.raises(ConfigError, match="pose_penalty must be a finite number >= 0"):
             ForwardOptions(pose_penalty=bad)  # type: ignore[arg-type]
     assert ForwardOptions(pose_penalty=2).pose_penalty == 2
+
+
+# The held-out judge (ForwardOptions(pose_choice="held-out"), docs/forward-map.md, 5).
+
+
+def test_the_sweep_folds_alternate_and_leave_out_readings_outside_every_sweep() -> None:
+    from respgrid.forward.inference import _sweep_folds
+
+    th = np.radians(np.arange(0.0, 360.0, 15.0))
+    # three sweeps of 24 readings at x = 0, 1, 2, then two readings on the move
+    x = np.r_[np.zeros(24), np.ones(24), np.full(24, 2.0), 3.0, 4.0]
+    theta = np.r_[th, th, th, 0.0, 0.0]
+    even, odd = _sweep_folds((x, np.zeros(x.size), theta))
+    assert np.array_equal(np.flatnonzero(even), np.r_[np.arange(24), np.arange(48, 72)])
+    assert np.array_equal(np.flatnonzero(odd), np.arange(24, 48))
+    assert not (even | odd)[72:].any()
+
+
+def test_the_held_out_judge_scores_each_fold_under_the_others_map() -> None:
+    # _held_out by hand: for each fold, the EM on the other readings, then one E-step of the
+    # fold's readings under that map and its fitted answer model
+    from respgrid.forward import kernels
+    from respgrid.forward.inference import (
+        _em,
+        _held_out,
+        _likely_orientation,
+        _reading_rows,
+        _sweep_folds,
+    )
+
+    x, y, th, r, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
+    sonar = SonarModel(max_range=6.0)
+    options = ForwardOptions(pose_choice="held-out")
+    folds = _sweep_folds((x, y, th))
+    total, count = _held_out(
+        spec, (sonar, None, [sonar] * x.size), (x, y, th), (r, None), folds, options
+    )
+    expected, rows = 0.0, 0
+    grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
+    for fold in folds:
+        keep = ~fold
+        fit = _em(
+            spec,
+            (sonar, None, [sonar] * int(keep.sum())),
+            (x[keep], y[keep], th[keep]),
+            (r[keep], None),
+            options,
+            None,
+        )
+        params, _ = _reading_rows((x[fold], y[fold], th[fold], r[fold]), [sonar] * int(fold.sum()))
+        state = kernels.cell_state(fit.p, fit.orient, fit.answer, _likely_orientation(fit.orient))
+        acc = kernels.empty_accumulators(options.orientations, spec.shape, grouped=False)
+        kernels.e_step(params, state, grid, (fit.answer, options.physics()), acc)
+        expected += float(acc.loglik.sum())
+        rows += params.shape[0]
+    assert count == rows == x.size
+    assert total == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_held_out_judge_takes_true_poses_and_refuses_wrong_ones() -> None:
+    # Where the log-likelihood of the map's own readings prefers the drifted poses (their
+    # smeared walls catch the drifted ranges), the held-out readings prefer the true ones up to
+    # 1 degree/m of heading bias and 2 % scale error (at 1.5 degree/m they too prefer the
+    # drifted poses: docs/forward-map.md, 5); a "correction" moving every other sweep 10 cm
+    # across the hallway is refused.
+    held = ForwardOptions(pose_choice="held-out")
+    for bias, scale in ((0.3, 0.005), (0.6, 0.01), (1.0, 0.02)):
+        logged = _drifted(CORRIDOR, math.radians(bias), scale)
+        fit, fix, choice = _corridor_choice(logged, CORRIDOR, held)
+        assert choice is not None
+        assert choice.corrected > choice.logged
+        assert fix.kept
+        assert choice.iteration == 0
+        x, *_ = _log(CORRIDOR, CORRIDOR, HALLWAY)
+        assert np.array_equal(fit.poses[0], x)
+        # a handicap larger than the margin keeps the logged poses
+        used = sum(f.sum() for f in _folds_of(logged))
+        margin = (choice.corrected - choice.logged) * used
+        heavy = ForwardOptions(pose_choice="held-out", pose_penalty=1.01 * margin / 5.0)
+        assert not _corridor_choice(logged, CORRIDOR, heavy)[1].kept
+    wrong = [(px, py + (0.1 if k % 2 else -0.1), h) for k, (px, py, h) in enumerate(CORRIDOR)]
+    fit, fix, choice = _corridor_choice(CORRIDOR, wrong, held)
+    assert choice is not None
+    assert choice.corrected < choice.logged
+    assert not fix.kept
+    assert not fix.shift.any()
+
+
+def _folds_of(poses):
+    from respgrid.forward.inference import _sweep_folds
+
+    x, y, th, *_ = _log(CORRIDOR, poses, HALLWAY)
+    return _sweep_folds((x, y, th))
+
+
+def test_forward_map_reports_the_held_out_judges_choice() -> None:
+    # the drifting corridor: the held-out readings find the graph's 10 cm correction a little
+    # worse than the logged poses; the map is then the one at the logged poses, bit for bit
+    logged = _drifted(CORRIDOR, math.radians(0.3), 0.005)
+    x, y, th, r, *_ = _log(CORRIDOR, logged, HALLWAY)
+    spec = GridSpec.from_bounds(-0.2, -0.2, 8.2, 2.2, resolution=0.05)
+    sonar = SonarModel(max_range=6.0)
+    fmap = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(pose_choice="held-out"))
+    report = fmap.report
+    assert report.pose_chosen_by == "held-out"
+    assert report.pose_test_kept
+    assert not report.pose_kept
+    assert report.pose_loglik_iteration == 0
+    line = next(line for line in report.lines() if line.startswith("poses"))
+    assert line.startswith(
+        "poses      as logged: chosen by the forward model (held-out log-likelihood per "
+        "reading, odd and even sweeps in turn: -4.4"
+    )
+    off = forward_map(spec, sonar, x, y, th, r, options=ForwardOptions(poses=False))
+    assert np.array_equal(fmap.occupancy(), off.occupancy())
+    assert ForwardOptions(pose_choice="held-out").pose_choice == "held-out"

@@ -52,6 +52,7 @@ from respgrid.forward.poses import (
     correct_sweep_poses,
     graph_options,
 )
+from respgrid.forward.rcd import sweeps
 from respgrid.mapping.mapper import ResponseGrid
 
 __all__ = ["forward_map"]
@@ -356,6 +357,71 @@ class PoseChoice(NamedTuple):
     iteration: int
 
 
+def _held_out(
+    spec: GridSpec,
+    sonar: tuple[SonarModel, Sequence[SonarModel] | None, Sequence[SonarModel]],
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+    readings: tuple[NDArray[np.float64], NDArray[np.float64] | None],
+    folds: Sequence[NDArray[np.bool_]],
+    options: ForwardOptions,
+) -> tuple[float, int]:
+    """The log-likelihood (nats) of each fold's readings under the map the EM builds from the
+    other readings at ``poses`` (its fitted answer model with it), summed over the folds, and
+    the held-out readings it counts (``ForwardOptions.pose_choice="held-out"``): a surface a
+    map puts to catch its own readings' ranges is charged where the held-out ones do not
+    meet it."""
+    default, per_reading, models = sonar
+    rs, ts = readings
+    physics = options.physics()
+    grid = np.array([spec.origin[0], spec.origin[1], spec.resolution])
+    total, count = 0.0, 0
+    for fold in folds:
+        train = ~fold
+        fit = _em(
+            spec,
+            (
+                default,
+                None
+                if per_reading is None
+                else [m for m, t in zip(per_reading, train, strict=True) if t],
+                [m for m, t in zip(models, train, strict=True) if t],
+            ),
+            (poses[0][train], poses[1][train], poses[2][train]),
+            (rs[train], None if ts is None else ts[train]),
+            options,
+            None,
+        )
+        params, _ = _reading_rows(
+            (poses[0][fold], poses[1][fold], poses[2][fold], rs[fold]),
+            [m for m, f in zip(models, fold, strict=True) if f],
+        )
+        if not params.shape[0]:
+            continue
+        state = kernels.cell_state(fit.p, fit.orient, fit.answer, _likely_orientation(fit.orient))
+        acc = kernels.empty_accumulators(
+            options.orientations,
+            spec.shape,
+            grouped=options.redundancy != "independent",
+            facing=options.answer_falloff and options.visibility,
+        )
+        kernels.e_step(params, state, grid, (fit.answer, physics), acc)
+        total += float(acc.loglik.sum())
+        count += int(params.shape[0])
+    return total, count
+
+
+def _sweep_folds(
+    poses: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+) -> list[NDArray[np.bool_]]:
+    """The readings of the even and of the odd sweeps (:func:`respgrid.forward.rcd.sweeps`
+    at the logged poses); readings outside every sweep are in neither."""
+    groups = sweeps(*poses)
+    folds = [np.zeros(poses[0].size, dtype=bool) for _ in range(2)]
+    for k, index in enumerate(groups):
+        folds[k % 2][index] = True
+    return folds
+
+
 def _choose_poses(
     spec: GridSpec,
     sonar: tuple[SonarModel, Sequence[SonarModel] | None, Sequence[SonarModel]],
@@ -386,6 +452,29 @@ def _choose_poses(
         )
     if not fix.shift.size or not np.any(fix.shift):
         return _em(spec, sonar, logged, readings, options, progress), fix, None
+    if options.pose_choice == "held-out":
+        folds = _sweep_folds(logged)
+        logged_ll, used = _held_out(spec, sonar, logged, readings, folds, options)
+        corrected_ll, _ = _held_out(spec, sonar, corrected, readings, folds, options)
+        keep = corrected_ll - logged_ll > options.pose_penalty * fix.noise_gain
+        choice = PoseChoice(logged_ll / max(used, 1), corrected_ll / max(used, 1), test_kept, 0)
+        if keep:
+            return (
+                _em(spec, sonar, corrected, readings, options, progress),
+                fix._replace(kept=True),
+                choice,
+            )
+        return (
+            _em(spec, sonar, logged, readings, options, progress),
+            fix._replace(
+                x=logged[0],
+                y=logged[1],
+                theta=logged[2],
+                shift=np.zeros_like(fix.shift),
+                kept=False,
+            ),
+            choice,
+        )
     at_logged = _em(spec, sonar, logged, readings, options, None)
     at_corrected = _em(spec, sonar, corrected, readings, options, progress)
     # like with like: the log-likelihood after as many EM updates at either (the E-step of
@@ -523,7 +612,9 @@ def forward_map(
         pose_kept=True if fix is None else fix.kept,
         pose_gain=0.0 if fix is None else fix.gain,
         pose_noise=0.0 if fix is None else fix.noise_gain,
-        pose_chosen_by="test" if chosen is None else "likelihood",
+        pose_chosen_by="test"
+        if chosen is None
+        else ("held-out" if options.pose_choice == "held-out" else "likelihood"),
         pose_test_kept=(True if fix is None else fix.kept) if chosen is None else chosen.test_kept,
         pose_loglik_logged=0.0 if chosen is None else chosen.logged,
         pose_loglik_corrected=0.0 if chosen is None else chosen.corrected,

@@ -252,10 +252,16 @@ class ForwardOptions:
         their log-likelihood of the readings, after as many iterations as both EMs ran,
         exceeds the logged poses' by more than ``pose_penalty`` times the gain a fit of the
         graph to noise would make (one extra EM); ``"rejected"`` the same, only for the logs
-        whose correction the test rejected. Files written before the option existed load
-        with ``"test"``. Measured on seeds 1000-1004 and not shipped: the log-likelihood
-        prefers smeared maps and is noisy at the scale of a correction
-        (docs/forward-map.md, 5, the seventh version).
+        whose correction the test rejected; ``"held-out"`` the forward model decides by
+        readings held out of the map: the EM is run on the odd sweeps' readings and scores
+        the even sweeps' (one E-step under its map and fitted answer model), and the other
+        way round, at either pose set, and the corrected poses are kept when their held-out
+        log-likelihood exceeds the logged poses' by more than ``pose_penalty`` times the
+        noise gain (four EMs on half the log, then the winner's). Files written before the
+        option existed load with ``"test"``. Measured on seeds 1000-1004 and not shipped: the
+        log-likelihood prefers smeared maps and is noisy at the scale of a correction
+        (docs/forward-map.md, 5, the seventh version; the held-out judge: "A fairer judge,
+        measured").
     pose_penalty : float
         The corrected poses' handicap in nats per nat of the graph's noise gain (the
         graph's test counts its free parameters so), >= 0. Default 0.
@@ -408,9 +414,10 @@ class ForwardOptions:
             raise ConfigError(f"poses must be True or False (got {self.poses!r})")
         if isinstance(self.pose_graph, bool) or self.pose_graph not in (1, 2):
             raise ConfigError(f"pose_graph must be 1 or 2 (got {self.pose_graph!r})")
-        if self.pose_choice not in ("test", "likelihood", "rejected"):
+        if self.pose_choice not in ("test", "likelihood", "rejected", "held-out"):
             raise ConfigError(
-                f"pose_choice must be 'test', 'likelihood' or 'rejected' (got {self.pose_choice!r})"
+                "pose_choice must be 'test', 'likelihood', 'rejected' or 'held-out' "
+                f"(got {self.pose_choice!r})"
             )
         if not (
             isinstance(self.pose_penalty, int | float)
@@ -733,7 +740,8 @@ class FitReport:
     (the forward model did: ``pose_loglik_logged`` and ``pose_loglik_corrected`` are the
     log-likelihood per reading at either, nats, of the E-step of iteration
     ``pose_loglik_iteration``, the last both EMs ran; ``pose_kept`` then says the corrected
-    poses won); ``pose_test_kept``: what the graph's own test said;
+    poses won; or ``"held-out"``: the same figures are the held-out readings' per reading,
+    iteration 0); ``pose_test_kept``: what the graph's own test said;
     ``fused``: the response grid the posterior was re-ranked with (``"winner-take-all n=1"``;
     empty: not fused), ``fuse_weight`` its share and ``fuse_moved`` the observed cells whose
     value the re-ranking changed.
@@ -777,12 +785,16 @@ class FitReport:
         ]
         if self.falloff > 0.0:
             out[1] += f", falling off axis by exp(-{self.falloff:.2f} theta^2)"
-        if self.pose_chosen_by == "likelihood":
+        if self.pose_chosen_by in ("likelihood", "held-out"):
             test = "kept" if self.pose_test_kept else "rejected"
+            judge = (
+                "held-out log-likelihood per reading, odd and even sweeps in turn"
+                if self.pose_chosen_by == "held-out"
+                else f"log-likelihood per reading at iteration {self.pose_loglik_iteration}"
+            )
             out.append(
                 f"poses      {'corrected' if self.pose_kept else 'as logged'}: chosen by the "
-                f"forward model (log-likelihood per reading at iteration "
-                f"{self.pose_loglik_iteration}: {self.pose_loglik_logged:.4f} as logged, "
+                f"forward model ({judge}: {self.pose_loglik_logged:.4f} as logged, "
                 f"{self.pose_loglik_corrected:.4f} corrected from {self.pose_landmarks} walls "
                 f"and corners; the graph's test {test} the correction)"
             )
