@@ -512,7 +512,9 @@ def _reading(
         for b in range(nb - 1, -1, -1):
             u = math.exp(lsum[b])
             gb[b] = (1.0 - u) * hb[b] + u * gb[b + 1]
-        like = gb[0]
+        # (a floor the EM's own readings never reach; a reading held out of the map can meet
+        # surfaces it makes certain short of its echo: ForwardOptions.pose_choice="held-out")
+        like = max(gb[0], 1e-300)
     # Pass 3: each reached cell's expected causes and passes (EM's E-step).
     stat_omni = stats.shape[1] - 1
     window = answer.facing_bins if wide else gamma
