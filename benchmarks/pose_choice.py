@@ -16,7 +16,10 @@ test), ``final`` (the EMs' last log-likelihoods), ``common`` (the log-likelihood
 many iterations as both EMs ran: ``ForwardOptions(pose_choice="likelihood")``), ``rej-``
 (the rule asked only where the test rejected: ``pose_choice="rejected"``), ``always`` and
 ``never`` (the correction without its test; the logged poses), ``c`` the penalty
-(``ForwardOptions.pose_penalty``).
+(``ForwardOptions.pose_penalty``); ``held-out`` and ``rej-held-out`` the held-out judge
+(``pose_choice="held-out"``), everywhere and where the test rejected. Each row also holds
+both EM maps' expected surface (the posterior's sum over the observed cells, its cells above
+0.5 and the observed cells), for a judge that charges a map for its surfaces.
 """
 
 from __future__ import annotations
@@ -72,6 +75,11 @@ def summarise(path: str) -> None:
             rules[f"rej-{how} c={c}"] = lambda row, h=how, c=c: (
                 row["kept"] or (_margin(row, h) > c * row["noise"])
             )
+    if all("held_logged" in row for row in rows):  # rows written from session 10 on
+        rules["held-out"] = lambda row: row["held_corrected"][0] > row["held_logged"][0]
+        rules["rej-held-out"] = lambda row: (
+            row["kept"] or row["held_corrected"][0] > row["held_logged"][0]
+        )
     rules["always"] = lambda row: True
     rules["never"] = lambda row: False
     groups: dict[tuple, list[dict]] = {}
