@@ -148,7 +148,7 @@ ALLOWED: dict[str, dict[str, set[str]]] = {
         "rcd": set(),
         "poses": {"rcd"},
         "fuse": set(),
-        "inference": {"fuse", "kernels", "map", "model", "poses"},
+        "inference": {"fuse", "kernels", "map", "model", "poses", "rcd"},
     },
     "respgrid.pipeline": {
         "checkpoint": set(),
