@@ -466,13 +466,7 @@ def _choose_poses(
             )
         return (
             _em(spec, sonar, logged, readings, options, progress),
-            fix._replace(
-                x=logged[0],
-                y=logged[1],
-                theta=logged[2],
-                shift=np.zeros_like(fix.shift),
-                kept=False,
-            ),
+            _as_logged(fix, logged),
             choice,
         )
     at_logged = _em(spec, sonar, logged, readings, options, None)
@@ -486,12 +480,17 @@ def _choose_poses(
     choice = PoseChoice(logged_ll / used, corrected_ll / used, test_kept, both)
     if keep:
         return at_corrected, fix._replace(kept=True), choice
+    return at_logged, _as_logged(fix, logged), choice
+
+
+def _as_logged(
+    fix: PoseCorrection,
+    logged: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+) -> PoseCorrection:
+    """The correction as the report states it when the logged poses were chosen: those
+    poses, no shift, not kept (its landmarks and gains as the graph found them)."""
     zero = np.zeros_like(fix.shift)
-    return (
-        at_logged,
-        fix._replace(x=logged[0], y=logged[1], theta=logged[2], shift=zero, kept=False),
-        choice,
-    )
+    return fix._replace(x=logged[0], y=logged[1], theta=logged[2], shift=zero, kept=False)
 
 
 def forward_map(
